@@ -1,0 +1,109 @@
+"""The ``smartwing`` command line.
+
+    smartwing validate --list            list the validation cases
+    smartwing validate CASE [--fast]     run one case: one line of JSON, exit 1 if it fails
+    smartwing validate [--fast]          run every case
+    smartwing info [CONFIG]              check a case file and summarise its structural model
+
+Exit codes: 0 success, 1 a validation case failed, 2 bad input (configuration problems
+are listed field by field, never as a traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from .errors import SmartwingError
+
+
+def _progress(label: str):
+    """A progress callback that writes a one-line bar to stderr (only on a terminal)."""
+    if not sys.stderr.isatty():
+        return None
+
+    def report(done: int, total: int) -> None:
+        sys.stderr.write(f"\r{label}: {done}/{total} elements")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+    return report
+
+
+def _cmd_validate(args) -> int:
+    from validation import all_cases
+    registry = all_cases()
+    if args.list:
+        for name, mod in registry.items():
+            print(f"{name:18s} {mod.SUMMARY}")
+        return 0
+    names = [args.case] if args.case else list(registry)
+    if args.case and args.case not in registry:
+        print(f"smartwing validate: case {args.case!r} is unknown; one of {sorted(registry)}", file=sys.stderr)
+        return 2
+    failed = 0
+    for name in names:
+        t0 = time.perf_counter()
+        result = registry[name].run(fast=args.fast)
+        print(result.json_line(), flush=True)
+        print(f"# {name}: {'passed' if result.passed else 'FAILED'} in {time.perf_counter() - t0:.1f} s",
+              file=sys.stderr)
+        if args.verbose:
+            print(json.dumps(result.details, indent=1, default=float), file=sys.stderr)
+        failed += not result.passed
+    return 1 if failed else 0
+
+
+def _cmd_info(args) -> int:
+    import numpy as np
+    import scipy.sparse.linalg as spla
+
+    from . import config
+    from .structure import build_structure
+    cfg = config.load(args.config) if args.config else config.load_default()
+    t0 = time.perf_counter()
+    model = build_structure(cfg, progress=_progress("assembly"))
+    t1 = time.perf_counter() - t0
+    m = model.mesh
+    print(f"case        : {cfg.name} ({cfg.source})")
+    print(f"planform    : chord {cfg.geometry.chord:g} m, semi-span {cfg.geometry.semi_span:g} m, "
+          f"{cfg.geometry.model} wing, thickness {cfg.thickness * 1e3:g} mm")
+    print(f"mesh        : {m.shape[0]} x {m.shape[1]} x {m.shape[2]} = {m.n_elements} bricks "
+          f"({cfg.mesh.element}), {m.n_nodes} nodes, {4 * m.n_nodes} DOF "
+          f"({3 * m.n_nodes} displacement + {m.n_nodes} potential)")
+    print(f"free DOF    : {model.n_free} displacement, {model.internal_nodes.size} condensed potentials")
+    print(f"electrodes  : " + ", ".join(f"{e.name} ({'0 V' if e.grounded else 'input'}, "
+                                         f"{model.electrode_nodes[e.name].size} nodes)" for e in cfg.electrodes))
+    print(f"mass        : {model.global_matrices.total_mass:.6g} kg; assembled in {t1:.2f} s")
+    k = min(6, model.n_free - 2)
+    lam = spla.eigsh(model.stiffness.tocsc(), k, model.mass.tocsc(), sigma=0.0, which="LM",
+                     return_eigenvectors=False)
+    f = np.sort(np.sqrt(np.abs(lam))) / (2 * np.pi)
+    print("frequencies : " + ", ".join(f"{v:.4g}" for v in f) + " Hz (in vacuo, open-circuit interior potentials)")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="smartwing", description="Smart piezo-actuated wing to FMUs.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("validate", help="run validation cases against published references")
+    p.add_argument("case", nargs="?", help="case name (omit to run all)")
+    p.add_argument("--list", action="store_true", help="list the cases and exit")
+    p.add_argument("--fast", action="store_true", help="coarser meshes, fewer convergence steps (CI)")
+    p.add_argument("-v", "--verbose", action="store_true", help="print convergence tables to stderr")
+    p.set_defaults(func=_cmd_validate)
+    p = sub.add_parser("info", help="check a case file and summarise its structural model")
+    p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
+    p.set_defaults(func=_cmd_info)
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except SmartwingError as exc:
+        print(f"smartwing {args.command}: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,399 @@
+"""Wing case configuration: one TOML file describes one wing case.
+
+Coordinates used everywhere in smartwing-fmu (right-handed):
+
+* x: chordwise, in the flow direction, leading edge at x = 0, trailing edge at x = chord;
+* y: spanwise, root (clamped section) at y = 0, right tip at y = +semi_span
+  (whole wing: left tip at y = -semi_span);
+* z: thickness, mid-plane of the layer stack at z = 0, upper surface at z = +h/2.
+
+Units: SI (m, Pa, kg, V, s, rad); angles in the file are in degrees (``skew_deg``).
+
+Validation collects *every* problem of a file and raises one ``ConfigError`` that names
+each field, the value found and the allowed range.  The CLI prints it without a
+traceback.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ConfigError, Problem
+from .library import Material, load_library, parse_material
+
+ELEMENTS = ("incompatible", "trilinear")
+"""Brick formulations: 'incompatible' = Wilson-Taylor incompatible modes (locking-free),
+'trilinear' = the paper's plain 8-node brick with full 2x2x2 Gauss integration."""
+
+MODELS = ("whole", "half")
+SIDES = ("both", "right", "left")
+POLINGS = ("+z", "-z")
+SKEW_RANGE_DEG = (-90.0, 90.0)
+STATION_TOL = 1e-9  # relative tolerance for matching a node station, times the span
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Planform of the plate wing.
+
+    chord     : chord length c [m] (x direction)
+    semi_span : semi-span l [m] (root to one tip, y direction)
+    model     : 'whole' (y in [-l, l], root clamped at y = 0) or 'half' (y in [0, l])
+    """
+
+    chord: float
+    semi_span: float
+    model: str = "whole"
+
+
+@dataclass(frozen=True)
+class MeshSpec:
+    """Mesh divisions.  chordwise: elements along x; spanwise: elements along y per half;
+    element: one of ELEMENTS.  Divisions through the thickness are per layer."""
+
+    chordwise: int
+    spanwise: int
+    element: str = "incompatible"
+
+
+@dataclass(frozen=True)
+class Layer:
+    """One lamina of the stack, listed bottom (z = -h/2) to top.
+
+    material  : material library key
+    thickness : layer thickness [m]
+    skew_deg  : angle of the material 1-axis from x towards y [deg], in [-90, 90]
+    poling    : '+z' or '-z' (direction of the material 3-axis)
+    divisions : elements through the layer thickness (>= 1)
+    """
+
+    name: str
+    material: str
+    thickness: float
+    skew_deg: float = 0.0
+    poling: str = "+z"
+    divisions: int = 1
+
+
+@dataclass(frozen=True)
+class Electrode:
+    """A set of nodes held at one potential.
+
+    surface  : 'bottom', 'top' or 'interface:i' (the face between layer i and i+1, 1-based)
+    side     : 'both', 'right' (y > 0) or 'left' (y < 0); 'both' includes the root line
+    span     : (lo, hi) fractions of the semi-span, |y|/l in [lo, hi] (inclusive)
+    grounded : held at 0 V (True) or an actuator input (False: one voltage input)
+    """
+
+    name: str
+    surface: str
+    side: str = "both"
+    span: tuple[float, float] = (0.0, 1.0)
+    grounded: bool = False
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """Mechanical boundary conditions: all of u, v, w are fixed at the nodes whose
+    y coordinate equals one of ``clamp_y`` [m] (default: the root, y = 0)."""
+
+    clamp_y: tuple[float, ...] = (0.0,)
+
+
+@dataclass(frozen=True)
+class WingConfig:
+    """A validated wing case.  ``materials`` maps every material key used by a layer to
+    its Material; ``sections`` keeps the raw tables of later pipeline steps."""
+
+    name: str
+    description: str
+    geometry: Geometry
+    mesh: MeshSpec
+    layers: tuple[Layer, ...]
+    electrodes: tuple[Electrode, ...]
+    boundary: Boundary
+    materials: dict[str, Material] = field(repr=False)
+    source: str = "<dict>"
+    sections: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def thickness(self) -> float:
+        """Total stack thickness h [m]."""
+        return float(sum(l.thickness for l in self.layers))
+
+    @property
+    def input_electrodes(self) -> tuple[Electrode, ...]:
+        """The electrodes that carry an input voltage, in file order."""
+        return tuple(e for e in self.electrodes if not e.grounded)
+
+
+LATER_SECTIONS = ("flight", "aero", "roll", "reduction", "control", "fmu")
+"""Tables read by later pipeline steps; kept raw in WingConfig.sections."""
+
+TOP_LEVEL = ("case", "geometry", "mesh", "layers", "electrodes", "boundary", "materials") + LATER_SECTIONS
+
+
+# ---------------------------------------------------------------------------------
+# Node stations (shared with mesh.py so that electrode checks see the real mesh)
+# ---------------------------------------------------------------------------------
+
+def span_stations(geometry: Geometry, mesh: MeshSpec) -> np.ndarray:
+    """y coordinates [m] of the node rows, increasing."""
+    half = np.linspace(0.0, geometry.semi_span, mesh.spanwise + 1)
+    if geometry.model == "whole":
+        return np.concatenate([-half[:0:-1], half])
+    return half
+
+
+def thickness_stations(layers: tuple[Layer, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(z [m] of the node planes, index of the plane at each layer boundary)."""
+    h = sum(l.thickness for l in layers)
+    z = [-0.5 * h]
+    bounds = [0]
+    for layer in layers:
+        z0 = z[-1]
+        z.extend(z0 + layer.thickness * np.arange(1, layer.divisions + 1) / layer.divisions)
+        bounds.append(len(z) - 1)
+    return np.asarray(z), np.asarray(bounds)
+
+
+def electrode_rows(electrode: Electrode, geometry: Geometry, y: np.ndarray) -> np.ndarray:
+    """Boolean mask over the span stations ``y`` selected by an electrode."""
+    frac = np.abs(y) / geometry.semi_span
+    tol = 1e-9
+    mask = (frac >= electrode.span[0] - tol) & (frac <= electrode.span[1] + tol)
+    if electrode.side == "right":
+        mask &= y > tol * geometry.semi_span
+    elif electrode.side == "left":
+        mask &= y < -tol * geometry.semi_span
+    return mask
+
+
+def surface_plane(surface: str, n_layers: int) -> int | None:
+    """Index of the layer boundary (0 = bottom, n_layers = top) named by ``surface``."""
+    if surface == "bottom":
+        return 0
+    if surface == "top":
+        return n_layers
+    if surface.startswith("interface:"):
+        try:
+            i = int(surface.split(":", 1)[1])
+        except ValueError:
+            return None
+        return i if 1 <= i < n_layers else None
+    return None
+
+
+# ---------------------------------------------------------------------------------
+# Parsing
+# ---------------------------------------------------------------------------------
+
+def _num(tbl: dict, key: str, where: str, problems: list[Problem], *, default=None,
+         lo=None, hi=None, lo_open=False, unit="", required=True):
+    v = tbl.get(key, default)
+    fld = f"{where}.{key}" if where else key
+    if v is None:
+        if required:
+            problems.append(Problem(fld, None, f"required: a number{(' in ' + unit) if unit else ''}"))
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        problems.append(Problem(fld, v, f"a finite number{(' in ' + unit) if unit else ''} is required"))
+        return None
+    v = float(v)
+    bad = (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and v > hi)
+    if bad:
+        u = f" {unit}" if unit else ""
+        if hi is None:
+            rng = f"must be {'>' if lo_open else '>='} {lo:g}{u}"
+        else:
+            rng = f"must lie in {'(' if lo_open else '['}{lo:g}, {hi:g}]{u}"
+        problems.append(Problem(fld, v, rng))
+        return None
+    return v
+
+
+def _int(tbl: dict, key: str, where: str, problems: list[Problem], *, default=None, lo=1, hi=100000):
+    v = tbl.get(key, default)
+    fld = f"{where}.{key}"
+    if isinstance(v, bool) or not isinstance(v, int):
+        problems.append(Problem(fld, v, f"an integer in [{lo}, {hi}] is required"))
+        return None
+    if not lo <= v <= hi:
+        problems.append(Problem(fld, v, f"an integer in [{lo}, {hi}] is required"))
+        return None
+    return v
+
+
+def _choice(tbl: dict, key: str, where: str, choices, problems: list[Problem], default=None):
+    v = tbl.get(key, default)
+    if v not in choices:
+        problems.append(Problem(f"{where}.{key}", v, f"one of {list(choices)}"))
+        return None
+    return v
+
+
+def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
+    """Validate a parsed TOML document and return the WingConfig (ConfigError lists all problems)."""
+    problems: list[Problem] = []
+    for key in data:
+        if key not in TOP_LEVEL:
+            problems.append(Problem(key, "unknown table", f"top-level tables are {list(TOP_LEVEL)}"))
+
+    case = data.get("case", {})
+    name = str(case.get("name", Path(source).stem))
+    description = str(case.get("description", ""))
+
+    g = data.get("geometry", {})
+    chord = _num(g, "chord", "geometry", problems, lo=0.0, lo_open=True, unit="m")
+    semi_span = _num(g, "semi_span", "geometry", problems, lo=0.0, lo_open=True, unit="m")
+    model = _choice(g, "model", "geometry", MODELS, problems, default="whole")
+
+    m = data.get("mesh", {})
+    chordwise = _int(m, "chordwise", "mesh", problems, default=1)
+    spanwise = _int(m, "spanwise", "mesh", problems, default=4)
+    element = _choice(m, "element", "mesh", ELEMENTS, problems, default="incompatible")
+
+    # Materials: library, overridden/extended by the case's [materials.NAME] tables.
+    raw_materials = dict(load_library())
+    for mname, tbl in data.get("materials", {}).items():
+        raw_materials[mname] = tbl
+
+    layers: list[Layer] = []
+    raw_layers = data.get("layers", [])
+    if not isinstance(raw_layers, list) or not raw_layers:
+        problems.append(Problem("layers", raw_layers, "at least one [[layers]] table is required"))
+        raw_layers = []
+    used: dict[str, Material] = {}
+    for i, tbl in enumerate(raw_layers):
+        where = f"layers[{i}]"
+        lname = str(tbl.get("name", f"layer{i + 1}"))
+        mat = tbl.get("material")
+        if mat not in raw_materials:
+            problems.append(Problem(f"{where}.material", mat, f"one of {sorted(raw_materials)}"))
+            mat = None
+        elif mat not in used:
+            parsed = parse_material(mat, raw_materials[mat], f"materials.{mat}", problems)
+            if parsed is not None:
+                used[mat] = parsed
+        t = _num(tbl, "thickness", where, problems, lo=0.0, lo_open=True, unit="m")
+        skew = _num(tbl, "skew_deg", where, problems, default=0.0, lo=SKEW_RANGE_DEG[0],
+                    hi=SKEW_RANGE_DEG[1], unit="deg")
+        poling = _choice(tbl, "poling", where, POLINGS, problems, default="+z")
+        div = _int(tbl, "divisions", where, problems, default=1, hi=1000)
+        layers.append(Layer(lname, mat, t, skew, poling, div))
+
+    geometry = Geometry(chord, semi_span, model)
+    mesh = MeshSpec(chordwise, spanwise, element)
+    geometry_ok = None not in (semi_span, model, spanwise)  # all the span stations need
+
+    electrodes: list[Electrode] = []
+    raw_el = data.get("electrodes", [])
+    names = set()
+    for i, tbl in enumerate(raw_el):
+        where = f"electrodes[{i}]"
+        ename = tbl.get("name")
+        if not isinstance(ename, str) or not ename:
+            problems.append(Problem(f"{where}.name", ename, "a non-empty string is required"))
+            ename = f"electrode{i}"
+        elif ename in names:
+            problems.append(Problem(f"{where}.name", ename, "electrode names must be unique"))
+        names.add(ename)
+        surface = tbl.get("surface")
+        if not isinstance(surface, str) or surface_plane(surface, len(raw_layers)) is None:
+            problems.append(Problem(f"{where}.surface", surface,
+                                    f"'bottom', 'top' or 'interface:i' with i in [1, {len(raw_layers) - 1}]"
+                                    if len(raw_layers) > 1 else "'bottom' or 'top' (one layer: no interfaces)"))
+            surface = None
+        side = _choice(tbl, "side", where, SIDES, problems, default="both")
+        span = tbl.get("span", [0.0, 1.0])
+        if (not isinstance(span, list) or len(span) != 2
+                or not all(isinstance(s, (int, float)) and not isinstance(s, bool) for s in span)
+                or not 0.0 <= span[0] <= span[1] <= 1.0):
+            problems.append(Problem(f"{where}.span", span,
+                                    "[lo, hi] fractions of the semi-span with 0 <= lo <= hi <= 1"))
+            span = None
+        grounded = tbl.get("grounded", False)
+        if not isinstance(grounded, bool):
+            problems.append(Problem(f"{where}.grounded", grounded, "true or false"))
+            grounded = None
+        if side == "left" and model == "half":
+            problems.append(Problem(f"{where}.side", side, "a half model has no left side: 'both' or 'right'"))
+            side = None
+        electrodes.append(Electrode(ename, surface, side, tuple(span) if span else None, grounded))
+
+    b = data.get("boundary", {})
+    clamp_y = b.get("clamp_y", [0.0])
+    if (not isinstance(clamp_y, list) or not clamp_y
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in clamp_y)):
+        problems.append(Problem("boundary.clamp_y", clamp_y,
+                                "a non-empty list of span stations y [m]; a mesh needs a clamped node"))
+        clamp_y = None
+    boundary = Boundary(tuple(float(v) for v in clamp_y) if clamp_y else ())
+
+    # Checks that need the node stations of the mesh.
+    if geometry_ok:
+        y = span_stations(geometry, mesh)
+        if clamp_y:
+            for v in clamp_y:
+                if not np.any(np.abs(y - v) <= STATION_TOL * semi_span):
+                    problems.append(Problem("boundary.clamp_y", v,
+                                            f"clamps no node: node stations are y = {np.round(y, 9).tolist()} m"))
+        owner: dict[tuple[int, int], str] = {}
+        for i, el in enumerate(electrodes):
+            if None in (el.surface, el.side, el.span):
+                continue
+            rows = np.flatnonzero(electrode_rows(el, geometry, y))
+            if rows.size == 0:
+                problems.append(Problem(f"electrodes[{i}]", el.name,
+                                        f"selects no nodes (side {el.side!r}, span {list(el.span)}, "
+                                        f"node stations |y|/l = {np.round(np.abs(y) / semi_span, 6).tolist()})"))
+                continue
+            plane = surface_plane(el.surface, len(layers))
+            for r in rows:
+                other = owner.get((plane, int(r)))
+                if other is not None and other != el.name:
+                    problems.append(Problem(f"electrodes[{i}]", el.name,
+                                            f"shares nodes with electrode {other!r} on {el.surface}; "
+                                            "a node can belong to one electrode only"))
+                    break
+                owner[(plane, int(r))] = el.name
+
+    if problems:
+        raise ConfigError(problems, source)
+    sections = {k: data[k] for k in LATER_SECTIONS if k in data}
+    return WingConfig(name, description, geometry, mesh, tuple(layers), tuple(electrodes), boundary,
+                      used, source, sections)
+
+
+def load(path: str | Path) -> WingConfig:
+    """Read and validate a case file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError([Problem("file", str(path), f"cannot be read ({exc.strerror})")], str(path)) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError([Problem("file", str(path), f"is not valid TOML: {exc}")], str(path)) from None
+    return from_dict(data, str(path))
+
+
+DEFAULT_CASE = "default_wing.toml"
+
+
+def default_path() -> Path:
+    """Path of the shipped default case (the paper's example wing)."""
+    return Path(str(resources.files("builder").joinpath(f"data/{DEFAULT_CASE}")))
+
+
+def load_default() -> WingConfig:
+    """The paper's example wing (``builder/data/default_wing.toml``)."""
+    return load(default_path())
+

@@ -1,0 +1,144 @@
+"""Configuration: every bad input gets a named, ranged error; all problems at once."""
+
+import subprocess
+import sys
+
+import pytest
+
+from builder import config
+from builder.errors import ConfigError
+
+
+def problems_of(d):
+    with pytest.raises(ConfigError) as exc:
+        config.from_dict(d, "test.toml")
+    assert isinstance(exc.value, ValueError)   # subclasses the built-in
+    return exc.value.problems
+
+
+def only_field(problems, field):
+    return [p for p in problems if p.field == field]
+
+
+def test_default_case_is_the_papers_wing():
+    cfg = config.load_default()
+    assert cfg.geometry.model == "whole"
+    assert (cfg.mesh.chordwise, cfg.mesh.spanwise, len(cfg.layers)) == (1, 4, 2)
+    assert [l.skew_deg for l in cfg.layers] == [-45.0, 45.0]
+    assert {l.material for l in cfg.layers} == {"pvdf_drawn"}
+
+
+@pytest.mark.parametrize("value", [0.0, -1e-3])
+def test_non_positive_thickness(default_dict, value):
+    default_dict["layers"][1]["thickness"] = value
+    (p,) = only_field(problems_of(default_dict), "layers[1].thickness")
+    assert p.value == value and "> 0" in p.allowed and "m" in p.allowed
+
+
+@pytest.mark.parametrize("field,where", [("chordwise", "mesh"), ("spanwise", "mesh")])
+def test_zero_mesh_divisions(default_dict, field, where):
+    default_dict[where][field] = 0
+    (p,) = only_field(problems_of(default_dict), f"{where}.{field}")
+    assert "[1," in p.allowed
+
+
+def test_zero_layer_divisions(default_dict):
+    default_dict["layers"][0]["divisions"] = 0
+    assert only_field(problems_of(default_dict), "layers[0].divisions")
+
+
+def test_unknown_material(default_dict):
+    default_dict["layers"][0]["material"] = "unobtainium"
+    (p,) = only_field(problems_of(default_dict), "layers[0].material")
+    assert "pvdf_drawn" in p.allowed
+
+
+def test_non_positive_definite_stiffness(default_dict):
+    default_dict["materials"] = {"weird": {"form": "full", "rho": 1000.0,
+                                           "c": [[1e9 if i == j else 0.0 for j in range(6)] for i in range(6)],
+                                           "e": [[0.0] * 6] * 3,
+                                           "eps_S": [[1e-11, 0, 0], [0, 1e-11, 0], [0, 0, 1e-11]]}}
+    default_dict["materials"]["weird"]["c"][2][2] = -1e9
+    default_dict["layers"][0]["material"] = "weird"
+    (p,) = only_field(problems_of(default_dict), "materials.weird.c")
+    assert "positive definite" in p.allowed
+
+
+def test_coupling_too_strong_for_permittivity(default_dict):
+    lib = {"form": "engineering", "E": 2e9, "nu": 0.29, "rho": 1780.0, "d31": 1e-6, "d32": 0.0,
+           "d33": 0.0, "d15": 0.0, "d24": 0.0, "eps11_T_rel": 12.0, "eps22_T_rel": 12.0, "eps33_T_rel": 12.0}
+    default_dict["materials"] = {"hot": lib}
+    default_dict["layers"][0]["material"] = "hot"
+    assert only_field(problems_of(default_dict), "materials.hot.eps_S")
+
+
+@pytest.mark.parametrize("value", [90.5, -120.0])
+def test_skew_out_of_range(default_dict, value):
+    default_dict["layers"][0]["skew_deg"] = value
+    (p,) = only_field(problems_of(default_dict), "layers[0].skew_deg")
+    assert "[-90, 90]" in p.allowed and "deg" in p.allowed
+
+
+def test_electrode_selecting_no_nodes(default_dict):
+    default_dict["electrodes"][2]["span"] = [0.3, 0.4]     # node rows at |y|/l = 0, 0.25, 0.5, ...
+    (p,) = only_field(problems_of(default_dict), "electrodes[2]")
+    assert "selects no nodes" in p.allowed
+
+
+def test_overlapping_electrodes(default_dict):
+    default_dict["electrodes"][3]["side"] = "both"          # twist_left now also covers the right half
+    (p,) = only_field(problems_of(default_dict), "electrodes[3]")
+    assert "shares nodes" in p.allowed
+
+
+def test_left_side_on_half_model(default_dict):
+    default_dict["geometry"]["model"] = "half"
+    assert only_field(problems_of(default_dict), "electrodes[3].side")
+
+
+@pytest.mark.parametrize("clamp", [[0.1], []])
+def test_mesh_with_no_clamped_node(default_dict, clamp):
+    default_dict["boundary"]["clamp_y"] = clamp
+    (p,) = only_field(problems_of(default_dict), "boundary.clamp_y")
+    assert "clamp" in p.allowed
+
+
+def test_bad_interface_name(default_dict):
+    default_dict["electrodes"][2]["surface"] = "interface:2"
+    assert only_field(problems_of(default_dict), "electrodes[2].surface")
+
+
+def test_unknown_top_level_table(default_dict):
+    default_dict["geometri"] = {}
+    assert only_field(problems_of(default_dict), "geometri")
+
+
+def test_all_problems_at_once(default_dict):
+    default_dict["geometry"]["chord"] = -1.0
+    default_dict["mesh"]["chordwise"] = 0
+    default_dict["layers"][0]["thickness"] = 0.0
+    default_dict["layers"][1]["skew_deg"] = 100.0
+    default_dict["layers"][1]["material"] = "nope"
+    default_dict["boundary"]["clamp_y"] = [0.01]
+    fields = {p.field for p in problems_of(default_dict)}
+    assert {"geometry.chord", "mesh.chordwise", "layers[0].thickness", "layers[1].skew_deg",
+            "layers[1].material", "boundary.clamp_y"} <= fields
+
+
+def test_unreadable_and_invalid_toml(tmp_path):
+    with pytest.raises(ConfigError, match="cannot be read"):
+        config.load(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[geometry\nchord = 1")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        config.load(bad)
+
+
+def test_cli_reports_problems_without_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    text = config.default_path().read_text().replace("thickness = 0.5e-3", "thickness = -0.5e-3", 1)
+    bad.write_text(text)
+    run = subprocess.run([sys.executable, "-m", "builder.cli", "info", str(bad)], capture_output=True, text=True)
+    assert run.returncode == 2
+    assert "layers[0].thickness = -0.0005" in run.stderr
+    assert "Traceback" not in run.stderr

@@ -1,0 +1,1 @@
+"""One module per validation case (see validation/__init__.py)."""
