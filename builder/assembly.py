@@ -3,8 +3,10 @@
 Global DOF numbering (before boundary conditions): displacement DOF ``3 * node + i``
 (i = 0, 1, 2 for u, v, w), potential DOF ``node``.  Elements are processed in chunks so
 that the per-quadrature-point arrays stay within a fixed memory budget; the element
-matrices of all chunks are scattered into each global matrix in one COO -> CSR build,
-which sums the contributions of shared nodes.
+matrices are summed into the global matrices chunk by chunk: the node-pair sparsity
+pattern is found once (one sort of all element node pairs) and every matrix adds its
+element blocks into that pattern's data (the 3x3 displacement blocks as BSR), which is
+converted to CSR once at the end.
 """
 
 from __future__ import annotations
@@ -17,8 +19,9 @@ import scipy.sparse as sp
 from .element import element_matrices
 from .mesh import Mesh
 
-DEFAULT_CHUNK = 8192
-"""Elements per kernel call: ~0.6 GB of temporaries for the incompatible brick."""
+DEFAULT_CHUNK = 1024
+"""Elements per kernel call: temporaries of ~10 MB stay in cache and in the allocator's
+heap (measured 2-3x faster than 8192 on this 2-core machine)."""
 
 
 @dataclass(frozen=True)
@@ -40,19 +43,88 @@ class GlobalMatrices:
     total_mass: float
 
 
-def scatter(values: np.ndarray, rows: np.ndarray, cols: np.ndarray, shape: tuple[int, int]) -> sp.csr_matrix:
-    """Sum element blocks values (ne, a, b) at global rows (ne, a) x cols (ne, b)."""
-    ne, a, b = values.shape
-    r = np.broadcast_to(rows[:, :, None], (ne, a, b)).ravel()
-    c = np.broadcast_to(cols[:, None, :], (ne, a, b)).ravel()
-    mat = sp.coo_matrix((values.ravel(), (r, c)), shape=shape).tocsr()
-    mat.sum_duplicates()
-    return mat
+@dataclass(frozen=True)
+class NodePairPattern:
+    """Sparsity of the node graph and where each element node pair lands in it.
+
+    indptr, indices : CSR structure over nodes (sorted column indices), nnz entries
+    slot            : (ne, 8, 8) position of element node pair (a, b) in the CSR data
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    slot: np.ndarray
+    n_nodes: int
+
+    @property
+    def nnz(self) -> int:
+        return self.indices.size
 
 
-def displacement_dofs(elements: np.ndarray) -> np.ndarray:
-    """(ne, 24) global displacement DOF of each element, node by node (u, v, w)."""
-    return (3 * elements[:, :, None] + np.arange(3)[None, None, :]).reshape(len(elements), 24)
+def node_pair_pattern(elements: np.ndarray, n_nodes: int) -> NodePairPattern:
+    """One sort of all element node pairs; every matrix of the mesh reuses it."""
+    conn = elements.astype(np.int64)
+    keys = (conn[:, :, None] * n_nodes + conn[:, None, :]).ravel()
+    uniq, slot = np.unique(keys, return_inverse=True)
+    rows = uniq // n_nodes
+    indptr = np.zeros(n_nodes + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n_nodes), out=indptr[1:])
+    idx = np.int32 if 3 * n_nodes < 2**31 and 9 * uniq.size < 2**31 else np.int64
+    return NodePairPattern(indptr.astype(idx), (uniq % n_nodes).astype(idx),
+                           slot.reshape(conn.shape[0], 8, 8).astype(idx), n_nodes)
+
+
+class BlockSum:
+    """Accumulates element blocks (n, 8, 8, r, s) of successive element chunks into the
+    BSR data of a node pattern (one ``np.add.at`` per chunk, which sums repeated node
+    pairs), so that no array of all element matrices is ever held."""
+
+    def __init__(self, pattern: NodePairPattern, r: int, s: int):
+        self.pattern, self.r, self.s = pattern, r, s
+        self.data = np.zeros(pattern.nnz * r * s)
+        self._offsets = np.arange(r * s)
+
+    def add(self, first: int, blocks: np.ndarray) -> None:
+        n = blocks.shape[0]
+        slots = self.pattern.slot[first:first + n].reshape(-1, 1).astype(np.int64)
+        ids = (slots * (self.r * self.s) + self._offsets).ravel() if self.r * self.s > 1 else slots.ravel()
+        np.add.at(self.data, ids, blocks.reshape(-1))
+
+    def to_csr(self) -> sp.csr_matrix:
+        """The summed matrix (r n, s n) in DOF order r*node + i, s*node + j, as CSR."""
+        p, r, s = self.pattern, self.r, self.s
+        n = p.n_nodes
+        if r * s == 1:
+            return sp.csr_matrix((self.data, p.indices, p.indptr), shape=(n, n))
+        return sp.bsr_matrix((self.data.reshape(-1, r, s), p.indices, p.indptr), shape=(r * n, s * n)).tocsr()
+
+
+def scatter_blocks(pattern: NodePairPattern, blocks: np.ndarray) -> sp.csr_matrix:
+    """Sum element blocks (ne, 8, 8, r, s) of all elements at once (see BlockSum)."""
+    acc = BlockSum(pattern, *blocks.shape[3:])
+    acc.add(0, blocks)
+    return acc.to_csr()
+
+
+def expand_identity(scalar: sp.csr_matrix, dim: int = 3) -> sp.csr_matrix:
+    """scalar (x) I_dim in DOF order dim*node + i, built directly as CSR (= sp.kron(scalar, I)).
+
+    Entry p of node row a (deg(a) entries from indptr[a]) goes to DOF row dim*a + i at
+    position p + (dim - 1) indptr[a] + i deg(a), column dim*indices[p] + i.
+    """
+    n = scalar.shape[0]
+    indptr = scalar.indptr.astype(np.int64)
+    deg = np.diff(indptr)
+    row_of = np.repeat(np.arange(n), deg)
+    base = np.arange(indptr[-1]) + (dim - 1) * indptr[row_of]
+    data = np.empty(dim * indptr[-1])
+    indices = np.empty(dim * indptr[-1], dtype=scalar.indices.dtype)
+    for i in range(dim):
+        pos = base + i * deg[row_of]
+        data[pos] = scalar.data
+        indices[pos] = dim * scalar.indices + i
+    new_indptr = np.concatenate([[0], np.cumsum(np.repeat(deg, dim))]).astype(scalar.indptr.dtype)
+    return sp.csr_matrix((data, indices, new_indptr), shape=(dim * n, dim * n))
 
 
 def assemble(mesh: Mesh, c: np.ndarray, e: np.ndarray, eps: np.ndarray, rho: np.ndarray,
@@ -64,30 +136,26 @@ def assemble(mesh: Mesh, c: np.ndarray, e: np.ndarray, eps: np.ndarray, rho: np.
     progress       : optional callable(done, total) called after each chunk
     """
     ne, nn = mesh.n_elements, mesh.n_nodes
-    idx_type = np.int32 if 3 * nn < 2**31 else np.int64
-    conn = mesh.elements.astype(idx_type)
-    mass = np.empty((ne, 8, 8))
-    k_uu = np.empty((ne, 24, 24))
-    k_uphi = np.empty((ne, 24, 8))
-    k_pp = np.empty((ne, 8, 8))
+    pattern = node_pair_pattern(mesh.elements, nn)
+    acc_mass, acc_uu, acc_up, acc_pp = (BlockSum(pattern, r, s) for r, s in ((1, 1), (3, 3), (3, 1), (1, 1)))
     volume = np.empty(ne)
     lay = mesh.element_layer
-    for s in range(0, ne, chunk):
-        sl = slice(s, min(s + chunk, ne))
-        em = element_matrices(mesh.nodes[mesh.elements[sl]], c[lay[sl]], e[lay[sl]], eps[lay[sl]],
-                              rho[lay[sl]], formulation)
-        mass[sl], k_uu[sl], k_uphi[sl], k_pp[sl], volume[sl] = em.mass, em.k_uu, em.k_uphi, em.k_phiphi, em.volume
+    for first in range(0, ne, chunk):
+        sl = slice(first, min(first + chunk, ne))
+        em = element_matrices(mesh.nodes[mesh.elements[sl]], lay[sl], c, e, eps, rho, formulation)
+        acc_mass.add(first, em.mass)
+        acc_uu.add(first, em.k_uu)
+        acc_up.add(first, em.k_uphi)
+        acc_pp.add(first, em.k_phiphi)
+        volume[sl] = em.volume
         if progress is not None:
             progress(sl.stop, ne)
-    udof = displacement_dofs(conn)
-    m_scalar = scatter(mass, conn, conn, (nn, nn))
     # DOF 3*node + i: the vector mass is the scalar (node) mass times the 3x3 identity.
-    M = sp.kron(m_scalar, sp.identity(3, format="csr"), format="csr")
     return GlobalMatrices(
-        mass=M,
-        k_uu=scatter(k_uu, udof, udof, (3 * nn, 3 * nn)),
-        k_uphi=scatter(k_uphi, udof, conn, (3 * nn, nn)),
-        k_phiphi=scatter(k_pp, conn, conn, (nn, nn)),
+        mass=expand_identity(acc_mass.to_csr(), 3),
+        k_uu=acc_uu.to_csr(),
+        k_uphi=acc_up.to_csr(),
+        k_phiphi=acc_pp.to_csr(),
         volume=float(volume.sum()),
         total_mass=float((volume * rho[lay]).sum()),
     )

@@ -68,6 +68,26 @@ def hex8_shape(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return N, dN
 
 
+def det_inv3(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Determinants and inverses of a stack of 3x3 matrices (..., 3, 3) by cofactors
+    (exact to round-off, and much faster than batched LAPACK for 3x3)."""
+    a, b, c = J[..., 0, 0], J[..., 0, 1], J[..., 0, 2]
+    d, e, f = J[..., 1, 0], J[..., 1, 1], J[..., 1, 2]
+    g, h, i = J[..., 2, 0], J[..., 2, 1], J[..., 2, 2]
+    A, B, C = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * A + b * B + c * C
+    inv = np.empty(J.shape)
+    inv[..., 0, 0], inv[..., 1, 0], inv[..., 2, 0] = A, B, C
+    inv[..., 0, 1] = c * h - b * i
+    inv[..., 1, 1] = a * i - c * g
+    inv[..., 2, 1] = b * g - a * h
+    inv[..., 0, 2] = b * f - c * e
+    inv[..., 1, 2] = c * d - a * f
+    inv[..., 2, 2] = a * e - b * d
+    inv /= det[..., None, None]
+    return det, inv
+
+
 def jacobians(X: np.ndarray, dN: np.ndarray) -> np.ndarray:
     """J (ne, nq, 3, 3), J_ab = sum_n dN_n/dxi_a x_nb, for element coordinates X (ne, 8, 3)."""
     return np.einsum("qna,enb->eqab", dN, X, optimize=True)
@@ -96,13 +116,16 @@ def strain_matrix(grad: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class ElementMatrices:
-    """Element matrices of a batch of ne bricks (DOF order in the module docstring).
+    """Element matrices of a batch of ne bricks in node-pair block layout.
 
-    mass       : (ne, 8, 8) scalar consistent mass [kg] (the same for u, v and w)
-    k_uu       : (ne, 24, 24) mechanical stiffness at constant field [N/m]
-    k_uphi     : (ne, 24, 8) piezoelectric coupling [N/V]
-    k_phiphi   : (ne, 8, 8) dielectric stiffness [F], positive definite
-    volume     : (ne,) element volumes [m^3]
+    mass     : (ne, 8, 8) scalar consistent mass [kg] (the same for u, v and w)
+    k_uu     : (ne, 8, 8, 3, 3) [e, a, b, i, j]: force i at node a per displacement j at
+               node b [N/m] (stiffness at constant field)
+    k_uphi   : (ne, 8, 8, 3) [e, a, b, i]: force i at node a per volt at node b [N/V]
+    k_phiphi : (ne, 8, 8) dielectric stiffness [F], positive definite
+    volume   : (ne,) element volumes [m^3]
+
+    ``flat()`` gives the textbook element DOF order (u1 v1 w1 ... w8 | phi1 .. phi8).
     """
 
     mass: np.ndarray
@@ -110,6 +133,12 @@ class ElementMatrices:
     k_uphi: np.ndarray
     k_phiphi: np.ndarray
     volume: np.ndarray
+
+    def flat(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(mass (ne,8,8), k_uu (ne,24,24), k_uphi (ne,24,8), k_phiphi (ne,8,8))."""
+        ne = self.mass.shape[0]
+        return (self.mass, self.k_uu.transpose(0, 1, 3, 2, 4).reshape(ne, 24, 24),
+                self.k_uphi.transpose(0, 1, 3, 2).reshape(ne, 24, 8), self.k_phiphi)
 
 
 _P2, _W2 = gauss_hex(2)
@@ -126,65 +155,112 @@ def _incompatible_reference_gradients(points: np.ndarray) -> np.ndarray:
 
 
 _DP2 = _incompatible_reference_gradients(_P2)
+_NN2 = (_N2[:, :, None] * _N2[:, None, :]).reshape(len(_N2), 64)   # (nq, 64) N_a N_b
 
 
-def element_matrices(X: np.ndarray, c: np.ndarray, e: np.ndarray, eps: np.ndarray, rho: np.ndarray,
-                     formulation: str = "incompatible") -> ElementMatrices:
+def _pair_integrals(grad: np.ndarray, wdet: np.ndarray) -> np.ndarray:
+    """S[e, a, b, (k, l)] = sum_q w_q |J| dF_a/dx_k dF_b/dx_l, functions F (ne, nq, nf, 3);
+    returned contiguous as (ne, nf, nf, 9)."""
+    ne, nq, nf, _ = grad.shape
+    left = (grad * wdet[:, :, None, None]).reshape(ne, nq, nf * 3)
+    S = np.matmul(np.swapaxes(left, 1, 2), grad.reshape(ne, nq, nf * 3))    # (ne, (a,k), (b,l))
+    return np.ascontiguousarray(S.reshape(ne, nf, 3, nf, 3).transpose(0, 1, 3, 2, 4)).reshape(ne, nf, nf, 9)
+
+
+def material_operators(c: np.ndarray, e: np.ndarray, eps: np.ndarray):
+    """The material tensors as matrices acting on flattened gradient pairs S[.., (k, l)]:
+
+    Cm (9, 9)  : K_uu[a,b][i,j]   = sum_kl C_ikjl S[a,b][k,l]      -> S @ Cm
+    Em (9, 3)  : K_uphi[a,b][i]   = sum_jk e_kij  S[a,b][j,k]      -> S @ Em
+    Pm (9, 1)  : K_phiphi[a,b]    = sum_kl eps_kl S[a,b][k,l]      -> S @ Pm
+    (from the energy densities eps_ij C_ijkl eps_kl / 2, eps_ij e_kij dphi/dx_k, and
+    E_k eps_kl E_l / 2 with u_i = N_a U_ai, phi = N_b Phi_b).
+    """
+    from .library import VOIGT
+    C = np.zeros((3, 3, 3, 3))
+    T = np.zeros((3, 3, 3))
+    for I, (i, j) in enumerate(VOIGT):
+        T[:, i, j] = T[:, j, i] = e[:, I]
+        for J, (k, l) in enumerate(VOIGT):
+            C[i, j, k, l] = C[j, i, k, l] = C[i, j, l, k] = C[j, i, l, k] = c[I, J]
+    Cm = C.transpose(1, 3, 0, 2).reshape(9, 9)         # rows (k,l), cols (i,j): C_ikjl
+    Em = T.transpose(2, 0, 1).reshape(9, 3)            # rows (j,k), cols i: e_kij
+    return Cm, Em, eps.reshape(9, 1)
+
+
+def _contract(S: np.ndarray, layer: np.ndarray, ops: list, which: int) -> np.ndarray:
+    """S (ne, na, nb, 9) times the per-layer operator ops[layer][which] (9, m): (ne, na, nb, m)."""
+    ne, na, nb, _ = S.shape
+    m = ops[0][which].shape[1]
+    layers = np.unique(layer)
+    if layers.size == 1:                                  # the usual case: one large GEMM
+        return (S.reshape(-1, 9) @ ops[layers[0]][which]).reshape(ne, na, nb, m)
+    out = np.empty((ne, na, nb, m))
+    for lay in layers:
+        sel = layer == lay
+        out[sel] = S[sel] @ ops[lay][which]
+    return out
+
+
+def element_matrices(X: np.ndarray, layer: np.ndarray, c: np.ndarray, e: np.ndarray, eps: np.ndarray,
+                     rho: np.ndarray, formulation: str = "incompatible") -> ElementMatrices:
     """Coupled brick matrices for a batch of elements.
 
-    X   : (ne, 8, 3) node coordinates [m]
-    c   : (ne, 6, 6) stiffness [Pa]; e : (ne, 3, 6) [C/m^2]; eps : (ne, 3, 3) [F/m]
-          (global axes; per element, usually a view of a per-layer table)
-    rho : (ne,) density [kg/m^3]
+    X     : (ne, 8, 3) node coordinates [m]
+    layer : (ne,) index of each element's material in the tables below
+    c     : (nl, 6, 6) stiffness [Pa]; e : (nl, 3, 6) [C/m^2]; eps : (nl, 3, 3) [F/m]
+            (global axes, one entry per layer); rho : (nl,) density [kg/m^3]
+
+    The integrals are formed from the gradient pairs S_ab = int grad N_a (x) grad N_b dV
+    (one batched matmul over the Gauss points) contracted with the material tensors (one
+    large matmul per layer): the same sums as B^T c B, without the zeros of B, and
+    directly in the node-pair block layout that the assembly scatters.
     """
     if formulation not in FORMULATIONS:
         raise ValueError(f"formulation: {formulation!r} given, one of {FORMULATIONS} allowed")
     X = np.asarray(X, dtype=float)
+    layer = np.asarray(layer)
     ne = X.shape[0]
     J = jacobians(X, _DN2)                                     # (ne, nq, 3, 3)
-    detJ = np.linalg.det(J)
+    detJ, invJ = det_inv3(J)
     if np.any(detJ <= 0.0):
         bad = np.flatnonzero(np.any(detJ <= 0.0, axis=1))
         raise ValueError(f"X: {bad.size} element(s) with a non-positive Jacobian, first {bad[:5].tolist()}")
-    invJ = np.linalg.inv(J)
-    grad = np.matmul(invJ[:, :, None, :, :], _DN2[None, :, :, :, None])[..., 0]   # (ne, nq, 8, 3)
+    grad = np.matmul(_DN2[None], np.swapaxes(invJ, 2, 3))     # (ne, nq, 8, 3): dN/dx = J^-1 dN/dxi
     wdet = detJ * _W2[None, :]                                 # (ne, nq)
-    nq = wdet.shape[1]
-
-    B = strain_matrix(grad)                                    # (ne, nq, 6, 24)
-    Bw = B * wdet[:, :, None, None]
-    G = np.swapaxes(grad, -1, -2)                              # (ne, nq, 3, 8)
-    Gw = G * wdet[:, :, None, None]
-
-    def integrate(left_w, right):
-        """sum_q left_w^T right over the quadrature points, as one batched matmul."""
-        lw = left_w.reshape(ne, nq * left_w.shape[2], left_w.shape[3])
-        r = right.reshape(ne, nq * right.shape[2], right.shape[3])
-        return np.matmul(np.swapaxes(lw, 1, 2), r)
-
-    cB = np.matmul(c[:, None], B)                              # (ne, nq, 6, 24)
-    eG = np.matmul(np.swapaxes(e, 1, 2)[:, None], G)           # (ne, nq, 6, 8) = e^T G
-    k_uu = integrate(Bw, cB)
-    k_uphi = integrate(Bw, eG)
-    k_phiphi = integrate(Gw, np.matmul(eps[:, None], G))
+    ops = [material_operators(c[i], e[i], eps[i]) for i in range(len(c))]
 
     if formulation == "incompatible":
-        J0 = jacobians(X, _DN0)[:, 0]                          # (ne, 3, 3)
-        det0 = np.linalg.det(J0)
-        invJ0 = np.linalg.inv(J0)
-        g_inc = np.matmul(invJ0[:, None, None], _DP2[None, :, :, :, None])[..., 0]  # (ne, nq, 3, 3)
-        g_inc = g_inc * (det0[:, None] / detJ)[:, :, None, None]
-        B_inc = strain_matrix(g_inc)                           # (ne, nq, 6, 9)
-        k_aa = integrate(B_inc * wdet[:, :, None, None], np.matmul(c[:, None], B_inc))
-        k_ua = integrate(Bw, np.matmul(c[:, None], B_inc))     # (ne, 24, 9)
-        k_pa = integrate(Gw, np.matmul(e[:, None], B_inc))     # (ne, 8, 9) = int G^T e B_inc
+        det0, invJ0 = det_inv3(jacobians(X, _DN0)[:, 0])      # centre Jacobian J0 (ne, 3, 3)
+        g_inc = np.matmul(_DP2[None], np.swapaxes(invJ0, 1, 2)[:, None])   # (ne, nq, 3, 3)
+        g_inc *= (det0[:, None] / detJ)[:, :, None, None]      # Taylor's correction: patch test
+        S = _pair_integrals(np.concatenate([grad, g_inc], axis=2), wdet)               # (ne, 11, 11, 9)
+    else:
+        S = _pair_integrals(grad, wdet)                        # (ne, 8, 8, 9)
+    K = _contract(S, layer, ops, 0)                            # (ne, nf, nf, 9): [a, b, (i, j)]
+    KE = _contract(S, layer, ops, 1)                           # (ne, nf, nf, 3): [a, b, i]
+    k_uu = K[:, :8, :8].reshape(ne, 8, 8, 3, 3)
+    k_uphi = KE[:, :8, :8]
+    k_phiphi = _contract(S[:, :8, :8], layer, ops, 2)[..., 0]
+    if formulation == "incompatible":
+        # Static condensation of the 9 internal modes (m, i) from the full coupled matrix,
+        # in flat element DOF order; the corrections are mapped back to block layout.
+        k_ua = K[:, :8, 8:].reshape(ne, 8, 3, 3, 3).transpose(0, 1, 3, 2, 4).reshape(ne, 24, 9)
+        k_aa = K[:, 8:, 8:].reshape(ne, 3, 3, 3, 3).transpose(0, 1, 3, 2, 4).reshape(ne, 9, 9)
         k_aa = 0.5 * (k_aa + np.swapaxes(k_aa, 1, 2))
-        rhs = np.concatenate([np.swapaxes(k_ua, 1, 2), np.swapaxes(k_pa, 1, 2)], axis=2)  # (ne, 9, 32)
-        sol = np.linalg.solve(k_aa, rhs)                       # K_aa^-1 [K_au K_aphi]
-        k_uu = k_uu - np.matmul(k_ua, sol[:, :, :24])
-        k_uphi = k_uphi - np.matmul(k_ua, sol[:, :, 24:])
-        k_phiphi = k_phiphi + np.matmul(k_pa, sol[:, :, 24:])
+        k_ap = KE[:, 8:, :8].transpose(0, 1, 3, 2).reshape(ne, 9, 8)        # K_a,phi [(m,i), b]
+        sol = np.linalg.solve(k_aa, np.concatenate([np.swapaxes(k_ua, 1, 2), k_ap], axis=2))
+        d_uu = np.matmul(k_ua, sol[:, :, :24]).reshape(ne, 8, 3, 8, 3).transpose(0, 1, 3, 2, 4)
+        d_up = np.matmul(k_ua, sol[:, :, 24:]).reshape(ne, 8, 3, 8).transpose(0, 1, 3, 2)
+        k_uu = k_uu - d_uu
+        k_uphi = k_uphi - d_up
+        k_phiphi = k_phiphi + np.matmul(np.swapaxes(k_ap, 1, 2), sol[:, :, 24:])
+    else:
+        k_uu = np.ascontiguousarray(k_uu)
+        k_uphi = np.ascontiguousarray(k_uphi)
 
-    mass = np.einsum("eq,qa,qb->eab", wdet * rho[:, None], _N2, _N2, optimize=True)
-    sym = lambda a: 0.5 * (a + np.swapaxes(a, 1, 2))  # noqa: E731 - remove round-off asymmetry
-    return ElementMatrices(sym(mass), sym(k_uu), k_uphi, sym(k_phiphi), wdet.sum(axis=1))
+    mass = ((wdet * rho[layer][:, None]) @ _NN2).reshape(ne, 8, 8)
+    # Remove round-off asymmetry: K_ab,ij = K_ba,ji.
+    k_uu = 0.5 * (k_uu + k_uu.transpose(0, 2, 1, 4, 3))
+    k_phiphi = 0.5 * (k_phiphi + np.swapaxes(k_phiphi, 1, 2))
+    return ElementMatrices(mass, k_uu, k_uphi, k_phiphi, wdet.sum(axis=1))

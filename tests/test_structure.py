@@ -33,7 +33,7 @@ def test_inverted_element_is_refused():
     X = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
     c, e, eps = lamina(builtin("pvdf_drawn"), 0.0, "+z")
     with pytest.raises(ValueError, match="non-positive Jacobian"):
-        element_matrices(X[None, [4, 5, 6, 7, 0, 1, 2, 3]], c[None], e[None], eps[None], np.array([1780.0]))
+        element_matrices(X[None, [4, 5, 6, 7, 0, 1, 2, 3]], np.zeros(1, int), c[None], e[None], eps[None], np.array([1780.0]))
 
 
 def test_condensation_matches_the_full_coupled_solve():
@@ -103,3 +103,41 @@ def test_passive_plate_without_electrodes_builds():
     model = build_structure(config.from_dict(d))
     assert model.voltage_input.shape == (model.n_free, 0)
     assert model.n_free == 3 * (3 * 4 * 2 - 3 * 2)   # 3 x 4 x 2 nodes minus the 3 x 2 root nodes
+
+
+@pytest.mark.parametrize("formulation", ["trilinear", "incompatible"])
+def test_kernel_matches_the_textbook_b_matrix_form(formulation):
+    """The production kernel (gradient pairs x material tensors, per layer) reproduces the
+    plain B^T c B / B^T e^T G / G^T eps G sums on distorted elements of two layers."""
+    from reference_element import reference_matrices
+    rng = np.random.default_rng(7)
+    X0 = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]],
+                  float) * [0.05, 0.03, 0.001]
+    X = X0[None] + rng.uniform(-0.15, 0.15, (6, 8, 3)) * [0.05, 0.03, 0.001]
+    tables = [lamina(builtin("pvdf_drawn"), s, p) for s, p in ((45.0, "+z"), (-30.0, "-z"))]
+    c, e, eps = (np.array([t[i] for t in tables]) for i in range(3))
+    rho = np.array([1780.0, 1700.0])
+    layer = np.array([0, 1, 0, 1, 1, 0])
+    em = element_matrices(X, layer, c, e, eps, rho, formulation)
+    ref = reference_matrices(X, c[layer], e[layer], eps[layer], rho[layer], formulation)
+    for got, want in zip(em.flat(), ref):
+        np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-11 * np.abs(want).max())
+
+
+def test_sparse_helpers_match_scipy():
+    """The direct CSR builders equal SciPy's own constructions."""
+    import scipy.sparse as sp
+    from builder.assembly import expand_identity, node_pair_pattern, scatter_blocks
+    rng = np.random.default_rng(3)
+    m = build_mesh(config.load_default())
+    a = sp.random(m.n_nodes, m.n_nodes, density=0.1, random_state=4, format="csr")
+    np.testing.assert_array_equal(expand_identity(a, 3).toarray(), sp.kron(a, np.eye(3)).toarray())
+    pat = node_pair_pattern(m.elements, m.n_nodes)
+    blocks = rng.standard_normal((m.n_elements, 8, 8, 3, 1))
+    got = scatter_blocks(pat, blocks).toarray()
+    want = np.zeros((3 * m.n_nodes, m.n_nodes))
+    for e_, nodes in enumerate(m.elements):
+        for a_ in range(8):
+            for b_ in range(8):
+                want[3 * nodes[a_]:3 * nodes[a_] + 3, nodes[b_]] += blocks[e_, a_, b_, :, 0]
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-13)

@@ -62,9 +62,10 @@ def _check_zero_modes(formulation, rng):
     X = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]],
                  float) * [0.05, 0.04, 0.002]
     X = X + rng.uniform(-0.1, 0.1, X.shape) * [0.05, 0.04, 0.002] * 0.3
-    em = element_matrices(X[None], c[None], e[None], eps[None], np.array([1780.0]), formulation)
-    wu = la.eigvalsh(em.k_uu[0])
-    wp = la.eigvalsh(em.k_phiphi[0])
+    em = element_matrices(X[None], np.zeros(1, int), c[None], e[None], eps[None], np.array([1780.0]), formulation)
+    _, k_uu, _, k_pp = em.flat()
+    wu = la.eigvalsh(k_uu[0])
+    wp = la.eigvalsh(k_pp[0])
     return int(np.sum(wu < 1e-9 * wu.max())), int(np.sum(wp < 1e-9 * wp.max()))
 
 
