@@ -4,6 +4,7 @@
     smartwing validate CASE [--fast]     run one case: one line of JSON, exit 1 if it fails
     smartwing validate [--fast]          run every case
     smartwing info [CONFIG]              check a case file and summarise its structural model
+    smartwing flutter [CONFIG]           flutter/divergence boundaries, trim, summary, plots
 
 Exit codes: 0 success, 1 a validation case failed, 2 bad input (configuration problems
 are listed field by field, never as a traceback).
@@ -63,6 +64,7 @@ def _cmd_info(args) -> int:
     from . import config
     from .structure import build_structure
     cfg = config.load(args.config) if args.config else config.load_default()
+    _warn(cfg)
     t0 = time.perf_counter()
     model = build_structure(cfg, progress=_progress("assembly"))
     t1 = time.perf_counter() - t0
@@ -85,6 +87,38 @@ def _cmd_info(args) -> int:
     return 0
 
 
+def _warn(cfg) -> None:
+    for w in cfg.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+
+
+def _cmd_flutter(args) -> int:
+    from pathlib import Path
+
+    from . import config
+    from .aeroelastic import build_aeroelastic
+    from .flutter import flutter_analysis, plot_flutter, summary
+    cfg = config.load(args.config) if args.config else config.load_default()
+    _warn(cfg)
+    t0 = time.perf_counter()
+    model = build_aeroelastic(cfg, progress=_progress("assembly"))
+    q0 = cfg.flight.dynamic_pressure
+    q_range = (args.q_min if args.q_min else 1e-3 * q0, args.q_max if args.q_max else 1e2 * q0)
+    if not (0 < q_range[0] < q_range[1]):
+        print(f"smartwing flutter: --q-min/--q-max = {q_range} Pa: need 0 < q_min < q_max", file=sys.stderr)
+        return 2
+    bar = _progress("sweep")
+    result = flutter_analysis(model, q_range, args.points,
+                              progress=(lambda d, n: bar(d, n)) if bar else None)
+    print(f"case          : {cfg.name} ({cfg.source}), {model.n_free} free DOF, "
+          f"{time.perf_counter() - t0:.1f} s")
+    print(summary(model, result))
+    out = Path(args.out)
+    paths = plot_flutter(result, out, cfg.name)
+    print("plots         : " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="smartwing", description="Smart piezo-actuated wing to FMUs.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -97,6 +131,13 @@ def main(argv=None) -> int:
     p = sub.add_parser("info", help="check a case file and summarise its structural model")
     p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
     p.set_defaults(func=_cmd_info)
+    p = sub.add_parser("flutter", help="flutter and divergence boundaries, trim and the aeroelastic summary")
+    p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
+    p.add_argument("--out", default="flutter_plots", help="folder for the PNG plots (default: ./flutter_plots)")
+    p.add_argument("--points", type=int, default=60, help="sweep points (default 60)")
+    p.add_argument("--q-min", type=float, help="lowest dynamic pressure of the sweep [Pa] (default 1e-3 q)")
+    p.add_argument("--q-max", type=float, help="highest dynamic pressure of the sweep [Pa] (default 1e2 q)")
+    p.set_defaults(func=_cmd_flutter)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

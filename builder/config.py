@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .atmosphere import Z_MAX, standard_atmosphere
 from .errors import ConfigError, Problem
 from .library import Material, load_library, parse_material
 
@@ -106,6 +107,57 @@ class Boundary:
     clamp_y: tuple[float, ...] = (0.0,)
 
 
+PISTON_THEORY_MIN_MACH = 1.6
+"""Below this Mach number first-order piston theory is inaccurate (paper Section II.C)."""
+
+
+@dataclass(frozen=True)
+class FlightCondition:
+    """Free stream.  mach [-] > 1; density [kg/m^3]; speed_of_sound [m/s]; altitude [m]
+    (geometric, 1976 standard atmosphere) or None when density and speed of sound were
+    given explicitly."""
+
+    mach: float
+    density: float
+    speed_of_sound: float
+    altitude: float | None = None
+
+    @property
+    def velocity(self) -> float:
+        """U = M a [m/s]."""
+        return self.mach * self.speed_of_sound
+
+    @property
+    def dynamic_pressure(self) -> float:
+        """q = rho U^2 / 2 [Pa]."""
+        return 0.5 * self.density * self.velocity ** 2
+
+    @property
+    def beta(self) -> float:
+        """sqrt(M^2 - 1) [-]."""
+        return math.sqrt(self.mach ** 2 - 1.0)
+
+
+@dataclass(frozen=True)
+class AeroSpec:
+    """Piston-theory options: wetted_faces 2 (a wing: flow on both faces, ERRATA 4) or 1
+    (the paper's one-sided panel formula); damping: include the aerodynamic damping C_A."""
+
+    wetted_faces: int = 2
+    damping: bool = True
+
+
+@dataclass(frozen=True)
+class RollSpec:
+    """Steady roll.  rate: desired roll rate P_d [rad/s]; twist_stiffness: 'structural'
+    (paper Eq 66, K q = B_V V) or 'aeroelastic' (K + K_A, ERRATA 13); pattern: weight of
+    each input electrode in the roll voltage, V = u_r * pattern."""
+
+    rate: float = 1.5
+    twist_stiffness: str = "structural"
+    pattern: tuple[tuple[str, float], ...] = ()
+
+
 @dataclass(frozen=True)
 class WingConfig:
     """A validated wing case.  ``materials`` maps every material key used by a layer to
@@ -121,6 +173,16 @@ class WingConfig:
     materials: dict[str, Material] = field(repr=False)
     source: str = "<dict>"
     sections: dict = field(default_factory=dict, repr=False)
+    flight: FlightCondition | None = None
+    aero: AeroSpec = AeroSpec()
+    roll: RollSpec = RollSpec()
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def roll_pattern(self) -> np.ndarray:
+        """(n_inputs,) weights of the input electrodes in the roll voltage, file order."""
+        weights = dict(self.roll.pattern)
+        return np.array([weights.get(e.name, 0.0) for e in self.input_electrodes])
 
     @property
     def thickness(self) -> float:
@@ -133,10 +195,12 @@ class WingConfig:
         return tuple(e for e in self.electrodes if not e.grounded)
 
 
-LATER_SECTIONS = ("flight", "aero", "roll", "reduction", "control", "fmu")
+LATER_SECTIONS = ("reduction", "control", "fmu")
 """Tables read by later pipeline steps; kept raw in WingConfig.sections."""
 
-TOP_LEVEL = ("case", "geometry", "mesh", "layers", "electrodes", "boundary", "materials") + LATER_SECTIONS
+TOP_LEVEL = ("case", "geometry", "mesh", "layers", "electrodes", "boundary", "materials", "flight", "aero",
+             "roll") + LATER_SECTIONS
+DEFAULT_FLIGHT = {"mach": 2.0, "altitude": 11000.0}
 
 
 # ---------------------------------------------------------------------------------
@@ -364,11 +428,78 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
                     break
                 owner[(plane, int(r))] = el.name
 
+    warn: list[str] = []
+    flight = _parse_flight(data.get("flight", DEFAULT_FLIGHT), problems, warn)
+    aero = _parse_aero(data.get("aero", {}), problems)
+    roll = _parse_roll(data.get("roll", {}), [e for e in electrodes if e.grounded is False], problems)
+
     if problems:
         raise ConfigError(problems, source)
     sections = {k: data[k] for k in LATER_SECTIONS if k in data}
     return WingConfig(name, description, geometry, mesh, tuple(layers), tuple(electrodes), boundary,
-                      used, source, sections)
+                      used, source, sections, flight, aero, roll, tuple(warn))
+
+
+def _parse_flight(f: dict, problems: list[Problem], warn: list[str]) -> FlightCondition | None:
+    mach = _num(f, "mach", "flight", problems, default=None, unit="-")
+    if mach is not None and mach <= 1.0:
+        problems.append(Problem("flight.mach", mach, "must be > 1: piston theory is a supersonic theory"))
+        mach = None
+    elif mach is not None and mach < PISTON_THEORY_MIN_MACH:
+        warn.append(f"flight.mach = {mach:g}: first-order piston theory is inaccurate below Mach "
+                    f"{PISTON_THEORY_MIN_MACH:g}; results are indicative only")
+    has_alt = "altitude" in f
+    has_air = "density" in f or "speed_of_sound" in f
+    if has_alt and has_air:
+        problems.append(Problem("flight", "altitude and density/speed_of_sound",
+                                "give either altitude [m] or both density [kg/m^3] and speed_of_sound [m/s]"))
+        return None
+    if has_air:
+        rho = _num(f, "density", "flight", problems, lo=0.0, lo_open=True, unit="kg/m^3")
+        a = _num(f, "speed_of_sound", "flight", problems, lo=0.0, lo_open=True, unit="m/s")
+        if None in (mach, rho, a):
+            return None
+        return FlightCondition(mach, rho, a, None)
+    alt = _num(f, "altitude", "flight", problems, default=None, lo=0.0, hi=Z_MAX, unit="m (1976 standard atmosphere)")
+    if None in (mach, alt):
+        return None
+    air = standard_atmosphere(alt)
+    return FlightCondition(mach, air.density, air.speed_of_sound, alt)
+
+
+def _parse_aero(a: dict, problems: list[Problem]) -> AeroSpec:
+    faces = a.get("wetted_faces", 2)
+    if faces not in (1, 2) or isinstance(faces, bool):
+        problems.append(Problem("aero.wetted_faces", faces, "1 (the paper's one-sided formula) or 2 (a wing)"))
+        faces = 2
+    damping = a.get("damping", True)
+    if not isinstance(damping, bool):
+        problems.append(Problem("aero.damping", damping, "true or false"))
+        damping = True
+    return AeroSpec(faces, damping)
+
+
+def _parse_roll(r: dict, inputs: list, problems: list[Problem]) -> RollSpec:
+    rate = _num(r, "rate", "roll", problems, default=1.5, unit="rad/s")
+    if rate is not None and not (0.0 < abs(rate) <= 20.0):
+        problems.append(Problem("roll.rate", rate, "|P_d| must lie in (0, 20] rad/s"))
+    stiff = _choice(r, "twist_stiffness", "roll", ("structural", "aeroelastic"), problems, default="structural")
+    names = [e.name for e in inputs]
+    raw = r.get("pattern", {n: 1.0 for n in names})
+    pattern = []
+    if not isinstance(raw, dict):
+        problems.append(Problem("roll.pattern", raw, f"a table of electrode weights, keys from {names}"))
+    else:
+        for k, v in raw.items():
+            if k not in names:
+                problems.append(Problem(f"roll.pattern.{k}", v, f"not an input electrode; one of {names}"))
+            elif isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                problems.append(Problem(f"roll.pattern.{k}", v, "a finite number (weight of the roll voltage)"))
+            else:
+                pattern.append((k, float(v)))
+        if names and raw and not any(abs(w) > 0 for _, w in pattern) and len(pattern) == len(raw):
+            problems.append(Problem("roll.pattern", raw, "at least one weight must be non-zero"))
+    return RollSpec(rate if rate is not None else 1.5, stiff or "structural", tuple(pattern))
 
 
 def load(path: str | Path) -> WingConfig:
@@ -394,6 +525,16 @@ def default_path() -> Path:
 
 
 def load_default() -> WingConfig:
-    """The paper's example wing (``builder/data/default_wing.toml``)."""
+    """The paper's example wing, refined mesh (``builder/data/default_wing.toml``)."""
     return load(default_path())
+
+
+def shipped_case(name: str) -> Path:
+    """Path of a case file shipped in builder/data (e.g. 'paper_wing_16')."""
+    return Path(str(resources.files("builder").joinpath(f"data/{name}.toml")))
+
+
+def load_paper_mesh() -> WingConfig:
+    """The example wing on the paper's own 16-brick mesh (``builder/data/paper_wing_16.toml``)."""
+    return load(shipped_case("paper_wing_16"))
 

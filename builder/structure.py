@@ -108,11 +108,21 @@ def _floating_pins(k_ii: sp.csr_matrix, k_ie: sp.csr_matrix) -> np.ndarray:
     return np.asarray(pins, dtype=np.int64)
 
 
-def condense(cfg: WingConfig, mesh: Mesh, gm: GlobalMatrices, formulation: str) -> StructuralModel:
-    """Apply the clamp and the electrodes to assembled matrices and condense the potentials."""
+def condense(cfg: WingConfig, mesh: Mesh, gm: GlobalMatrices, formulation: str,
+             fixed: np.ndarray | None = None) -> StructuralModel:
+    """Apply the clamp and the electrodes to assembled matrices and condense the potentials.
+
+    fixed : optional (n_nodes, 3) bool mask of fixed displacement DOF replacing the
+            configuration's root clamp (validation cases with other supports use it)
+    """
     nn = mesh.n_nodes
-    clamped = np.zeros((nn, 3), dtype=bool)
-    clamped[mesh.node_sets["root"]] = True
+    if fixed is None:
+        clamped = np.zeros((nn, 3), dtype=bool)
+        clamped[mesh.node_sets["root"]] = True
+    else:
+        clamped = np.asarray(fixed, dtype=bool)
+        if clamped.shape != (nn, 3):
+            raise ValueError(f"fixed: shape {clamped.shape} given, ({nn}, 3) required")
     if not clamped.any():
         raise ModelError("the mesh has no clamped node: the structure is free and K is singular")
     dof_index = np.full((nn, 3), -1, dtype=np.int64)
@@ -179,12 +189,14 @@ def condense(cfg: WingConfig, mesh: Mesh, gm: GlobalMatrices, formulation: str) 
                            np.asarray(phi_v, dtype=float), mesh, gm, formulation)
 
 
-def build_structure(cfg: WingConfig, nodes: np.ndarray | None = None, progress=None) -> StructuralModel:
+def build_structure(cfg: WingConfig, nodes: np.ndarray | None = None, progress=None,
+                    fixed: np.ndarray | None = None) -> StructuralModel:
     """Mesh, assemble and condense a wing case.  ``nodes`` replaces the node coordinates
-    (the deformed structure of a later step reuses the same topology)."""
+    (the deformed structure of a later step reuses the same topology); ``fixed`` replaces
+    the root clamp (see condense)."""
     mesh = build_mesh(cfg)
     if nodes is not None:
         mesh = mesh.with_nodes(nodes)
     c, e, eps, rho = layer_tables(cfg)
     gm = assemble(mesh, c, e, eps, rho, cfg.mesh.element, progress=progress)
-    return condense(cfg, mesh, gm, cfg.mesh.element)
+    return condense(cfg, mesh, gm, cfg.mesh.element, fixed)

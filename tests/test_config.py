@@ -21,11 +21,12 @@ def only_field(problems, field):
 
 
 def test_default_case_is_the_papers_wing():
-    cfg = config.load_default()
-    assert cfg.geometry.model == "whole"
-    assert (cfg.mesh.chordwise, cfg.mesh.spanwise, len(cfg.layers)) == (1, 4, 2)
-    assert [l.skew_deg for l in cfg.layers] == [-45.0, 45.0]
-    assert {l.material for l in cfg.layers} == {"pvdf_drawn"}
+    for cfg, mesh in ((config.load_paper_mesh(), (1, 4)), (config.load_default(), (8, 24))):
+        assert cfg.geometry.model == "whole"
+        assert (cfg.mesh.chordwise, cfg.mesh.spanwise, len(cfg.layers)) == (*mesh, 2)
+        assert [l.skew_deg for l in cfg.layers] == [-45.0, 45.0]
+        assert {l.material for l in cfg.layers} == {"pvdf_drawn"}
+        assert cfg.flight.mach == 2.0 and cfg.roll.rate == 1.5
 
 
 @pytest.mark.parametrize("value", [0.0, -1e-3])
@@ -136,7 +137,7 @@ def test_unreadable_and_invalid_toml(tmp_path):
 
 def test_cli_reports_problems_without_traceback(tmp_path):
     bad = tmp_path / "bad.toml"
-    text = config.default_path().read_text().replace("thickness = 0.5e-3", "thickness = -0.5e-3", 1)
+    text = config.shipped_case("paper_wing_16").read_text().replace("thickness = 0.5e-3", "thickness = -0.5e-3", 1)
     bad.write_text(text)
     run = subprocess.run([sys.executable, "-m", "builder.cli", "info", str(bad)], capture_output=True, text=True)
     assert run.returncode == 2

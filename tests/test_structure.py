@@ -13,7 +13,7 @@ from validation.common import passive_material, twist_along_span
 
 
 def test_default_mesh_counts():
-    m = build_mesh(config.load_default())
+    m = build_mesh(config.load_paper_mesh())
     assert (m.n_nodes, m.n_elements) == (54, 16)            # whole wing: 2 x 9 x 3 nodes
     half = m.nodes[:, 1] >= -1e-12
     assert half.sum() == 30                                   # the paper's 30 nodes per half (root shared)
@@ -39,7 +39,7 @@ def test_inverted_element_is_refused():
 def test_condensation_matches_the_full_coupled_solve():
     """Independent path: solve the whole coupled indefinite system with the electrode
     potentials prescribed (dense), and compare with K u = B_V V of the condensed model."""
-    cfg = config.load_default()
+    cfg = config.load_paper_mesh()
     model = build_structure(cfg)
     gm = model.global_matrices
     nn = model.mesh.n_nodes
@@ -74,7 +74,7 @@ def test_condensation_matches_the_full_coupled_solve():
 
 def test_equal_voltages_roll_the_wing():
     """Same layer orientation on both halves: equal voltages give alpha(-y) = -alpha(y)."""
-    model = build_structure(config.load_default())
+    model = build_structure(config.load_paper_mesh())
     U = model.nodal(model.static_displacement([100.0, 100.0]))
     y, alpha = twist_along_span(model.mesh.nodes, U)
     np.testing.assert_allclose(alpha, -alpha[::-1], atol=1e-12 * np.abs(alpha).max())
@@ -82,7 +82,7 @@ def test_equal_voltages_roll_the_wing():
 
 
 def test_static_response_is_linear_in_voltage():
-    model = build_structure(config.load_default())
+    model = build_structure(config.load_paper_mesh())
     u1 = model.static_displacement([1.0, 0.0])
     u2 = model.static_displacement([0.0, 1.0])
     np.testing.assert_allclose(model.static_displacement([3.0, -2.0]), 3 * u1 - 2 * u2,
@@ -90,7 +90,7 @@ def test_static_response_is_linear_in_voltage():
 
 
 def test_voltage_count_is_checked():
-    model = build_structure(config.load_default())
+    model = build_structure(config.load_paper_mesh())
     with pytest.raises(ValueError, match="voltages: 1 given"):
         model.static_displacement([1.0])
 
@@ -129,7 +129,7 @@ def test_sparse_helpers_match_scipy():
     import scipy.sparse as sp
     from builder.assembly import expand_identity, node_pair_pattern, scatter_blocks
     rng = np.random.default_rng(3)
-    m = build_mesh(config.load_default())
+    m = build_mesh(config.load_paper_mesh())
     a = sp.random(m.n_nodes, m.n_nodes, density=0.1, random_state=4, format="csr")
     np.testing.assert_array_equal(expand_identity(a, 3).toarray(), sp.kron(a, np.eye(3)).toarray())
     pat = node_pair_pattern(m.elements, m.n_nodes)

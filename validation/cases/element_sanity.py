@@ -106,7 +106,7 @@ def run(fast: bool = False) -> CaseResult:
         checks.append((f"{f}: displacement patch test, max rel. error at {ni} interior node(s)", eu, 0.0, eu < 1e-9))
         checks.append((f"{f}: potential patch test, max rel. error", ep, 0.0, ep < 1e-9))
 
-        cfg = config.load_default()
+        cfg = config.load_paper_mesh()
         cfg_f = dataclasses.replace(cfg, mesh=config.MeshSpec(cfg.mesh.chordwise, cfg.mesh.spanwise, f))
         model = build_structure(cfg_f)
         gm = model.global_matrices
