@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from .aero import AeroMatrices, aero_matrices
 from .config import FlightCondition, WingConfig
@@ -59,11 +60,12 @@ class AeroelasticModel:
     def matrix_changes(self) -> dict:
         """Relative change ||A_d - A|| / ||A|| (Frobenius) of each matrix at trim."""
         s0, a0 = self.structure_undeformed, self.aero_undeformed
+        def norm(a):
+            return spla.norm(a) if sp.issparse(a) else np.linalg.norm(a)
+
         def rel(a, b):
-            nb = sp.linalg.norm(b) if sp.issparse(b) else np.linalg.norm(b)
-            d = a - b
-            nd = sp.linalg.norm(d) if sp.issparse(d) else np.linalg.norm(d)
-            return float(nd / nb) if nb else 0.0
+            nb = norm(b)
+            return float(norm(a - b) / nb) if nb else 0.0
         return {"M": rel(self.mass, s0.mass), "K": rel(self.stiffness, s0.stiffness),
                 "K_A": rel(self.stiffness_aero, a0.stiffness), "C_A": rel(self.damping_aero, a0.damping),
                 "B_V": rel(self.voltage_input, s0.voltage_input)}

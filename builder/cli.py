@@ -26,7 +26,7 @@ def _progress(label: str):
         return None
 
     def report(done: int, total: int) -> None:
-        sys.stderr.write(f"\r{label}: {done}/{total} elements")
+        sys.stderr.write(f"\r{label}: {done}/{total}")
         if done >= total:
             sys.stderr.write("\n")
         sys.stderr.flush()
@@ -107,9 +107,7 @@ def _cmd_flutter(args) -> int:
     if not (0 < q_range[0] < q_range[1]):
         print(f"smartwing flutter: --q-min/--q-max = {q_range} Pa: need 0 < q_min < q_max", file=sys.stderr)
         return 2
-    bar = _progress("sweep")
-    result = flutter_analysis(model, q_range, args.points,
-                              progress=(lambda d, n: bar(d, n)) if bar else None)
+    result = flutter_analysis(model, q_range, args.points, progress=_progress("sweep"))
     print(f"case          : {cfg.name} ({cfg.source}), {model.n_free} free DOF, "
           f"{time.perf_counter() - t0:.1f} s")
     print(summary(model, result))
