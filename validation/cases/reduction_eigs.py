@@ -1,0 +1,41 @@
+"""Eigenvalues of the reduced modal model vs the full aeroelastic model of the default wing.
+
+Reference: the lowest eigenvalues s of the full first-order pencil
+M q'' + C_A q' + (K + K_A) q = 0 (3 888 DOF, shift-invert Arnoldi, builder.flutter), an
+independent computation on the unreduced matrices.  Value: the eigenvalues of the
+reduced model's modal block [0 I; -Lambda -C_chi].  Tolerance 0.5 % (relative distance
+to the nearest full eigenvalue, worst mode): truncation couples the retained modes to
+the dropped ones only through C_chi, whose effect on the low modes is far smaller.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from builder import config
+from builder.aeroelastic import build_aeroelastic
+from builder.flutter import pencil_eigenvalues
+from builder.reduction import DEFAULT_MODES, modal_reduction
+
+from ..common import CaseResult
+
+NAME = "reduction_eigs"
+SUMMARY = "reduced-model eigenvalues vs the lowest eigenvalues of the full aeroelastic model"
+TOLERANCE = 0.005
+
+
+def run(fast: bool = False) -> CaseResult:
+    cfg = config.load_paper_mesh() if fast else config.load_default()
+    model = build_aeroelastic(cfg)
+    red = modal_reduction(model, 4 if fast else DEFAULT_MODES)
+    A, _ = red.state_matrices()
+    s_red = np.linalg.eigvals(A[1:, 1:])
+    s_red = np.array(sorted(s_red[s_red.imag >= 0], key=abs))
+    s_full = pencil_eigenvalues(model.mass, model.stiffness, model.aero.stiffness_unit, model.aero.damping_unit,
+                                model.lam, model.g, n_modes=2 * red.n_modes)
+    nearest = np.array([s_full[np.argmin(np.abs(s_full - s))] for s in s_red])
+    err = np.abs(s_red - nearest) / np.abs(nearest)
+    return CaseResult(NAME, f"max relative eigenvalue error, {red.n_modes} modes, {cfg.name}", float(err.max()), 0.0,
+                      TOLERANCE, "-", bool(err.max() <= TOLERANCE),
+                      {"reduced": [str(np.round(s, 4)) for s in s_red], "full": [str(np.round(s, 4)) for s in nearest],
+                       "relative_error": err.tolist()})

@@ -1,0 +1,44 @@
+"""RSS-LQR on the reduced default wing: closed-loop poles two ways, and stability.
+
+Check: eig((I + B K)^-1 A) (the closed loop x' = A x - B K x') equals 1 / eig(G - H K)
+(the closed loop in the RSS form x = (G - H K) x', paper Eq 108) to 1e-8 relative, and all
+lie in the open left half plane while the open loop is unstable (the flutter pair).
+Two independent eigen-solves of different matrices; 1e-8 covers their round-off at the
+closed loop's condition number.  Weights: CASE_WEIGHTS below.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from builder import config
+from builder.aeroelastic import build_aeroelastic
+from builder.reduction import DEFAULT_MODES, modal_reduction
+from builder.rss import rss_lqr
+
+from ..common import CaseResult
+
+NAME = "rss_poles"
+SUMMARY = "RSS closed-loop poles: eig((I+BK)^-1 A) = 1/eig(G-HK), all stable; open loop unstable"
+TOLERANCE = 1e-8
+R_WEIGHT = 1e-2     # V^-2, on each electrode voltage; Q = identity on x' (units of x')
+
+
+def design(fast: bool):
+    cfg = config.load_paper_mesh() if fast else config.load_default()
+    red = modal_reduction(build_aeroelastic(cfg), 4 if fast else DEFAULT_MODES)
+    A, B = red.state_matrices()
+    return cfg, red, rss_lqr(A, B, np.eye(A.shape[0]), R_WEIGHT * np.eye(B.shape[1]))
+
+
+def run(fast: bool = False) -> CaseResult:
+    cfg, red, d = design(fast)
+    ol, cl = d.poles()
+    recip = 1.0 / np.linalg.eigvals(d.G - d.H @ d.K)
+    cl_s, rc_s = np.sort_complex(cl), np.sort_complex(recip)
+    err = float(np.max(np.abs(cl_s - rc_s) / np.abs(cl_s)))
+    passed = err <= TOLERANCE and cl.real.max() < 0
+    return CaseResult(NAME, f"max relative difference eig((I+BK)^-1 A) vs 1/eig(G-HK), {cfg.name}", err, 0.0,
+                      TOLERANCE, "-", passed,
+                      {"open_loop_max_real": float(ol.real.max()), "closed_loop_max_real": float(cl.real.max()),
+                       "open_loop_unstable": bool(ol.real.max() > 0)})
