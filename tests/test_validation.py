@@ -43,3 +43,12 @@ def test_cli_prints_one_json_line():
     assert out.returncode == 0
     (line,) = out.stdout.strip().splitlines()
     assert json.loads(line)["passed"] is True
+
+
+@pytest.mark.parametrize("name", ["roll_strip_theory", "reduction_eigs", "reduction_static", "rss_poles",
+                                  "rss_cost", "roll_rate", "mode_decay"])
+def test_default_wing_cases_in_full(name):
+    """These cases take about a second on the default (refined) wing: CI runs them in full,
+    so the open-loop-unstable default, not only the paper mesh, is checked."""
+    result = run_case(name, fast=False)
+    assert result.passed, result.json_line()
