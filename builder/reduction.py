@@ -103,6 +103,10 @@ def _real_basis(lam: np.ndarray, vec: np.ndarray) -> tuple[np.ndarray, np.ndarra
     lam_out, cols = [], []
     for k in np.argsort(np.abs(lam)):
         l, v = lam[k], vec[:, k]
+        # Fix the arbitrary phase (and sign) of the eigenvector: largest entry real positive,
+        # so that the modal coordinates are reproducible from run to run.
+        big = v[np.argmax(np.abs(v))]
+        v = v * (abs(big) / big)
         if abs(l.imag) <= 1e-9 * abs(l):
             lam_out.append(complex(l.real))
             cols.append(v.real if np.linalg.norm(v.real) >= np.linalg.norm(v.imag) else v.imag)
@@ -121,8 +125,9 @@ def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES, stati
     KA = (model.stiffness + model.stiffness_aero).tocsc()
     M = model.mass.tocsc()
     k = min(nf - 2, n_modes + 4)                     # a margin so that pairs are not cut
-    lam_r, vr = spla.eigs(KA, k=k, M=M, sigma=0.0, which="LM")
-    lam_l, vl = spla.eigs(KA.T.tocsc(), k=k, M=M, sigma=0.0, which="LM")
+    v0 = np.ones(nf)                                  # fixed Arnoldi start: reproducible bases
+    lam_r, vr = spla.eigs(KA, k=k, M=M, sigma=0.0, which="LM", v0=v0)
+    lam_l, vl = spla.eigs(KA.T.tocsc(), k=k, M=M, sigma=0.0, which="LM", v0=v0)
     lr, T = _real_basis(lam_r, vr)
     ll, L = _real_basis(lam_l, vl)
     if lr.size < n_modes or ll.size < n_modes:

@@ -82,3 +82,10 @@ def test_unstabilisable_pair_is_refused():
 
 def test_errors_subclass_builtins():
     assert issubclass(ModelError, ArithmeticError)
+
+
+def test_reduction_is_reproducible():
+    model = build_aeroelastic(config.load_paper_mesh())
+    a, b = modal_reduction(model, 4), modal_reduction(model, 4)
+    np.testing.assert_array_equal(a.right, b.right)
+    np.testing.assert_array_equal(a.stiffness, b.stiffness)
