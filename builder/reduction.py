@@ -116,8 +116,8 @@ def _real_basis(lam: np.ndarray, vec: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.asarray(lam_out), np.column_stack(cols)
 
 
-def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES, static_correction: bool = True,
-                    structural_twist: bool = True) -> ReducedModel:
+def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
+                    static_correction: bool = True) -> ReducedModel:
     """Reduce an AeroelasticModel to n_modes real modal coordinates (see module docstring)."""
     nf = model.n_free
     if not (1 <= n_modes <= min(200, nf - 2)):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import json
 import math
@@ -87,3 +88,20 @@ def twist_along_span(nodes: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, np.n
         sel = np.isclose(nodes[:, 1], y) & np.isclose(nodes[:, 2], zmid)
         alpha[k] = -np.polyfit(nodes[sel, 0], U[sel, 2], 1)[0]
     return ys, alpha
+
+
+@functools.lru_cache(maxsize=2)
+def wing_model(fast: bool):
+    """(cfg, AeroelasticModel) shared by the model-level cases: the paper's 16-brick wing
+    when fast, the default (refined, open-loop unstable) wing otherwise.  Built once per
+    process; the model is an immutable dataclass and no case modifies it."""
+    from builder import config
+    from builder.aeroelastic import build_aeroelastic
+    cfg = config.load_paper_mesh() if fast else config.load_default()
+    return cfg, build_aeroelastic(cfg)
+
+
+def wing_modes(fast: bool) -> int:
+    """Modal coordinates kept by the model-level cases (4 on the paper mesh)."""
+    from builder.reduction import DEFAULT_MODES
+    return 4 if fast else DEFAULT_MODES

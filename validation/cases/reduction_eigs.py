@@ -12,12 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from builder import config
-from builder.aeroelastic import build_aeroelastic
 from builder.flutter import pencil_eigenvalues
-from builder.reduction import DEFAULT_MODES, modal_reduction
+from builder.reduction import modal_reduction
 
-from ..common import CaseResult
+from ..common import CaseResult, wing_model, wing_modes
 
 NAME = "reduction_eigs"
 SUMMARY = "reduced-model eigenvalues vs the lowest eigenvalues of the full aeroelastic model"
@@ -25,9 +23,8 @@ TOLERANCE = 0.005
 
 
 def run(fast: bool = False) -> CaseResult:
-    cfg = config.load_paper_mesh() if fast else config.load_default()
-    model = build_aeroelastic(cfg)
-    red = modal_reduction(model, 4 if fast else DEFAULT_MODES)
+    cfg, model = wing_model(fast)
+    red = modal_reduction(model, wing_modes(fast))
     A, _ = red.state_matrices()
     s_red = np.linalg.eigvals(A[1:, 1:])
     s_red = np.array(sorted(s_red[s_red.imag >= 0], key=abs))

@@ -12,12 +12,10 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from builder import config
-from builder.aeroelastic import build_aeroelastic
-from builder.reduction import DEFAULT_MODES, modal_reduction
+from builder.reduction import modal_reduction
 from builder.roll import twist_operator
 
-from ..common import CaseResult
+from ..common import CaseResult, wing_model, wing_modes
 
 NAME = "reduction_static"
 SUMMARY = "static tip twist under the trim voltage: reduced (static correction) vs full model"
@@ -25,15 +23,14 @@ TOLERANCE = 0.01
 
 
 def run(fast: bool = False) -> CaseResult:
-    cfg = config.load_paper_mesh() if fast else config.load_default()
-    model = build_aeroelastic(cfg)
+    cfg, model = wing_model(fast)
     V = model.roll.trim_voltage * model.roll.pattern
     KA = (model.stiffness + model.stiffness_aero).tocsc()
     q_full = spla.spsolve(KA, model.voltage_input @ V)
     tip = twist_operator(model.structure)[-1]
     out = {}
     for corr in (True, False):
-        red = modal_reduction(model, 4 if fast else DEFAULT_MODES, static_correction=corr)
+        red = modal_reduction(model, wing_modes(fast), static_correction=corr)
         q_red = red.right @ np.linalg.solve(red.stiffness, red.input @ V) + red.static_residual @ V
         out[corr] = float(tip @ q_red)
     ref = float(tip @ q_full)

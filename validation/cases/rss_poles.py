@@ -11,12 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from builder import config
-from builder.aeroelastic import build_aeroelastic
-from builder.reduction import DEFAULT_MODES, modal_reduction
+from builder.reduction import modal_reduction
 from builder.rss import rss_lqr
 
-from ..common import CaseResult
+from ..common import CaseResult, wing_model, wing_modes
 
 NAME = "rss_poles"
 SUMMARY = "RSS closed-loop poles: eig((I+BK)^-1 A) = 1/eig(G-HK), all stable; open loop unstable"
@@ -25,8 +23,8 @@ R_WEIGHT = 1e-2     # V^-2, on each electrode voltage; Q = identity on x' (units
 
 
 def design(fast: bool):
-    cfg = config.load_paper_mesh() if fast else config.load_default()
-    red = modal_reduction(build_aeroelastic(cfg), 4 if fast else DEFAULT_MODES)
+    cfg, model = wing_model(fast)
+    red = modal_reduction(model, wing_modes(fast))
     A, B = red.state_matrices()
     return cfg, red, rss_lqr(A, B, np.eye(A.shape[0]), R_WEIGHT * np.eye(B.shape[1]))
 
