@@ -1,6 +1,7 @@
 """The aeroelastic wing model that the reduction step consumes.
 
-    M_d q'' + C_Ad q' + (K_d + K_Ad) q = B_Vd V          (paper Eq 91, our sign of B_V)
+    M_d q'' + (C_Ad + C_s) q' + (K_d + K_Ad) q = B_Vd V   (paper Eq 91, our sign of B_V;
+                                                           C_s = beta K_d optional structural damping)
     dP/dt = -a P + b u_r                                  (roll, Section III corrected)
 
 built at the operating point of the trim voltage u* (the deformed structure, Section IV).
@@ -28,6 +29,7 @@ class AeroelasticModel:
     mass, stiffness           : (nf, nf) CSR M_d [kg], K_d [N/m] (electromechanically condensed)
     stiffness_aero            : (nf, nf) CSR K_Ad [N/m], nonsymmetric
     damping_aero              : (nf, nf) CSR C_Ad [N s/m]
+    damping_structural        : (nf, nf) CSR C_s = beta K_d [N s/m] (cfg.damping; zero by default)
     voltage_input             : (nf, ne) B_Vd [N/V], column order electrode_names
     electrode_names           : input electrodes
     roll                      : RollModel (a, b, u*, inertia, twist per volt, ...)
@@ -52,6 +54,12 @@ class AeroelasticModel:
     structure_undeformed: StructuralModel
     aero_undeformed: AeroMatrices
     aero: AeroMatrices
+    damping_structural: sp.csr_matrix
+
+    @property
+    def damping(self) -> sp.csr_matrix:
+        """C = C_Ad + C_s [N s/m], the damping of the equations of motion."""
+        return (self.damping_aero + self.damping_structural).tocsr()
 
     @property
     def n_free(self) -> int:
@@ -78,4 +86,5 @@ def build_aeroelastic(cfg: WingConfig, progress=None) -> AeroelasticModel:
     roll = roll_model(cfg, s0, a0.stiffness)
     sd, ad, q_tw = deformed_structure(cfg, s0, roll)
     return AeroelasticModel(sd.mass, sd.stiffness, ad.stiffness, ad.damping, sd.voltage_input,
-                            sd.electrode_names, roll, q_tw, cfg.flight, ad.lam, ad.g, sd, s0, a0, ad)
+                            sd.electrode_names, roll, q_tw, cfg.flight, ad.lam, ad.g, sd, s0, a0, ad,
+                            (cfg.damping.beta * sd.stiffness).tocsr())

@@ -5,6 +5,7 @@
     smartwing validate [--fast]          run every case
     smartwing info [CONFIG]              check a case file and summarise its structural model
     smartwing flutter [CONFIG]           flutter/divergence boundaries, trim, summary, plots
+    smartwing design [CONFIG]            reduction + RSS-LQR: design report (JSON, text), FRF plot
 
 Exit codes: 0 success, 1 a validation case failed, 2 bad input (configuration problems
 are listed field by field, never as a traceback).
@@ -117,6 +118,40 @@ def _cmd_flutter(args) -> int:
     return 0
 
 
+def _cmd_design(args) -> int:
+    from pathlib import Path
+
+    import numpy as np
+
+    from . import config
+    from .aeroelastic import build_aeroelastic
+    from .design import (design_controller, design_report, frequency_responses, plot_frequency_responses,
+                         report_summary, spillover, write_report)
+    cfg = config.load(args.config) if args.config else config.load_default()
+    _warn(cfg)
+    t0 = time.perf_counter()
+    model = build_aeroelastic(cfg, progress=_progress("assembly"))
+    des = design_controller(cfg, model)
+    spill = None
+    if args.spillover:
+        print(f"spillover: dense eigenvalues of the {1 + 2 * model.n_free}-state full-order closed loop ...",
+              file=sys.stderr, flush=True)
+        spill = spillover(model, des)
+    rep = design_report(cfg, model, des, spill)
+    out = Path(args.out)
+    paths = list(write_report(rep, out))
+    if not args.no_plots:
+        f_top = float(np.sqrt(np.abs(des.reduced.eigenvalues)).max() / (2 * np.pi))
+        freq = np.geomspace(1.0, 3.0 * f_top, 60)
+        H, Hr = frequency_responses(model, des, freq)
+        paths.append(out / "frequency_response.png")
+        plot_frequency_responses(freq, f_top, H, Hr, paths[-1], f"{cfg.name}: dV({des.reduced.electrode_names[0]}) -> tip acceleration")
+    print(report_summary(rep))
+    print(f"  written       {', '.join(str(p) for p in paths)}  ({time.perf_counter() - t0:.1f} s)")
+    failed = [k for k, v in rep["checks"].items() if not v and k != "open_loop_unstable"]
+    return 1 if failed else 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="smartwing", description="Smart piezo-actuated wing to FMUs.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -136,6 +171,13 @@ def main(argv=None) -> int:
     p.add_argument("--q-min", type=float, help="lowest dynamic pressure of the sweep [Pa] (default 1e-3 q)")
     p.add_argument("--q-max", type=float, help="highest dynamic pressure of the sweep [Pa] (default 1e2 q)")
     p.set_defaults(func=_cmd_flutter)
+    p = sub.add_parser("design", help="modal reduction and RSS-LQR design: report and frequency-response plot")
+    p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
+    p.add_argument("--out", default="design", help="folder for the report and plot (default: ./design)")
+    p.add_argument("--spillover", action="store_true",
+                   help="also close the loop on the full-order model (dense; ~1.5 min on the default wing)")
+    p.add_argument("--no-plots", action="store_true", help="skip the frequency-response plot")
+    p.set_defaults(func=_cmd_design)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -159,6 +159,57 @@ class RollSpec:
 
 
 @dataclass(frozen=True)
+class DampingSpec:
+    """Structural damping, stiffness-proportional (Rayleigh beta): C_s = beta K with
+    beta = 2 ratio / (2 pi frequency) [s], i.e. the damping ratio ``ratio`` at ``frequency``
+    [Hz], growing linearly with frequency above it.  ratio = 0 (the paper: no structural
+    damping) leaves only the aerodynamic damping."""
+
+    ratio: float = 0.0
+    frequency: float | None = None
+
+    @property
+    def beta(self) -> float:
+        """Rayleigh stiffness coefficient beta [s]."""
+        return 0.0 if self.ratio == 0.0 else self.ratio / (math.pi * self.frequency)
+
+
+@dataclass(frozen=True)
+class ReductionSpec:
+    """Modal reduction (paper Section V).  n_modes: real modal coordinates kept (a complex
+    pair cut in half is completed, so the model may keep one more); static_correction: keep
+    the truncated modes' static response to the voltages (exact static twist)."""
+
+    n_modes: int = 8
+    static_correction: bool = True
+
+
+FIELD_LIMIT_V_PER_M = 30e6
+"""Maximum operating field of PVDF film, 30 V/um (Measurement Specialties, Piezo Film
+Sensors Technical Manual, 1999, Table 1: 'maximum operating voltage' 30 V/um for
+drawn, poled PVDF); the voltage limit is this times the thinnest layer's thickness."""
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """RSS-LQR weights (paper Eqs 116-120) on x' = [dP', chi', chi''] and u = dV.
+
+    roll_weight                 : Q entry of the roll acceleration dP' [(rad/s^2)^-2]
+    modal_velocity_weight       : Q entries of chi' [s^2 per unit chi^2]
+    modal_acceleration_weight   : Q entries of chi'' [s^4 per unit chi^2]
+    voltage_weight              : R entries of each electrode voltage [V^-2]
+    field_limit                 : allowed electric field in a layer [V/m]; the peak voltage
+                                  of a manoeuvre must stay below field_limit x thinnest layer
+    """
+
+    roll_weight: float = 1.0
+    modal_velocity_weight: float = 1.0
+    modal_acceleration_weight: float = 1.0
+    voltage_weight: float = 1e-2
+    field_limit: float = FIELD_LIMIT_V_PER_M
+
+
+@dataclass(frozen=True)
 class WingConfig:
     """A validated wing case.  ``materials`` maps every material key used by a layer to
     its Material; ``sections`` keeps the raw tables of later pipeline steps."""
@@ -177,6 +228,14 @@ class WingConfig:
     aero: AeroSpec = AeroSpec()
     roll: RollSpec = RollSpec()
     warnings: tuple[str, ...] = ()
+    reduction: ReductionSpec = ReductionSpec()
+    control: ControlSpec = ControlSpec()
+    damping: DampingSpec = DampingSpec()
+
+    @property
+    def voltage_limit(self) -> float:
+        """Peak electrode voltage allowed [V]: control.field_limit x the thinnest layer."""
+        return self.control.field_limit * min(l.thickness for l in self.layers)
 
     @property
     def roll_pattern(self) -> np.ndarray:
@@ -195,11 +254,11 @@ class WingConfig:
         return tuple(e for e in self.electrodes if not e.grounded)
 
 
-LATER_SECTIONS = ("reduction", "control", "fmu")
+LATER_SECTIONS = ("fmu",)
 """Tables read by later pipeline steps; kept raw in WingConfig.sections."""
 
 TOP_LEVEL = ("case", "geometry", "mesh", "layers", "electrodes", "boundary", "materials", "flight", "aero",
-             "roll") + LATER_SECTIONS
+             "roll", "damping", "reduction", "control") + LATER_SECTIONS
 DEFAULT_FLIGHT = {"mach": 2.0, "altitude": 11000.0}
 
 
@@ -432,12 +491,68 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
     flight = _parse_flight(data.get("flight", DEFAULT_FLIGHT), problems, warn)
     aero = _parse_aero(data.get("aero", {}), problems)
     roll = _parse_roll(data.get("roll", {}), [e for e in electrodes if e.grounded is False], problems)
+    reduction = _parse_reduction(_table(data, "reduction", problems), problems)
+    control = _parse_control(_table(data, "control", problems), problems)
+    damping = _parse_damping(_table(data, "damping", problems), problems)
 
     if problems:
         raise ConfigError(problems, source)
     sections = {k: data[k] for k in LATER_SECTIONS if k in data}
     return WingConfig(name, description, geometry, mesh, tuple(layers), tuple(electrodes), boundary,
-                      used, source, sections, flight, aero, roll, tuple(warn))
+                      used, source, sections, flight, aero, roll, tuple(warn), reduction, control, damping)
+
+
+def _parse_damping(d: dict, problems: list[Problem]) -> DampingSpec:
+    _unknown_keys(d, "damping", ("ratio", "frequency"), problems)
+    ratio = _num(d, "ratio", "damping", problems, default=0.0, lo=0.0, hi=0.2, unit="- (damping ratio)")
+    if ratio is None or ratio == 0.0:
+        return DampingSpec()
+    freq = _num(d, "frequency", "damping", problems, default=None, lo=0.0, lo_open=True, hi=1e6, unit="Hz")
+    return DampingSpec(ratio, freq) if freq is not None else DampingSpec()
+
+
+def _table(data: dict, key: str, problems: list[Problem]) -> dict:
+    t = data.get(key, {})
+    if not isinstance(t, dict):
+        problems.append(Problem(key, t, "a table"))
+        return {}
+    return t
+
+
+def _unknown_keys(tbl: dict, where: str, allowed, problems: list[Problem]) -> None:
+    for k in tbl:
+        if k not in allowed:
+            problems.append(Problem(f"{where}.{k}", tbl[k], f"unknown key; allowed keys are {list(allowed)}"))
+
+
+def _parse_reduction(r: dict, problems: list[Problem]) -> ReductionSpec:
+    d = ReductionSpec()
+    _unknown_keys(r, "reduction", ("n_modes", "static_correction"), problems)
+    n = _int(r, "n_modes", "reduction", problems, default=d.n_modes, lo=1, hi=200)
+    sc = r.get("static_correction", d.static_correction)
+    if not isinstance(sc, bool):
+        problems.append(Problem("reduction.static_correction", sc, "true or false"))
+        sc = d.static_correction
+    return ReductionSpec(n if n is not None else d.n_modes, sc)
+
+
+def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
+    d = ControlSpec()
+    keys = ("roll_weight", "modal_velocity_weight", "modal_acceleration_weight", "voltage_weight", "field_limit")
+    _unknown_keys(c, "control", keys, problems)
+    units = {"roll_weight": "(rad/s^2)^-2", "modal_velocity_weight": "s^2", "modal_acceleration_weight": "s^4",
+             "voltage_weight": "V^-2", "field_limit": "V/m"}
+    vals = {}
+    for k in keys:
+        strict = k in ("voltage_weight", "field_limit")      # R must be definite; a limit > 0
+        hi = 1e9 if k == "field_limit" else 1e12
+        v = _num(c, k, "control", problems, default=getattr(d, k), lo=0.0, lo_open=strict, hi=hi, unit=units[k])
+        vals[k] = v if v is not None else getattr(d, k)
+    if all(vals[k] == 0.0 for k in keys[:3]):
+        problems.append(Problem("control", "all state weights 0",
+                                "at least one of roll_weight, modal_velocity_weight, modal_acceleration_weight "
+                                "must be > 0"))
+    return ControlSpec(**vals)
 
 
 def _parse_flight(f: dict, problems: list[Problem], warn: list[str]) -> FlightCondition | None:

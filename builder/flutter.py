@@ -31,8 +31,9 @@ REL_TOL = 1e-3
 _IM_TOL = 1e-7
 
 
-def pencil_eigenvalues(M, K, K1, C1, lam: float, g: float, n_modes: int = N_MODES) -> np.ndarray:
-    """Eigenvalues s [1/s] of the first-order pencil with Im s >= 0, sorted by |s|."""
+def pencil_eigenvalues(M, K, K1, C1, lam: float, g: float, n_modes: int = N_MODES, C0=None) -> np.ndarray:
+    """Eigenvalues s [1/s] of the first-order pencil of M s^2 + (g C1 + C0) s + K + lam K1,
+    with Im s >= 0, sorted by |s|.  C0: q-independent (structural) damping, or None."""
     n = M.shape[0]
     KA = (K + lam * K1).tocsc()
     k = min(2 * n_modes, 2 * n - 2)
@@ -41,7 +42,7 @@ def pencil_eigenvalues(M, K, K1, C1, lam: float, g: float, n_modes: int = N_MODE
     # eigenvalues are the thickness modes, ~1e6 1/s) cannot give.  The inverse is applied
     # through K_A's factorisation: A^-1 B [x; y] = [-(KA)^-1 (C y' ... )] written out below.
     lu = spla.splu(KA)
-    C = (g * C1).tocsr()
+    C = (g * C1).tocsr() if C0 is None else (g * C1 + C0).tocsr()
     Ms = M.tocsr()
 
     def op(z):
@@ -132,7 +133,7 @@ def flutter_analysis(model: AeroelasticModel, q_range: tuple[float, float] | Non
     M, K = model.mass, model.stiffness
 
     def eig(q):
-        return pencil_eigenvalues(M, K, K1, C1, lam_per_q * q, g_per_q * q)
+        return pencil_eigenvalues(M, K, K1, C1, lam_per_q * q, g_per_q * q, C0=model.damping_structural)
 
     lo, hi = q_range or (1e-3 * q0, 1e2 * q0)
     qs = np.geomspace(lo, hi, n)
@@ -221,7 +222,7 @@ def summary(model: AeroelasticModel, result: FlutterResult, n_freq: int = 6) -> 
                      which="LM", return_eigenvectors=False)
     f_vac = np.sort(np.sqrt(np.abs(lam))) / (2 * np.pi)
     s = pencil_eigenvalues(model.mass, model.stiffness, model.aero.stiffness_unit, model.aero.damping_unit,
-                           model.lam, model.g)
+                           model.lam, model.g, C0=model.damping_structural)
     s = s[np.argsort(s.imag)][:n_freq]
     alt = f"{fl.altitude:g} m (1976 standard atmosphere)" if fl.altitude is not None else "explicit air data"
     tip = roll.twist_per_volt[-1] * roll.trim_voltage

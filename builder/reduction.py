@@ -11,7 +11,7 @@ which also sorts out degenerate eigenvalues, such as the identical modes of the 
 halves of a root-clamped whole wing), and with q = T chi (Eq 93) the projected model is
 
     chi'' + C_chi chi' + Lambda chi = F_chi V,
-    Lambda = L^T (K + K_A) T  (real block-diagonal),  C_chi = L^T C_A T,  F_chi = L^T B_V   (Eqs 94-98)
+    Lambda = L^T (K + K_A) T  (real block-diagonal),  C_chi = L^T (C_A + C_s) T,  F_chi = L^T B_V   (Eqs 94-98)
 
 Optional static correction: the truncated modes' static response to the voltages,
 R_s = (K + K_A)^-1 B_V - T Lambda^-1 F_chi, is kept as a feedthrough of the physical
@@ -26,9 +26,10 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from .aeroelastic import AeroelasticModel
+from .config import ReductionSpec
 from .errors import ModelError
 
-DEFAULT_MODES = 8
+DEFAULT_MODES = ReductionSpec().n_modes
 """Real modal coordinates kept by default: the four lowest mode shapes of each half of
 the whole wing (the flutter pair bending 1 + torsion 1 of both halves, and the next
 pair), up to about 40 Hz in vacuo; see docs/model.md."""
@@ -140,7 +141,7 @@ def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
     N = L.T @ (M @ T)
     L = L @ np.linalg.inv(N).T
     Lam = L.T @ (KA @ T)
-    Cchi = L.T @ (model.damping_aero @ T)
+    Cchi = L.T @ (model.damping @ T)
     F = L.T @ model.voltage_input
     Lam[np.abs(Lam) < 1e-12 * np.abs(Lam).max()] = 0.0
     if static_correction:

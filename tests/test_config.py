@@ -143,3 +143,47 @@ def test_cli_reports_problems_without_traceback(tmp_path):
     assert run.returncode == 2
     assert "layers[0].thickness = -0.0005" in run.stderr
     assert "Traceback" not in run.stderr
+
+
+def test_reduction_control_and_damping_defaults():
+    cfg = config.load_default()
+    assert cfg.reduction.n_modes == 8 and cfg.reduction.static_correction is True
+    c = cfg.control
+    assert (c.roll_weight, c.modal_velocity_weight, c.modal_acceleration_weight, c.voltage_weight) == (1, 1, 1, 1e-2)
+    # 30 V/um x the 0.5 mm layers
+    assert cfg.voltage_limit == pytest.approx(15e3)
+    # beta = ratio / (pi f): the damping ratio at f is beta omega / 2 = ratio
+    assert cfg.damping.beta * (2 * 3.141592653589793 * 13.5) / 2 == pytest.approx(0.001)
+    assert config.load_paper_mesh().damping.beta == 0.0 and config.load_paper_mesh().reduction.n_modes == 4
+
+
+@pytest.mark.parametrize("table,key,value,words", [
+    ("reduction", "n_modes", 0, "[1, 200]"),
+    ("reduction", "n_modes", 2.5, "integer"),
+    ("reduction", "static_correction", "yes", "true or false"),
+    ("reduction", "modes", 8, "unknown key"),
+    ("control", "voltage_weight", 0.0, "(0,"),
+    ("control", "roll_weight", -1.0, "[0,"),
+    ("control", "field_limit", float("nan"), "finite"),
+    ("control", "q", 1.0, "unknown key"),
+    ("damping", "ratio", 0.5, "[0, 0.2]"),
+    ("damping", "frequency", -1.0, "(0,"),
+])
+def test_bad_reduction_control_damping(default_dict, table, key, value, words):
+    default_dict.setdefault(table, {})[key] = value
+    if table == "damping" and key == "frequency":
+        default_dict["damping"]["ratio"] = 0.01
+    (p,) = only_field(problems_of(default_dict), f"{table}.{key}")
+    assert words in p.allowed
+
+
+def test_damping_ratio_needs_a_frequency(default_dict):
+    default_dict["damping"] = {"ratio": 0.01}
+    (p,) = only_field(problems_of(default_dict), "damping.frequency")
+    assert "Hz" in p.allowed
+
+
+def test_all_state_weights_zero_is_refused(default_dict):
+    default_dict["control"] = {"roll_weight": 0.0, "modal_velocity_weight": 0.0, "modal_acceleration_weight": 0.0}
+    (p,) = only_field(problems_of(default_dict), "control")
+    assert "at least one" in p.allowed

@@ -102,6 +102,15 @@ def wing_model(fast: bool):
 
 
 def wing_modes(fast: bool) -> int:
-    """Modal coordinates kept by the model-level cases (4 on the paper mesh)."""
-    from builder.reduction import DEFAULT_MODES
-    return 4 if fast else DEFAULT_MODES
+    """Modal coordinates kept by the model-level cases: the case file's reduction.n_modes
+    (4 on the paper mesh, 8 on the default wing)."""
+    return wing_model(fast)[0].reduction.n_modes
+
+
+@functools.lru_cache(maxsize=2)
+def wing_design(fast: bool):
+    """(cfg, AeroelasticModel, ControllerDesign) of wing_model(fast), with the case file's
+    reduction and control settings.  Built once per process."""
+    from builder.design import design_controller
+    cfg, model = wing_model(fast)
+    return cfg, model, design_controller(cfg, model)

@@ -21,7 +21,7 @@ AMPLITUDE = 1e-5
 
 
 def run(fast: bool = False) -> CaseResult:
-    cfg, red, d, t, x, volts = closed_loop_response(fast, {0: AMPLITUDE, 1: AMPLITUDE}, t_end=1.2)
+    cfg, red, d, t, x, volts = closed_loop_response(fast, AMPLITUDE, t_end=1.2)
     win = t >= 1.0
     env = [float(np.abs(x[1 + i, win]).max() / AMPLITUDE) for i in (0, 1)]
     cl = np.linalg.eigvals(d.closed_loop)

@@ -1,7 +1,7 @@
 """Eigenvalues of the reduced modal model vs the full aeroelastic model of the default wing.
 
 Reference: the lowest eigenvalues s of the full first-order pencil
-M q'' + C_A q' + (K + K_A) q = 0 (3 888 DOF, shift-invert Arnoldi, builder.flutter), an
+M q'' + (C_A + C_s) q' + (K + K_A) q = 0 (3 888 DOF, shift-invert Arnoldi, builder.flutter), an
 independent computation on the unreduced matrices.  Value: the eigenvalues of the
 reduced model's modal block [0 I; -Lambda -C_chi].  Tolerance 0.5 % (relative distance
 to the nearest full eigenvalue, worst mode): truncation couples the retained modes to
@@ -29,7 +29,7 @@ def run(fast: bool = False) -> CaseResult:
     s_red = np.linalg.eigvals(A[1:, 1:])
     s_red = np.array(sorted(s_red[s_red.imag >= 0], key=abs))
     s_full = pencil_eigenvalues(model.mass, model.stiffness, model.aero.stiffness_unit, model.aero.damping_unit,
-                                model.lam, model.g, n_modes=2 * red.n_modes)
+                                model.lam, model.g, n_modes=2 * red.n_modes, C0=model.damping_structural)
     nearest = np.array([s_full[np.argmin(np.abs(s_full - s))] for s in s_red])
     err = np.abs(s_red - nearest) / np.abs(nearest)
     return CaseResult(NAME, f"max relative eigenvalue error, {red.n_modes} modes, {cfg.name}", float(err.max()), 0.0,

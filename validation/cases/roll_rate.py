@@ -5,42 +5,34 @@ rss_poles) is simulated with python-control from rest (P = 0, i.e. dP = -P_d) at
 trim voltage u* p plus the feedback.  Checks: the open loop is unstable (flutter pair),
 the closed loop is stable, and P stays within 0.5 % of P_d = 1.5 rad/s after the
 transient (from SETTLE_S on; the slowest closed-loop roll dynamics decay well before).
-The peak electrode voltage is reported against the PVDF limit: 30 V/um maximum operating
-field (Measurement Specialties, Piezo Film Sensors Technical Manual) times the 0.5 mm
-layer thickness, 15 kV.
+The peak electrode voltage must stay below the configured limit, control.field_limit
+(default 30 V/um, the maximum operating field of PVDF film, Measurement Specialties, Piezo
+Film Sensors Technical Manual) times the thinnest layer (0.5 mm): 15 kV.
 """
 
 from __future__ import annotations
 
-import control
 import numpy as np
 
-from ..common import CaseResult
-from .rss_poles import design
+from builder.design import closed_loop_response as simulate, mode_start, roll_start
+
+from ..common import CaseResult, wing_design
 
 NAME = "roll_rate"
 SUMMARY = "closed-loop roll rate reaches and holds 1.5 rad/s (RSS-LQR), open loop unstable"
 TOLERANCE = 0.005
 SETTLE_S = 2.0
 T_END_S = 4.0
-FIELD_LIMIT_V_PER_M = 30e6
 
 
-def closed_loop_response(fast: bool, x0_modes=None, t_end=T_END_S):
-    cfg, red, d = design(fast)
-    Acl = d.closed_loop
-    n = Acl.shape[0]
-    x0 = np.zeros(n)
-    x0[0] = -red.roll_rate
-    if x0_modes is not None:
-        x0[0] = 0.0
-        for i, v in x0_modes.items():
-            x0[1 + i] = v
-    t = np.linspace(0.0, t_end, int(t_end * 1000) + 1)
-    resp = control.initial_response(control.ss(Acl, np.zeros((n, 1)), np.eye(n), np.zeros((n, 1))), T=t, X0=x0)
-    x = resp.states
-    volts = red.trim_voltage * red.roll_pattern[:, None] - d.K @ (Acl @ x)
-    return cfg, red, d, t, x, volts
+def closed_loop_response(fast: bool, mode_amplitude=None, t_end=T_END_S):
+    """Roll manoeuvre from rest, or (mode_amplitude given) the mode-decay run: (cfg,
+    reduced, rss, t, x, volts) on a 1 ms grid."""
+    cfg, _, des = wing_design(fast)
+    x0 = roll_start(des) if mode_amplitude is None else mode_start(des, mode_amplitude)
+    t = np.linspace(0.0, t_end, int(round(t_end * 1000)) + 1)
+    x, volts = simulate(des, t, x0)
+    return cfg, des.reduced, des.rss, t, x, volts
 
 
 def run(fast: bool = False) -> CaseResult:
@@ -49,8 +41,7 @@ def run(fast: bool = False) -> CaseResult:
     ol, cl = d.poles()
     after = t >= SETTLE_S
     dev = float(np.max(np.abs(P[after] / red.roll_rate - 1)))
-    layer = min(l.thickness for l in cfg.layers)
-    limit = FIELD_LIMIT_V_PER_M * layer
+    limit = cfg.voltage_limit
     peak = float(np.abs(volts).max())
     passed = dev <= TOLERANCE and cl.real.max() < 0 and (fast or ol.real.max() > 0) and peak <= limit
     return CaseResult(NAME, f"max |P/P_d - 1| for t >= {SETTLE_S} s, {cfg.name}", dev, 0.0, TOLERANCE, "-", passed,

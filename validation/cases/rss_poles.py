@@ -4,29 +4,25 @@ Check: eig((I + B K)^-1 A) (the closed loop x' = A x - B K x') equals 1 / eig(G 
 (the closed loop in the RSS form x = (G - H K) x', paper Eq 108) to 1e-8 relative, and all
 lie in the open left half plane while the open loop is unstable (the flutter pair).
 Two independent eigen-solves of different matrices; 1e-8 covers their round-off at the
-closed loop's condition number.  Weights: CASE_WEIGHTS below.
+closed loop's condition number.  Weights: the case file's [control] table (defaults
+Q = I, R = 1e-2 I V^-2).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from builder.reduction import modal_reduction
-from builder.rss import rss_lqr
-
-from ..common import CaseResult, wing_model, wing_modes
+from ..common import CaseResult, wing_design
 
 NAME = "rss_poles"
 SUMMARY = "RSS closed-loop poles: eig((I+BK)^-1 A) = 1/eig(G-HK), all stable; open loop unstable"
 TOLERANCE = 1e-8
-R_WEIGHT = 1e-2     # V^-2, on each electrode voltage; Q = identity on x' (units of x')
 
 
 def design(fast: bool):
-    cfg, model = wing_model(fast)
-    red = modal_reduction(model, wing_modes(fast))
-    A, B = red.state_matrices()
-    return cfg, red, rss_lqr(A, B, np.eye(A.shape[0]), R_WEIGHT * np.eye(B.shape[1]))
+    """(cfg, ReducedModel, RSSDesign) of the case's wing."""
+    cfg, _, d = wing_design(fast)
+    return cfg, d.reduced, d.rss
 
 
 def run(fast: bool = False) -> CaseResult:

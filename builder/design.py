@@ -1,0 +1,384 @@
+"""Controller design of one wing case: reduction -> RSS-LQR -> checks -> report.
+
+Steps (paper Sections V-VI, ERRATA 10-12):
+
+1. reduce the trimmed aeroelastic model to ``cfg.reduction.n_modes`` real modal
+   coordinates, x = [dP, chi, chi'] (builder.reduction);
+2. weights Q = diag(q_P, q_v I, q_a I) on x' = [dP', chi', chi''] and R = r I on the
+   voltage deviations dV (cfg.control), and the RSS-LQR gain u = dV = -K x' (builder.rss);
+3. checks on the *full-order* model: spillover (the same K closed around every mode of
+   the finite-element model, eigenvalues by a dense solve) and frequency responses of
+   full and reduced models (electrode voltage -> tip vertical acceleration);
+4. a design report (JSON-ready dict plus a readable summary).
+
+Full-order closed loop.  The controller measures the modal coordinates of the full model
+by the left-eigenvector projection chi = L^T M q (exact for the retained modes; with the
+static correction also exact, because L^T M R_s = 0: l^T M = l^T (K + K_A) / lambda for
+a left eigenvector, so L^T M (K + K_A)^-1 B_V = Lambda^-1 F_chi).  With
+K = [k_P, K_v, K_a] split over x' = [dP', chi', chi''] and the plant
+
+    dP' = -a dP + b . dV,      M q'' + C_A q' + (K + K_A) q = B_V dV,
+
+the law dV = -k_P dP' - K_v L^T M q' - K_a L^T M q'' is algebraic in dV (it depends on the
+accelerations that dV drives):
+
+    W dV = k_P a dP + K_a L^T ((K + K_A) q + C_A q') - K_v L^T M q',
+    W = I + k_P b^T + K_a L^T B_V = I + k_P b^T + K_a F_chi,
+
+solvable when W is invertible (checked).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from .aeroelastic import AeroelasticModel
+from .config import WingConfig
+from .errors import ModelError
+from .reduction import ReducedModel, modal_reduction
+from .rss import RSSDesign, rss_lqr
+
+
+@dataclass(frozen=True)
+class ControllerDesign:
+    """A designed controller for one wing case.
+
+    reduced        : ReducedModel (x = [dP, chi, chi'], u = dV)
+    rss            : RSSDesign (A, B, G, H, Q, R, S, K); the law is V = u* p - K x'  [V]
+    voltage_limit  : allowed peak electrode voltage [V] (field limit x thinnest layer)
+    """
+
+    reduced: ReducedModel
+    rss: RSSDesign
+    voltage_limit: float
+
+    @property
+    def gain(self) -> np.ndarray:
+        """(ne, 1 + 2 n_r) K [V per unit of x']."""
+        return self.rss.K
+
+
+def weights(cfg: WingConfig, reduced: ReducedModel) -> tuple[np.ndarray, np.ndarray]:
+    """Q = diag(q_P, q_v I_n, q_a I_n) on x' = [dP', chi', chi''] and R = r I on dV."""
+    c, n = cfg.control, reduced.n_modes
+    q = np.concatenate([[c.roll_weight], np.full(n, c.modal_velocity_weight), np.full(n, c.modal_acceleration_weight)])
+    return np.diag(q), c.voltage_weight * np.eye(len(reduced.electrode_names))
+
+
+def design_controller(cfg: WingConfig, model: AeroelasticModel) -> ControllerDesign:
+    """Reduce the model and design the RSS-LQR from cfg.reduction and cfg.control."""
+    red = modal_reduction(model, cfg.reduction.n_modes, cfg.reduction.static_correction)
+    A, B = red.state_matrices()
+    Q, R = weights(cfg, red)
+    return ControllerDesign(red, rss_lqr(A, B, Q, R), cfg.voltage_limit)
+
+
+# ----------------------------------------------------------------------------------
+# Outputs on the finite-element model
+# ----------------------------------------------------------------------------------
+
+TIP_POINTS = ("leading_edge", "trailing_edge")
+
+
+def tip_rows(model: AeroelasticModel) -> np.ndarray:
+    """(2, nf) selection of the vertical displacement w [m] at the right tip (y = +l),
+    leading edge (x = 0) and trailing edge (x = c), on the node plane nearest z = 0
+    (points picked on the undeformed mesh; the DOF numbering is the same)."""
+    s = model.structure_undeformed
+    nodes = s.mesh.nodes
+    y, x, z = nodes[:, 1], nodes[:, 0], nodes[:, 2]
+    zmid = np.unique(z)[np.argmin(np.abs(np.unique(z)))]
+    rows = np.zeros((2, model.n_free))
+    for r, xe in enumerate((x.min(), x.max())):
+        cand = np.flatnonzero(np.isclose(y, y.max()) & np.isclose(x, xe) & np.isclose(z, zmid))
+        dof = s.dof_index[cand[0], 2]
+        if dof < 0:
+            raise ModelError("tip point is clamped: no free w DOF at the tip")
+        rows[r, dof] = 1.0
+    return rows
+
+
+def frequency_responses(model: AeroelasticModel, design: ControllerDesign, freq_hz: np.ndarray,
+                        electrode: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop transfer functions dV_electrode -> tip vertical acceleration
+    [m/s^2 per V], (2, n_f) complex, of the full model
+
+        H(w) = -w^2 S (K + K_A + i w C_A - w^2 M)^-1 B_V e_j
+
+    and of the reduced one, H_r(w) = -w^2 S [T (Lambda + i w C_chi - w^2)^-1 F_chi + R_s] e_j.
+    (The default wing is open-loop unstable: these are the transfer functions, not
+    measurable steady states.)"""
+    S = tip_rows(model)
+    red = design.reduced
+    KA = (model.stiffness + model.stiffness_aero).tocsc()
+    C, M = model.damping.tocsc(), model.mass.tocsc()
+    b = np.asarray(model.voltage_input)[:, electrode]
+    full = np.empty((2, freq_hz.size), complex)
+    reduced = np.empty((2, freq_hz.size), complex)
+    ST, SR = S @ red.right, S @ red.static_residual[:, electrode]
+    n = red.n_modes
+    for k, f in enumerate(freq_hz):
+        w = 2 * math.pi * f
+        full[:, k] = -w ** 2 * (S @ spla.spsolve((KA + 1j * w * C - w ** 2 * M).tocsc(), b))
+        chi = np.linalg.solve(red.stiffness + 1j * w * red.damping - w ** 2 * np.eye(n), red.input[:, electrode])
+        reduced[:, k] = -w ** 2 * (ST @ chi + SR)
+    return full, reduced
+
+
+FRF_BAND_FRACTION = 2.0 / 3.0
+"""The reduced model is checked against the full one below this fraction of its highest
+retained natural frequency (validation case reduction_frf)."""
+
+
+def plot_frequency_responses(freq, f_top, H, Hr, path, title):
+    """Overlay |H| (full) and |H_r| (reduced) of frequency_responses on log axes, PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for k, (name, c) in enumerate((("leading edge", "C0"), ("trailing edge", "C1"))):
+        ax.loglog(freq, np.abs(H[k]), c, lw=2, label=f"full FE, {name}")
+        ax.loglog(freq, np.abs(Hr[k]), c + "--", lw=1.2, label=f"reduced, {name}")
+    ax.axvline(FRF_BAND_FRACTION * f_top, color="0.5", ls=":", label="check band limit")
+    ax.axvline(f_top, color="0.3", ls="-.", lw=0.8, label="highest retained mode")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("|tip acceleration / voltage| [m/s^2/V]")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------
+# Spillover: the reduced-order controller on the full-order model
+# ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Spillover:
+    """Eigenvalues [1/s] of the full-order model, open loop (V = trim) and closed with the
+    reduced-order RSS-LQR.  n_states = 1 + 2 nf."""
+
+    open_loop: np.ndarray
+    closed_loop: np.ndarray
+
+    @property
+    def least_damped(self) -> complex:
+        return complex(self.closed_loop[np.argmax(self.closed_loop.real)])
+
+    @property
+    def stable(self) -> bool:
+        return bool(self.closed_loop.real.max() < 0)
+
+
+def full_order_matrices(model: AeroelasticModel, design: ControllerDesign) -> tuple[np.ndarray, np.ndarray]:
+    """Dense (A_open, A_closed) of z = [dP, q, q'] (n = 1 + 2 nf), module docstring."""
+    red, K = design.reduced, design.gain
+    n, nf = red.n_modes, model.n_free
+    kP, Kv, Ka = K[:, :1], K[:, 1:1 + n], K[:, 1 + n:]
+    M = model.mass.toarray()
+    KA = (model.stiffness + model.stiffness_aero).toarray()
+    C = model.damping.toarray()
+    BV = np.asarray(model.voltage_input)
+    Minv = np.linalg.solve(M, np.hstack([KA, C, BV]))          # one factorisation of M
+    Minv_K, Minv_C, Minv_B = Minv[:, :nf], Minv[:, nf:2 * nf], Minv[:, 2 * nf:]
+    nz = 1 + 2 * nf
+    A = np.zeros((nz, nz))
+    A[0, 0] = -red.roll_a
+    A[1:1 + nf, 1 + nf:] = np.eye(nf)
+    A[1 + nf:, 1:1 + nf] = -Minv_K
+    A[1 + nf:, 1 + nf:] = -Minv_C
+    Bz = np.vstack([red.roll_input[None, :], np.zeros((nf, BV.shape[1])), Minv_B])
+    L = red.left
+    W = np.eye(K.shape[0]) + kP @ red.roll_input[None, :] + Ka @ red.input
+    scale = 1.0 + np.linalg.norm(kP @ red.roll_input[None, :], 2) + np.linalg.norm(Ka @ red.input, 2)
+    smin = np.linalg.svd(W, compute_uv=False).min()
+    if smin < 1e-10 * scale:
+        raise ModelError(f"full-order closed loop: the acceleration feedback loop is singular "
+                         f"(sigma_min(W) = {smin:.2e} against a scale of {scale:.2e}): dV is not determined")
+    LT = L.T
+    Cz = np.hstack([kP * red.roll_a, Ka @ (LT @ KA), Ka @ (LT @ C) - Kv @ (LT @ M)])   # W dV = Cz z
+    return A, A + Bz @ np.linalg.solve(W, Cz)
+
+
+def spillover(model: AeroelasticModel, design: ControllerDesign, open_loop: bool = False) -> Spillover:
+    """All eigenvalues of the full-order closed loop (dense; the default wing's 7777 states
+    take about 1.5 minutes on two cores), and of the open loop when asked (as long again;
+    otherwise an empty array)."""
+    A, Acl = full_order_matrices(model, design)
+    return Spillover(np.linalg.eigvals(A) if open_loop else np.empty(0, complex), np.linalg.eigvals(Acl))
+
+
+# ----------------------------------------------------------------------------------
+# Continuous-time closed loop of the reduced model, and robustness of the loop
+# ----------------------------------------------------------------------------------
+
+def closed_loop_response(design: ControllerDesign, t: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """States x (n, nt) of x' = (I + B K)^-1 A x from x0 (python-control), and the electrode
+    voltages V = u* p - K x' [V] (ne, nt)."""
+    import control
+    Acl = design.rss.closed_loop
+    n = Acl.shape[0]
+    resp = control.initial_response(control.ss(Acl, np.zeros((n, 1)), np.eye(n), np.zeros((n, 1))), T=t, X0=x0)
+    x = resp.states
+    red = design.reduced
+    volts = red.trim_voltage * red.roll_pattern[:, None] - design.gain @ (Acl @ x)
+    return x, volts
+
+
+def roll_start(design: ControllerDesign) -> np.ndarray:
+    """x0 of the roll manoeuvre from rest: P = 0, i.e. dP = -P_d, no modal motion."""
+    x0 = np.zeros(design.rss.A.shape[0])
+    x0[0] = -design.reduced.roll_rate
+    return x0
+
+
+def mode_start(design: ControllerDesign, amplitude: float, modes=(0, 1)) -> np.ndarray:
+    """x0 of the mode-decay run: chi_i = amplitude for i in modes, at the trimmed roll."""
+    x0 = np.zeros(design.rss.A.shape[0])
+    x0[1 + np.asarray(modes)] = amplitude
+    return x0
+
+
+def return_difference(design: ControllerDesign, omega: np.ndarray) -> np.ndarray:
+    """Smallest singular value of I + L(j w) over omega [rad/s], with the loop broken at the
+    plant input: L(s) = K s (sI - A)^-1 B (u = -K x', x' = s x).  sigma_min gives the
+    guaranteed simultaneous multiloop margins: gain in [1/(1 + s), 1/(1 - s)], phase
+    +-2 asin(s/2)."""
+    A, B, K = design.rss.A, design.rss.B, design.gain
+    n, m = A.shape[0], B.shape[1]
+    out = np.empty(omega.size)
+    for k, w in enumerate(omega):
+        s = 1j * w
+        Lw = s * K @ np.linalg.solve(s * np.eye(n) - A, B)
+        out[k] = np.linalg.svd(np.eye(m) + Lw, compute_uv=False).min()
+    return out
+
+
+def multiloop_margins(sigma_min: float) -> dict:
+    """Guaranteed margins from the smallest return difference (see return_difference)."""
+    s = float(sigma_min)
+    gain_up = math.inf if s >= 1 else 1.0 / (1.0 - s)
+    phase = 180.0 if s >= 2 else math.degrees(2 * math.asin(s / 2))
+    return {"sigma_min_I_plus_L": s, "gain_margin_down": 1.0 / (1.0 + s), "gain_margin_up": gain_up,
+            "phase_margin_deg": phase}
+
+
+# ----------------------------------------------------------------------------------
+# Design report
+# ----------------------------------------------------------------------------------
+
+REPORT_MANOEUVRE_S = 4.0
+REPORT_MODE_AMPLITUDE = 1e-5
+
+
+def _cplx(z) -> list:
+    return [[float(v.real), float(v.imag)] for v in np.asarray(z).ravel()]
+
+
+def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDesign,
+                  spill: Spillover | None = None) -> dict:
+    """JSON-ready record of a design: plant, weights, gains, poles, trim, the peak
+    voltages of the default manoeuvre (roll from rest) and of the mode-decay run, the
+    multiloop margins and, when given, the full-order spillover result.  Units in keys."""
+    red, rss = design.reduced, design.rss
+    ol, cl = rss.poles()
+    t = np.linspace(0.0, REPORT_MANOEUVRE_S, int(REPORT_MANOEUVRE_S * 1000) + 1)
+    x_roll, v_roll = closed_loop_response(design, t, roll_start(design))
+    x_mode, v_mode = closed_loop_response(design, t[t <= 1.2], mode_start(design, REPORT_MODE_AMPLITUDE))
+    P = x_roll[0] + red.roll_rate
+    after = t >= 2.0
+    omega = np.geomspace(1e-2, 1e4, 400)
+    margins = multiloop_margins(return_difference(design, omega).min())
+    rep = {
+        "case": cfg.name, "source": cfg.source,
+        "flight": {"mach": cfg.flight.mach, "altitude_m": cfg.flight.altitude,
+                   "dynamic_pressure_Pa": cfg.flight.dynamic_pressure, "velocity_m_per_s": cfg.flight.velocity},
+        "model": {"free_dof": model.n_free, "retained_modes": red.n_modes,
+                  "static_correction": bool(np.any(red.static_residual)),
+                  "retained_frequencies_Hz": [float(v) for v in np.sqrt(np.abs(red.eigenvalues)) / (2 * np.pi)]},
+        "roll": {"desired_rate_rad_per_s": red.roll_rate, "damping_a_per_s": red.roll_a,
+                 "gain_b_rad_per_s2_per_V": [float(v) for v in red.roll_input],
+                 "trim_voltage_V": red.trim_voltage, "pattern": [float(v) for v in red.roll_pattern],
+                 "electrodes": list(red.electrode_names)},
+        "weights": {"Q_diagonal": [float(v) for v in np.diag(rss.Q)], "R_diagonal_per_V2": [float(v) for v in np.diag(rss.R)]},
+        "gain": {"K_V_per_unit_xdot": rss.K.tolist(),
+                 "columns": ["dP_dot"] + [f"chi_dot[{i + 1}]" for i in range(red.n_modes)]
+                            + [f"chi_ddot[{i + 1}]" for i in range(red.n_modes)]},
+        "poles": {"open_loop_per_s": _cplx(ol), "closed_loop_per_s": _cplx(cl),
+                  "open_loop_max_real_per_s": float(ol.real.max()), "closed_loop_max_real_per_s": float(cl.real.max())},
+        "manoeuvre": {"duration_s": REPORT_MANOEUVRE_S, "roll_rate_at_1s_rad_per_s": float(P[1000]),
+                      "max_rate_deviation_after_2s": float(np.max(np.abs(P[after] / red.roll_rate - 1))),
+                      "peak_voltage_V": float(np.abs(v_roll).max())},
+        "mode_decay": {"initial_chi": REPORT_MODE_AMPLITUDE, "peak_voltage_V": float(np.abs(v_mode).max()),
+                       "envelope_after_1s": [float(np.abs(x_mode[1 + i, -201:]).max() / REPORT_MODE_AMPLITUDE)
+                                             for i in (0, 1)]},
+        "voltage_limit_V": design.voltage_limit,
+        "field_limit_V_per_m": cfg.control.field_limit,
+        "margins": margins,
+    }
+    rep["checks"] = {"open_loop_unstable": rep["poles"]["open_loop_max_real_per_s"] > 0,
+                     "closed_loop_stable": rep["poles"]["closed_loop_max_real_per_s"] < 0,
+                     "peak_voltage_within_limit": max(rep["manoeuvre"]["peak_voltage_V"],
+                                                      rep["mode_decay"]["peak_voltage_V"]) <= design.voltage_limit}
+    if spill is not None:
+        ld = spill.least_damped
+        rep["spillover"] = {"full_order_states": int(spill.closed_loop.size), "stable": spill.stable,
+                            "least_damped_per_s": [ld.real, ld.imag],
+                            "open_loop_max_real_per_s": (float(spill.open_loop.real.max())
+                                                         if spill.open_loop.size else None)}
+        rep["checks"]["full_order_closed_loop_stable"] = spill.stable
+    return rep
+
+
+def report_summary(rep: dict) -> str:
+    """Readable text of a design_report."""
+    r, p, m = rep["roll"], rep["poles"], rep["manoeuvre"]
+    mg = rep["margins"]
+    lines = [
+        f"RSS-LQR design: {rep['case']}  ({rep['source']})",
+        f"  flight        Mach {rep['flight']['mach']:g}, q = {rep['flight']['dynamic_pressure_Pa']:.1f} Pa",
+        f"  model         {rep['model']['free_dof']} free DOF -> {rep['model']['retained_modes']} modal coordinates "
+        f"({', '.join(f'{f:.2f}' for f in rep['model']['retained_frequencies_Hz'])} Hz), static correction "
+        f"{'on' if rep['model']['static_correction'] else 'off'}",
+        f"  roll          P_d = {r['desired_rate_rad_per_s']:g} rad/s, a = {r['damping_a_per_s']:.4g} 1/s, "
+        f"trim u* = {r['trim_voltage_V']:.2f} V",
+        f"  weights       Q = diag({', '.join(f'{v:g}' for v in sorted(set(rep['weights']['Q_diagonal'])))}), "
+        f"R = {rep['weights']['R_diagonal_per_V2'][0]:g} I  [V^-2]",
+        f"  poles         open-loop max Re {p['open_loop_max_real_per_s']:+.3f} 1/s -> closed-loop max Re "
+        f"{p['closed_loop_max_real_per_s']:+.3f} 1/s",
+        f"  gain          |K| max {np.abs(np.asarray(rep['gain']['K_V_per_unit_xdot'])).max():.4g} V per unit x'",
+        f"  manoeuvre     P(1 s) = {m['roll_rate_at_1s_rad_per_s']:.4f} rad/s, max |P/P_d - 1| after 2 s "
+        f"{100 * m['max_rate_deviation_after_2s']:.3f} %, peak {m['peak_voltage_V']:.1f} V",
+        f"  mode decay    chi_1,2(0) = {rep['mode_decay']['initial_chi']:g}: envelope after 1 s "
+        f"{', '.join(f'{100 * e:.2f} %' for e in rep['mode_decay']['envelope_after_1s'])}, "
+        f"peak {rep['mode_decay']['peak_voltage_V']:.1f} V",
+        f"  voltage limit {rep['voltage_limit_V']:.0f} V ({rep['field_limit_V_per_m'] / 1e6:g} V/um x thinnest layer)",
+        f"  margins       min sigma(I + L) = {mg['sigma_min_I_plus_L']:.3f}: gain x[{mg['gain_margin_down']:.3f}, "
+        f"{mg['gain_margin_up']:.3g}], phase +-{mg['phase_margin_deg']:.1f} deg (simultaneous, all loops)",
+    ]
+    if "spillover" in rep:
+        s = rep["spillover"]
+        lines.append(f"  spillover     full order ({s['full_order_states']} states): "
+                     f"{'stable' if s['stable'] else 'UNSTABLE'}, least-damped eigenvalue "
+                     f"{s['least_damped_per_s'][0]:+.3e} {s['least_damped_per_s'][1]:+.1f}j 1/s")
+    failed = [k for k, v in rep["checks"].items() if not v and k != "open_loop_unstable"]
+    lines.append("  checks        " + ("all passed" if not failed else "FAILED: " + ", ".join(failed)))
+    return "\n".join(lines)
+
+
+def write_report(rep: dict, out_dir) -> tuple:
+    """design_report.json and design_summary.txt in out_dir; returns the two paths."""
+    from pathlib import Path
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    pj, pt = out / "design_report.json", out / "design_summary.txt"
+    pj.write_text(json.dumps(rep, indent=1) + "\n")
+    pt.write_text(report_summary(rep) + "\n")
+    return pj, pt

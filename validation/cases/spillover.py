@@ -1,0 +1,46 @@
+"""Spillover: the reduced-order RSS-LQR closed around the full-order finite-element model.
+
+The gain K of rss_poles (designed on n_r modes) is applied to the full aeroelastic model
+(every mode of the mesh, 1 + 2 nf states: the default wing has 7777), with the modal
+coordinates measured by the left-eigenvector projection chi = L^T M q and the algebraic
+acceleration loop solved exactly (builder.design module docstring).  All eigenvalues come
+from one dense eigen-solve (about 1.5 minutes on the default wing, two cores).  The open
+loop (flutter pair at Re = +74.5 1/s) is checked by rss_poles and roll_rate.
+
+Check: every closed-loop eigenvalue has Re < 0.  Value: the least-damped closed-loop
+eigenvalue's real part [1/s]; reference 0 (the stability boundary).  The case file's
+structural damping matters here: with none (the paper's model) the thickness and in-plane
+modes above 100 kHz sit on the imaginary axis, and the acceleration feedback splits a
+nearly repeated pair of them at 206 kHz into +-170 1/s (found by this dense solve and
+confirmed by shift-invert Arnoldi about 206 kHz); the default wing's 0.1 % stiffness-
+proportional damping removes that (docs/model.md).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from builder.design import spillover
+
+from ..common import CaseResult, wing_design
+
+NAME = "spillover"
+SUMMARY = "reduced-order RSS-LQR on the full-order model: all closed-loop eigenvalues stable"
+
+
+def run(fast: bool = False) -> CaseResult:
+    cfg, model, des = wing_design(fast)
+    s = spillover(model, des)
+    ld = s.least_damped
+    red_cl = des.rss.poles()[1]
+    # The retained band: closed-loop eigenvalues of the full model with |Im| up to the
+    # reduced model's highest frequency; their least damping tells whether the controlled
+    # modes kept what the reduced design promised.
+    band = s.closed_loop[np.abs(s.closed_loop.imag) <= 1.05 * np.abs(red_cl.imag).max()]
+    return CaseResult(NAME, f"max Re of the full-order closed-loop eigenvalues, {cfg.name}", float(ld.real), 0.0,
+                      0.0, "1/s", s.stable,
+                      {"n_states": int(s.closed_loop.size),
+                       "least_damped_closed_loop": [ld.real, ld.imag],
+                       "least_damped_frequency_Hz": abs(ld.imag) / (2 * np.pi),
+                       "retained_band_max_real_full": float(band.real.max()),
+                       "retained_band_max_real_reduced": float(red_cl.real.max())})
