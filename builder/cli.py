@@ -6,6 +6,8 @@
     smartwing info [CONFIG]              check a case file and summarise its structural model
     smartwing flutter [CONFIG]           flutter/divergence boundaries, trim, summary, plots
     smartwing design [CONFIG]            reduction + RSS-LQR: design report (JSON, text), FRF plot
+    smartwing build [CONFIG] [--out D]   plant + controller FMUs, SSP, build summary (default ./fmus)
+    smartwing cosim [FMU_DIR] [--plot]   co-simulate the FMUs: roll manoeuvre and mode decay, CSV, PNGs
 
 Exit codes: 0 success, 1 a validation case failed, 2 bad input (configuration problems
 are listed field by field, never as a traceback).
@@ -152,6 +154,58 @@ def _cmd_design(args) -> int:
     return 1 if failed else 0
 
 
+def _cmd_build(args) -> int:
+    from . import config
+    from .export import build, summary_text
+    cfg = config.load(args.config) if args.config else config.load_default()
+    _warn(cfg)
+    s = build(cfg, args.out, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    print(summary_text(s))
+    print(f"  written      {args.out}/: {s['fmus']['plant']}, {s['fmus']['controller']}, {s['fmus']['ssp']}, "
+          "build_summary.json, design_report.json, design_summary.txt")
+    return 0
+
+
+def _cmd_cosim(args) -> int:
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from .cosim import default_runs, plot_runs
+    fmu_dir = Path(args.fmu_dir)
+    summary = fmu_dir / "build_summary.json"
+    defaults = json.loads(summary.read_text()) if summary.is_file() else {}
+    stop = args.stop_time if args.stop_time is not None else defaults.get("stop_time_s", 4.0)
+    step = args.step if args.step is not None else defaults.get("step_size_s", 1e-3)
+    for name, v, lo, hi in (("--step", step, 1e-6, 0.1), ("--stop-time", stop, step, 3600.0)):
+        if not (np.isfinite(v) and lo <= v <= hi):
+            print(f"smartwing cosim: {name} = {v} s; allowed [{lo:g}, {hi:g}] s", file=sys.stderr)
+            return 2
+    runs = default_runs(fmu_dir, stop, step)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    r, m = runs["roll"], runs["modes"]
+    P = r["roll_rate"]
+    Pd = defaults.get("roll_rate_design_rad_per_s", float(P[-1]))
+    late = r.time >= min(2.0, 0.5 * stop)
+    volts = [n for n in r.names if n.startswith("V[")]
+    print(f"co-simulation of {fmu_dir}: {r.steps} + {m.steps} macro steps of {step * 1e3:g} ms")
+    print(f"  roll         P({r.time[-1]:g} s) = {P[-1]:.5f} rad/s (command {Pd:g}); max |P/P_d - 1| for "
+          f"t >= {r.time[late][0]:g} s: {100 * np.max(np.abs(P[late] / Pd - 1)):.3f} %; roll angle "
+          f"{r['roll_angle'][-1]:.4f} rad; peak voltage {np.nanmax(np.abs(r.values[:, [r.names.index(v) for v in volts]])):.1f} V")
+    win = m.time >= min(1.0, m.time[-1])
+    env = [float(np.max(np.abs(m[f"chi[{i}]"][win]))) / abs(m[f"chi[{i}]"][0]) for i in (1, 2)]
+    print(f"  mode decay   chi_1, chi_2 from {m['chi[1]'][0]:g}: envelope after 1 s {100 * env[0]:.2f} %, "
+          f"{100 * env[1]:.2f} % of the initial")
+    print(f"  speed        {r.steps / r.wall_s:,.0f} macro steps/s (roll run, {r.wall_s:.2f} s)")
+    paths = [r.write_csv(out / "cosim_roll.csv"), m.write_csv(out / "cosim_modes.csv")]
+    if args.plot:
+        paths += plot_runs(runs, out, defaults.get("case", ""))
+    print("  written      " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="smartwing", description="Smart piezo-actuated wing to FMUs.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -178,6 +232,17 @@ def main(argv=None) -> int:
                    help="also close the loop on the full-order model (dense; ~1.5 min on the default wing)")
     p.add_argument("--no-plots", action="store_true", help="skip the frequency-response plot")
     p.set_defaults(func=_cmd_design)
+    p = sub.add_parser("build", help="build the plant and controller FMUs, the SSP and the build summary")
+    p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
+    p.add_argument("--out", default="fmus", help="output folder (default: ./fmus)")
+    p.set_defaults(func=_cmd_build)
+    p = sub.add_parser("cosim", help="co-simulate the FMUs (roll manoeuvre, mode decay): CSV and plots")
+    p.add_argument("fmu_dir", nargs="?", default="fmus", help="folder with the FMUs (default: ./fmus)")
+    p.add_argument("--plot", action="store_true", help="write PNGs of the paper's Figs 13-17")
+    p.add_argument("--out", default="cosim_results", help="folder for CSV and PNG (default: ./cosim_results)")
+    p.add_argument("--stop-time", type=float, help="run length [s] (default: the build's, 4 s)")
+    p.add_argument("--step", type=float, help="communication step [s] (default: the build's, 1 ms)")
+    p.set_defaults(func=_cmd_cosim)
     args = parser.parse_args(argv)
     try:
         return args.func(args)

@@ -210,6 +210,15 @@ class ControlSpec:
 
 
 @dataclass(frozen=True)
+class FmuSpec:
+    """FMU export and co-simulation.  step_size: the default communication step [s]
+    (DefaultExperiment and `smartwing cosim`); stop_time: the default run length [s]."""
+
+    step_size: float = 1e-3
+    stop_time: float = 4.0
+
+
+@dataclass(frozen=True)
 class WingConfig:
     """A validated wing case.  ``materials`` maps every material key used by a layer to
     its Material; ``sections`` keeps the raw tables of later pipeline steps."""
@@ -231,6 +240,7 @@ class WingConfig:
     reduction: ReductionSpec = ReductionSpec()
     control: ControlSpec = ControlSpec()
     damping: DampingSpec = DampingSpec()
+    fmu: FmuSpec = FmuSpec()
 
     @property
     def voltage_limit(self) -> float:
@@ -254,11 +264,11 @@ class WingConfig:
         return tuple(e for e in self.electrodes if not e.grounded)
 
 
-LATER_SECTIONS = ("fmu",)
-"""Tables read by later pipeline steps; kept raw in WingConfig.sections."""
+LATER_SECTIONS = ()
+"""Tables read by later pipeline steps; kept raw in WingConfig.sections (none left)."""
 
 TOP_LEVEL = ("case", "geometry", "mesh", "layers", "electrodes", "boundary", "materials", "flight", "aero",
-             "roll", "damping", "reduction", "control") + LATER_SECTIONS
+             "roll", "damping", "reduction", "control", "fmu") + LATER_SECTIONS
 DEFAULT_FLIGHT = {"mach": 2.0, "altitude": 11000.0}
 
 
@@ -494,12 +504,23 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
     reduction = _parse_reduction(_table(data, "reduction", problems), problems)
     control = _parse_control(_table(data, "control", problems), problems)
     damping = _parse_damping(_table(data, "damping", problems), problems)
+    fmu = _parse_fmu(_table(data, "fmu", problems), problems)
 
     if problems:
         raise ConfigError(problems, source)
     sections = {k: data[k] for k in LATER_SECTIONS if k in data}
     return WingConfig(name, description, geometry, mesh, tuple(layers), tuple(electrodes), boundary,
-                      used, source, sections, flight, aero, roll, tuple(warn), reduction, control, damping)
+                      used, source, sections, flight, aero, roll, tuple(warn), reduction, control, damping, fmu)
+
+
+def _parse_fmu(f: dict, problems: list[Problem]) -> FmuSpec:
+    d = FmuSpec()
+    _unknown_keys(f, "fmu", ("step_size", "stop_time"), problems)
+    h = _num(f, "step_size", "fmu", problems, default=d.step_size, lo=1e-6, hi=0.1, unit="s")
+    T = _num(f, "stop_time", "fmu", problems, default=d.stop_time, lo=0.0, lo_open=True, hi=3600.0, unit="s")
+    if h is not None and T is not None and h > T:
+        problems.append(Problem("fmu.step_size", h, f"must not exceed fmu.stop_time = {T:g} s"))
+    return FmuSpec(h if h is not None else d.step_size, T if T is not None else d.stop_time)
 
 
 def _parse_damping(d: dict, problems: list[Problem]) -> DampingSpec:

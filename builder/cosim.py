@@ -1,0 +1,270 @@
+"""Co-simulation master for the plant and controller FMUs (fmpy FMU2Slave), FMI 2.0
+conformant, fixed communication step.
+
+One macro step from t_k to t_k + h (Gauss-Seidel, controller first):
+
+    y  = plant.getReal(outputs)            plant outputs at t_k (computed with V_held)
+    controller.setReal(inputs, y)          the connected subset, zero-copy (shared buffer)
+    controller.doStep(t_k, h)
+    V  = controller.getReal(V)
+    plant.setReal(V, V)
+    plant.doStep(t_k, h)
+
+Every instance sees set -> doStep -> get, never a get after a set without a step in
+between.  Value references and value buffers are ctypes arrays made once; the loop
+allocates nothing per step (results go into a preallocated array).  Every FMI call goes
+through fmpy's status check; any failure terminates and frees both instances and raises
+CoSimulationError naming the FMU, the call and the time.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import shutil
+import time as _time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SmartwingError
+from .export import CONTROLLER_FILE, PLANT_FILE
+
+
+class CoSimulationError(SmartwingError, RuntimeError):
+    """An FMI call failed during co-simulation (the message names FMU, call and time)."""
+
+
+@dataclass(frozen=True)
+class CoSimResult:
+    """time (nt,) [s]; names (nv,) recorded signals; values (nt, nv) in the FMUs' units
+    (plant outputs at t_k, then the voltages V[i] applied over [t_k, t_k + h));
+    wall_s: wall-clock time of the stepping loop [s]; steps: macro steps."""
+
+    time: np.ndarray
+    names: tuple[str, ...]
+    values: np.ndarray
+    wall_s: float
+    steps: int
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.values[:, self.names.index(name)]
+
+    def write_csv(self, path) -> Path:
+        path = Path(path)
+        header = "time," + ",".join(self.names)
+        np.savetxt(path, np.column_stack([self.time, self.values]), delimiter=",", header=header, comments="",
+                   fmt="%.10g")
+        return path
+
+
+class _Instance:
+    """One FMU instance with fmpy; every call goes through call() (one status check)."""
+
+    def __init__(self, label: str, path: Path, instance_name: str):
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        self.label, self.path = label, Path(path)
+        if not self.path.is_file():
+            raise CoSimulationError(f"{label} FMU not found: {self.path}")
+        self.md = read_model_description(str(self.path))
+        self.unzip = extract(str(self.path))
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        self.instantiated = False
+        self.t = 0.0
+
+    def call(self, name: str, *args):
+        try:
+            return getattr(self.fmu, name)(*args)
+        except Exception as exc:   # fmpy's FMICallException, or a ctypes/loader failure
+            raise CoSimulationError(f"{self.label} FMU ({self.path.name}): {name} failed at t = {self.t:.9g} s: "
+                                    f"{exc}") from None
+
+    def vrs(self, names) -> ctypes.Array:
+        missing = [n for n in names if n not in self.vars]
+        if missing:
+            raise CoSimulationError(f"{self.label} FMU ({self.path.name}) has no variable(s) {missing}")
+        return (ctypes.c_uint * len(names))(*[self.vars[n].valueReference for n in names])
+
+    def close(self):
+        try:
+            if self.instantiated:
+                try:
+                    self.fmu.terminate()
+                except Exception:
+                    pass
+                self.fmu.freeInstance()
+                self.instantiated = False
+            try:
+                self.fmu.freeLibrary()
+            except Exception:
+                pass
+        finally:
+            shutil.rmtree(self.unzip, ignore_errors=True)
+
+
+def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_rate_command: float | None = None,
+               plant_parameters: dict | None = None, compensate_feedthrough: bool = True,
+               record: tuple[str, ...] | None = None) -> CoSimResult:
+    """Co-simulate the plant and controller FMUs in fmu_dir (module docstring).
+
+    roll_rate_command [rad/s] (None: the controller's start value, the design rate);
+    plant_parameters: start values of plant parameters (e.g. {"chi_0[1]": 1e-5,
+    "roll_rate_0": 1.5}); record: plant outputs to record (default all)."""
+    if not (np.isfinite(step_size) and step_size > 0):
+        raise ValueError(f"step_size: {step_size} s given, a finite number > 0 required")
+    if not (np.isfinite(stop_time) and stop_time >= step_size):
+        raise ValueError(f"stop_time: {stop_time} s given, a finite number >= step_size ({step_size} s) required")
+    fmu_dir = Path(fmu_dir)
+    steps = int(round(stop_time / step_size))
+    plant = ctrl = None
+    try:
+        plant = _Instance("plant", fmu_dir / PLANT_FILE, "plant")
+        ctrl = _Instance("controller", fmu_dir / CONTROLLER_FILE, "controller")
+        c_inputs = [v.name for v in ctrl.md.modelVariables if v.causality == "input"]
+        linked = [n for n in c_inputs if n in plant.vars]                   # fed by the plant
+        volt = [v.name for v in ctrl.md.modelVariables if v.causality == "output"]
+        outs = [v.name for v in plant.md.modelVariables if v.causality == "output"]
+        rec = list(record) if record is not None else outs
+        # One buffer of plant outputs: the controller's linked inputs are read straight from it.
+        order = linked + [n for n in rec if n not in linked]
+        y_vr, y_buf = plant.vrs(order), (ctypes.c_double * len(order))()
+        cin_vr = ctrl.vrs(linked)
+        v_vr_c, v_vr_p, v_buf = ctrl.vrs(volt), plant.vrs(volt), (ctypes.c_double * len(volt))()
+        n_link, n_y, n_v = len(linked), len(order), len(volt)
+        y_np = np.ctypeslib.as_array(y_buf)
+        v_np = np.ctypeslib.as_array(v_buf)
+        rec_ix = np.array([order.index(n) for n in rec], dtype=int)
+        data = np.empty((steps + 1, len(rec) + n_v))
+        for inst in (plant, ctrl):
+            inst.call("instantiate")
+            inst.instantiated = True
+            inst.call("setupExperiment", None, 0.0)
+            inst.call("enterInitializationMode")
+        for name, value in (plant_parameters or {}).items():
+            plant.call("setReal", [plant.vars[name].valueReference] if name in plant.vars else
+                       _unknown(plant, name), [float(value)])
+        if roll_rate_command is not None:
+            ctrl.call("setReal", [ctrl.vars["roll_rate_command"].valueReference], [float(roll_rate_command)])
+        ctrl.call("setBoolean", [ctrl.vars["compensate_feedthrough"].valueReference], [bool(compensate_feedthrough)])
+        for inst in (plant, ctrl):
+            inst.call("exitInitializationMode")
+        pg, cs, cd, cg, ps, pd = (_raw(plant, "fmi2GetReal"), _raw(ctrl, "fmi2SetReal"), _raw(ctrl, "fmi2DoStep"),
+                                  _raw(ctrl, "fmi2GetReal"), _raw(plant, "fmi2SetReal"), _raw(plant, "fmi2DoStep"))
+        pc, cc = plant.fmu.component, ctrl.fmu.component
+        t0 = _time.perf_counter()
+        try:
+            _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c,
+                  v_vr_p, v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, len(rec))
+        except CoSimulationError:
+            raise
+        except Exception as exc:
+            raise CoSimulationError(f"co-simulation failed at t = {plant.t:.9g} s: {exc}") from None
+        wall = _time.perf_counter() - t0
+        return CoSimResult(np.arange(steps + 1) * step_size, tuple(rec) + tuple(volt), data, wall, steps)
+    finally:
+        for inst in (ctrl, plant):
+            if inst is not None:
+                inst.close()
+
+
+def _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c, v_vr_p,
+          v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, n_rec):
+    """The stepping loop (module docstring); locals only, nothing allocated per step."""
+    true = 1
+    for k in range(steps + 1):
+        t = k * step_size
+        plant.t = ctrl.t = t
+        _check(pg(pc, y_vr, n_y, y_buf), plant, "fmi2GetReal")
+        _check(cs(cc, cin_vr, n_link, y_buf), ctrl, "fmi2SetReal")
+        if k == steps:                       # last point: record only
+            np.take(y_np, rec_ix, out=data[k, :n_rec])
+            data[k, n_rec:] = np.nan
+            break
+        _check(cd(cc, t, step_size, true), ctrl, "fmi2DoStep")
+        _check(cg(cc, v_vr_c, n_v, v_buf), ctrl, "fmi2GetReal")
+        _check(ps(pc, v_vr_p, n_v, v_buf), plant, "fmi2SetReal")
+        _check(pd(pc, t, step_size, true), plant, "fmi2DoStep")
+        np.take(y_np, rec_ix, out=data[k, :n_rec])
+        data[k, n_rec:] = v_np
+
+
+def _raw(inst: _Instance, name: str):
+    """The C function itself (fmpy keeps the typed ctypes pointers in FMU2Slave._functions),
+    so that the loop pays no wrapper overhead; its status is checked by _check."""
+    fn = getattr(inst.fmu, "_functions", {}).get(name)
+    if fn is None:       # another fmpy layout: its wrappers raise on error, caught in cosimulate
+        fn = getattr(inst.fmu, name)
+    return fn
+
+
+def _unknown(inst: _Instance, name: str):
+    raise CoSimulationError(f"{inst.label} FMU has no parameter {name!r}")
+
+
+def _check(status: int, inst: _Instance, call: str) -> None:
+    # fmpy's wrappers already raise on fmi2Error/fmi2Fatal (FMICallException); a direct
+    # call of the raw function pointer returns the status, checked here in one place.
+    if status > 1:
+        label = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}.get(status, f"status {status}")
+        raise CoSimulationError(f"{inst.label} FMU ({inst.path.name}): {call} returned {label} at "
+                                f"t = {inst.t:.9g} s")
+
+
+# ----------------------------------------------------------------------------------
+# The default runs and their plots (paper Figs 13-17)
+# ----------------------------------------------------------------------------------
+
+MODE_AMPLITUDE = 1e-5
+"""Initial chi_1 = chi_2 of the mode-decay run [kg^0.5 m] (about 80 um of tip deflection)."""
+
+
+def default_runs(fmu_dir, stop_time: float, step_size: float) -> dict[str, CoSimResult]:
+    """'roll': the manoeuvre from rest (P(0) = 0, command P_d); 'modes': from the trimmed
+    roll, an initial disturbance of the first and second modal coordinates."""
+    import json
+    design_rate = None
+    summary = Path(fmu_dir) / "build_summary.json"
+    if summary.is_file():
+        design_rate = json.loads(summary.read_text()).get("roll_rate_design_rad_per_s")
+    roll = cosimulate(fmu_dir, stop_time, step_size)
+    rate0 = design_rate if design_rate is not None else float(roll["roll_rate"][-1])
+    modes = cosimulate(fmu_dir, min(stop_time, 1.5), step_size,
+                       plant_parameters={"roll_rate_0": rate0, "chi_0[1]": MODE_AMPLITUDE,
+                                         "chi_0[2]": MODE_AMPLITUDE})
+    return {"roll": roll, "modes": modes}
+
+
+def plot_runs(runs: dict[str, CoSimResult], out_dir, title: str = "") -> list[Path]:
+    """PNGs of the paper's Figs 13-17: roll angle, roll rate, electrode voltages (roll run)
+    and modal coordinates 1 and 2 (mode-decay run)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    r, m = runs["roll"], runs["modes"]
+    volts = [n for n in r.names if n.startswith("V[")]
+    figs = [("fig13_roll_angle", r, ["roll_angle"], "roll angle [rad]"),
+            ("fig14_roll_rate", r, ["roll_rate"], "roll rate [rad/s]"),
+            ("fig15_voltage", r, volts, "electrode voltage [V]"),
+            ("fig16_mode1", m, ["chi[1]"], "modal coordinate chi_1 [kg^0.5 m]"),
+            ("fig17_mode2", m, ["chi[2]"], "modal coordinate chi_2 [kg^0.5 m]")]
+    paths = []
+    for name, res, sigs, ylabel in figs:
+        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        for s in sigs:
+            ax.plot(res.time, res[s], label=s)
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel(ylabel)
+        ax.grid(True, alpha=0.3)
+        ax.set_title(f"{title} {name.split('_', 1)[1].replace('_', ' ')}".strip())
+        if len(sigs) > 1:
+            ax.legend()
+        fig.tight_layout()
+        paths.append(out / f"{name}.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths

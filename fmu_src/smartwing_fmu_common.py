@@ -1,0 +1,278 @@
+"""Runtime shared by the smartwing plant and controller FMUs (standard library + numpy).
+
+Each slave script loads this file from its own resources folder under a module name of
+its own (``load_common``), so two smartwing FMUs of different builds in one process never
+share a cached copy.
+
+What lives here (the FMI state machine and data handling, no physics):
+
+* TableSlave: a pythonfmu Fmi2Slave whose variables come from ``variables.json`` (the
+  builder's one variable table; value reference = position).  Real values live in one
+  numpy vector; get/set are vectorised.  Inputs and parameters are validated (finite,
+  settable in the current state) before anything is stored, so a rejected call leaves
+  the state untouched; doStep checks the state machine and the step size.  pythonfmu
+  turns any Python exception into fmi2Fatal, so nothing here raises: a refused doStep
+  logs the reason (fmi2Error category) and returns fmi2Error; a refused get/set logs the
+  reason, stores nothing, and makes the next doStep return fmi2Error.
+* expm / zoh: the matrix exponential (scaling and squaring with the [13/13] Pade
+  approximant, Higham 2005) and the exact zero-order-hold discretisation of
+  x' = A x + B u:  [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] h).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
+from pythonfmu.variables import Boolean, Real
+
+
+# ----------------------------------------------------------------------------------
+# Matrix exponential and zero-order hold
+# ----------------------------------------------------------------------------------
+
+_PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+           129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+           40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+_THETA13 = 5.371920351148152
+
+
+def expm(A: np.ndarray) -> np.ndarray:
+    """e^A by scaling and squaring with the [13/13] Pade approximant (Higham 2005)."""
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    norm = np.abs(A).sum(axis=0).max() if n else 0.0
+    s = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > _THETA13 else 0
+    A = A / (2.0 ** s)
+    b = _PADE13
+    I = np.eye(n)
+    A2 = A @ A
+    A4 = A2 @ A2
+    A6 = A4 @ A2
+    U = A @ (A6 @ (b[13] * A6 + b[11] * A4 + b[9] * A2) + b[7] * A6 + b[5] * A4 + b[3] * A2 + b[1] * I)
+    V = A6 @ (b[12] * A6 + b[10] * A4 + b[8] * A2) + b[6] * A6 + b[4] * A4 + b[2] * A2 + b[0] * I
+    E = np.linalg.solve(V - U, V + U)
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
+def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Gamma) with x(t + h) = Phi x(t) + Gamma u for u held constant over [t, t + h]."""
+    n, m = B.shape
+    Z = np.zeros((n + m, n + m))
+    Z[:n, :n] = A * h
+    Z[:n, n:] = B * h
+    E = expm(Z)
+    return E[:n, :n].copy(), E[:n, n:].copy()
+
+
+# ----------------------------------------------------------------------------------
+# Table-driven slave
+# ----------------------------------------------------------------------------------
+
+_CAUS = {"input": Fmi2Causality.input, "output": Fmi2Causality.output, "parameter": Fmi2Causality.parameter}
+_VARI = {"continuous": Fmi2Variability.continuous, "fixed": Fmi2Variability.fixed,
+         "tunable": Fmi2Variability.tunable, "discrete": Fmi2Variability.discrete}
+_INIT = {"exact": Fmi2Initial.exact, "calculated": Fmi2Initial.calculated}
+
+
+def read_table(resources) -> list[dict]:
+    return json.loads((Path(resources) / "variables.json").read_text())
+
+
+class TableSlave(Fmi2Slave):
+    """Fmi2Slave with the variables of variables.json (see module docstring).
+
+    Subclasses implement ``reset_state()`` (the hidden state from the parameters),
+    ``advance(t, h)`` (one communication step) and ``update_outputs()`` (write the outputs
+    into ``self.values``), and list their hidden state in ``hidden_state`` for
+    get/setFMUstate."""
+
+    hidden_state: tuple[str, ...] = ()
+    MAX_STEP = 10.0     # s; a larger communication step is refused (the model is linear and
+                        # exact for any h, but this catches unit mistakes such as ms for s)
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        table = read_table(self.resources)
+        self.table = table
+        self.index = {v["name"]: i for i, v in enumerate(table)}
+        reals = [v for v in table if v["type"] == "Real"]
+        self.values = np.array([float(v["start"]) if v["start"] is not None else 0.0 for v in table])
+        self.flags = {v["name"]: bool(v["start"]) for v in table if v["type"] == "Boolean"}
+        self.is_real = np.array([v["type"] == "Real" for v in table])
+        caus = [v["causality"] for v in table]
+        vari = [v["variability"] for v in table]
+        self.settable_running = np.array([c == "input" for c in caus])
+        self.settable_init = np.array([c in ("input", "parameter") for c in caus])
+        self.output_ix = np.array([i for i, c in enumerate(caus) if c == "output"], dtype=int)
+        self.phase = "instantiated"            # -> initialization -> running -> terminated
+        self.rejected = ""                     # reason of the last rejected call (cleared by reset)
+        self.time = 0.0
+        self.outputs_stale = True
+        for i, v in enumerate(table):
+            kw = dict(causality=_CAUS[v["causality"]], description=v["description"],
+                      variability=_VARI[v["variability"]])
+            if v["causality"] in ("parameter", "output"):
+                kw["initial"] = _INIT[v["initial"]] if v.get("initial") else None
+            if v["type"] == "Real":
+                var = Real(v["name"], start=v["start"], getter=(lambda i=i: self._get_one(i)),
+                           setter=(lambda x, i=i: self.set_real([i], [x])), **kw)
+            else:
+                var = Boolean(v["name"], start=v["start"], getter=(lambda n=v["name"]: self.flags[n]),
+                              setter=(lambda x, n=v["name"]: self._set_flag(n, x)), **kw)
+            self.register_variable(var, nested=False)
+        del reals, vari
+
+    # -- subclass hooks ---------------------------------------------------------------
+    def reset_state(self) -> None:
+        raise NotImplementedError
+
+    def advance(self, t: float, h: float) -> None:
+        raise NotImplementedError
+
+    def update_outputs(self) -> None:
+        raise NotImplementedError
+
+    # -- errors -----------------------------------------------------------------------
+    def fail(self, msg: str) -> None:
+        """Reject a get/set call: log it (fmi2Error category) and remember it, so that the
+        next fmi2DoStep returns fmi2Error.  pythonfmu maps any Python exception to
+        fmi2Fatal, and get/set have no other way to report, so the call itself returns
+        with nothing stored."""
+        self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
+        self.rejected = msg
+
+    # -- state machine ----------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        if not math.isfinite(start_time):
+            self.fail(f"fmi2SetupExperiment: startTime = {start_time} is not finite")
+            return
+        self.time = float(start_time)
+
+    def enter_initialization_mode(self):
+        self.phase = "initialization"
+
+    def exit_initialization_mode(self):
+        self.reset_state()
+        self.outputs_stale = True
+        self.phase = "running"
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        # pythonfmu turns a Python exception into fmi2Fatal; a refused step returns False
+        # (fmi2Error) with the reason logged, and leaves the state as it was.
+        if self.rejected:
+            self.log(f"{self.instance_name}: fmi2DoStep at t = {current_time}: refused because an earlier "
+                     f"call was rejected ({self.rejected}); the state is unchanged", Fmi2Status.error)
+            return False
+        if self.phase != "running":
+            return self._refuse(f"fmi2DoStep at t = {current_time}: not initialised (call "
+                                "fmi2EnterInitializationMode and fmi2ExitInitializationMode first)")
+        if not (math.isfinite(step_size) and 0.0 < step_size <= self.MAX_STEP):
+            return self._refuse(f"fmi2DoStep at t = {current_time}: communicationStepSize = {step_size} s; a finite "
+                                f"step in (0, {self.MAX_STEP:g}] s is required")
+        if not math.isfinite(current_time) or abs(current_time - self.time) > 1e-9 * max(1.0, abs(self.time)):
+            return self._refuse(f"fmi2DoStep: currentCommunicationPoint = {current_time} s, but this instance is "
+                                f"at t = {self.time} s")
+        self.advance(current_time, step_size)
+        self.time = current_time + step_size
+        self.outputs_stale = True
+        return True
+
+    def _refuse(self, msg: str) -> bool:
+        self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)
+        return False
+
+    def terminate(self):
+        self.phase = "terminated"
+
+    # -- values -----------------------------------------------------------------------
+    def _refresh(self):
+        if self.outputs_stale:
+            if self.phase == "running":
+                self.update_outputs()
+            self.outputs_stale = False
+
+    def _get_one(self, i: int) -> float:
+        self._refresh()
+        return float(self.values[i])
+
+    def get_real(self, vrs):
+        idx = np.asarray(vrs, dtype=int)
+        if idx.size == 0:
+            return []
+        if idx.min() < 0 or idx.max() >= self.values.size or not self.is_real[idx].all():
+            self.fail(f"fmi2GetReal: value references {list(vrs)} include one that is not a Real of this FMU")
+            return [float("nan")] * idx.size
+        self._refresh()
+        return self.values[idx].tolist()
+
+    def set_real(self, vrs, values):
+        idx = np.asarray(vrs, dtype=int)
+        if idx.size == 0:
+            return
+        vals = np.asarray(values, dtype=float)
+        if idx.min() < 0 or idx.max() >= self.values.size or not self.is_real[idx].all():
+            self.fail(f"fmi2SetReal: value references {list(vrs)} include one that is not a Real of this FMU")
+            return
+        ok = self.settable_init if self.phase in ("instantiated", "initialization") else self.settable_running
+        if self.phase == "terminated" or not ok[idx].all():
+            bad = [self.table[i]["name"] for i in idx if not ok[i]] or ["(terminated)"]
+            self.fail(f"fmi2SetReal at t = {self.time}: {', '.join(bad)} cannot be set in state {self.phase} "
+                      "(inputs always, parameters before initialisation ends)")
+            return
+        if not np.all(np.isfinite(vals)):
+            bad = [self.table[i]["name"] for i, v in zip(idx, vals) if not math.isfinite(v)]
+            self.fail(f"fmi2SetReal at t = {self.time}: non-finite value for {', '.join(bad)}; nothing was set")
+            return
+        self.values[idx] = vals
+        self.outputs_stale = True
+
+    def _set_flag(self, name: str, x) -> None:
+        if self.phase not in ("instantiated", "initialization"):
+            self.fail(f"fmi2SetBoolean: {name} is a fixed parameter; set it before initialisation ends")
+            return
+        self.flags[name] = bool(x)
+
+    def get_boolean(self, vrs):
+        return [self.flags[self.table[i]["name"]] for i in vrs]
+
+    def set_boolean(self, vrs, values):
+        for i, x in zip(vrs, values):
+            if self.table[i]["type"] != "Boolean":
+                self.fail(f"fmi2SetBoolean: value reference {i} is not a Boolean")
+                return
+            self._set_flag(self.table[i]["name"], x)
+
+    def value(self, name: str) -> float:
+        return float(self.values[self.index[name]])
+
+    def vector(self, names) -> np.ndarray:
+        return self.values[[self.index[n] for n in names]]
+
+    # -- FMU state (pythonfmu saves only registered variables unless told otherwise) ---
+    def _get_fmu_state(self):
+        state = {"values": self.values.tolist(), "flags": dict(self.flags), "phase": self.phase, "time": self.time}
+        for name in self.hidden_state:
+            state[name] = np.asarray(getattr(self, name)).tolist()
+        return state
+
+    def _set_fmu_state(self, state):
+        self.values = np.asarray(state["values"], dtype=float)
+        self.flags = dict(state["flags"])
+        self.phase = state["phase"]
+        self.time = float(state["time"])
+        for name in self.hidden_state:
+            setattr(self, name, np.asarray(state[name], dtype=float))
+        self.outputs_stale = True
+
+
+def load_data(resources, name: str) -> dict:
+    """Arrays of an .npz file in the resources (loaded eagerly, file closed)."""
+    with np.load(Path(resources) / name, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}

@@ -1,0 +1,103 @@
+"""smartwing plant FMU: the reduced aeroelastic wing of one case, stepped exactly.
+
+State x = [phi, dP, chi (n), chi' (n)] (N = 2 + 2 n), input V (ne electrode voltages),
+dV = V - V_trim (V_trim = u* p, the trim of the design roll rate P_d):
+
+    phi'  = dP + P_d                                    roll angle (P = dP + P_d)
+    dP'   = -a dP + b . dV                               roll (Section III corrected)
+    chi'' = -Lambda chi - C_chi chi' + F_chi dV           retained modes (Eqs 94-98)
+
+i.e. x' = A x + B dV + c.  Over a communication step the input is held (zero-order
+hold), so the step is exact for any step size h:
+
+    x(t + h) = Phi(h) x(t) + Gamma(h) [dV; 1],   [[Phi, Gamma], [0, I]] = expm([[A, [B c]], [0, 0]] h)
+
+(Phi, Gamma cached per h).  Outputs y = C_out x + D_out dV + y0 (table order of
+variables.json): roll angle, rate and acceleration, chi, chi', chi'' and the right tip's
+vertical displacement (trim twist + T chi + R_s dV) and acceleration (T chi'') at the
+leading and trailing edges.  The accelerations depend directly on V (feedthrough).
+
+Data: resources/plant.npz (A, B, c, V_trim, C_out, D_out, y0, roll_rate_design) and
+resources/variables.json.  Runtime: standard library, numpy, pythonfmu.
+"""
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def _load_common():
+    # A module name of this FMU's own: pythonfmu caches modules by name, and another
+    # smartwing FMU (another build) in the same process must not lend us its copy.
+    path = Path(__file__).with_name("smartwing_fmu_common.py")
+    name = f"_smartwing_common_{__name__}_{abs(hash(str(path.resolve())))}"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, path)
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[name] = mod
+        spec.loader.exec_module(mod)
+    return sys.modules[name]
+
+
+_common = _load_common()
+
+
+class SmartwingPlant(_common.TableSlave):
+    """Reduced smart-wing plant (module docstring)."""
+
+    description = "smartwing-fmu: reduced piezo-actuated aeroelastic wing (roll + nonorthogonal modes)"
+    author = "smartwing-fmu"
+    hidden_state = ("x", "dV")
+    CACHE = 8
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        d = _common.load_data(self.resources, "plant.npz")
+        self.A, self.B, self.c = d["A"], d["B"], d["c"]
+        self.V_trim, self.C_out, self.D_out, self.y0 = d["V_trim"], d["C_out"], d["D_out"], d["y0"]
+        self.P_d = float(d["roll_rate_design"])
+        self.N, self.ne = self.B.shape
+        self.n = (self.N - 2) // 2
+        names = [v["name"] for v in self.table]
+        self.in_ix = np.array([i for i, v in enumerate(self.table) if v["causality"] == "input"])
+        self.p_chi0 = np.array([names.index(f"chi_0[{i + 1}]") for i in range(self.n)], dtype=int)
+        self.p_chid0 = np.array([names.index(f"chi_dot_0[{i + 1}]") for i in range(self.n)], dtype=int)
+        self.x = np.zeros(self.N)
+        self.dV = np.zeros(self.ne)
+        self._u = np.ones(self.ne + 1)       # [dV; 1], reused every step
+        self._xn = np.zeros(self.N)
+        self._cache = {}
+        self.B_aug = np.column_stack([self.B, self.c])
+
+    def reset_state(self):
+        x = np.zeros(self.N)
+        x[0] = self.value("roll_angle_0")
+        x[1] = self.value("roll_rate_0") - self.P_d
+        x[2:2 + self.n] = self.values[self.p_chi0]
+        x[2 + self.n:] = self.values[self.p_chid0]
+        self.x = x
+
+    def _matrices(self, h):
+        m = self._cache.get(h)
+        if m is None:
+            if len(self._cache) >= self.CACHE:
+                self._cache.clear()
+            m = self._cache[h] = _common.zoh(self.A, self.B_aug, h)
+        return m
+
+    def advance(self, t, h):
+        Phi, Gamma = self._matrices(h)
+        np.subtract(self.values[self.in_ix], self.V_trim, out=self._u[:-1])
+        np.dot(Phi, self.x, out=self._xn)
+        self._xn += Gamma @ self._u
+        self.x, self._xn = self._xn, self.x
+
+    def update_outputs(self):
+        dV = self.values[self.in_ix] - self.V_trim
+        self.values[self.output_ix] = self.C_out @ self.x + self.D_out @ dV + self.y0
+
+    def _set_fmu_state(self, state):
+        super()._set_fmu_state(state)
+        self._cache = {}
