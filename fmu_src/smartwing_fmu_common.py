@@ -113,6 +113,7 @@ class TableSlave(Fmi2Slave):
         self.output_ix = np.array([i for i, c in enumerate(caus) if c == "output"], dtype=int)
         self.phase = "instantiated"            # -> initialization -> running -> terminated
         self.rejected = ""                     # reason of the last rejected call (cleared by reset)
+        self._plans = {}                       # value-reference list -> (index array, error)
         self.time = 0.0
         self.outputs_stale = True
         for i, v in enumerate(table):
@@ -169,6 +170,7 @@ class TableSlave(Fmi2Slave):
         if self.rejected:
             self.log(f"{self.instance_name}: fmi2DoStep at t = {current_time}: refused because an earlier "
                      f"call was rejected ({self.rejected}); the state is unchanged", Fmi2Status.error)
+            self.rejected = ""                 # reported once; the next valid step proceeds
             return False
         if self.phase != "running":
             return self._refuse(f"fmi2DoStep at t = {current_time}: not initialised (call "
@@ -202,31 +204,44 @@ class TableSlave(Fmi2Slave):
         self._refresh()
         return float(self.values[i])
 
+    def _plan(self, vrs, settable):
+        """(index array, error message or '') for a list of value references, cached per
+        list and per state: the validation of a repeated batched call costs one dict lookup."""
+        key = (tuple(vrs), settable is not None and self.phase)
+        plan = self._plans.get(key)
+        if plan is None:
+            idx = np.asarray(key[0], dtype=int)
+            err = ""
+            if idx.size and (idx.min() < 0 or idx.max() >= self.values.size or not self.is_real[idx].all()):
+                err = f"value references {list(vrs)} include one that is not a Real of this FMU"
+            elif settable is not None and (self.phase == "terminated" or not settable[idx].all()):
+                bad = [self.table[i]["name"] for i in idx if not settable[i]] or ["(terminated)"]
+                err = (f"{', '.join(bad)} cannot be set in state {self.phase} (inputs always, parameters "
+                       "before initialisation ends)")
+            if len(self._plans) > 64:
+                self._plans.clear()
+            plan = self._plans[key] = (idx, err)
+        return plan
+
     def get_real(self, vrs):
-        idx = np.asarray(vrs, dtype=int)
-        if idx.size == 0:
-            return []
-        if idx.min() < 0 or idx.max() >= self.values.size or not self.is_real[idx].all():
-            self.fail(f"fmi2GetReal: value references {list(vrs)} include one that is not a Real of this FMU")
+        idx, err = self._plan(vrs, None)
+        if err:
+            self.fail(f"fmi2GetReal at t = {self.time}: {err}")
             return [float("nan")] * idx.size
-        self._refresh()
+        if self.outputs_stale:
+            self._refresh()
         return self.values[idx].tolist()
 
     def set_real(self, vrs, values):
-        idx = np.asarray(vrs, dtype=int)
-        if idx.size == 0:
-            return
-        vals = np.asarray(values, dtype=float)
-        if idx.min() < 0 or idx.max() >= self.values.size or not self.is_real[idx].all():
-            self.fail(f"fmi2SetReal: value references {list(vrs)} include one that is not a Real of this FMU")
-            return
         ok = self.settable_init if self.phase in ("instantiated", "initialization") else self.settable_running
-        if self.phase == "terminated" or not ok[idx].all():
-            bad = [self.table[i]["name"] for i in idx if not ok[i]] or ["(terminated)"]
-            self.fail(f"fmi2SetReal at t = {self.time}: {', '.join(bad)} cannot be set in state {self.phase} "
-                      "(inputs always, parameters before initialisation ends)")
+        idx, err = self._plan(vrs, ok)
+        if err:
+            self.fail(f"fmi2SetReal at t = {self.time}: {err}")
             return
-        if not np.all(np.isfinite(vals)):
+        if not idx.size:
+            return
+        vals = np.array(values, dtype=float)
+        if not np.isfinite(vals).all():
             bad = [self.table[i]["name"] for i, v in zip(idx, vals) if not math.isfinite(v)]
             self.fail(f"fmi2SetReal at t = {self.time}: non-finite value for {', '.join(bad)}; nothing was set")
             return

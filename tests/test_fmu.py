@@ -271,6 +271,7 @@ def test_non_finite_inputs_are_rejected_without_corrupting_the_state(plant, bad,
     assert plant.get("roll_angle", "roll_rate", "chi[1]", "V_held[1]") == state
     _refused(lambda: plant.fmu.doStep(1e-3, 1e-3))
     assert plant.get("roll_angle", "roll_rate", "chi[1]") == state[:3]
+    plant.fmu.doStep(1e-3, 1e-3)                   # reported once; valid work carries on
 
 
 def test_zero_length_get_and_set(plant):
