@@ -145,6 +145,7 @@ def test_committed_fmus_match_a_fresh_build(tmp_path):
     from builder import config
     from builder.export import build
     build(config.load_default(), tmp_path, progress=lambda *_: None)
+    assert (tmp_path / "interface.md").read_text() == (FMUS / "interface.md").read_text()
     for name, data in ((PLANT_FILE, "resources/plant.npz"), (CONTROLLER_FILE, "resources/controller.npz")):
         old, new = zipfile.ZipFile(FMUS / name), zipfile.ZipFile(tmp_path / name)
         assert sorted(old.namelist()) == sorted(new.namelist())
