@@ -2,7 +2,7 @@
 
     smartwing validate --list            list the validation cases
     smartwing validate CASE [--fast]     run one case: one line of JSON, exit 1 if it fails
-    smartwing validate [--fast]          run every case
+    smartwing validate [--fast]          run every case, write validation/report/ (report.md, PNGs)
     smartwing info [CONFIG]              check a case file and summarise its structural model
     smartwing flutter [CONFIG]           flutter/divergence boundaries, trim, summary, plots
     smartwing design [CONFIG]            reduction + RSS-LQR: design report (JSON, text), FRF plot
@@ -48,15 +48,21 @@ def _cmd_validate(args) -> int:
         print(f"smartwing validate: case {args.case!r} is unknown; one of {sorted(registry)}", file=sys.stderr)
         return 2
     failed = 0
+    rows = []
     for name in names:
         t0 = time.perf_counter()
         result = registry[name].run(fast=args.fast)
+        sec = time.perf_counter() - t0
+        rows.append((registry[name], result, sec))
         print(result.json_line(), flush=True)
-        print(f"# {name}: {'passed' if result.passed else 'FAILED'} in {time.perf_counter() - t0:.1f} s",
-              file=sys.stderr)
+        print(f"# {name}: {'passed' if result.passed else 'FAILED'} in {sec:.1f} s", file=sys.stderr, flush=True)
         if args.verbose:
             print(json.dumps(result.details, indent=1, default=float), file=sys.stderr)
         failed += not result.passed
+    if not args.case and not args.no_report:
+        from validation.report import write_report
+        md = write_report(rows, args.report, args.fast, log=lambda m: print(m, file=sys.stderr))
+        print(f"# report: {md} ({len(rows) - failed} of {len(rows)} passed)", file=sys.stderr)
     return 1 if failed else 0
 
 
@@ -214,6 +220,9 @@ def main(argv=None) -> int:
     p.add_argument("--list", action="store_true", help="list the cases and exit")
     p.add_argument("--fast", action="store_true", help="coarser meshes, fewer convergence steps (CI)")
     p.add_argument("-v", "--verbose", action="store_true", help="print convergence tables to stderr")
+    p.add_argument("--report", default="validation/report",
+                   help="folder of the report when every case runs (default: validation/report)")
+    p.add_argument("--no-report", action="store_true", help="run every case but write no report")
     p.set_defaults(func=_cmd_validate)
     p = sub.add_parser("info", help="check a case file and summarise its structural model")
     p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")

@@ -53,3 +53,32 @@ def test_default_wing_cases_in_full(name):
     so the open-loop-unstable default, not only the paper mesh, is checked."""
     result = run_case(name, fast=False)
     assert result.passed, result.json_line()
+
+
+def test_validate_all_writes_the_report(tmp_path):
+    out = run_cli("validate", "--fast", "--report", str(tmp_path))
+    assert out.returncode == 0, out.stderr[-2000:]
+    md = (tmp_path / "report.md").read_text()
+    for name in all_cases():
+        assert f"| `{name}` |" in md
+    pngs = {p.name for p in tmp_path.glob("*.png")}
+    # the figures the issue asks for: convergence of both benchmark cases (both elements),
+    # flutter root locus and V-g, full vs reduced FRF, the RSS cost check, Figs 13-17
+    assert {"bimorph_convergence.png", "cantilever_plate_convergence.png", "reduction_frf.png", "rss_cost.png",
+            "fig13_roll_angle.png", "fig14_roll_rate.png", "fig15_voltage.png", "fig16_mode1.png",
+            "fig17_mode2.png"} <= pngs
+    assert any(p.endswith("_root_locus.png") for p in pngs) and any(p.endswith("_vg.png") for p in pngs)
+    assert len(json.loads((tmp_path / "results.json").read_text())) == len(all_cases())
+
+
+def test_a_failing_case_fails_the_run_and_the_report(tmp_path, monkeypatch):
+    import types
+
+    from builder import cli
+    from validation.common import CaseResult
+    bad = types.SimpleNamespace(NAME="always_fails", SUMMARY="x", SOURCE="none",
+                                run=lambda fast=False: CaseResult("always_fails", "q", 2.0, 1.0, 0.1, "-", False))
+    monkeypatch.setattr("validation.all_cases", lambda: {"always_fails": bad})
+    monkeypatch.setattr("validation.report.flutter_plots", lambda fast, out: ([], "flutter skipped"))
+    assert cli.main(["validate", "--fast", "--report", str(tmp_path)]) == 1
+    assert "| `always_fails` | q | 2 | 1 | none | 0.1 | - | **FAIL** |" in (tmp_path / "report.md").read_text()

@@ -28,6 +28,7 @@ from ..common import CaseResult, relative_errors
 
 NAME = "bimorph"
 SUMMARY = "PVDF bimorph cantilever tip deflection under 1 V vs 3 d31 V L^2 / (2 h^2)"
+SOURCE = "Tzou & Tseng (1990), PVDF bimorph beam: w_tip = 3 d31 V L^2 / (2 h^2)"
 LENGTH, WIDTH, LAYER, D31, VOLT = 0.100, 0.005, 0.5e-3, 22e-12, 1.0
 REFERENCE = 3 * D31 * VOLT * LENGTH**2 / (2 * (2 * LAYER) ** 2)   # 0.330 um
 TOLERANCE = 0.02
@@ -67,3 +68,9 @@ def run(fast: bool = False) -> CaseResult:
     return CaseResult(NAME, f"tip deflection, incompatible brick, mesh {PASS_MESH}", value, REFERENCE,
                       TOLERANCE, "m", err <= TOLERANCE,
                       {"relative_error": err, "convergence": convergence})
+
+
+def plots(result: CaseResult, out_dir) -> list:
+    from ..plots import convergence
+    return [convergence(result.details, f"{out_dir}/bimorph_convergence.png",
+                        "PVDF bimorph: tip deflection vs Tzou & Tseng", "|w_tip / reference - 1|")]

@@ -22,6 +22,7 @@ from ..common import CaseResult, passive_material, relative_errors
 
 NAME = "cantilever_plate"
 SUMMARY = "first five frequencies of a square cantilever plate vs Leissa"
+SOURCE = "Leissa (1969), Vibration of Plates (NASA SP-160): square cantilever plate, nu = 0.3"
 REFERENCE = [3.471, 8.507, 21.29, 27.20, 30.96]
 TOLERANCE = 0.02
 A, H, E, NU, RHO = 1.0, 0.01, 70e9, 0.3, 2700.0
@@ -59,3 +60,9 @@ def run(fast: bool = False) -> CaseResult:
     return CaseResult(NAME, f"Omega_1..5, incompatible brick, mesh {mesh}", value.tolist(), REFERENCE,
                       TOLERANCE, "-", bool(np.all(err <= TOLERANCE)),
                       {"relative_error": err.tolist(), "convergence": convergence})
+
+
+def plots(result: CaseResult, out_dir) -> list:
+    from ..plots import convergence
+    return [convergence(result.details, f"{out_dir}/cantilever_plate_convergence.png",
+                        "Cantilever square plate: Omega_1..5 vs Leissa", "max |Omega / Leissa - 1|")]

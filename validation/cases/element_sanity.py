@@ -34,6 +34,7 @@ from ..common import CaseResult
 
 NAME = "element_sanity"
 SUMMARY = "zero-energy modes, patch test, symmetry, definiteness and mass of the coupled brick"
+SOURCE = "exact properties of a consistent brick: 6 rigid modes, patch tests, symmetry, mass = rho V"
 RNG_SEED = 20010101
 
 

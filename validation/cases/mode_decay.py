@@ -16,6 +16,7 @@ from .roll_rate import closed_loop_response
 
 NAME = "mode_decay"
 SUMMARY = "first and second flexible modes decay under the RSS-LQR"
+SOURCE = "paper Figs 16-17: the first and second modes decay under the RSS-LQR"
 LIMIT = 0.5
 AMPLITUDE = 1e-5
 

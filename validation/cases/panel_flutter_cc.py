@@ -10,6 +10,7 @@ from ..panel import run_panel_case
 
 NAME = "panel_flutter_cc"
 SUMMARY = "clamped-clamped 2-D plate strip: critical lambda vs 636.6 (piston theory)"
+SOURCE = "Dowell (1975), Aeroelasticity of Plates and Shells: clamped-clamped plate strip, lambda_cr = 636.6"
 REFERENCE, TOLERANCE = 636.6, 0.02
 
 

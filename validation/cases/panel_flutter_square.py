@@ -11,6 +11,7 @@ from ..panel import run_panel_case
 
 NAME = "panel_flutter_square"
 SUMMARY = "simply supported square plate: critical lambda vs 512.6 (piston theory)"
+SOURCE = "Dowell (1975), Aeroelasticity of Plates and Shells: simply supported square plate, lambda_cr = 512.6"
 REFERENCE, TOLERANCE = 512.6, 0.03
 
 

@@ -12,6 +12,7 @@ from ..panel import run_panel_case
 
 NAME = "panel_flutter_ss"
 SUMMARY = "simply supported 2-D plate strip: critical lambda vs 343.3 (piston theory)"
+SOURCE = "Dowell (1975), Aeroelasticity of Plates and Shells: simply supported plate strip, lambda_cr = 343.3"
 REFERENCE, TOLERANCE = 343.3, 0.02
 
 

@@ -19,6 +19,7 @@ from ..common import CaseResult, wing_model, wing_modes
 
 NAME = "reduction_eigs"
 SUMMARY = "reduced-model eigenvalues vs the lowest eigenvalues of the full aeroelastic model"
+SOURCE = "the full finite-element pencil, shift-invert Arnoldi (no truncation)"
 TOLERANCE = 0.005
 
 

@@ -11,17 +11,21 @@ The reference is the full model, an independent direct solve with no modal trunc
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from builder.design import FRF_BAND_FRACTION as BAND_FRACTION, frequency_responses
+from builder.design import FRF_BAND_FRACTION as BAND_FRACTION, frequency_responses, plot_frequency_responses
 
 from ..common import CaseResult, wing_design
 
 NAME = "reduction_frf"
 SUMMARY = "reduced vs full frequency response, voltage -> tip acceleration (LE, TE)"
+SOURCE = "the full finite-element model, direct solve per frequency"
 TOLERANCE = 0.01
 
 
+@functools.lru_cache(maxsize=2)
 def response(fast: bool):
     cfg, model, des = wing_design(fast)
     f_top = float(np.sqrt(np.abs(des.reduced.eigenvalues)).max() / (2 * np.pi))
@@ -39,3 +43,12 @@ def run(fast: bool = False) -> CaseResult:
                       TOLERANCE, "-", value <= TOLERANCE,
                       {"band_Hz": [float(freq[0]), float(freq[band][-1])], "highest_retained_Hz": f_top,
                        "max_error_leading_edge": float(err[0].max()), "max_error_trailing_edge": float(err[1].max())})
+
+
+def plots(result: CaseResult, out_dir) -> list:
+    fast = "paper_wing_16" in result.quantity
+    cfg, des, freq, f_top, H, Hr = response(fast)
+    path = f"{out_dir}/reduction_frf.png"
+    plot_frequency_responses(freq, f_top, H, Hr, path,
+                             f"{cfg.name}: dV({des.reduced.electrode_names[0]}) -> tip acceleration, full vs reduced")
+    return [path]

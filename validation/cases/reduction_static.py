@@ -19,6 +19,7 @@ from ..common import CaseResult, wing_model, wing_modes
 
 NAME = "reduction_static"
 SUMMARY = "static tip twist under the trim voltage: reduced (static correction) vs full model"
+SOURCE = "the full finite-element static solution (K + K_A) q = B_V V"
 TOLERANCE = 0.01
 
 

@@ -20,6 +20,7 @@ from ..common import CaseResult, wing_design
 
 NAME = "roll_rate"
 SUMMARY = "closed-loop roll rate reaches and holds 1.5 rad/s (RSS-LQR), open loop unstable"
+SOURCE = "design requirement P_d = 1.5 rad/s (paper Section VII); PVDF field limit 30 V/um (Measurement Specialties)"
 TOLERANCE = 0.005
 SETTLE_S = 2.0
 T_END_S = 4.0

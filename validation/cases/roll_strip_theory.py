@@ -27,6 +27,7 @@ from ..common import CaseResult, relative_errors
 
 NAME = "roll_strip_theory"
 SUMMARY = "steady roll rate and roll time constant under a linear twist vs strip theory"
+SOURCE = "strip-theory closed forms with the Ackeret lift slope 4 / sqrt(M^2 - 1)"
 THETA_TIP = 0.01   # rad
 TOLERANCE = 0.005
 

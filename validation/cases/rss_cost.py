@@ -18,7 +18,9 @@ from .rss_poles import design
 
 NAME = "rss_cost"
 SUMMARY = "integrated closed-loop cost x'^T (Q + K^T R K) x' vs x0^T S x0"
+SOURCE = "LQR optimal cost identity J = x0^T S x0 (paper Eqs 116-120)"
 TOLERANCE = 1e-4
+_LAST = {}          # fast -> (t, cumulative cost, x0^T S x0) of the last run, for the plot
 
 
 def run(fast: bool = False) -> CaseResult:
@@ -37,9 +39,33 @@ def run(fast: bool = False) -> CaseResult:
         return np.concatenate([xd, [xd @ W @ xd]])
 
     sol = solve_ivp(rhs, (0.0, t_end), np.concatenate([x0, [0.0]]), method="DOP853", rtol=1e-12, atol=1e-14)
+    _LAST[fast] = (sol.t, sol.y[-1], float(x0 @ d.S @ x0))
     J_sim = float(sol.y[-1, -1])
     J_ric = float(x0 @ d.S @ x0)
     err = abs(J_sim / J_ric - 1)
     return CaseResult(NAME, f"closed-loop cost from x0, simulated vs x0^T S x0, {cfg.name}", J_sim, J_ric,
                       TOLERANCE, "(units of x')^2 s", err <= TOLERANCE,
                       {"relative_error": err, "t_end_s": t_end, "rhs_evaluations": int(sol.nfev)})
+
+
+def plots(result: CaseResult, out_dir) -> list:
+    from ..plots import _plt
+    fast = "paper_wing_16" in result.quantity
+    if fast not in _LAST:
+        run(fast)
+    t, J, J_ric = _LAST[fast]
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    ax.plot(t, J, label="integral of x'^T (Q + K^T R K) x' dt")
+    ax.axhline(J_ric, color="k", ls="--", label="x0^T S x0 (Riccati)")
+    ax.set_xscale("symlog", linthresh=1e-2)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("cost [(units of x')^2 s]")
+    ax.set_title(f"RSS-LQR cost check: relative error {abs(J[-1] / J_ric - 1):.1e}")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path = f"{out_dir}/rss_cost.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]

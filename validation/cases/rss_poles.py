@@ -16,6 +16,7 @@ from ..common import CaseResult, wing_design
 
 NAME = "rss_poles"
 SUMMARY = "RSS closed-loop poles: eig((I+BK)^-1 A) = 1/eig(G-HK), all stable; open loop unstable"
+SOURCE = "identity of the RSS closed loop: eig((I+BK)^-1 A) = 1/eig(G-HK) (paper Eq 108)"
 TOLERANCE = 1e-8
 
 

@@ -26,6 +26,7 @@ from ..common import CaseResult, wing_design
 
 NAME = "spillover"
 SUMMARY = "reduced-order RSS-LQR on the full-order model: all closed-loop eigenvalues stable"
+SOURCE = "stability boundary Re s = 0 of the full-order closed loop"
 
 
 def run(fast: bool = False) -> CaseResult:

@@ -40,6 +40,7 @@ from ..common import CaseResult, relative_errors, twist_along_span
 
 NAME = "twist"
 SUMMARY = "twist rate of a +-45 deg drawn-PVDF bilayer cantilever vs classical laminate theory"
+SOURCE = "classical laminate theory of the +-45 deg PVDF bilayer: d(alpha)/dy = kappa_xy / 2"
 CHORD, SEMI_SPAN, LAYER, THETA_DEG, VOLT = 0.10, 0.30, 0.5e-3, 45.0, 100.0
 D31, D32 = 23e-12, 3e-12          # pvdf_drawn of the material library
 KAPPA_XY = 3 * (D31 - D32) * (VOLT / LAYER) * math.sin(math.radians(2 * THETA_DEG)) / (2 * LAYER)

@@ -1,0 +1,61 @@
+"""The co-simulated FMUs reproduce the roll manoeuvre and the mode decay (paper Figs 13-17).
+
+The plant and controller FMUs of fmus/ (the default wing; in fast mode too: they are
+prebuilt) run under the FMI-conformant master builder.cosim at 1 ms.  Reference: the
+continuous-time closed loop of the same design (python-control, builder.design), an
+independent integration of the same equations without sampling.  Value: the largest
+deviation of the co-simulated roll rate from it over 0..4 s, relative to P_d; tolerance
+1 % (the issue's figure; the sampled law is first order in the step: 1 ms x the largest
+roll acceleration, ~10 rad/s^2, gives ~0.7 %, and the ZOH-exact plant adds nothing).
+Also required: P within 1 % of 1.5 rad/s after 2 s, and the envelope of chi_1, chi_2
+after 1 s of the mode-decay run below half the initial value.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from builder.cosim import MODE_AMPLITUDE, cosimulate, plot_runs
+from builder.design import closed_loop_response, roll_start
+
+from ..common import CaseResult, wing_design
+
+NAME = "cosim_roll"
+SUMMARY = "co-simulated FMUs: roll to 1.5 rad/s and mode decay vs the continuous closed loop"
+SOURCE = "continuous-time closed loop of the same design (python-control); paper Figs 13-17"
+TOLERANCE = 0.01
+FMUS = Path(__file__).resolve().parents[2] / "fmus"
+STEP = 1e-3
+
+
+def runs():
+    roll = cosimulate(FMUS, 4.0, STEP)
+    modes = cosimulate(FMUS, 1.2, STEP, plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": MODE_AMPLITUDE,
+                                                          "chi_0[2]": MODE_AMPLITUDE})
+    return {"roll": roll, "modes": modes}
+
+
+def run(fast: bool = False) -> CaseResult:
+    _, _, des = wing_design(False)                 # the FMUs are the default wing's, fast or not
+    r = runs()
+    roll, modes = r["roll"], r["modes"]
+    x, _ = closed_loop_response(des, roll.time, roll_start(des))
+    P_ct = x[0] + des.reduced.roll_rate
+    Pd = des.reduced.roll_rate
+    P = roll["roll_rate"]
+    dev = float(np.max(np.abs(P - P_ct)) / Pd)
+    hold = float(np.max(np.abs(P[roll.time >= 2.0] / Pd - 1)))
+    late = modes.time >= 1.0
+    env = [float(np.max(np.abs(modes[f"chi[{i}]"][late])) / MODE_AMPLITUDE) for i in (1, 2)]
+    passed = dev <= TOLERANCE and hold <= 0.01 and max(env) <= 0.5
+    return CaseResult(NAME, "max |P_cosim - P_continuous| / P_d over 0..4 s, 1 ms step, default wing", dev, 0.0,
+                      TOLERANCE, "-", passed,
+                      {"max_deviation_after_2s": hold, "mode_envelope_after_1s": env,
+                       "macro_steps_per_s": roll.steps / roll.wall_s,
+                       "peak_voltage_V": float(np.nanmax(np.abs(roll.values[:, -2:])))})
+
+
+def plots(result: CaseResult, out_dir) -> list:
+    return plot_runs(runs(), out_dir, "co-simulated FMUs:")
