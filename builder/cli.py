@@ -8,6 +8,7 @@
     smartwing design [CONFIG]            reduction + RSS-LQR: design report (JSON, text), FRF plot
     smartwing build [CONFIG] [--out D]   plant + controller FMUs, SSP, build summary (default ./fmus)
     smartwing cosim [FMU_DIR] [--plot]   co-simulate the FMUs: roll manoeuvre and mode decay, CSV, PNGs
+    smartwing modes [CONFIG] [--out D]   mode shapes and the trim twist to VTK/XDMF (ParaView) and PNG
 
 Exit codes: 0 success, 1 a validation case failed, 2 bad input (configuration problems
 are listed field by field, never as a traceback).
@@ -212,6 +213,16 @@ def _cmd_cosim(args) -> int:
     return 0
 
 
+def _cmd_modes(args) -> int:
+    from . import config
+    from .modes import export_modes
+    cfg = config.load(args.config) if args.config else config.load_default()
+    _warn(cfg)
+    paths = export_modes(cfg, args.out, progress=lambda m: print(m, file=sys.stderr, flush=True))
+    print(f"mode shapes of '{cfg.name}': " + ", ".join(str(p) for p in paths))
+    return 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="smartwing", description="Smart piezo-actuated wing to FMUs.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -252,6 +263,10 @@ def main(argv=None) -> int:
     p.add_argument("--stop-time", type=float, help="run length [s] (default: the build's, 4 s)")
     p.add_argument("--step", type=float, help="communication step [s] (default: the build's, 1 ms)")
     p.set_defaults(func=_cmd_cosim)
+    p = sub.add_parser("modes", help="export the mesh, mode shapes and trim twist (VTK/XDMF for ParaView, PNG)")
+    p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
+    p.add_argument("--out", default="modes", help="output folder (default: ./modes)")
+    p.set_defaults(func=_cmd_modes)
     args = parser.parse_args(argv)
     try:
         return args.func(args)
