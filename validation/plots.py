@@ -20,10 +20,13 @@ def convergence(details: dict, path, title: str, ylabel: str, dof_of=None) -> Pa
     fig, ax = plt.subplots(figsize=(6.4, 4))
     for element, style in (("trilinear", "s--"), ("incompatible", "o-")):
         rows = [c for c in details["convergence"] if c["element"] == element]
-        n = [int(np.prod(c["mesh"])) for c in rows]
-        err = [float(np.nanmax(np.abs(c["error"]))) for c in rows]
-        order = np.argsort(n)
-        ax.loglog(np.asarray(n)[order], np.asarray(err)[order], style, label=element)
+        for nz in sorted({c["mesh"][2] for c in rows}):      # one line per through-thickness division
+            sub = [c for c in rows if c["mesh"][2] == nz]
+            n = np.array([int(np.prod(c["mesh"])) for c in sub])
+            err = np.array([float(np.nanmax(np.abs(c["error"]))) for c in sub])
+            order = np.argsort(n)
+            ax.loglog(n[order], err[order], style if len(sub) > 1 else style[0],
+                      label=f"{element}, {nz} element{'s' if nz > 1 else ''} through the thickness")
     ax.set_xlabel("elements")
     ax.set_ylabel(ylabel)
     ax.set_title(title)
