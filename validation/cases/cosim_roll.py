@@ -13,6 +13,7 @@ after 1 s of the mode-decay run below half the initial value.
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -26,13 +27,29 @@ NAME = "cosim_roll"
 SUMMARY = "co-simulated FMUs: roll to 1.5 rad/s and mode decay vs the continuous closed loop"
 SOURCE = "continuous-time closed loop of the same design (python-control); paper Figs 13-17"
 TOLERANCE = 0.01
-FMUS = Path(__file__).resolve().parents[2] / "fmus"
 STEP = 1e-3
 
 
+@functools.lru_cache(maxsize=1)
+def fmu_dir() -> Path:
+    """The committed fmus/ of a checkout; in an installed package (no fmus/ beside it) the
+    default wing's FMUs are built once into a temporary folder."""
+    here = Path(__file__).resolve().parents[2] / "fmus"
+    if (here / "smartwing_plant.fmu").is_file():
+        return here
+    import tempfile
+
+    from builder import config
+    from builder.export import build
+    out = Path(tempfile.mkdtemp(prefix="smartwing_cosim_roll_"))
+    build(config.load_default(), out, progress=lambda *_: None)
+    return out
+
+
 def runs():
-    roll = cosimulate(FMUS, 4.0, STEP)
-    modes = cosimulate(FMUS, 1.2, STEP, plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": MODE_AMPLITUDE,
+    fmus = fmu_dir()
+    roll = cosimulate(fmus, 4.0, STEP)
+    modes = cosimulate(fmus, 1.2, STEP, plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": MODE_AMPLITUDE,
                                                           "chi_0[2]": MODE_AMPLITUDE})
     return {"roll": roll, "modes": modes}
 
