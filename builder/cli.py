@@ -130,12 +130,10 @@ def _cmd_flutter(args) -> int:
 def _cmd_design(args) -> int:
     from pathlib import Path
 
-    import numpy as np
-
     from . import config
     from .aeroelastic import build_aeroelastic
-    from .design import (design_controller, design_report, frequency_responses, plot_frequency_responses,
-                         report_summary, spillover, write_report)
+    from .design import (design_controller, design_report, failed_checks, frequency_responses, frf_grid,
+                         plot_frequency_responses, report_summary, spillover, write_report)
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
     t0 = time.perf_counter()
@@ -150,15 +148,13 @@ def _cmd_design(args) -> int:
     out = Path(args.out)
     paths = list(write_report(rep, out))
     if not args.no_plots:
-        f_top = float(np.sqrt(np.abs(des.reduced.eigenvalues)).max() / (2 * np.pi))
-        freq = np.geomspace(1.0, 3.0 * f_top, 60)
+        freq, f_top = frf_grid(des, 60)
         H, Hr = frequency_responses(model, des, freq)
         paths.append(out / "frequency_response.png")
         plot_frequency_responses(freq, f_top, H, Hr, paths[-1], f"{cfg.name}: dV({des.reduced.electrode_names[0]}) -> tip acceleration")
     print(report_summary(rep))
     print(f"  written       {', '.join(str(p) for p in paths)}  ({time.perf_counter() - t0:.1f} s)")
-    failed = [k for k, v in rep["checks"].items() if not v and k != "open_loop_unstable"]
-    return 1 if failed else 0
+    return 1 if failed_checks(rep) else 0
 
 
 def _cmd_build(args) -> int:
@@ -189,7 +185,7 @@ def _cmd_cosim(args) -> int:
         if not (np.isfinite(v) and lo <= v <= hi):
             print(f"smartwing cosim: {name} = {v} s; allowed [{lo:g}, {hi:g}] s", file=sys.stderr)
             return 2
-    runs = default_runs(fmu_dir, stop, step)
+    runs = default_runs(fmu_dir, stop, step, defaults.get("roll_rate_design_rad_per_s"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     r, m = runs["roll"], runs["modes"]

@@ -221,7 +221,7 @@ class FmuSpec:
 @dataclass(frozen=True)
 class WingConfig:
     """A validated wing case.  ``materials`` maps every material key used by a layer to
-    its Material; ``sections`` keeps the raw tables of later pipeline steps."""
+    its Material."""
 
     name: str
     description: str
@@ -232,7 +232,6 @@ class WingConfig:
     boundary: Boundary
     materials: dict[str, Material] = field(repr=False)
     source: str = "<dict>"
-    sections: dict = field(default_factory=dict, repr=False)
     flight: FlightCondition | None = None
     aero: AeroSpec = AeroSpec()
     roll: RollSpec = RollSpec()
@@ -264,11 +263,9 @@ class WingConfig:
         return tuple(e for e in self.electrodes if not e.grounded)
 
 
-LATER_SECTIONS = ()
-"""Tables read by later pipeline steps; kept raw in WingConfig.sections (none left)."""
 
 TOP_LEVEL = ("case", "geometry", "mesh", "layers", "electrodes", "boundary", "materials", "flight", "aero",
-             "roll", "damping", "reduction", "control", "fmu") + LATER_SECTIONS
+             "roll", "damping", "reduction", "control", "fmu")
 DEFAULT_FLIGHT = {"mach": 2.0, "altitude": 11000.0}
 
 
@@ -508,9 +505,8 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
 
     if problems:
         raise ConfigError(problems, source)
-    sections = {k: data[k] for k in LATER_SECTIONS if k in data}
     return WingConfig(name, description, geometry, mesh, tuple(layers), tuple(electrodes), boundary,
-                      used, source, sections, flight, aero, roll, tuple(warn), reduction, control, damping, fmu)
+                      used, source, flight, aero, roll, tuple(warn), reduction, control, damping, fmu)
 
 
 def _parse_fmu(f: dict, problems: list[Problem]) -> FmuSpec:

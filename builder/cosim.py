@@ -143,9 +143,9 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
             inst.instantiated = True
             inst.call("setupExperiment", None, 0.0)
             inst.call("enterInitializationMode")
-        for name, value in (plant_parameters or {}).items():
-            plant.call("setReal", [plant.vars[name].valueReference] if name in plant.vars else
-                       _unknown(plant, name), [float(value)])
+        if plant_parameters:
+            plant.call("setReal", list(plant.vrs(list(plant_parameters))),
+                       [float(v) for v in plant_parameters.values()])
         if roll_rate_command is not None:
             ctrl.call("setReal", [ctrl.vars["roll_rate_command"].valueReference], [float(roll_rate_command)])
         ctrl.call("setBoolean", [ctrl.vars["compensate_feedthrough"].valueReference], [bool(compensate_feedthrough)])
@@ -200,10 +200,6 @@ def _raw(inst: _Instance, name: str):
     return fn
 
 
-def _unknown(inst: _Instance, name: str):
-    raise CoSimulationError(f"{inst.label} FMU has no parameter {name!r}")
-
-
 def _check(status: int, inst: _Instance, call: str) -> None:
     # fmpy's wrappers already raise on fmi2Error/fmi2Fatal (FMICallException); a direct
     # call of the raw function pointer returns the status, checked here in one place.
@@ -221,16 +217,13 @@ MODE_AMPLITUDE = 1e-5
 """Initial chi_1 = chi_2 of the mode-decay run [kg^0.5 m] (about 80 um of tip deflection)."""
 
 
-def default_runs(fmu_dir, stop_time: float, step_size: float) -> dict[str, CoSimResult]:
+def default_runs(fmu_dir, stop_time: float, step_size: float,
+                 roll_rate: float | None = None) -> dict[str, CoSimResult]:
     """'roll': the manoeuvre from rest (P(0) = 0, command P_d); 'modes': from the trimmed
-    roll, an initial disturbance of the first and second modal coordinates."""
-    import json
-    design_rate = None
-    summary = Path(fmu_dir) / "build_summary.json"
-    if summary.is_file():
-        design_rate = json.loads(summary.read_text()).get("roll_rate_design_rad_per_s")
+    roll (roll_rate [rad/s], the design rate; None: the roll run's final rate), an initial
+    disturbance of the first and second modal coordinates."""
     roll = cosimulate(fmu_dir, stop_time, step_size)
-    rate0 = design_rate if design_rate is not None else float(roll["roll_rate"][-1])
+    rate0 = roll_rate if roll_rate is not None else float(roll["roll_rate"][-1])
     modes = cosimulate(fmu_dir, min(stop_time, 1.5), step_size,
                        plant_parameters={"roll_rate_0": rate0, "chi_0[1]": MODE_AMPLITUDE,
                                          "chi_0[2]": MODE_AMPLITUDE})

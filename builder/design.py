@@ -82,25 +82,32 @@ def design_controller(cfg: WingConfig, model: AeroelasticModel) -> ControllerDes
 # Outputs on the finite-element model
 # ----------------------------------------------------------------------------------
 
-TIP_POINTS = ("leading_edge", "trailing_edge")
+def tip_nodes(model: AeroelasticModel) -> np.ndarray:
+    """(2,) node indices of the right tip (y = +l) at the leading edge (x = 0) and the
+    trailing edge (x = c), on the node plane nearest z = 0 (picked on the undeformed mesh;
+    the numbering is the same on the deformed one)."""
+    nodes = model.structure_undeformed.mesh.nodes
+    y, x, z = nodes[:, 1], nodes[:, 0], nodes[:, 2]
+    zmid = np.unique(z)[np.argmin(np.abs(np.unique(z)))]
+    return np.array([np.flatnonzero(np.isclose(y, y.max()) & np.isclose(x, xe) & np.isclose(z, zmid))[0]
+                     for xe in (x.min(), x.max())])
 
 
 def tip_rows(model: AeroelasticModel) -> np.ndarray:
-    """(2, nf) selection of the vertical displacement w [m] at the right tip (y = +l),
-    leading edge (x = 0) and trailing edge (x = c), on the node plane nearest z = 0
-    (points picked on the undeformed mesh; the DOF numbering is the same)."""
-    s = model.structure_undeformed
-    nodes = s.mesh.nodes
-    y, x, z = nodes[:, 1], nodes[:, 0], nodes[:, 2]
-    zmid = np.unique(z)[np.argmin(np.abs(np.unique(z)))]
+    """(2, nf) selection of the vertical displacement w [m] at the tip_nodes."""
+    dofs = model.structure_undeformed.dof_index[tip_nodes(model), 2]
+    if np.any(dofs < 0):
+        raise ModelError("tip point is clamped: no free w DOF at the tip")
     rows = np.zeros((2, model.n_free))
-    for r, xe in enumerate((x.min(), x.max())):
-        cand = np.flatnonzero(np.isclose(y, y.max()) & np.isclose(x, xe) & np.isclose(z, zmid))
-        dof = s.dof_index[cand[0], 2]
-        if dof < 0:
-            raise ModelError("tip point is clamped: no free w DOF at the tip")
-        rows[r, dof] = 1.0
+    rows[[0, 1], dofs] = 1.0
     return rows
+
+
+def frf_grid(design: ControllerDesign, n: int) -> tuple[np.ndarray, float]:
+    """(frequencies [Hz], highest retained frequency f_top [Hz]): n points, geometric from
+    1 Hz to 3 f_top, wide enough to show where the reduced model stops holding."""
+    f_top = float(design.reduced.frequencies_hz.max())
+    return np.geomspace(1.0, 3.0 * f_top, n), f_top
 
 
 def frequency_responses(model: AeroelasticModel, design: ControllerDesign, freq_hz: np.ndarray,
@@ -302,7 +309,7 @@ def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDe
                    "dynamic_pressure_Pa": cfg.flight.dynamic_pressure, "velocity_m_per_s": cfg.flight.velocity},
         "model": {"free_dof": model.n_free, "retained_modes": red.n_modes,
                   "static_correction": bool(np.any(red.static_residual)),
-                  "retained_frequencies_Hz": [float(v) for v in np.sqrt(np.abs(red.eigenvalues)) / (2 * np.pi)]},
+                  "retained_frequencies_Hz": [float(v) for v in red.frequencies_hz]},
         "roll": {"desired_rate_rad_per_s": red.roll_rate, "damping_a_per_s": red.roll_a,
                  "gain_b_rad_per_s2_per_V": [float(v) for v in red.roll_input],
                  "trim_voltage_V": red.trim_voltage, "pattern": [float(v) for v in red.roll_pattern],
@@ -337,6 +344,11 @@ def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDe
     return rep
 
 
+def failed_checks(rep: dict) -> list[str]:
+    """The design_report checks that failed (an open loop that is stable is no failure)."""
+    return [k for k, v in rep["checks"].items() if not v and k != "open_loop_unstable"]
+
+
 def report_summary(rep: dict) -> str:
     """Readable text of a design_report."""
     r, p, m = rep["roll"], rep["poles"], rep["manoeuvre"]
@@ -368,7 +380,7 @@ def report_summary(rep: dict) -> str:
         lines.append(f"  spillover     full order ({s['full_order_states']} states): "
                      f"{'stable' if s['stable'] else 'UNSTABLE'}, least-damped eigenvalue "
                      f"{s['least_damped_per_s'][0]:+.3e} {s['least_damped_per_s'][1]:+.1f}j 1/s")
-    failed = [k for k, v in rep["checks"].items() if not v and k != "open_loop_unstable"]
+    failed = failed_checks(rep)
     lines.append("  checks        " + ("all passed" if not failed else "FAILED: " + ", ".join(failed)))
     return "\n".join(lines)
 

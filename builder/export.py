@@ -38,7 +38,7 @@ from . import __version__
 from .aeroelastic import AeroelasticModel, build_aeroelastic
 from .config import WingConfig
 from .errors import ModelError
-from .design import ControllerDesign, design_controller, design_report, report_summary, tip_rows
+from .design import ControllerDesign, design_controller, design_report, report_summary, tip_nodes, tip_rows
 from .fmu_interface import UNITS, Variable, connections, controller_variables, plant_variables, table_json
 
 def _fmu_src() -> Path:
@@ -90,9 +90,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign) ->
     V_trim = red.trim_voltage * red.roll_pattern
     S = tip_rows(model)
     ST, SR = S @ red.right, S @ red.static_residual
-    s_un = model.structure_undeformed
-    tip_trim = np.array([model.twist_displacement[np.argwhere(s_un.dof_index[:, 2] == np.flatnonzero(r)[0])[0, 0], 2]
-                         for r in S])
+    tip_trim = np.asarray(model.twist_displacement)[tip_nodes(model), 2]
     acc_x = np.zeros((n, N))                              # chi'' = acc_x x + F dV
     acc_x[:, 2:2 + n] = -red.stiffness
     acc_x[:, 2 + n:] = -red.damping
@@ -171,7 +169,6 @@ def _num(x: float) -> str:
 def content_guid(cfg: WingConfig, kind: str) -> str:
     """uuid5 of the canonical configuration (every parsed setting), the package version and
     the FMU kind: the same configuration gives the same GUID."""
-    from .library import Material  # noqa: F401  (materials are dataclasses: asdict handles them)
     canon = {"config": _canonical(cfg), "version": __version__, "kind": kind}
     digest = hashlib.sha256(json.dumps(canon, sort_keys=True, default=str).encode()).hexdigest()
     return "{" + str(uuid.uuid5(_GUID_NAMESPACE, digest)) + "}"
@@ -329,8 +326,7 @@ def write_ssp(path: Path, plant_fmu: Path, controller_fmu: Path, data: FmuData, 
     for v in free:
         ET.SubElement(cons, q("Connection"), {"startConnector": v.name, "endElement": "controller",
                                               "endConnector": v.name})
-    de = ET.SubElement(root, q("DefaultExperiment"), {"startTime": "0.0", "stopTime": _num(cfg.fmu.stop_time)})
-    del de
+    ET.SubElement(root, q("DefaultExperiment"), {"startTime": "0.0", "stopTime": _num(cfg.fmu.stop_time)})
     ET.indent(root, "  ")
     ssd = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
     _write_zip(path, {"SystemStructure.ssd": ssd, f"resources/{plant_fmu.name}": plant_fmu.read_bytes(),
@@ -360,11 +356,12 @@ def build(cfg: WingConfig, out_dir, progress=print) -> dict:
     des = step("modal reduction and RSS-LQR design", lambda: design_controller(cfg, model))
     data = fmu_data(cfg, model, des)
     loop = loop_condition(data, cfg.fmu.step_size)
+    guid = {kind: content_guid(cfg, kind) for kind in ("plant", "controller")}
     plant = step("plant FMU", lambda: build_fmu("smartwing_plant.py", "plant.npz", data.plant, data.plant_vars,
-                                               content_guid(cfg, "plant"), _plant_description(cfg, des), cfg,
+                                               guid["plant"], _plant_description(cfg, des), cfg,
                                                out / PLANT_FILE))
     ctrl = step("controller FMU", lambda: build_fmu("smartwing_controller.py", "controller.npz", data.controller,
-                                                   data.controller_vars, content_guid(cfg, "controller"),
+                                                   data.controller_vars, guid["controller"],
                                                    f"RSS-LQR controller of the smart wing '{cfg.name}'", cfg,
                                                    out / CONTROLLER_FILE))
     ssp = step("SSP", lambda: write_ssp(out / SSP_FILE, plant, ctrl, data, cfg))
@@ -374,7 +371,7 @@ def build(cfg: WingConfig, out_dir, progress=print) -> dict:
     (out / "design_summary.txt").write_text(report_summary(rep) + "\n")
     summary = {"case": cfg.name, "source": Path(cfg.source).name, "version": __version__,
                "fmus": {"plant": plant.name, "controller": ctrl.name, "ssp": ssp.name},
-               "guid": {"plant": content_guid(cfg, "plant"), "controller": content_guid(cfg, "controller")},
+               "guid": guid,
                "free_dof": model.n_free, "retained_modes": des.reduced.n_modes,
                "inputs": list(des.reduced.electrode_names), "trim_voltage_V": des.reduced.trim_voltage,
                "roll_rate_design_rad_per_s": des.reduced.roll_rate,

@@ -69,6 +69,11 @@ class ReducedModel:
     def n_modes(self) -> int:
         return self.stiffness.shape[0]
 
+    @property
+    def frequencies_hz(self) -> np.ndarray:
+        """(n_r,) |lambda|^(1/2) / (2 pi) [Hz] of each coordinate (a pair shares its value)."""
+        return np.sqrt(np.abs(self.eigenvalues)) / (2 * np.pi)
+
     def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """(A, B) of x = [dP, chi, chi'], dP = P - P_d, input = voltage deviation dV [V]:
         dP' = -a dP + b . dV;  chi'' = -Lambda chi - C_chi chi' + F_chi dV."""

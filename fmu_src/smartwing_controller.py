@@ -68,7 +68,7 @@ class SmartwingController(_common.TableSlave):
                               and v["name"] != "roll_rate_command" and not v["name"].startswith("V_held")], dtype=int)
         self.held_ix = np.array([names.index(f"V_held[{i + 1}]") for i in range(ne)], dtype=int)
         self.cmd_ix = names.index("roll_rate_command")
-        self.values[self.output_ix] = self.trim_per_rate * self.values[self.cmd_ix]
+        self.reset_state()
 
     def reset_state(self):
         # Before the first step the output is the trim of the commanded rate.

@@ -102,12 +102,10 @@ class TableSlave(Fmi2Slave):
         table = read_table(self.resources)
         self.table = table
         self.index = {v["name"]: i for i, v in enumerate(table)}
-        reals = [v for v in table if v["type"] == "Real"]
         self.values = np.array([float(v["start"]) if v["start"] is not None else 0.0 for v in table])
         self.flags = {v["name"]: bool(v["start"]) for v in table if v["type"] == "Boolean"}
         self.is_real = np.array([v["type"] == "Real" for v in table])
         caus = [v["causality"] for v in table]
-        vari = [v["variability"] for v in table]
         self.settable_running = np.array([c == "input" for c in caus])
         self.settable_init = np.array([c in ("input", "parameter") for c in caus])
         self.output_ix = np.array([i for i, c in enumerate(caus) if c == "output"], dtype=int)
@@ -128,7 +126,6 @@ class TableSlave(Fmi2Slave):
                 var = Boolean(v["name"], start=v["start"], getter=(lambda n=v["name"]: self.flags[n]),
                               setter=(lambda x, n=v["name"]: self._set_flag(n, x)), **kw)
             self.register_variable(var, nested=False)
-        del reals, vari
 
     # -- subclass hooks ---------------------------------------------------------------
     def reset_state(self) -> None:
@@ -266,9 +263,6 @@ class TableSlave(Fmi2Slave):
 
     def value(self, name: str) -> float:
         return float(self.values[self.index[name]])
-
-    def vector(self, names) -> np.ndarray:
-        return self.values[[self.index[n] for n in names]]
 
     # -- FMU state (pythonfmu saves only registered variables unless told otherwise) ---
     def _get_fmu_state(self):

@@ -49,7 +49,7 @@ class SmartwingPlant(_common.TableSlave):
 
     description = "smartwing-fmu: reduced piezo-actuated aeroelastic wing (roll + nonorthogonal modes)"
     author = "smartwing-fmu"
-    hidden_state = ("x", "dV")
+    hidden_state = ("x",)        # the inputs (V) are registered values, saved with them
     CACHE = 8
 
     def __init__(self, **kwargs):
@@ -65,7 +65,6 @@ class SmartwingPlant(_common.TableSlave):
         self.p_chi0 = np.array([names.index(f"chi_0[{i + 1}]") for i in range(self.n)], dtype=int)
         self.p_chid0 = np.array([names.index(f"chi_dot_0[{i + 1}]") for i in range(self.n)], dtype=int)
         self.x = np.zeros(self.N)
-        self.dV = np.zeros(self.ne)
         self._u = np.ones(self.ne + 1)       # [dV; 1], reused every step
         self._xn = np.zeros(self.N)
         self._cache = {}
@@ -97,7 +96,3 @@ class SmartwingPlant(_common.TableSlave):
     def update_outputs(self):
         dV = self.values[self.in_ix] - self.V_trim
         self.values[self.output_ix] = self.C_out @ self.x + self.D_out @ dV + self.y0
-
-    def _set_fmu_state(self, state):
-        super()._set_fmu_state(state)
-        self._cache = {}

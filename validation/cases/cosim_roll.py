@@ -46,7 +46,9 @@ def fmu_dir() -> Path:
     return out
 
 
+@functools.lru_cache(maxsize=1)
 def runs():
+    """The roll and mode-decay co-simulations, run once per process (run() and plots())."""
     fmus = fmu_dir()
     roll = cosimulate(fmus, 4.0, STEP)
     modes = cosimulate(fmus, 1.2, STEP, plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": MODE_AMPLITUDE,

@@ -13,9 +13,8 @@ from __future__ import annotations
 import numpy as np
 
 from builder.flutter import pencil_eigenvalues
-from builder.reduction import modal_reduction
 
-from ..common import CaseResult, wing_model, wing_modes
+from ..common import CaseResult, wing_design
 
 NAME = "reduction_eigs"
 SUMMARY = "reduced-model eigenvalues vs the lowest eigenvalues of the full aeroelastic model"
@@ -24,8 +23,8 @@ TOLERANCE = 0.005
 
 
 def run(fast: bool = False) -> CaseResult:
-    cfg, model = wing_model(fast)
-    red = modal_reduction(model, wing_modes(fast))
+    cfg, model, des = wing_design(fast)
+    red = des.reduced                       # the case file's reduction, shared with the control cases
     A, _ = red.state_matrices()
     s_red = np.linalg.eigvals(A[1:, 1:])
     s_red = np.array(sorted(s_red[s_red.imag >= 0], key=abs))

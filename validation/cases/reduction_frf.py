@@ -15,7 +15,7 @@ import functools
 
 import numpy as np
 
-from builder.design import FRF_BAND_FRACTION as BAND_FRACTION, frequency_responses, plot_frequency_responses
+from builder.design import FRF_BAND_FRACTION as BAND_FRACTION, frequency_responses, frf_grid, plot_frequency_responses
 
 from ..common import CaseResult, wing_design
 
@@ -28,8 +28,7 @@ TOLERANCE = 0.01
 @functools.lru_cache(maxsize=2)
 def response(fast: bool):
     cfg, model, des = wing_design(fast)
-    f_top = float(np.sqrt(np.abs(des.reduced.eigenvalues)).max() / (2 * np.pi))
-    freq = np.geomspace(1.0, 3.0 * f_top, 24 if fast else 60)
+    freq, f_top = frf_grid(des, 24 if fast else 60)
     H, Hr = frequency_responses(model, des, freq)
     return cfg, des, freq, f_top, H, Hr
 

@@ -15,7 +15,7 @@ import scipy.sparse.linalg as spla
 from builder.reduction import modal_reduction
 from builder.roll import twist_operator
 
-from ..common import CaseResult, wing_model, wing_modes
+from ..common import CaseResult, wing_design, wing_modes
 
 NAME = "reduction_static"
 SUMMARY = "static tip twist under the trim voltage: reduced (static correction) vs full model"
@@ -24,14 +24,16 @@ TOLERANCE = 0.01
 
 
 def run(fast: bool = False) -> CaseResult:
-    cfg, model = wing_model(fast)
+    cfg, model, des = wing_design(fast)
     V = model.roll.trim_voltage * model.roll.pattern
     KA = (model.stiffness + model.stiffness_aero).tocsc()
     q_full = spla.spsolve(KA, model.voltage_input @ V)
     tip = twist_operator(model.structure)[-1]
     out = {}
     for corr in (True, False):
-        red = modal_reduction(model, wing_modes(fast), static_correction=corr)
+        # the design's reduction already is the corrected one when the case file asks for it
+        red = des.reduced if corr == cfg.reduction.static_correction else \
+            modal_reduction(model, wing_modes(fast), static_correction=corr)
         q_red = red.right @ np.linalg.solve(red.stiffness, red.input @ V) + red.static_residual @ V
         out[corr] = float(tip @ q_red)
     ref = float(tip @ q_full)
