@@ -6,7 +6,8 @@
     smartwing info [CONFIG]              check a case file and summarise its structural model
     smartwing flutter [CONFIG]           flutter/divergence boundaries, trim, summary, plots
     smartwing design [CONFIG]            reduction + RSS-LQR: design report (JSON, text), FRF plot
-    smartwing build [CONFIG] [--out D]   plant + controller FMUs, SSP, build summary (default ./fmus)
+    smartwing build [CONFIG] [--out D] [--backend native|python] [--cross]
+                                         plant + controller FMUs, SSP, build summary (default ./fmus)
     smartwing cosim [FMU_DIR] [--plot]   co-simulate the FMUs: roll manoeuvre and mode decay, CSV, PNGs
     smartwing modes [CONFIG] [--out D]   mode shapes and the trim twist to VTK/XDMF (ParaView) and PNG
 
@@ -162,7 +163,8 @@ def _cmd_build(args) -> int:
     from .export import build, summary_text
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
-    s = build(cfg, args.out, progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    s = build(cfg, args.out, progress=lambda msg: print(msg, file=sys.stderr, flush=True), backend=args.backend,
+              cross=args.cross)
     print(summary_text(s))
     print(f"  written      {args.out}/: {s['fmus']['plant']}, {s['fmus']['controller']}, {s['fmus']['ssp']}, "
           "build_summary.json, design_report.json, design_summary.txt")
@@ -251,6 +253,11 @@ def main(argv=None) -> int:
     p = sub.add_parser("build", help="build the plant and controller FMUs, the SSP and the build summary")
     p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
     p.add_argument("--out", default="fmus", help="output folder (default: ./fmus)")
+    p.add_argument("--backend", choices=("auto", "native", "python"), default="auto",
+                   help="native: C runtime, no Python needed in the host (needs a C compiler); python: pythonfmu "
+                        "slaves; auto (default): native when a C compiler is found, else python with a warning")
+    p.add_argument("--cross", action="store_true",
+                   help="also build win64 and darwin64 binaries with zig (pip install 'smartwing-fmu[cross]')")
     p.set_defaults(func=_cmd_build)
     p = sub.add_parser("cosim", help="co-simulate the FMUs (roll manoeuvre, mode decay): CSV and plots")
     p.add_argument("fmu_dir", nargs="?", default="fmus", help="folder with the FMUs (default: ./fmus)")

@@ -261,3 +261,56 @@ def plot_runs(runs: dict[str, CoSimResult], out_dir, title: str = "") -> list[Pa
         fig.savefig(paths[-1], dpi=110)
         plt.close(fig)
     return paths
+
+
+# ----------------------------------------------------------------------------------
+# The same pair in libcosim (DNV's C++ co-simulation engine), from the SSP
+# ----------------------------------------------------------------------------------
+
+def cosimulate_libcosim(ssp_path, stop_time: float, step_size: float, record: tuple[str, ...] = ("roll_rate",),
+                        plant_parameters: dict | None = None) -> CoSimResult:
+    """Load the SSP in libcosim (``pip install libcosimpy``; part of the [test] extra) and
+    run it with a fixed step: libcosim's own master (it exchanges the values of all FMUs
+    at the communication points, Jacobi-style), nothing of ours in between.
+
+    record: plant outputs to record after each step (rows at t = h, 2h, ..., stop_time;
+    libcosim initialises inside its first step, so t = 0 is not observable);
+    plant_parameters: initial values of plant parameters, as in cosimulate."""
+    try:
+        from libcosimpy.CosimExecution import CosimExecution
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+        from libcosimpy.CosimObserver import CosimObserver
+    except ImportError as exc:
+        raise CoSimulationError(f"libcosim runs need libcosimpy (pip install libcosimpy): {exc}") from None
+    if not (np.isfinite(step_size) and step_size > 0):
+        raise ValueError(f"step_size: {step_size} s given, a finite number > 0 required")
+    if not (np.isfinite(stop_time) and stop_time >= step_size):
+        raise ValueError(f"stop_time: {stop_time} s given, a finite number >= step_size ({step_size} s) required")
+    log_output_level(CosimLogLevel.WARNING)
+    ssp_path = Path(ssp_path)
+    if not ssp_path.is_file():
+        raise CoSimulationError(f"SSP file not found: {ssp_path}")
+    ex = CosimExecution.from_ssp_file(str(ssp_path), step_size=int(round(step_size * 1e9)))
+    index = {s.name.decode(): s.index for s in ex.slave_infos()}
+    if "plant" not in index:
+        raise CoSimulationError(f"{ssp_path.name}: no component named 'plant' (components: {sorted(index)})")
+    plant = index["plant"]
+    refs = {v.name.decode(): v.reference for v in ex.slave_variables(plant)}
+    missing = [n for n in list(record) + list(plant_parameters or {}) if n not in refs]
+    if missing:
+        raise CoSimulationError(f"{ssp_path.name}: the plant has no variable(s) {missing}")
+    for name, value in (plant_parameters or {}).items():
+        if not ex.real_initial_value(plant, refs[name], float(value)):
+            raise CoSimulationError(f"libcosim refused the initial value {name} = {value}")
+    observer = CosimObserver.create_last_value()
+    ex.add_observer(observer)
+    vr = [refs[n] for n in record]
+    steps = int(round(stop_time / step_size))
+    data = np.empty((steps, len(record)))
+    t0 = _time.perf_counter()
+    for k in range(steps):
+        if not ex.step(1):
+            raise CoSimulationError(f"libcosim step {k + 1} (t = {k * step_size:.9g} s) failed")
+        data[k] = observer.last_real_values(plant, vr)
+    wall = _time.perf_counter() - t0
+    return CoSimResult(np.arange(1, steps + 1) * step_size, tuple(record), data, wall, steps)

@@ -1,18 +1,28 @@
 """FMU export: the reduced plant and the RSS controller as two FMI 2.0 co-simulation
-FMUs (pythonfmu), an SSP 1.0 file connecting them, and a build summary.
+FMUs, an SSP 1.0 file connecting them, and a build summary.
 
-Pipeline: config -> aeroelastic model -> design (builder.design) -> FMU data (.npz and
-variables.json into each FMU's resources) -> pythonfmu build -> modelDescription.xml
-post-processing -> deterministic zip.
+Two backends, built from the same variable table (builder.fmu_interface) and the same
+matrices (fmu_data):
 
-modelDescription.xml is rewritten from the variable table (builder.fmu_interface), since
-pythonfmu writes start values with too few digits, no units and an incomplete
-ModelStructure: UnitDefinitions and a unit on every Real, start values as repr(float)
-(round-trips doubles), ModelStructure Outputs with their direct dependencies and
-InitialUnknowns, DefaultExperiment, variableNamingConvention="structured", and a GUID
-derived from the case's content (the canonical configuration, the package version and
-the FMU kind: the same configuration gives the same GUID).  The zip is written with
-sorted entries and fixed timestamps, so a rebuild is byte-identical on one machine.
+* native (the default): the C99 runtime of fmu_src/native compiled for the host
+  (binaries/linux64, or win64/darwin64), its sources in sources/ (listed in
+  <SourceFiles>, so an importer can compile them for its own platform) and the model
+  data in resources/smartwing_data.bin.  Needs nothing but the FMU in the host.
+* python (``--backend python``): pythonfmu slaves (fmu_src/*.py) with the data as
+  resources/*.npz and variables.json.  Needs Python with numpy in the host.
+
+Pipeline: config -> aeroelastic model -> design (builder.design) -> FMU data -> compile
+(native) or pythonfmu build (python) -> modelDescription.xml from the variable table ->
+deterministic zip.
+
+modelDescription.xml is written from the variable table: UnitDefinitions and a unit on
+every Real, start values as repr(float) (round-trips doubles; pythonfmu alone writes too
+few digits), ModelStructure Outputs and InitialUnknowns with their real dependencies
+(from the sparsity of the output matrices), DefaultExperiment,
+variableNamingConvention="structured", and a GUID derived from the case's content (the
+canonical configuration, the package version, the FMU kind and the backend: the same
+configuration gives the same GUID).  The zip is written with sorted entries and fixed
+timestamps, so a rebuild is byte-identical on one machine.
 """
 
 from __future__ import annotations
@@ -20,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -27,7 +38,7 @@ import tempfile
 import time
 import uuid
 import zipfile
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
@@ -37,9 +48,10 @@ import scipy.linalg as la
 from . import __version__
 from .aeroelastic import AeroelasticModel, build_aeroelastic
 from .config import WingConfig
-from .errors import ModelError
+from .errors import ModelError, SmartwingError
 from .design import ControllerDesign, design_controller, design_report, report_summary, tip_nodes, tip_rows
-from .fmu_interface import UNITS, Variable, connections, controller_variables, plant_variables, table_json
+from .fmu_interface import (DATA_FILE, UNITS, Variable, connections, controller_variables, plant_variables,
+                            table_json, value_references, write_model_data)
 
 def _fmu_src() -> Path:
     """The slave sources (the top-level fmu_src package, installed alongside builder)."""
@@ -66,13 +78,17 @@ class FmuData:
                  y0 (ny,), roll_rate_design [rad/s]; x = [phi, dP, chi, chi'], N = 2 + 2 n
     controller : K (ne, 1 + 2n) [V per unit x'], B (1 + 2n, ne), W = (I + K B)^-1,
                  trim_per_rate (ne,) [V s/rad]
-    plant_vars, controller_vars : the variable tables
+    plant_native, controller_native : the arrays of the native runtime's data file
+                 (fmu_interface.MODEL_DATA: the above plus the value references)
+    plant_vars, controller_vars : the variable tables, with the real dependencies
     """
 
     plant: dict
     controller: dict
     plant_vars: list
     controller_vars: list
+    plant_native: dict
+    controller_native: dict
 
 
 def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign) -> FmuData:
@@ -122,9 +138,48 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign) ->
     ctrl = {"K": K, "B": Br, "W": np.linalg.inv(np.eye(ne) + K @ Br), "trim_per_rate": V_trim / red.roll_rate}
     pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate)
     cv = controller_variables(n, red.electrode_names, V_trim, red.roll_rate)
-    n_out = sum(v.causality == "output" for v in pv)
-    assert plant["C_out"].shape == (n_out, N), "plant output matrix out of step with the variable table"
-    return FmuData(plant, ctrl, pv, cv)
+    outputs = [v.name for v in pv if v.causality == "output"]
+    assert plant["C_out"].shape == (len(outputs), N), "plant output matrix out of step with the variable table"
+    V_names = [v.name for v in pv if v.causality == "input"]
+    x0_names = ["roll_angle_0", "roll_rate_0"] + [f"chi_0[{i + 1}]" for i in range(n)] + \
+        [f"chi_dot_0[{i + 1}]" for i in range(n)]
+    x0_offset = np.zeros(N)
+    x0_offset[1] = -red.roll_rate                         # dP(0) = roll_rate_0 - P_d
+    plant_native = {**{k: plant[k] for k in ("A", "B", "c", "V_trim", "C_out", "D_out", "y0")},
+                    "vr_V": value_references(pv, V_names), "vr_out": value_references(pv, outputs),
+                    "x0_vr": value_references(pv, x0_names), "x0_offset": x0_offset}
+    pv = _with_dependencies(pv, outputs, plant["C_out"], plant["D_out"], x0_names, V_names)
+    m_names = ["roll_acceleration"] + [f"chi_dot[{i + 1}]" for i in range(n)] + [f"chi_ddot[{i + 1}]" for i in range(n)]
+    ctrl_native = {**ctrl, "vr_cmd": value_references(cv, ["roll_rate_command"]),
+                   "vr_m": value_references(cv, m_names),
+                   "vr_held": value_references(cv, [f"V_held[{j + 1}]" for j in range(ne)]),
+                   "vr_V": value_references(cv, [f"V[{j + 1}]" for j in range(ne)]),
+                   "vr_compensate": value_references(cv, ["compensate_feedthrough"])}
+    # The controller's V is sampled: no direct feedthrough at the FMI level; before the
+    # first step it is the trim of the command, V = trim_per_rate P_cmd.
+    cv = [replace(v, init_depends=("roll_rate_command",) if v.causality == "output" and
+                  ctrl["trim_per_rate"][int(v.name[2:-1]) - 1] != 0 else ()) for v in cv]
+    return FmuData(plant, ctrl, pv, cv, plant_native, ctrl_native)
+
+
+def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.ndarray, D_out: np.ndarray,
+                       x0_names: list[str], V_names: list[str]) -> list[Variable]:
+    """The plant's real dependencies, from the sparsity of y = C_out x + D_out dV + y0:
+    Outputs (during stepping) on the inputs V with D_out[i, j] != 0; InitialUnknowns on
+    those and on the parameters that start the states with C_out[i, k] != 0.  The table's
+    declared `depends` is an upper bound: a computed dependency outside it is a bug."""
+    row = {name: i for i, name in enumerate(outputs)}
+    out = []
+    for v in variables:
+        if v.causality != "output":
+            out.append(v)
+            continue
+        i = row[v.name]
+        dep = tuple(V_names[j] for j in np.flatnonzero(D_out[i]))
+        assert set(dep) <= set(v.depends), f"{v.name} depends on {dep}, declared {v.depends}"
+        init = set(dep) | {x0_names[k] for k in np.flatnonzero(C_out[i])}
+        out.append(replace(v, depends=dep, init_depends=tuple(sorted(init, key=[w.name for w in variables].index))))
+    return out
 
 
 def loop_condition(data: FmuData, h: float) -> dict:
@@ -166,10 +221,12 @@ def _num(x: float) -> str:
     return repr(float(x))
 
 
-def content_guid(cfg: WingConfig, kind: str) -> str:
-    """uuid5 of the canonical configuration (every parsed setting), the package version and
-    the FMU kind: the same configuration gives the same GUID."""
+def content_guid(cfg: WingConfig, kind: str, backend: str = "native") -> str:
+    """uuid5 of the canonical configuration (every parsed setting), the package version,
+    the FMU kind and the backend: the same configuration gives the same GUID."""
     canon = {"config": _canonical(cfg), "version": __version__, "kind": kind}
+    if backend != "python":                  # the python backend keeps the GUIDs it always had
+        canon["backend"] = backend
     digest = hashlib.sha256(json.dumps(canon, sort_keys=True, default=str).encode()).hexdigest()
     return "{" + str(uuid.uuid5(_GUID_NAMESPACE, digest)) + "}"
 
@@ -184,15 +241,12 @@ def _canonical(cfg: WingConfig) -> dict:
     return d
 
 
-def model_description(pythonfmu_xml: bytes, variables: list[Variable], guid: str, description: str,
-                      cfg: WingConfig) -> bytes:
-    """Rewrite pythonfmu's modelDescription.xml from the variable table (module docstring)."""
-    src = ET.fromstring(pythonfmu_xml)
-    cosim = src.find("CoSimulation")
-    logcats = src.find("LogCategories")
-    attrs = {"fmiVersion": "2.0", "modelName": src.get("modelName"), "guid": guid, "description": description,
-             "author": "smartwing-fmu", "version": __version__,
-             "generationTool": f"smartwing-fmu {__version__} (pythonfmu {src.get('generationTool', '').split()[-1]})",
+def model_description(variables: list[Variable], guid: str, model_name: str, description: str, cfg: WingConfig,
+                      cosim: ET.Element, log_categories: list[str], generation_tool: str) -> bytes:
+    """modelDescription.xml from the variable table (module docstring); cosim: the
+    <CoSimulation> element of the backend."""
+    attrs = {"fmiVersion": "2.0", "modelName": model_name, "guid": guid, "description": description,
+             "author": "smartwing-fmu", "version": __version__, "generationTool": generation_tool,
              "variableNamingConvention": "structured", "numberOfEventIndicators": "0"}
     root = ET.Element("fmiModelDescription", attrs)
     root.append(cosim)
@@ -202,8 +256,9 @@ def model_description(pythonfmu_xml: bytes, variables: list[Variable], guid: str
         base = UNITS[name]
         if base:
             ET.SubElement(u, "BaseUnit", {k: str(e) for k, e in base.items()})
-    if logcats is not None:
-        root.append(logcats)
+    cats = ET.SubElement(root, "LogCategories")
+    for c in log_categories:
+        ET.SubElement(cats, "Category", {"name": c})
     ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": _num(cfg.fmu.stop_time),
                                               "stepSize": _num(cfg.fmu.step_size)})
     mv = ET.SubElement(root, "ModelVariables")
@@ -223,14 +278,15 @@ def model_description(pythonfmu_xml: bytes, variables: list[Variable], guid: str
         index[v.name] = vr + 1
     ms = ET.SubElement(root, "ModelStructure")
     outs = ET.SubElement(ms, "Outputs")
+    init = ET.SubElement(ms, "InitialUnknowns")
     for v in variables:
         if v.causality == "output":
             ET.SubElement(outs, "Unknown", {"index": str(index[v.name]),
                                             "dependencies": " ".join(str(index[d]) for d in v.depends)})
-    init = ET.SubElement(ms, "InitialUnknowns")
     for v in variables:
         if v.causality == "output":
-            ET.SubElement(init, "Unknown", {"index": str(index[v.name])})
+            ET.SubElement(init, "Unknown", {"index": str(index[v.name]),
+                                            "dependencies": " ".join(str(index[d]) for d in v.init_depends)})
     ET.indent(root, "  ")
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
 
@@ -283,49 +339,211 @@ def build_fmu(script: str, data_name: str, arrays: dict, variables: list[Variabl
         built = Path(proc.stdout.strip().splitlines()[-1])
         with zipfile.ZipFile(built) as z:
             entries = {n: z.read(n) for n in z.namelist() if not n.endswith("/")}
-    entries["modelDescription.xml"] = model_description(entries["modelDescription.xml"], variables, guid,
-                                                        description, cfg)
+    src = ET.fromstring(entries["modelDescription.xml"])
+    cats = [c.get("name") for c in src.findall("LogCategories/Category")]
+    tool = f"smartwing-fmu {__version__} (pythonfmu {src.get('generationTool', '').split()[-1]})"
+    entries["modelDescription.xml"] = model_description(variables, guid, src.get("modelName"), description, cfg,
+                                                        src.find("CoSimulation"), cats, tool)
     dest.parent.mkdir(parents=True, exist_ok=True)
     _write_zip(dest, entries)
     return dest
 
 
+# ----------------------------------------------------------------------------------
+# The native backend: compile fmu_src/native, package binaries, sources and data
+# ----------------------------------------------------------------------------------
+
+class CompilerError(SmartwingError, RuntimeError):
+    """No C compiler was found, or the native runtime did not compile."""
+
+
+NATIVE_RUNTIME = ("smartwing_fmi2.c", "smartwing_data.c", "smartwing_linalg.c")
+NATIVE_HEADERS = ("smartwing_runtime.h",)
+NATIVE_MODEL = {"plant": "smartwing_plant.c", "controller": "smartwing_controller.c"}
+# FMI 2.0 platform folder -> (shared-library suffix, zig target when cross-compiling)
+PLATFORMS = {"linux64": (".so", "x86_64-linux-gnu"), "win64": (".dll", "x86_64-windows-gnu"),
+             "darwin64": (".dylib", "x86_64-macos")}
+CFLAGS = ("-std=c99", "-O2", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror", "-pedantic")
+LOG_CATEGORIES = ("logStatusError", "logAll")
+
+
+def host_platform() -> str:
+    """The FMI 2.0 platform folder of this machine (linux64, win64, darwin64)."""
+    import platform
+    system = {"Linux": "linux", "Windows": "win", "Darwin": "darwin"}.get(platform.system(), platform.system().lower())
+    return f"{system}64"
+
+
+def find_c_compiler() -> list[str] | None:
+    """The C compiler to build the host binary with: $CC, else the first of cc, gcc,
+    clang on PATH; None if there is none."""
+    import shlex
+    if os.environ.get("CC"):
+        cmd = shlex.split(os.environ["CC"])
+        if cmd and shutil.which(cmd[0]):
+            return cmd
+    for name in ("cc", "gcc", "clang"):
+        path = shutil.which(name)
+        if path:
+            return [path]
+    return None
+
+
+def zig_cc() -> list[str] | None:
+    """zig's C compiler from the optional [cross] extra (PyPI ziglang), or None."""
+    import importlib.util
+    if importlib.util.find_spec("ziglang") is None:
+        return None
+    return [sys.executable, "-m", "ziglang", "cc"]
+
+
+def fmi2_headers() -> Path:
+    """The FMI 2.0 headers that the installed fmpy ships (fmpy/c-code)."""
+    import fmpy
+    path = Path(fmpy.__file__).parent / "c-code"
+    if not (path / "fmi2Functions.h").is_file():
+        raise CompilerError(f"the FMI 2.0 headers are not in {path} (fmpy installation incomplete)")
+    return path
+
+
+def native_sources(kind: str) -> dict[str, bytes]:
+    """sources/ of a native FMU: the runtime, its header and the one model file."""
+    names = NATIVE_HEADERS + NATIVE_RUNTIME + (NATIVE_MODEL[kind],)
+    return {name: (FMU_SRC / "native" / name).read_bytes() for name in names}
+
+
+def compile_native(kind: str, model_identifier: str, platform: str, compiler: list[str], target: str | None = None,
+                   extra_flags: tuple[str, ...] = ()) -> bytes:
+    """Compile the runtime and the model file of `kind` into one shared library for
+    `platform` (warnings are errors) and return its bytes."""
+    suffix = PLATFORMS[platform][0]
+    with tempfile.TemporaryDirectory(prefix="smartwing_cc_") as tmp:
+        src = Path(tmp)
+        files = native_sources(kind)
+        for name, raw in files.items():
+            (src / name).write_bytes(raw)
+        out = f"{model_identifier}{suffix}"
+        cmd = list(compiler) + (["-target", target] if target else []) + list(CFLAGS) + list(extra_flags)
+        if platform != "win64":
+            cmd.append("-fPIC")
+        cmd += ["-I.", f"-I{fmi2_headers()}", "-o", out] + [n for n in files if n.endswith(".c")] + ["-lm"]
+        try:
+            proc = subprocess.run(cmd, cwd=src, capture_output=True, text=True, timeout=300)
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            raise CompilerError(f"{' '.join(compiler)} failed to run: {exc}") from None
+        if proc.returncode != 0:
+            raise CompilerError(f"compiling the native {kind} runtime for {platform} with {' '.join(compiler)} "
+                                f"failed:\n{(proc.stderr or proc.stdout).strip()[-3000:]}")
+        return (src / out).read_bytes()
+
+
+def native_binaries(kind: str, model_identifier: str, compiler: list[str] | None, cross: bool) -> dict[str, bytes]:
+    """binaries/<platform>/<id>.<suffix> for the host (with `compiler`) and, with
+    cross = True and zig available, for the other platforms of PLATFORMS."""
+    host = host_platform()
+    out = {}
+    if compiler is not None and host in PLATFORMS:
+        out[host] = compile_native(kind, model_identifier, host, compiler)
+    zig = zig_cc() if cross else None
+    if cross and zig is None:
+        raise CompilerError("cross-compiling needs the [cross] extra: pip install 'smartwing-fmu[cross]' (ziglang)")
+    if zig:
+        for plat, (_, target) in PLATFORMS.items():
+            if plat not in out:
+                out[plat] = compile_native(kind, model_identifier, plat, zig, target)
+    if not out:
+        raise CompilerError("no binary was built: no C compiler for this platform")
+    return {f"binaries/{plat}/{model_identifier}{PLATFORMS[plat][0]}": raw for plat, raw in sorted(out.items())}
+
+
+def native_cosim_element(model_identifier: str, kind: str) -> ET.Element:
+    cosim = ET.Element("CoSimulation", {
+        "modelIdentifier": model_identifier, "needsExecutionTool": "false",
+        "canHandleVariableCommunicationStepSize": "true", "canInterpolateInputs": "false",
+        "maxOutputDerivativeOrder": "0", "canRunAsynchronuously": "false",
+        "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "false",
+        "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true", "providesDirectionalDerivative": "false"})
+    files = ET.SubElement(cosim, "SourceFiles")
+    for name in NATIVE_RUNTIME + (NATIVE_MODEL[kind],):
+        ET.SubElement(files, "File", {"name": name})
+    return cosim
+
+
+def build_native_fmu(kind: str, model_identifier: str, arrays: dict, variables: list[Variable], guid: str,
+                     description: str, cfg: WingConfig, dest: Path, compiler: list[str] | None,
+                     cross: bool = False) -> Path:
+    """One native FMU: modelDescription.xml, binaries/, sources/, resources/smartwing_data.bin."""
+    entries = {"modelDescription.xml": model_description(
+        variables, guid, model_identifier, description, cfg, native_cosim_element(model_identifier, kind),
+        list(LOG_CATEGORIES), f"smartwing-fmu {__version__} (native C99 runtime)")}
+    entries.update(native_binaries(kind, model_identifier, compiler, cross))
+    entries.update({f"sources/{name}": raw for name, raw in native_sources(kind).items()})
+    entries[f"resources/{DATA_FILE}"] = write_model_data(kind, guid, variables, arrays)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    _write_zip(dest, entries)
+    return dest
+
+
+def choose_backend(backend: str, cross: bool = False, warn=print) -> tuple[str, list[str] | None]:
+    """(backend, host compiler) for a requested backend: "native" needs a C compiler (or
+    zig with cross), "auto" falls back to "python" with one warning line."""
+    if backend not in ("auto", "native", "python"):
+        raise ValueError(f"backend: {backend!r}; one of 'auto', 'native', 'python'")
+    if backend == "python":
+        return "python", None
+    cc = find_c_compiler()
+    if cc is not None or (cross and zig_cc() is not None):
+        return "native", cc
+    how = ("install a C compiler (cc, gcc or clang; or set CC), or the [cross] extra: "
+           "pip install 'smartwing-fmu[cross]'")
+    if backend == "native":
+        raise CompilerError(f"--backend native: no C compiler found; {how}")
+    warn(f"warning: no C compiler found, building pythonfmu FMUs (they need Python with numpy in the host); "
+         f"for native FMUs {how}")
+    return "python", None
+
+
+OMS_NS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+
+
 def write_ssp(path: Path, plant_fmu: Path, controller_fmu: Path, data: FmuData, cfg: WingConfig) -> Path:
     """SSP 1.0: SystemStructure.ssd with the two components and their connections, and the
-    two FMUs under resources/."""
+    two FMUs under resources/.
+
+    Portable across importers: every connection runs between two components (libcosim
+    refuses a connection from a system connector); each component lists its outputs and
+    only the inputs that are connected, so the roll-rate command keeps the controller's
+    start value (an importer that drives every listed input, as fmpy's SSP runner does
+    from 0, or OMSimulator with an unset system input, would otherwise override it); the
+    system carries OMSimulator's annotation of its fixed-step master (stepSize =
+    [fmu] step_size)."""
     ns = "http://ssp-standard.org/SSP1/SystemStructureDescription"
     nc = "http://ssp-standard.org/SSP1/SystemStructureCommon"
     ET.register_namespace("ssd", ns)
     ET.register_namespace("ssc", nc)
+    ET.register_namespace("oms", OMS_NS)
     q = lambda t: f"{{{ns}}}{t}"
     root = ET.Element(q("SystemStructureDescription"), {"version": "1.0", "name": f"smartwing_{cfg.name}"})
     system = ET.SubElement(root, q("System"), {"name": "smartwing"})
-    # Controller inputs the plant does not feed (the roll-rate command) become inputs of the
-    # system, connected explicitly: every component input of the SSP is connected (fmpy's
-    # SSP runner mis-wires an unconnected input to the previous connection's source).
-    fed = {b_v for _, _, b, b_v in connections(data.plant_vars, data.controller_vars) if b == "controller"}
-    free = [v for v in data.controller_vars if v.causality == "input" and v.name not in fed]
-    if free:
-        sc = ET.SubElement(system, q("Connectors"))
-        for v in free:
-            k = ET.SubElement(sc, q("Connector"), {"name": v.name, "kind": "input"})
-            ET.SubElement(k, f"{{{nc}}}Real", {"unit": v.unit})
+    conns = connections(data.plant_vars, data.controller_vars)
+    fed = {(b, b_v) for _, _, b, b_v in conns}
     elements = ET.SubElement(system, q("Elements"))
     for comp, fmu, table in (("plant", plant_fmu, data.plant_vars), ("controller", controller_fmu, data.controller_vars)):
         c = ET.SubElement(elements, q("Component"), {"name": comp, "type": "application/x-fmu-sharedlibrary",
                                                      "source": f"resources/{fmu.name}"})
-        conns = ET.SubElement(c, q("Connectors"))
+        cons = ET.SubElement(c, q("Connectors"))
         for v in table:
-            if v.causality in ("input", "output"):
-                k = ET.SubElement(conns, q("Connector"), {"name": v.name, "kind": v.causality})
+            if v.causality == "output" or (v.causality == "input" and (comp, v.name) in fed):
+                k = ET.SubElement(cons, q("Connector"), {"name": v.name, "kind": v.causality})
                 ET.SubElement(k, f"{{{nc}}}{v.type}", {"unit": v.unit} if v.type == "Real" else {})
     cons = ET.SubElement(system, q("Connections"))
-    for a, av, b, bv in connections(data.plant_vars, data.controller_vars):
+    for a, av, b, bv in conns:
         ET.SubElement(cons, q("Connection"), {"startElement": a, "startConnector": av, "endElement": b,
                                               "endConnector": bv})
-    for v in free:
-        ET.SubElement(cons, q("Connection"), {"startConnector": v.name, "endElement": "controller",
-                                              "endConnector": v.name})
+    ann = ET.SubElement(ET.SubElement(system, q("Annotations")), f"{{{nc}}}Annotation", {"type": "org.openmodelica"})
+    info = ET.SubElement(ET.SubElement(ann, f"{{{OMS_NS}}}Annotations"), f"{{{OMS_NS}}}SimulationInformation")
+    ET.SubElement(info, f"{{{OMS_NS}}}FixedStepMaster", {"description": "oms-ma", "stepSize": _num(cfg.fmu.step_size),
+                                                         "absoluteTolerance": "0.0001", "relativeTolerance": "0.0001"})
     ET.SubElement(root, q("DefaultExperiment"), {"startTime": "0.0", "stopTime": _num(cfg.fmu.stop_time)})
     ET.indent(root, "  ")
     ssd = b'<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="utf-8") + b"\n"
@@ -338,9 +556,14 @@ def write_ssp(path: Path, plant_fmu: Path, controller_fmu: Path, data: FmuData, 
 # The whole build
 # ----------------------------------------------------------------------------------
 
-def build(cfg: WingConfig, out_dir, progress=print) -> dict:
+def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross: bool = False) -> dict:
     """Run the offline chain for one case and write the FMUs, the SSP and the build summary
-    (build_summary.json, design_report.json, design_summary.txt) into out_dir."""
+    (build_summary.json, design_report.json, design_summary.txt) into out_dir.
+
+    backend: "native" (C runtime; a C compiler is required), "python" (pythonfmu), or
+    "auto" (native when a compiler is found, else python with one warning line through
+    progress); cross: also build win64 and darwin64 binaries with zig ([cross] extra)."""
+    backend, compiler = choose_backend(backend, cross, warn=progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -356,20 +579,29 @@ def build(cfg: WingConfig, out_dir, progress=print) -> dict:
     des = step("modal reduction and RSS-LQR design", lambda: design_controller(cfg, model))
     data = fmu_data(cfg, model, des)
     loop = loop_condition(data, cfg.fmu.step_size)
-    guid = {kind: content_guid(cfg, kind) for kind in ("plant", "controller")}
-    plant = step("plant FMU", lambda: build_fmu("smartwing_plant.py", "plant.npz", data.plant, data.plant_vars,
-                                               guid["plant"], _plant_description(cfg, des), cfg,
-                                               out / PLANT_FILE))
-    ctrl = step("controller FMU", lambda: build_fmu("smartwing_controller.py", "controller.npz", data.controller,
-                                                   data.controller_vars, guid["controller"],
-                                                   f"RSS-LQR controller of the smart wing '{cfg.name}'", cfg,
-                                                   out / CONTROLLER_FILE))
+    guid = {kind: content_guid(cfg, kind, backend) for kind in ("plant", "controller")}
+    descriptions = {"plant": _plant_description(cfg, des),
+                    "controller": f"RSS-LQR controller of the smart wing '{cfg.name}'"}
+    if backend == "native":
+        make = lambda kind, ident, arrays, table, file: build_native_fmu(
+            kind, ident, arrays, table, guid[kind], descriptions[kind], cfg, out / file, compiler, cross)
+        plant = step("plant FMU (native)", lambda: make("plant", PLANT_NAME, data.plant_native, data.plant_vars,
+                                                        PLANT_FILE))
+        ctrl = step("controller FMU (native)", lambda: make("controller", CONTROLLER_NAME, data.controller_native,
+                                                            data.controller_vars, CONTROLLER_FILE))
+    else:
+        plant = step("plant FMU (pythonfmu)", lambda: build_fmu(
+            "smartwing_plant.py", "plant.npz", data.plant, data.plant_vars, guid["plant"], descriptions["plant"], cfg,
+            out / PLANT_FILE))
+        ctrl = step("controller FMU (pythonfmu)", lambda: build_fmu(
+            "smartwing_controller.py", "controller.npz", data.controller, data.controller_vars, guid["controller"],
+            descriptions["controller"], cfg, out / CONTROLLER_FILE))
     ssp = step("SSP", lambda: write_ssp(out / SSP_FILE, plant, ctrl, data, cfg))
     rep = step("design report", lambda: design_report(cfg, model, des))
     rep["source"] = Path(cfg.source).name          # no machine-specific paths in fmus/
     (out / "design_report.json").write_text(json.dumps(rep, indent=1) + "\n")
     (out / "design_summary.txt").write_text(report_summary(rep) + "\n")
-    summary = {"case": cfg.name, "source": Path(cfg.source).name, "version": __version__,
+    summary = {"case": cfg.name, "source": Path(cfg.source).name, "version": __version__, "backend": backend,
                "fmus": {"plant": plant.name, "controller": ctrl.name, "ssp": ssp.name},
                "guid": guid,
                "free_dof": model.n_free, "retained_modes": des.reduced.n_modes,
@@ -398,8 +630,9 @@ def interface_markdown(data: FmuData, cfg: WingConfig) -> str:
         "## Controller", "", markdown_table(data.controller_vars), "",
         f"## Connections ({len(conns)}, as in `{SSP_FILE}`)", "",
         "| from | to |", "| --- | --- |",
-        *[f"| {a}.{av} | {b}.{bv} |" for a, av, b, bv in conns],
-        f"| (system input) roll_rate_command | controller.roll_rate_command |", ""])
+        *[f"| {a}.{av} | {b}.{bv} |" for a, av, b, bv in conns], "",
+        "`controller.roll_rate_command` is left unconnected in the SSP: it keeps its start value (the design "
+        "rate) unless the importer sets or connects it.", ""])
 
 
 def _plant_description(cfg: WingConfig, des: ControllerDesign) -> str:

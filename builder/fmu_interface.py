@@ -2,10 +2,14 @@
 
 One table per FMU (a list of Variable) drives
 
-* the slave (shipped as ``variables.json`` in the FMU's resources: the slave registers
-  exactly these variables, in this order, so value reference = position in the table),
-* the modelDescription.xml post-processing (ModelVariables, units, ModelStructure),
-* the interface documentation (docs/fmu_interface.md) and the SSP connections.
+* the native runtime (fmu_src/native): the table and the model's matrices go into
+  ``resources/smartwing_data.bin`` (write_model_data below documents the format and
+  MODEL_DATA the arrays each model reads), value reference = position in the table,
+* the pythonfmu slave (shipped as ``variables.json`` in the FMU's resources: the slave
+  registers exactly these variables, in this order),
+* the modelDescription.xml (ModelVariables, units, ModelStructure with the Outputs' and
+  InitialUnknowns' dependencies),
+* the interface documentation (fmus/interface.md) and the SSP connections.
 
 Names follow variableNamingConvention="structured": arrays are ``name[i]`` with i from 1.
 Signals that the SSP connects one to one have the same name in both FMUs.
@@ -19,7 +23,10 @@ coordinates of builder.reduction (q = T chi, T mass-normalised, so chi is in kg^
 from __future__ import annotations
 
 import json
+import struct
 from dataclasses import asdict, dataclass
+
+import numpy as np
 
 UNITS = {
     # name: (base-unit exponents for UnitDefinitions, or None when not expressible in
@@ -43,7 +50,9 @@ UNITS = {
 class Variable:
     """One FMU variable.  causality: input | output | parameter; variability: continuous |
     fixed | tunable | discrete; type: Real | Boolean; start: float (or bool); depends: the
-    names of the inputs an output depends on directly (FMI ModelStructure)."""
+    names of the inputs an output depends on directly (FMI ModelStructure Outputs);
+    init_depends: the inputs and parameters an output depends on in Initialization Mode
+    (ModelStructure InitialUnknowns; filled by builder.export from the model's matrices)."""
 
     name: str
     causality: str
@@ -53,6 +62,7 @@ class Variable:
     start: float | bool | None = None
     type: str = "Real"
     depends: tuple[str, ...] = ()
+    init_depends: tuple[str, ...] = ()
 
     @property
     def initial(self) -> str | None:
@@ -154,3 +164,109 @@ def markdown_table(variables: list[Variable]) -> str:
         start = "" if v.start is None else (str(v.start).lower() if isinstance(v.start, bool) else f"{v.start:.6g}")
         lines.append(f"| `{v.name}` | {v.causality} | {v.variability} | {v.unit} | {start} | {v.description} |")
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------
+# The native runtime's data file
+# ----------------------------------------------------------------------------------
+
+DATA_FILE = "smartwing_data.bin"
+
+MODEL_DATA = {
+    # kind: {array: (shape in the model's sizes, meaning)}; fmu_src/native/smartwing_<kind>.c
+    # reads exactly these (checked in write_model_data, and again by the C reader).
+    "plant": {
+        "A": ("N, N", "x' = A x + B dV + c, x = [phi, dP, chi, chi'] (N = 2 + 2n)"),
+        "B": ("N, ne", "input matrix of dV = V - V_trim [1/V units of x']"),
+        "c": ("N", "constant term (phi' = dP + P_d)"),
+        "V_trim": ("ne", "trim voltages of the design roll rate [V]"),
+        "C_out": ("ny, N", "outputs y = C_out x + D_out dV + y0"),
+        "D_out": ("ny, ne", "direct feedthrough of dV"),
+        "y0": ("ny", "output offsets"),
+        "vr_V": ("ne", "value references of the inputs V[i]"),
+        "vr_out": ("ny", "value reference of each row of y"),
+        "x0_vr": ("N", "value reference of the parameter that starts each state"),
+        "x0_offset": ("N", "x0 = values[x0_vr] + x0_offset (dP0 = roll_rate_0 - P_d)"),
+    },
+    "controller": {
+        "K": ("ne, nm", "RSS gain on x' = [dP', chi', chi''] (nm = 1 + 2n) [V per unit x']"),
+        "B": ("nm, ne", "the plant's input matrix of x' (the feedthrough of V)"),
+        "W": ("ne, ne", "(I + K B)^-1"),
+        "trim_per_rate": ("ne", "V_trim per rad/s of command [V s/rad]"),
+        "vr_cmd": ("1", "value reference of roll_rate_command"),
+        "vr_m": ("nm", "value references of the measured x', in K's column order"),
+        "vr_held": ("ne", "value references of V_held[i]"),
+        "vr_V": ("ne", "value references of the outputs V[i]"),
+        "vr_compensate": ("1", "value reference of compensate_feedthrough"),
+    },
+}
+
+_TYPE = {"Real": 0, "Boolean": 1}
+_CAUSALITY = {"parameter": 0, "input": 1, "output": 2}
+_VARIABILITY = {"fixed": 1, "tunable": 2, "discrete": 3, "continuous": 4}
+
+
+def value_references(variables: list[Variable], names) -> np.ndarray:
+    """The value references (positions in the table) of the named variables."""
+    index = {v.name: i for i, v in enumerate(variables)}
+    missing = [n for n in names if n not in index]
+    if missing:
+        raise KeyError(f"not in the variable table: {missing}")
+    return np.array([index[n] for n in names], dtype=float)
+
+
+def write_model_data(kind: str, guid: str, variables: list[Variable], arrays: dict) -> bytes:
+    """The native runtime's resources/smartwing_data.bin (format in fmu_src/native/smartwing_data.c).
+
+    "SMWDATA1", then uint32 n_entries and 0, then per entry a 32-byte NUL-padded name,
+    uint32 kind (1 float64 matrix row-major, 2 UTF-8 text), rows, cols, 0 and the payload
+    (float64 little-endian, or the text NUL-padded to 8 bytes).  Entries: kind, guid, the
+    variable table (var_names, var_type, var_causality, var_variability, var_start) and
+    the model's arrays (MODEL_DATA[kind], each checked to be present, finite and 2-D or 1-D)."""
+    layout = MODEL_DATA[kind]
+    if set(arrays) != set(layout):
+        raise ValueError(f"{kind} data: arrays {sorted(arrays)}, expected {sorted(layout)}")
+    starts = [float(v.start) if v.start is not None else 0.0 for v in variables]
+    entries: list[tuple[str, object]] = [
+        ("kind", kind), ("guid", guid), ("var_names", "\n".join(v.name for v in variables)),
+        ("var_type", [_TYPE[v.type] for v in variables]),
+        ("var_causality", [_CAUSALITY[v.causality] for v in variables]),
+        ("var_variability", [_VARIABILITY[v.variability] for v in variables]),
+        ("var_start", starts)]
+    entries += [(name, arrays[name]) for name in layout]
+    out = [b"SMWDATA1", struct.pack("<II", len(entries), 0)]
+    for name, value in entries:
+        if len(name) > 31:
+            raise ValueError(f"data entry name {name!r} is longer than 31 characters")
+        head = name.encode().ljust(32, b"\0")
+        if isinstance(value, str):
+            raw = value.encode()
+            out += [head, struct.pack("<IIII", 2, len(raw), 1, 0), raw.ljust((len(raw) + 7) // 8 * 8, b"\0")]
+            continue
+        a = np.asarray(value, dtype=float)
+        if a.ndim > 2 or not np.isfinite(a).all():
+            raise ValueError(f"{kind} data: {name} must be a finite 1-D or 2-D array")
+        a = a.reshape(a.shape[0] if a.ndim else 1, -1) if a.ndim < 2 else a
+        rows, cols = (a.shape[0], 1) if a.ndim == 1 else a.shape
+        out += [head, struct.pack("<IIII", 1, rows, cols, 0), np.ascontiguousarray(a, dtype="<f8").tobytes()]
+    return b"".join(out)
+
+
+def read_model_data(raw: bytes) -> dict:
+    """The entries of a smartwing_data.bin (for tests and tools): text as str, matrices as
+    2-D float arrays."""
+    if raw[:8] != b"SMWDATA1":
+        raise ValueError("not a smartwing model data file")
+    n, _ = struct.unpack_from("<II", raw, 8)
+    pos, out = 16, {}
+    for _ in range(n):
+        name = raw[pos:pos + 32].rstrip(b"\0").decode()
+        kind, rows, cols, _ = struct.unpack_from("<IIII", raw, pos + 32)
+        pos += 48
+        if kind == 2:
+            out[name] = raw[pos:pos + rows].decode()
+            pos += (rows + 7) // 8 * 8
+        else:
+            out[name] = np.frombuffer(raw, dtype="<f8", count=rows * cols, offset=pos).reshape(rows, cols).copy()
+            pos += 8 * rows * cols
+    return out

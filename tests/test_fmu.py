@@ -82,8 +82,8 @@ def test_converges_to_the_continuous_closed_loop_at_first_order(default_design):
 
 def test_ssp_runs_in_fmpy_and_agrees(roll_run):
     from fmpy.ssp.simulation import simulate_ssp
-    r = simulate_ssp(str(FMUS / SSP_FILE), stop_time=4.0, step_size=1e-3,
-                     input={"roll_rate_command": lambda t: P_D})
+    # roll_rate_command is not wired in the SSP: it keeps the controller's start value
+    r = simulate_ssp(str(FMUS / SSP_FILE), stop_time=4.0, step_size=1e-3)
     P = r["plant.roll_rate"]
     late = r["time"] >= 2.0
     assert np.max(np.abs(P[late] / P_D - 1)) < 0.01
@@ -139,28 +139,39 @@ def test_slaves_import_only_the_standard_library_numpy_and_pythonfmu():
 
 
 def test_committed_fmus_match_a_fresh_build(tmp_path):
-    """Rebuild the default configuration: the modelDescription and variable table are
-    identical, the shipped matrices equal to 1e-9 relative (the eigen-solves run on this
-    machine's BLAS; on the machine that built fmus/ they are bit-identical)."""
+    """Rebuild the default configuration: modelDescription, sources and the variable
+    table identical, the shipped matrices equal to 1e-9 relative (the eigen-solves run on
+    this machine's BLAS; on the machine that built fmus/ they are bit-identical), and the
+    binaries equal by behaviour (a compiler version may change their bytes): the fresh
+    pair's trajectories equal the committed pair's to 1e-9."""
     from builder import config
     from builder.export import build
-    build(config.load_default(), tmp_path, progress=lambda *_: None)
+    from builder.fmu_interface import read_model_data
+    build(config.load_default(), tmp_path, progress=lambda *_: None, backend="native")
     assert (tmp_path / "interface.md").read_text() == (FMUS / "interface.md").read_text()
-    for name, data in ((PLANT_FILE, "resources/plant.npz"), (CONTROLLER_FILE, "resources/controller.npz")):
+    for name in (PLANT_FILE, CONTROLLER_FILE):
         old, new = zipfile.ZipFile(FMUS / name), zipfile.ZipFile(tmp_path / name)
         assert sorted(old.namelist()) == sorted(new.namelist())
         for entry in old.namelist():
-            if entry == data:
+            if entry.startswith("binaries/"):
                 continue
             if entry == "modelDescription.xml":
                 _same_xml(old.read(entry), new.read(entry))
+            elif entry == "resources/smartwing_data.bin":
+                a, b = read_model_data(old.read(entry)), read_model_data(new.read(entry))
+                assert a.keys() == b.keys()
+                for k in a:
+                    if isinstance(a[k], str):
+                        assert a[k] == b[k], (name, k)
+                    else:
+                        scale = max(np.abs(a[k]).max(), 1e-300)
+                        assert np.allclose(a[k], b[k], rtol=1e-9, atol=1e-9 * scale), (name, k)
             else:
                 assert old.read(entry) == new.read(entry), entry
-        a, b = _npz(old.read(data)), _npz(new.read(data))
-        assert a.keys() == b.keys()
-        for k in a:
-            scale = max(np.abs(a[k]).max(), 1e-300)
-            assert np.allclose(a[k], b[k], rtol=1e-9, atol=1e-9 * scale), (name, k)
+    ref, fresh = cosimulate(FMUS, 1.0, 1e-3), cosimulate(tmp_path, 1.0, 1e-3)
+    for n in ref.names:
+        scale = max(np.nanmax(np.abs(ref[n])), 1e-300)
+        assert np.nanmax(np.abs(ref[n] - fresh[n])) <= 1e-9 * scale, n
 
 
 def _npz(raw):
@@ -243,12 +254,12 @@ def plant():
 def _refused(call):
     with pytest.raises(FMICallException) as exc:
         call()
-    assert exc.value.status in (2, 3)        # fmi2Discard or fmi2Error, never fmi2Fatal
+    assert exc.value.status == 3             # fmi2Error from the call itself, never fmi2Fatal
 
 
 def test_do_step_before_initialisation_is_refused(plant, capfd):
     _refused(lambda: plant.fmu.doStep(0.0, 1e-3))
-    assert "not initialised" in capfd.readouterr().out
+    assert "fmi2DoStep is not allowed in state Instantiated" in capfd.readouterr().out
 
 
 @pytest.mark.parametrize("h", [0.0, -1e-3, float("nan"), float("inf")])
@@ -267,12 +278,11 @@ def test_non_finite_inputs_are_rejected_without_corrupting_the_state(plant, bad,
     plant.init()
     plant.fmu.doStep(0.0, 1e-3)
     state = plant.get("roll_angle", "roll_rate", "chi[1]", "V_held[1]")
-    plant.fmu.setReal([plant.vr["V[1]"], plant.vr["V[2]"]], [10.0, bad])   # one bad value: nothing is set
+    # one bad value: the call returns fmi2Error and nothing is set
+    _refused(lambda: plant.fmu.setReal([plant.vr["V[1]"], plant.vr["V[2]"]], [10.0, bad]))
     assert "non-finite" in capfd.readouterr().out
     assert plant.get("roll_angle", "roll_rate", "chi[1]", "V_held[1]") == state
-    _refused(lambda: plant.fmu.doStep(1e-3, 1e-3))
-    assert plant.get("roll_angle", "roll_rate", "chi[1]") == state[:3]
-    plant.fmu.doStep(1e-3, 1e-3)                   # reported once; valid work carries on
+    plant.fmu.doStep(1e-3, 1e-3)                   # the state was not touched: valid work carries on
 
 
 def test_zero_length_get_and_set(plant):
@@ -284,7 +294,7 @@ def test_zero_length_get_and_set(plant):
 
 def test_outputs_are_not_settable(plant, capfd):
     plant.init()
-    plant.fmu.setReal([plant.vr["roll_rate"]], [3.0])
+    _refused(lambda: plant.fmu.setReal([plant.vr["roll_rate"]], [3.0]))
     assert "cannot be set" in capfd.readouterr().out
     assert plant.get("roll_rate") == [0.0]
 
@@ -344,7 +354,7 @@ def test_master_names_a_missing_fmu(tmp_path):
 
 
 def test_master_names_fmu_call_and_time_on_failure():
-    with pytest.raises(CoSimulationError, match=r"plant FMU .*fmi2DoStep returned fmi2Discard at t = 0 s"):
+    with pytest.raises(CoSimulationError, match=r"plant FMU .*setReal failed at t = 0 s"):
         cosimulate(FMUS, 0.01, 1e-3, plant_parameters={"chi_0[1]": float("nan")})
 
 

@@ -1,0 +1,124 @@
+/*
+ * Small dense linear algebra for the native runtime (row-major, no BLAS): matrix
+ * product, LU solve with partial pivoting, and the matrix exponential.
+ *
+ * expm: scaling and squaring with the [13/13] Pade approximant (Higham 2005, "The
+ * scaling and squaring method for the matrix exponential revisited", SIAM J. Matrix
+ * Anal. Appl. 26, Alg. 2.3 at its top degree): with s = max(0, ceil(log2(|A|_1 / 5.37)))
+ * and B = A / 2^s,
+ *     U = B (B6 (b13 B6 + b11 B4 + b9 B2) + b7 B6 + b5 B4 + b3 B2 + b1 I)
+ *     V =    B6 (b12 B6 + b10 B4 + b8 B2) + b6 B6 + b4 B4 + b2 B2 + b0 I
+ *     e^A = ((V - U)^-1 (V + U))^(2^s).
+ * The same algorithm as the pythonfmu backend (fmu_src/smartwing_fmu_common.py), so both
+ * backends step with the same Phi, Gamma to round-off.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "smartwing_runtime.h"
+
+void smw_matmul(size_t n, size_t k, size_t m, const double *A, const double *B, double *C)
+{
+    size_t i, j, l;
+    for (i = 0; i < n; i++) {
+        double *c = C + i * m;
+        for (j = 0; j < m; j++) c[j] = 0.0;
+        for (l = 0; l < k; l++) {
+            const double a = A[i * k + l];
+            const double *b = B + l * m;
+            if (a == 0.0) continue;
+            for (j = 0; j < m; j++) c[j] += a * b[j];
+        }
+    }
+}
+
+int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
+{
+    size_t i, j, k;
+    for (k = 0; k < n; k++) {
+        size_t p = k;
+        double big = fabs(A[k * n + k]);
+        for (i = k + 1; i < n; i++) {
+            if (fabs(A[i * n + k]) > big) {
+                big = fabs(A[i * n + k]);
+                p = i;
+            }
+        }
+        if (!(big > 0.0)) return 1;                    /* singular (or NaN) */
+        piv[k] = p;
+        if (p != k) {
+            for (j = 0; j < n; j++) { double t = A[k * n + j]; A[k * n + j] = A[p * n + j]; A[p * n + j] = t; }
+            for (j = 0; j < m; j++) { double t = B[k * m + j]; B[k * m + j] = B[p * m + j]; B[p * m + j] = t; }
+        }
+        for (i = k + 1; i < n; i++) {
+            const double f = A[i * n + k] / A[k * n + k];
+            if (f == 0.0) continue;
+            A[i * n + k] = f;
+            for (j = k + 1; j < n; j++) A[i * n + j] -= f * A[k * n + j];
+            for (j = 0; j < m; j++) B[i * m + j] -= f * B[k * m + j];
+        }
+    }
+    for (k = n; k-- > 0;) {                             /* back substitution */
+        for (j = 0; j < m; j++) {
+            double s = B[k * m + j];
+            for (i = k + 1; i < n; i++) s -= A[k * n + i] * B[i * m + j];
+            B[k * m + j] = s / A[k * n + k];
+        }
+    }
+    return 0;
+}
+
+static const double PADE13[14] = {64764752532480000.0, 32382376266240000.0, 7771770303897600.0,
+                                  1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
+                                  33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0};
+static const double THETA13 = 5.371920351148152;
+
+int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
+{
+    const size_t nn = n * n;
+    double *B = work, *B2 = work + nn, *B4 = work + 2 * nn, *B6 = work + 3 * nn, *T = work + 4 * nn,
+           *U = work + 5 * nn;
+    double norm = 0.0, scale;
+    const double *b = PADE13;
+    size_t i, j;
+    int s = 0, q;
+
+    for (j = 0; j < n; j++) {                           /* 1-norm: largest column sum */
+        double c = 0.0;
+        for (i = 0; i < n; i++) c += fabs(A[i * n + j]);
+        if (c > norm) norm = c;
+    }
+    if (!isfinite(norm)) return 1;
+    if (norm > THETA13) s = (int)ceil(log2(norm / THETA13));
+    if (s < 0) s = 0;
+    scale = ldexp(1.0, -s);
+    for (i = 0; i < nn; i++) B[i] = A[i] * scale;
+    smw_matmul(n, n, n, B, B, B2);
+    smw_matmul(n, n, n, B2, B2, B4);
+    smw_matmul(n, n, n, B4, B2, B6);
+
+    /* U = B (B6 (b13 B6 + b11 B4 + b9 B2) + b7 B6 + b5 B4 + b3 B2 + b1 I) */
+    for (i = 0; i < nn; i++) T[i] = b[13] * B6[i] + b[11] * B4[i] + b[9] * B2[i];
+    smw_matmul(n, n, n, B6, T, E);                      /* E used as scratch */
+    for (i = 0; i < nn; i++) E[i] += b[7] * B6[i] + b[5] * B4[i] + b[3] * B2[i];
+    for (i = 0; i < n; i++) E[i * n + i] += b[1];
+    smw_matmul(n, n, n, B, E, U);
+    /* V = B6 (b12 B6 + b10 B4 + b8 B2) + b6 B6 + b4 B4 + b2 B2 + b0 I   (into E) */
+    for (i = 0; i < nn; i++) T[i] = b[12] * B6[i] + b[10] * B4[i] + b[8] * B2[i];
+    smw_matmul(n, n, n, B6, T, E);
+    for (i = 0; i < nn; i++) E[i] += b[6] * B6[i] + b[4] * B4[i] + b[2] * B2[i];
+    for (i = 0; i < n; i++) E[i * n + i] += b[0];
+    /* (V - U) X = (V + U): T = V - U, E = V + U */
+    for (i = 0; i < nn; i++) {
+        T[i] = E[i] - U[i];
+        E[i] = E[i] + U[i];
+    }
+    if (smw_solve(n, n, T, E, piv)) return 1;
+    for (q = 0; q < s; q++) {                           /* square s times */
+        memcpy(T, E, nn * sizeof(double));
+        smw_matmul(n, n, n, T, T, E);
+    }
+    for (i = 0; i < nn; i++)
+        if (!isfinite(E[i])) return 1;
+    return 0;
+}

@@ -1,0 +1,91 @@
+/*
+ * smartwing-fmu native runtime: what the FMI layer (smartwing_fmi2.c) and the models
+ * (smartwing_plant.c, smartwing_controller.c) share.  C99, libc and libm only.
+ *
+ * Layout (after the Modelica Reference FMUs): the FMI 2.0 state machine, the argument
+ * checks, logging and the FMU state live in smartwing_fmi2.c and know no physics; each
+ * model is one small file of equations behind the smw_model_* functions below; one FMU
+ * ships the runtime and exactly one model file.
+ *
+ * Model data: resources/smartwing_data.bin, written by the builder
+ * (builder/fmu_interface.py, write_model_data, which also documents the format).  It
+ * holds the variable table (names, types, causalities, variabilities, start values; value
+ * reference = row), the GUID, the model kind and the model's named float64 matrices.
+ */
+#ifndef SMARTWING_RUNTIME_H
+#define SMARTWING_RUNTIME_H
+
+#include <stddef.h>
+
+#define SMW_MSG_LEN 512          /* longest log message (truncated beyond) */
+
+/* --- allocation through the importer's callbacks ---------------------------------- */
+typedef struct {
+    void *(*calloc_fn)(size_t nobj, size_t size);
+    void (*free_fn)(void *obj);
+} smw_alloc;
+
+/* --- the data file ------------------------------------------------------------------ */
+typedef struct {
+    char name[32];
+    int is_text;                 /* 0: float64 matrix, 1: UTF-8 text (rows = bytes) */
+    size_t rows, cols;
+    double *values;              /* row-major, rows * cols (matrices) */
+    char *text;                  /* NUL-terminated (text) */
+} smw_entry;
+
+typedef struct {
+    size_t n;
+    smw_entry *entries;
+} smw_data;
+
+/* Read and check the whole file; on failure returns nonzero with a message in err. */
+int smw_data_read(const char *path, const smw_alloc *a, smw_data *d, char *err, size_t errlen);
+void smw_data_free(smw_data *d, const smw_alloc *a);
+/* The matrix `name` with exactly rows x cols (0 = any; then *rows and *cols receive it). */
+const double *smw_data_matrix(const smw_data *d, const char *name, size_t *rows, size_t *cols, char *err,
+                              size_t errlen);
+const char *smw_data_text(const smw_data *d, const char *name);
+
+/* file URI (RFC 8089 forms that importers pass) -> local path; nonzero on failure. */
+int smw_uri_to_path(const char *uri, char *out, size_t outlen);
+
+/* --- the variable table -------------------------------------------------------------- */
+enum { SMW_REAL = 0, SMW_BOOLEAN = 1 };
+enum { SMW_PARAMETER = 0, SMW_INPUT = 1, SMW_OUTPUT = 2 };
+enum { SMW_FIXED = 1, SMW_TUNABLE = 2, SMW_DISCRETE = 3, SMW_CONTINUOUS = 4 };
+
+/* Phases the model sees (a subset of the FMI states). */
+enum { SMW_PHASE_INIT = 0, SMW_PHASE_RUNNING = 1 };
+
+/* --- what a model implements ----------------------------------------------------------- */
+typedef struct smw_model smw_model;
+
+extern const char SMW_MODEL_KIND[];   /* "plant" or "controller": must match the data file */
+
+/* Build the model from the data (nv = number of variables); nonzero on failure (err). */
+int smw_model_new(smw_model **m, const smw_data *d, size_t nv, const smw_alloc *a, char *err, size_t errlen);
+void smw_model_free(smw_model *m, const smw_alloc *a);
+/* The initial hidden state (and the first value of discrete outputs) from the parameters
+ * and inputs in values. */
+void smw_model_start(smw_model *m, double *values);
+/* Write the outputs into values from the hidden state and the inputs. */
+void smw_model_outputs(smw_model *m, double *values, int phase);
+/* One communication step [t, t + h] on the inputs in values: the new hidden state (and
+ * the discrete outputs of a sampled law) go to scratch copies first; 0 on success and
+ * then the step is committed, nonzero (message in err) leaves everything unchanged. */
+int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t errlen);
+/* The hidden state (saved with the FMU state). */
+size_t smw_model_state_size(const smw_model *m);
+double *smw_model_state(smw_model *m);
+
+/* --- small dense linear algebra (smartwing_linalg.c) ------------------------------- */
+/* C = A B, A (n x k), B (k x m), all row-major; C must not alias A or B. */
+void smw_matmul(size_t n, size_t k, size_t m, const double *A, const double *B, double *C);
+/* Solve A X = B in place (A n x n destroyed, B n x m overwritten by X); nonzero if singular. */
+int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv);
+/* E = e^A (n x n) by scaling and squaring with the [13/13] Pade approximant; work: 6 n^2
+ * doubles, piv: n.  Nonzero if a solve is singular or the result is not finite. */
+int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv);
+
+#endif

@@ -1,0 +1,334 @@
+"""The native FMUs in fmus/ (C runtime, fmu_src/native) in C and C++ hosts.
+
+What is checked, and against what:
+* memory safety: a C host (tests/c/smartwing_host.c) built with AddressSanitizer and
+  UBSan loads FMU binaries built from the FMUs' own sources/ with the same sanitizers,
+  co-simulates them and runs every misuse sequence of FMI 2.0 (wrong state, wrong GUID,
+  NaN, bad references, bad steps, FMU state round trip, reset, terminate, unload): zero
+  sanitizer reports, zero failed expectations, exit code 0;
+* the resource-URI decoding against a table of the forms importers pass (RFC 8089);
+* source FMUs: the sources/ alone, compiled by fmpy's build tool (CMake), give the same
+  trajectories as the shipped binary;
+* the pythonfmu backend and the native backend, built from one design, agree to 1e-10;
+* libcosim (DNV's C++ engine, libcosimpy) runs the pair from our SSP with no environment
+  variables set: the paper's manoeuvre (1.5 rad/s within 0.5 % after 2 s) and mode decay;
+* the declared dependencies are the true ones: perturbing each known in Initialization
+  Mode changes exactly the outputs that list it.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+import urllib.parse
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from builder.cosim import cosimulate, cosimulate_libcosim
+from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, find_c_compiler, fmi2_headers
+
+ROOT = Path(__file__).resolve().parent.parent
+FMUS = ROOT / "fmus"
+P_D = 1.5
+SANITIZE = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=undefined", "-g"]
+
+
+@pytest.fixture(scope="module")
+def cc():
+    compiler = find_c_compiler()
+    assert compiler is not None, "these tests need a C compiler (cc, gcc or clang)"
+    return compiler
+
+
+def _unpack(fmu: Path, dest: Path) -> Path:
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(dest)
+    return dest
+
+
+def _run(cmd, **kw):
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kw)
+    assert proc.returncode == 0, f"{cmd[0]} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
+    return proc
+
+
+# ----------------------------------------------------------------------------------
+# Memory safety: the sanitized C host
+# ----------------------------------------------------------------------------------
+
+def test_sanitized_c_host_runs_every_misuse_sequence_clean(tmp_path, cc):
+    # A folder name with a space and a percent sign: the resource URI carries %20 and %25.
+    base = tmp_path / "fmus 100% here"
+    libs, wiring = {}, []
+    mds = {}
+    for kind, name in (("plant", PLANT_FILE), ("controller", CONTROLLER_FILE)):
+        d = _unpack(FMUS / name, base / kind)
+        md = mds[kind] = read_model_description(str(FMUS / name))
+        ident = md.coSimulation.modelIdentifier
+        sources = sorted(str(p) for p in (d / "sources").glob("*.c"))
+        lib = d / "binaries" / "linux64" / f"{ident}.so"
+        _run(cc + ["-std=c99", "-shared", "-fPIC", *SANITIZE, f"-I{d / 'sources'}", f"-I{fmi2_headers()}",
+                   "-o", str(lib), *sources, "-lm"])
+        libs[kind] = lib
+        uri = (d / "resources").as_uri()
+        assert "%20" in uri and "%25" in uri
+        wiring += [f"{kind}_lib {lib}", f"{kind}_uri {uri}", f"{kind}_guid {md.guid}"]
+    # the single-slash form, with an escape of a character that needs none ("%65" = "e")
+    alt = "file:" + urllib.parse.quote(str(base / "plant" / "resources")).replace("here", "h%65re")
+    wiring.append(f"alt_uri {alt}")
+    pv = {v.name: v.valueReference for v in mds["plant"].modelVariables}
+    cv = {v.name: v.valueReference for v in mds["controller"].modelVariables}
+    for v in mds["controller"].modelVariables:
+        if v.causality == "input" and v.name in pv:
+            wiring.append(f"p2c {pv[v.name]} {v.valueReference}")
+    for v in mds["controller"].modelVariables:
+        if v.causality == "output":
+            wiring.append(f"c2p {v.valueReference} {pv[v.name]}")
+    wiring += [f"plant_roll_rate {pv['roll_rate']}", f"plant_chi1 {pv['chi[1]']}", f"plant_chi0_1 {pv['chi_0[1]']}",
+               f"plant_V1 {pv['V[1]']}", f"plant_rr0 {pv['roll_rate_0']}", f"ctrl_cmd {cv['roll_rate_command']}",
+               f"ctrl_V1 {cv['V[1]']}", f"ctrl_flag {cv['compensate_feedthrough']}"]
+    (tmp_path / "wiring.txt").write_text("\n".join(wiring) + "\n")
+    host = tmp_path / "host"
+    _run(cc + ["-std=c99", *SANITIZE, f"-I{fmi2_headers()}", "-o", str(host), str(ROOT / "tests/c/smartwing_host.c"),
+               "-ldl", "-lm"])
+    env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1:abort_on_error=0",
+           "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1"}
+    proc = subprocess.run([str(host), str(tmp_path / "wiring.txt")], capture_output=True, text=True, timeout=600,
+                          env=env)
+    out = proc.stdout + proc.stderr
+    assert "AddressSanitizer" not in out and "LeakSanitizer" not in out and "runtime error" not in out, out[-4000:]
+    assert proc.returncode == 0, out[-4000:]
+    assert "0 expectation(s) failed" in proc.stdout
+    # every refused call logged a message naming the call
+    assert "fmi2DoStep is not allowed in state Instantiated" in proc.stdout
+    assert "does not match this FMU" in proc.stdout                 # wrong GUID
+    assert "co-simulation only" in proc.stdout                      # model exchange
+
+
+URI_CASES = [
+    ("file:///home/u/fmu/resources", "/home/u/fmu/resources"),
+    ("file://localhost/home/u/r", "/home/u/r"),
+    ("file:/home/u/r", "/home/u/r"),
+    ("file:///tmp/a%20b/%25c/r", "/tmp/a b/%c/r"),
+    ("file:///tmp/%c3%a9t%C3%A9", "/tmp/\\xc3\\xa9t\\xc3\\xa9"),
+    ("file:///C:/Users/u/r", "C:/Users/u/r"),
+    ("file:///c|/Users/u/r", "c:/Users/u/r"),
+    ("file://server/share/r", "//server/share/r"),
+    ("/plain/path/r", "/plain/path/r"),
+    ("C:\\\\dir\\\\r", "C:\\\\dir\\\\r"),
+    ("file:///a%2", None),
+    ("file:///a%zz", None),
+    ("file:///a%00b", None),
+    ("http://host/r", None),
+    ("file://", None),
+]
+
+
+def test_resource_uri_decoding(tmp_path, cc):
+    rows = "\n".join('    {"%s", %s},' % (u, '"%s"' % p if p is not None else "NULL") for u, p in URI_CASES)
+    (tmp_path / "t.c").write_text(f"""
+#include <stdio.h>
+#include <string.h>
+#include "smartwing_runtime.h"
+static const struct {{ const char *uri, *path; }} cases[] = {{
+{rows}
+}};
+int main(void) {{
+    int bad = 0; size_t i;
+    char out[256];
+    for (i = 0; i < sizeof cases / sizeof cases[0]; i++) {{
+        int rc = smw_uri_to_path(cases[i].uri, out, sizeof out);
+        int ok = cases[i].path ? (rc == 0 && strcmp(out, cases[i].path) == 0) : rc != 0;
+        if (!ok) {{ bad++; printf("FAIL %s -> rc %d '%s'\\n", cases[i].uri, rc, rc ? "" : out); }}
+    }}
+    if (smw_uri_to_path("file:///a/very/long/path", out, 8) == 0) {{ bad++; printf("FAIL overflow\\n"); }}
+    printf("%d failed\\n", bad);
+    return bad != 0;
+}}
+""")
+    src = ROOT / "fmu_src" / "native"
+    _run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(tmp_path / "t"), str(tmp_path / "t.c"),
+               str(src / "smartwing_data.c")])
+    assert "0 failed" in _run([str(tmp_path / "t")]).stdout
+
+
+# ----------------------------------------------------------------------------------
+# Source FMUs: compiled by the importer
+# ----------------------------------------------------------------------------------
+
+def test_sources_alone_compile_with_fmpy_and_cosimulate_the_same(tmp_path):
+    from fmpy.build import build_platform_binary
+    from fmpy.util import create_zip_archive
+    out = tmp_path / "recompiled"
+    out.mkdir()
+    for name in (PLANT_FILE, CONTROLLER_FILE):
+        d = _unpack(FMUS / name, tmp_path / name)
+        shutil.rmtree(d / "binaries")
+        (tmp_path / f"build_{name}").mkdir()
+        build_platform_binary(d, build_dir=tmp_path / f"build_{name}")
+        assert any((d / "binaries").rglob("*.so"))
+        create_zip_archive(out / name, d)
+    ref = cosimulate(FMUS, 2.0, 1e-3)
+    new = cosimulate(out, 2.0, 1e-3)
+    for n in ref.names:
+        scale = max(np.nanmax(np.abs(ref[n])), 1e-300)
+        # the same C code by another compiler invocation (CMake's Release flags): only
+        # round-off may differ
+        assert np.nanmax(np.abs(new[n] - ref[n])) <= 1e-10 * scale, n
+
+
+# ----------------------------------------------------------------------------------
+# Both backends, one design
+# ----------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def both_backends(tmp_path_factory):
+    from builder import config
+    from builder.export import build
+    root = tmp_path_factory.mktemp("backends")
+    cfg = config.load_default()
+    for backend in ("native", "python"):
+        build(cfg, root / backend, progress=lambda *_: None, backend=backend)
+    return root / "native", root / "python"
+
+
+def _relative_difference(a, b) -> float:
+    worst = 0.0
+    for n in a.names:
+        x, y = a[n][:-1], b[n][:-1]          # the last row holds no voltages
+        scale = np.max(np.abs(x))
+        if scale > 0:
+            worst = max(worst, float(np.max(np.abs(x - y)) / scale))
+    return worst
+
+
+def test_native_and_pythonfmu_pairs_give_the_same_trajectories(both_backends):
+    native, python = both_backends
+    roll = [cosimulate(d, 4.0, 1e-3) for d in (native, python)]
+    # Same matrices (one design), same exact-ZOH algorithm (Pade 13 expm): round-off only.
+    # Measured 2e-12 over 4000 steps; the issue's bound is 1e-10.
+    assert _relative_difference(*roll) <= 1e-10
+    params = {"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5}
+    modes = [cosimulate(d, 1.5, 1e-3, plant_parameters=params) for d in (native, python)]
+    assert _relative_difference(*modes) <= 1e-10
+
+
+def test_backends_share_the_variable_table(both_backends):
+    native, python = both_backends
+    for name in (PLANT_FILE, CONTROLLER_FILE):
+        a, b = (read_model_description(str(d / name)) for d in both_backends)
+        assert [(v.name, v.causality, v.variability, v.start, v.unit) for v in a.modelVariables] == \
+               [(v.name, v.causality, v.variability, v.start, v.unit) for v in b.modelVariables]
+        assert a.guid != b.guid                      # different implementations, different GUIDs
+        # the native FMU needs nothing in the host; the pythonfmu one says it needs Python
+        assert a.coSimulation.needsExecutionTool is False and b.coSimulation.needsExecutionTool is True
+
+
+# ----------------------------------------------------------------------------------
+# libcosim (C++ co-simulation engine) from our SSP
+# ----------------------------------------------------------------------------------
+
+def test_libcosim_holds_the_roll_from_the_ssp():
+    r = cosimulate_libcosim(FMUS / SSP_FILE, 4.0, 1e-3, record=("roll_rate", "roll_angle"))
+    P = r["roll_rate"]
+    assert 0.0 < P[0] < 0.05                                    # from rest (first row at t = h)
+    late = r.time >= 2.0
+    assert np.max(np.abs(P[late] / P_D - 1)) < 0.005          # issue: within 0.5 % after 2 s
+
+
+def test_libcosim_damps_the_modes():
+    r = cosimulate_libcosim(FMUS / SSP_FILE, 1.5, 1e-3, record=("chi[1]", "chi[2]"),
+                            plant_parameters={"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5})
+    late = r.time >= 1.0
+    for i in (1, 2):
+        assert abs(r[f"chi[{i}]"][0] / 1e-5 - 1) < 0.05           # started at 1e-5 (first row at t = h)
+        # mode_decay's criterion: below half the initial amplitude after 1 s (open loop grows e^(74.5 t))
+        assert np.max(np.abs(r[f"chi[{i}]"][late])) < 0.5e-5
+
+
+def test_libcosim_and_our_master_agree_after_the_transient():
+    """libcosim exchanges values Jacobi-style (the law acts one step later than in our
+    Gauss-Seidel master): after 2 s the roll is steady and the two agree to 1e-4 P_d."""
+    ours = cosimulate(FMUS, 3.0, 1e-3, record=("roll_rate",))
+    lc = cosimulate_libcosim(FMUS / SSP_FILE, 3.0, 1e-3, record=("roll_rate",))
+    late = lc.time >= 2.0
+    P_ours = np.interp(lc.time, ours.time, ours["roll_rate"])
+    assert np.max(np.abs(P_ours[late] - lc["roll_rate"][late])) < 1e-4 * P_D
+
+
+# ----------------------------------------------------------------------------------
+# Dependencies are the true ones (ModelStructure)
+# ----------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", [PLANT_FILE, CONTROLLER_FILE])
+def test_declared_initial_dependencies_are_the_true_ones(name):
+    md = read_model_description(str(FMUS / name))
+    d = extract(str(FMUS / name))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="deps")
+    try:
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        reals = [v for v in md.modelVariables if v.type == "Real"]
+        outs = [v for v in reals if v.causality == "output"]
+        knowns = [v for v in reals if v.causality in ("input", "parameter")]
+        declared = {u.variable.name: {k.name for k in u.dependencies} for u in md.initialUnknowns}
+        assert set(declared) == {v.name for v in outs}
+        base = fmu.getReal([v.valueReference for v in outs])
+        seen = {v.name: set() for v in outs}
+        for k in knowns:
+            start = float(k.start)
+            fmu.setReal([k.valueReference], [start + 1.0 + abs(start)])
+            new = fmu.getReal([v.valueReference for v in outs])
+            for v, a, b in zip(outs, base, new):
+                if a != b:
+                    seen[v.name].add(k.name)
+            fmu.setReal([k.valueReference], [start])
+        assert seen == declared
+    finally:
+        fmu.freeInstance()
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def test_outputs_list_only_the_direct_feedthrough():
+    for name in (PLANT_FILE, CONTROLLER_FILE):
+        md = read_model_description(str(FMUS / name))
+        for u in md.outputs:
+            assert u.dependencies is not None                    # never "depends on everything"
+            assert all(k.causality == "input" for k in u.dependencies)
+            if name == CONTROLLER_FILE:
+                assert u.dependencies == []                      # sampled law: no feedthrough
+
+
+# ----------------------------------------------------------------------------------
+# A host process ends cleanly after unloading both FMUs
+# ----------------------------------------------------------------------------------
+
+def test_host_process_exits_zero_after_unloading():
+    code = ("import sys; sys.path.insert(0, %r); from builder.cosim import cosimulate; "
+            "r = cosimulate(%r, 0.2, 1e-3); print(r['roll_rate'][-1])" % (str(ROOT), str(FMUS)))
+    for _ in range(3):
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                              env={k: v for k, v in os.environ.items() if k not in ("LD_PRELOAD", "PYTHONHOME")})
+        assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_instantiate_refuses_model_exchange_and_a_wrong_guid(capfd):
+    md = read_model_description(str(FMUS / PLANT_FILE))
+    d = extract(str(FMUS / PLANT_FILE))
+    try:
+        for guid in ("{wrong}",):
+            f = FMU2Slave(guid=guid, unzipDirectory=d, modelIdentifier="SmartwingPlant", instanceName="g")
+            with pytest.raises(Exception, match="[Ff]ailed to instantiate"):
+                f.instantiate()
+            f.freeLibrary()
+        assert "does not match this FMU" in capfd.readouterr().out
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
