@@ -1,14 +1,20 @@
-"""Co-simulation throughput of the default FMUs (fmus/), and the cost of each FMI call.
+"""Co-simulation throughput of the default wing: the native pair (fmus/) against the
+pythonfmu pair (built from the same case into a temporary folder), in the same run.
 
-* macro steps per second of the coupled plant + controller run (builder.cosim, 1 ms
-  communication step, 4 s = 4000 steps), median of REPEATS runs;
-* microseconds per call, per FMU: fmi2DoStep, the batched fmi2GetReal of all outputs and
-  the batched fmi2SetReal of all inputs, called through fmpy's raw ctypes functions with
-  preallocated buffers (as the master does), median over CALLS calls after a warm-up.
+* macro steps per second of the coupled run through our fmpy master (builder.cosim,
+  1 ms communication step, 4 s = 4000 steps), median of REPEATS runs, for both pairs;
+* microseconds per FMI call, per FMU and backend: fmi2DoStep, the batched fmi2GetReal of
+  all outputs and the batched fmi2SetReal of all inputs, called through fmpy's raw ctypes
+  functions with preallocated buffers (as the master does), median over CALLS calls;
+  and the ctypes floor: the same fmi2GetReal function pointer with nvr = 0 on the native
+  FMU (argument marshalling and the call, no work);
+* macro steps per second of the native pair in libcosim (from the SSP, simulate_until,
+  its own master, no Python per step).
 
     python benchmarks/cosim_throughput.py        # writes benchmarks/results/cosim.json
 
-Goal (issue 5): at least 20,000 macro steps per second.
+Goal (issue "Native FMUs"): the native pair at >= 3x the macro steps per second of the
+pythonfmu pair through our master.
 """
 
 from __future__ import annotations
@@ -19,26 +25,40 @@ import platform
 import shutil
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
+from builder import config  # noqa: E402
 from builder.cosim import cosimulate  # noqa: E402
-from builder.export import CONTROLLER_FILE, PLANT_FILE  # noqa: E402
+from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, build  # noqa: E402
 
 FMUS = HERE.parent / "fmus"
 REPEATS = 7
 CALLS = 20000
-GOAL = 20000.0
+GOAL_RATIO = 3.0
 
 
-def per_call(fmu_file: str) -> dict:
+def _median_us(fn, calls=CALLS) -> float:
+    for _ in range(1000):
+        fn()
+    samples = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(calls // 5):
+            fn()
+        samples.append((time.perf_counter() - t0) / (calls // 5) * 1e6)
+    return round(statistics.median(samples), 3)
+
+
+def per_call(fmu_path: Path, floor: bool = False) -> dict:
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    md = read_model_description(str(FMUS / fmu_file))
-    unzip = extract(str(FMUS / fmu_file))
+    md = read_model_description(str(fmu_path))
+    unzip = extract(str(fmu_path))
     try:
         fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
                         instanceName="bench")
@@ -47,32 +67,24 @@ def per_call(fmu_file: str) -> dict:
         fmu.enterInitializationMode()
         fmu.exitInitializationMode()
         outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
-        ins = [v.valueReference for v in md.modelVariables if v.causality == "input"
-               and v.type == "Real"]
+        ins = [v.valueReference for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         start = [float(v.start) for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         o_vr, o_buf = (ctypes.c_uint * len(outs))(*outs), (ctypes.c_double * len(outs))()
         i_vr, i_buf = (ctypes.c_uint * len(ins))(*ins), (ctypes.c_double * len(ins))(*start)
         f = fmu._functions
         get, set_, step, c = f["fmi2GetReal"], f["fmi2SetReal"], f["fmi2DoStep"], fmu.component
         h = 1e-3
-        res = {}
         t = [0.0]
 
         def do_step():
             step(c, t[0], h, 1)
             t[0] += h
-        for label, fn in (("doStep", do_step), ("getReal_all_outputs", lambda: get(c, o_vr, len(outs), o_buf)),
-                          ("setReal_all_inputs", lambda: set_(c, i_vr, len(ins), i_buf))):
-            for _ in range(1000):
-                fn()
-            samples = []
-            for _ in range(5):
-                t0 = time.perf_counter()
-                for _ in range(CALLS // 5):
-                    fn()
-                samples.append((time.perf_counter() - t0) / (CALLS // 5) * 1e6)
-            res[label + "_us"] = round(statistics.median(samples), 2)
-        res["n_outputs"], res["n_inputs"] = len(outs), len(ins)
+        res = {"doStep_us": _median_us(do_step),
+               "getReal_all_outputs_us": _median_us(lambda: get(c, o_vr, len(outs), o_buf)),
+               "setReal_all_inputs_us": _median_us(lambda: set_(c, i_vr, len(ins), i_buf)),
+               "n_outputs": len(outs), "n_inputs": len(ins)}
+        if floor:
+            res["ctypes_floor_us"] = _median_us(lambda: get(c, o_vr, 0, o_buf))
         fmu.terminate()
         fmu.freeInstance()
         return res
@@ -80,18 +92,44 @@ def per_call(fmu_file: str) -> dict:
         shutil.rmtree(unzip, ignore_errors=True)
 
 
-def main() -> int:
+def pair_rate(fmu_dir: Path) -> dict:
     rates = []
     for _ in range(REPEATS):
-        r = cosimulate(FMUS, 4.0, 1e-3)
+        r = cosimulate(fmu_dir, 4.0, 1e-3)
         rates.append(r.steps / r.wall_s)
+    return {"median": round(statistics.median(rates)), "min": round(min(rates)), "max": round(max(rates)),
+            "runs": REPEATS, "steps_per_run": 4000, "step_size_s": 1e-3}
+
+
+def libcosim_rate(ssp: Path) -> dict:
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    log_output_level(CosimLogLevel.WARNING)
+    rates = []
+    for _ in range(REPEATS):
+        ex = CosimExecution.from_ssp_file(str(ssp), step_size=int(1e6))
+        t0 = time.perf_counter()
+        ex.simulate_until(int(4e9))
+        rates.append(4000 / (time.perf_counter() - t0))
+    return {"median": round(statistics.median(rates)), "min": round(min(rates)), "max": round(max(rates)),
+            "runs": REPEATS, "steps_per_run": 4000, "step_size_s": 1e-3}
+
+
+def main() -> int:
+    with tempfile.TemporaryDirectory(prefix="smartwing_bench_") as tmp:
+        py_dir = Path(tmp)
+        build(config.load_default(), py_dir, progress=lambda *_: None, backend="python")
+        native, python = pair_rate(FMUS), pair_rate(py_dir)
+        calls = {"native": {"plant": per_call(FMUS / PLANT_FILE, floor=True),
+                            "controller": per_call(FMUS / CONTROLLER_FILE)},
+                 "python": {"plant": per_call(py_dir / PLANT_FILE), "controller": per_call(py_dir / CONTROLLER_FILE)}}
+    ratio = native["median"] / python["median"]
     out = {"machine": platform.platform(), "python": platform.python_version(),
-           "macro_steps_per_s": {"median": round(statistics.median(rates)), "min": round(min(rates)),
-                                 "max": round(max(rates)), "runs": REPEATS, "steps_per_run": 4000,
-                                 "step_size_s": 1e-3},
-           "goal_macro_steps_per_s": GOAL,
-           "plant": per_call(PLANT_FILE), "controller": per_call(CONTROLLER_FILE)}
-    out["goal_met"] = out["macro_steps_per_s"]["median"] >= GOAL
+           "command": "python benchmarks/cosim_throughput.py",
+           "macro_steps_per_s": {"native_fmpy_master": native, "python_fmpy_master": python,
+                                 "native_libcosim": libcosim_rate(FMUS / SSP_FILE)},
+           "native_over_python": round(ratio, 2), "goal_ratio": GOAL_RATIO, "goal_met": ratio >= GOAL_RATIO,
+           "per_call_us": calls}
     (HERE / "results").mkdir(exist_ok=True)
     (HERE / "results" / "cosim.json").write_text(json.dumps(out, indent=1) + "\n")
     print(json.dumps(out, indent=1))
