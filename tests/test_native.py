@@ -332,3 +332,55 @@ def test_instantiate_refuses_model_exchange_and_a_wrong_guid(capfd):
         assert "does not match this FMU" in capfd.readouterr().out
     finally:
         shutil.rmtree(d, ignore_errors=True)
+
+
+# ----------------------------------------------------------------------------------
+# Backend choice: native by default, pythonfmu when there is no compiler
+# ----------------------------------------------------------------------------------
+
+def _no_compiler(monkeypatch):
+    import builder.export as ex
+    monkeypatch.setattr(ex, "find_c_compiler", lambda: None)
+    monkeypatch.setattr(ex, "zig_cc", lambda: None)
+    return ex
+
+
+def test_auto_backend_falls_back_to_pythonfmu_with_one_warning(monkeypatch, tmp_path):
+    from builder import config
+    ex = _no_compiler(monkeypatch)
+    msgs = []
+    s = ex.build(config.load_default(), tmp_path, progress=msgs.append, backend="auto")
+    warnings = [m for m in msgs if m.startswith("warning")]
+    assert len(warnings) == 1 and "no C compiler" in warnings[0] and "[cross]" in warnings[0]
+    assert s["backend"] == "python"
+    assert read_model_description(str(tmp_path / PLANT_FILE)).coSimulation.needsExecutionTool is True
+
+
+def test_native_backend_without_compiler_is_a_one_line_cli_error(monkeypatch, tmp_path, capsys):
+    from builder.cli import main
+    _no_compiler(monkeypatch)
+    assert main(["build", "--backend", "native", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no C compiler found" in err and "Traceback" not in err
+    assert not list(tmp_path.iterdir())                       # nothing half-written
+
+
+def test_unknown_backend_is_refused():
+    from builder.export import choose_backend
+    with pytest.raises(ValueError, match="backend: 'fortran'"):
+        choose_backend("fortran")
+
+
+def test_compile_errors_name_the_platform(monkeypatch):
+    from builder.export import CompilerError, compile_native
+    with pytest.raises(CompilerError, match="for linux64 with"):
+        compile_native("plant", "SmartwingPlant", "linux64", ["cc", "-DSMW_FORCE_ERROR", "-include", "/nonexistent.h"])
+
+
+def test_native_runtime_includes_only_libc_libm_and_the_fmi_headers():
+    import re
+    allowed = {"<math.h>", "<stdarg.h>", "<stddef.h>", "<stdio.h>", "<stdlib.h>", "<string.h>",
+               '"fmi2Functions.h"', '"smartwing_runtime.h"'}
+    for src in (ROOT / "fmu_src" / "native").glob("*.[ch]"):
+        found = set(re.findall(r"^#include\s+([<\"][^>\"]+[>\"])", src.read_text(), re.M))
+        assert found <= allowed, f"{src.name} includes {found - allowed}"
