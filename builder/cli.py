@@ -11,8 +11,9 @@
     smartwing cosim [FMU_DIR] [--plot]   co-simulate the FMUs: roll manoeuvre and mode decay, CSV, PNGs
     smartwing modes [CONFIG] [--out D]   mode shapes and the trim twist to VTK/XDMF (ParaView) and PNG
 
-Exit codes: 0 success, 1 a validation case failed, 2 bad input (configuration problems
-are listed field by field, never as a traceback).
+Exit codes: 0 success, 1 a validation case failed or a co-simulation diverged, 2 bad
+input or a refused build (configuration problems are listed field by field, a failed
+design check by name, never as a traceback).
 """
 
 from __future__ import annotations
@@ -164,11 +165,16 @@ def _cmd_build(args) -> int:
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
     s = build(cfg, args.out, progress=lambda msg: print(msg, file=sys.stderr, flush=True), backend=args.backend,
-              cross=args.cross)
+              cross=args.cross, allow_failed_checks=args.allow_failed_checks)
     print(summary_text(s))
     print(f"  written      {args.out}/: {s['fmus']['plant']}, {s['fmus']['controller']}, {s['fmus']['ssp']}, "
-          "build_summary.json, design_report.json, design_summary.txt")
+          "build_summary.json, design_report.json, design_summary.txt, stability_map.png")
     return 0
+
+
+SETTLING_S = 2.0
+"""The roll command counts as met when |P/P_d - 1| <= 1 % after this time (the paper's
+manoeuvre settles within it)."""
 
 
 def _cmd_cosim(args) -> int:
@@ -177,32 +183,60 @@ def _cmd_cosim(args) -> int:
 
     import numpy as np
 
-    from .cosim import default_runs, plot_runs
+    from .cosim import CoSimulationDiverged, default_runs, plot_runs
     fmu_dir = Path(args.fmu_dir)
     summary = fmu_dir / "build_summary.json"
     defaults = json.loads(summary.read_text()) if summary.is_file() else {}
     stop = args.stop_time if args.stop_time is not None else defaults.get("stop_time_s", 4.0)
     step = args.step if args.step is not None else defaults.get("step_size_s", 1e-3)
+    master = args.master or defaults.get("master", "gauss-seidel")
     for name, v, lo, hi in (("--step", step, 1e-6, 0.1), ("--stop-time", stop, step, 3600.0)):
         if not (np.isfinite(v) and lo <= v <= hi):
             print(f"smartwing cosim: {name} = {v} s; allowed [{lo:g}, {hi:g}] s", file=sys.stderr)
             return 2
-    runs = default_runs(fmu_dir, stop, step, defaults.get("roll_rate_design_rad_per_s"))
+    sampled = defaults.get("sampled_loop", {})
+    lo_hi = sampled.get("accepted_step_range_s")
+    largest = sampled.get("largest_stable_step_s")
+    if lo_hi and not (lo_hi[0] <= step <= lo_hi[1]):
+        if defaults.get("law") == "sampled":
+            why = (f"this build's sampled controller is designed for h = {defaults['step_size_s']:g} s; rebuild with "
+                   f"[fmu] step_size = {step:g}")
+        else:
+            why = f"beyond {largest:.4g} s, the largest stable step of this build's {defaults.get('law')} law"
+        print(f"smartwing cosim: --step {step:g} s: {why}", file=sys.stderr)
+        return 2
+    try:
+        runs = default_runs(fmu_dir, stop, step, defaults.get("roll_rate_design_rad_per_s"), master)
+    except CoSimulationDiverged as exc:
+        extra = f"; the largest stable step of this build ({defaults.get('law')} law, {defaults.get('master')} " \
+                f"master) is {largest:.4g} s" if largest else ""
+        print(f"smartwing cosim: {exc}{extra}", file=sys.stderr)
+        return 1
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     r, m = runs["roll"], runs["modes"]
     P = r["roll_rate"]
     Pd = defaults.get("roll_rate_design_rad_per_s", float(P[-1]))
-    late = r.time >= min(2.0, 0.5 * stop)
     volts = [n for n in r.names if n.startswith("V[")]
-    print(f"co-simulation of {fmu_dir}: {r.steps} + {m.steps} macro steps of {step * 1e3:g} ms")
-    print(f"  roll         P({r.time[-1]:g} s) = {P[-1]:.5f} rad/s (command {Pd:g}); max |P/P_d - 1| for "
-          f"t >= {r.time[late][0]:g} s: {100 * np.max(np.abs(P[late] / Pd - 1)):.3f} %; roll angle "
-          f"{r['roll_angle'][-1]:.4f} rad; peak voltage {np.nanmax(np.abs(r.values[:, [r.names.index(v) for v in volts]])):.1f} V")
-    win = m.time >= min(1.0, m.time[-1])
-    env = [float(np.max(np.abs(m[f"chi[{i}]"][win]))) / abs(m[f"chi[{i}]"][0]) for i in (1, 2)]
-    print(f"  mode decay   chi_1, chi_2 from {m['chi[1]'][0]:g}: envelope after 1 s {100 * env[0]:.2f} %, "
-          f"{100 * env[1]:.2f} % of the initial")
+    peak = np.nanmax(np.abs(r.values[:, [r.names.index(v) for v in volts]]))
+    print(f"co-simulation of {fmu_dir}: {r.steps} + {m.steps} macro steps of {step * 1e3:g} ms, {master} master")
+    line = f"  roll         P({r.time[-1]:g} s) = {P[-1]:.5f} rad/s (command {Pd:g}); "
+    if r.time[-1] > SETTLING_S:
+        dev = float(np.max(np.abs(P[r.time >= SETTLING_S] / Pd - 1)))
+        line += (f"max |P/P_d - 1| for t >= {SETTLING_S:g} s: {100 * dev:.3f} %: command "
+                 f"{'met' if dev <= 0.01 else 'NOT met'} (1 % after {SETTLING_S:g} s)")
+    else:
+        line += f"command not assessed (the run is shorter than the {SETTLING_S:g} s settling time)"
+    print(line)
+    print(f"  voltages     peak {peak:.1f} V; clipped in {r.saturated_steps} of {r.steps} steps "
+          f"(limit {defaults.get('voltage_limit_V', float('nan')):.0f} V)")
+    if m.time[-1] > 1.0:
+        win = m.time >= 1.0
+        env = [float(np.max(np.abs(m[f"chi[{i}]"][win]))) / abs(m[f"chi[{i}]"][0]) for i in (1, 2)]
+        print(f"  mode decay   chi_1, chi_2 from {m['chi[1]'][0]:g}: envelope after 1 s {100 * env[0]:.2f} %, "
+              f"{100 * env[1]:.2f} % of the initial")
+    else:
+        print(f"  mode decay   run of {m.time[-1]:g} s: no envelope after 1 s")
     print(f"  speed        {r.steps / r.wall_s:,.0f} macro steps/s (roll run, {r.wall_s:.2f} s)")
     paths = [r.write_csv(out / "cosim_roll.csv"), m.write_csv(out / "cosim_modes.csv")]
     if args.plot:
@@ -258,6 +292,8 @@ def main(argv=None) -> int:
                         "slaves; auto (default): native when a C compiler is found, else python with a warning")
     p.add_argument("--cross", action="store_true",
                    help="also build win64 and darwin64 binaries with zig (pip install 'smartwing-fmu[cross]')")
+    p.add_argument("--allow-failed-checks", action="store_true",
+                   help="write the FMUs even when a design check fails (peak voltage over the limit, ...)")
     p.set_defaults(func=_cmd_build)
     p = sub.add_parser("cosim", help="co-simulate the FMUs (roll manoeuvre, mode decay): CSV and plots")
     p.add_argument("fmu_dir", nargs="?", default="fmus", help="folder with the FMUs (default: ./fmus)")
@@ -265,6 +301,8 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="cosim_results", help="folder for CSV and PNG (default: ./cosim_results)")
     p.add_argument("--stop-time", type=float, help="run length [s] (default: the build's, 4 s)")
     p.add_argument("--step", type=float, help="communication step [s] (default: the build's, 1 ms)")
+    p.add_argument("--master", choices=("gauss-seidel", "jacobi"),
+                   help="ordering of the master (default: the one the build's controller is designed for)")
     p.set_defaults(func=_cmd_cosim)
     p = sub.add_parser("modes", help="export the mesh, mode shapes and trim twist (VTK/XDMF for ParaView, PNG)")
     p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")

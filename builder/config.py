@@ -199,7 +199,12 @@ class ControlSpec:
     modal_acceleration_weight   : Q entries of chi'' [s^4 per unit chi^2]
     voltage_weight              : R entries of each electrode voltage [V^-2]
     field_limit                 : allowed electric field in a layer [V/m]; the peak voltage
-                                  of a manoeuvre must stay below field_limit x thinnest layer
+                                  of a manoeuvre must stay below field_limit x thinnest layer,
+                                  and the controller FMU clips its voltages to that limit
+    law                         : "sampled" (default): the RSS-LQR optimal for the sampled
+                                  loop that is actually run (the paper's cost discretised
+                                  exactly over the hold, for [fmu] step_size and master);
+                                  "continuous": the paper's continuous-time law, sampled
     """
 
     roll_weight: float = 1.0
@@ -207,15 +212,25 @@ class ControlSpec:
     modal_acceleration_weight: float = 1.0
     voltage_weight: float = 1e-2
     field_limit: float = FIELD_LIMIT_V_PER_M
+    law: str = "sampled"
+
+
+LAWS = ("sampled", "continuous")
+MASTERS = ("gauss-seidel", "jacobi")
 
 
 @dataclass(frozen=True)
 class FmuSpec:
-    """FMU export and co-simulation.  step_size: the default communication step [s]
-    (DefaultExperiment and `smartwing cosim`); stop_time: the default run length [s]."""
+    """FMU export and co-simulation.  step_size: the communication step [s] the controller
+    is designed for (DefaultExperiment and `smartwing cosim`); stop_time: the default run
+    length [s]; master: the importer's ordering the controller is designed for,
+    "gauss-seidel" (the controller's output reaches the plant in the same step) or
+    "jacobi" (one step late: every FMU steps on the previous step's outputs, as libcosim
+    does)."""
 
     step_size: float = 1e-3
     stop_time: float = 4.0
+    master: str = "gauss-seidel"
 
 
 @dataclass(frozen=True)
@@ -511,12 +526,13 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
 
 def _parse_fmu(f: dict, problems: list[Problem]) -> FmuSpec:
     d = FmuSpec()
-    _unknown_keys(f, "fmu", ("step_size", "stop_time"), problems)
+    _unknown_keys(f, "fmu", ("step_size", "stop_time", "master"), problems)
     h = _num(f, "step_size", "fmu", problems, default=d.step_size, lo=1e-6, hi=0.1, unit="s")
     T = _num(f, "stop_time", "fmu", problems, default=d.stop_time, lo=0.0, lo_open=True, hi=3600.0, unit="s")
     if h is not None and T is not None and h > T:
         problems.append(Problem("fmu.step_size", h, f"must not exceed fmu.stop_time = {T:g} s"))
-    return FmuSpec(h if h is not None else d.step_size, T if T is not None else d.stop_time)
+    master = _choice(f, "master", "fmu", MASTERS, problems, default=d.master)
+    return FmuSpec(h if h is not None else d.step_size, T if T is not None else d.stop_time, master or d.master)
 
 
 def _parse_damping(d: dict, problems: list[Problem]) -> DampingSpec:
@@ -556,7 +572,7 @@ def _parse_reduction(r: dict, problems: list[Problem]) -> ReductionSpec:
 def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
     d = ControlSpec()
     keys = ("roll_weight", "modal_velocity_weight", "modal_acceleration_weight", "voltage_weight", "field_limit")
-    _unknown_keys(c, "control", keys, problems)
+    _unknown_keys(c, "control", keys + ("law",), problems)
     units = {"roll_weight": "(rad/s^2)^-2", "modal_velocity_weight": "s^2", "modal_acceleration_weight": "s^4",
              "voltage_weight": "V^-2", "field_limit": "V/m"}
     vals = {}
@@ -569,7 +585,8 @@ def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
         problems.append(Problem("control", "all state weights 0",
                                 "at least one of roll_weight, modal_velocity_weight, modal_acceleration_weight "
                                 "must be > 0"))
-    return ControlSpec(**vals)
+    law = _choice(c, "law", "control", LAWS, problems, default=d.law)
+    return ControlSpec(**vals, law=law or d.law)
 
 
 def _parse_flight(f: dict, problems: list[Problem], warn: list[str]) -> FlightCondition | None:

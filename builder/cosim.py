@@ -1,7 +1,7 @@
 """Co-simulation master for the plant and controller FMUs (fmpy FMU2Slave), FMI 2.0
 conformant, fixed communication step.
 
-One macro step from t_k to t_k + h (Gauss-Seidel, controller first):
+One macro step from t_k to t_k + h, Gauss-Seidel (controller first, the default):
 
     y  = plant.getReal(outputs)            plant outputs at t_k (computed with V_held)
     controller.setReal(inputs, y)          the connected subset, zero-copy (shared buffer)
@@ -9,6 +9,19 @@ One macro step from t_k to t_k + h (Gauss-Seidel, controller first):
     V  = controller.getReal(V)
     plant.setReal(V, V)
     plant.doStep(t_k, h)
+
+or Jacobi (master="jacobi", as libcosim and fmpy's SSP runner do it): both FMUs step on
+the outputs at t_k, so the voltages computed at t_k reach the plant one step later:
+
+    y = plant.getReal(outputs); V = controller.getReal(V)
+    controller.setReal(inputs, y); plant.setReal(V, V)
+    controller.doStep(t_k, h); plant.doStep(t_k, h)
+
+A diverging run is an error: the master stops at the first roll rate that is not finite
+or exceeds DIVERGENCE_FACTOR times the command, or the first tip deflection beyond
+DIVERGENCE_TIP_M (with the controller's voltages clipped, an unstable loop can keep the
+roll rate bounded while the open-loop unstable modes grow), and raises
+CoSimulationDiverged naming the time and the step.
 
 Every instance sees set -> doStep -> get, never a get after a set without a step in
 between.  Value references and value buffers are ctypes arrays made once; the loop
@@ -35,17 +48,35 @@ class CoSimulationError(SmartwingError, RuntimeError):
     """An FMI call failed during co-simulation (the message names FMU, call and time)."""
 
 
+class CoSimulationDiverged(CoSimulationError):
+    """The co-simulated roll rate left every bound (message: time and step size)."""
+
+    def __init__(self, msg: str, time: float, step_size: float):
+        super().__init__(msg)
+        self.time, self.step_size = time, step_size
+
+
+DIVERGENCE_FACTOR = 10.0
+"""A run stops when |P| > DIVERGENCE_FACTOR |P_cmd| (or P is not finite)."""
+DIVERGENCE_TIP_M = 1.0
+"""... or when a tip deflection exceeds this [m]: a linear plate model has long left its
+range of validity there (the default wing's semi-span is 0.3 m)."""
+MASTERS = ("gauss-seidel", "jacobi")
+
+
 @dataclass(frozen=True)
 class CoSimResult:
     """time (nt,) [s]; names (nv,) recorded signals; values (nt, nv) in the FMUs' units
     (plant outputs at t_k, then the voltages V[i] applied over [t_k, t_k + h));
-    wall_s: wall-clock time of the stepping loop [s]; steps: macro steps."""
+    wall_s: wall-clock time of the stepping loop [s]; steps: macro steps;
+    saturated_steps: steps whose voltage the controller clipped (-1: not reported)."""
 
     time: np.ndarray
     names: tuple[str, ...]
     values: np.ndarray
     wall_s: float
     steps: int
+    saturated_steps: int = -1
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.values[:, self.names.index(name)]
@@ -107,12 +138,16 @@ class _Instance:
 
 def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_rate_command: float | None = None,
                plant_parameters: dict | None = None, compensate_feedthrough: bool = True,
-               record: tuple[str, ...] | None = None) -> CoSimResult:
+               record: tuple[str, ...] | None = None, master: str = "gauss-seidel") -> CoSimResult:
     """Co-simulate the plant and controller FMUs in fmu_dir (module docstring).
 
     roll_rate_command [rad/s] (None: the controller's start value, the design rate);
     plant_parameters: start values of plant parameters (e.g. {"chi_0[1]": 1e-5,
-    "roll_rate_0": 1.5}); record: plant outputs to record (default all)."""
+    "roll_rate_0": 1.5}); record: plant outputs to record (default all); master:
+    "gauss-seidel" or "jacobi" (the ordering; the controller of a build is designed for
+    one, build_summary.json "master")."""
+    if master not in MASTERS:
+        raise ValueError(f"master: {master!r}; one of {list(MASTERS)}")
     if not (np.isfinite(step_size) and step_size > 0):
         raise ValueError(f"step_size: {step_size} s given, a finite number > 0 required")
     if not (np.isfinite(stop_time) and stop_time >= step_size):
@@ -125,11 +160,16 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
         ctrl = _Instance("controller", fmu_dir / CONTROLLER_FILE, "controller")
         c_inputs = [v.name for v in ctrl.md.modelVariables if v.causality == "input"]
         linked = [n for n in c_inputs if n in plant.vars]                   # fed by the plant
-        volt = [v.name for v in ctrl.md.modelVariables if v.causality == "output"]
+        volt = [v.name for v in ctrl.md.modelVariables if v.causality == "output" and v.name in plant.vars
+                and plant.vars[v.name].causality == "input"]
         outs = [v.name for v in plant.md.modelVariables if v.causality == "output"]
         rec = list(record) if record is not None else outs
         # One buffer of plant outputs: the controller's linked inputs are read straight from it.
         order = linked + [n for n in rec if n not in linked]
+        watched = ["roll_rate"] + [n for n in ("tip_w_le", "tip_w_te") if n in plant.vars]
+        order += [n for n in watched if n not in order]          # watched for divergence
+        ip = order.index("roll_rate")
+        itip = [order.index(n) for n in watched[1:]]
         y_vr, y_buf = plant.vrs(order), (ctypes.c_double * len(order))()
         cin_vr = ctrl.vrs(linked)
         v_vr_c, v_vr_p, v_buf = ctrl.vrs(volt), plant.vrs(volt), (ctypes.c_double * len(volt))()
@@ -148,6 +188,10 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
                        [float(v) for v in plant_parameters.values()])
         if roll_rate_command is not None:
             ctrl.call("setReal", [ctrl.vars["roll_rate_command"].valueReference], [float(roll_rate_command)])
+            command = float(roll_rate_command)
+        else:
+            command = float(ctrl.vars["roll_rate_command"].start)
+        bound = DIVERGENCE_FACTOR * max(abs(command), 1e-3)
         ctrl.call("setBoolean", [ctrl.vars["compensate_feedthrough"].valueReference], [bool(compensate_feedthrough)])
         for inst in (plant, ctrl):
             inst.call("exitInitializationMode")
@@ -155,29 +199,48 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
                                   _raw(ctrl, "fmi2GetReal"), _raw(plant, "fmi2SetReal"), _raw(plant, "fmi2DoStep"))
         pc, cc = plant.fmu.component, ctrl.fmu.component
         t0 = _time.perf_counter()
+        loop = _loop if master == "gauss-seidel" else _loop_jacobi
         try:
-            _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c,
-                  v_vr_p, v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, len(rec))
+            loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c,
+                 v_vr_p, v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip)
         except CoSimulationError:
             raise
         except Exception as exc:
             raise CoSimulationError(f"co-simulation failed at t = {plant.t:.9g} s: {exc}") from None
         wall = _time.perf_counter() - t0
-        return CoSimResult(np.arange(steps + 1) * step_size, tuple(rec) + tuple(volt), data, wall, steps)
+        nsat = -1
+        if "saturated_steps" in ctrl.vars:
+            nsat = int(ctrl.call("getInteger", [ctrl.vars["saturated_steps"].valueReference])[0])
+        return CoSimResult(np.arange(steps + 1) * step_size, tuple(rec) + tuple(volt), data, wall, steps, nsat)
     finally:
         for inst in (ctrl, plant):
             if inst is not None:
                 inst.close()
 
 
+def _watch(y_buf, ip: int, itip: list, t: float, h: float, bound: float) -> None:
+    """Raise CoSimulationDiverged when the roll rate or a tip deflection is out of bounds."""
+    P = y_buf[ip]
+    if not -bound <= P <= bound:                 # also catches NaN
+        raise CoSimulationDiverged(f"the co-simulation diverged at t = {t:.9g} s with a step of {h:g} s: roll rate "
+                                   f"{P:.6g} rad/s (bound {bound:g} rad/s = {DIVERGENCE_FACTOR:g} x the command)",
+                                   t, h)
+    for i in itip:
+        w = y_buf[i]
+        if not -DIVERGENCE_TIP_M <= w <= DIVERGENCE_TIP_M:
+            raise CoSimulationDiverged(f"the co-simulation diverged at t = {t:.9g} s with a step of {h:g} s: tip "
+                                       f"deflection {w:.6g} m (bound {DIVERGENCE_TIP_M:g} m)", t, h)
+
+
 def _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c, v_vr_p,
-          v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, n_rec):
-    """The stepping loop (module docstring); locals only, nothing allocated per step."""
+          v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip):
+    """The Gauss-Seidel stepping loop (module docstring); locals only, nothing allocated per step."""
     true = 1
     for k in range(steps + 1):
         t = k * step_size
         plant.t = ctrl.t = t
         _check(pg(pc, y_vr, n_y, y_buf), plant, "fmi2GetReal")
+        _watch(y_buf, ip, itip, t, step_size, bound)
         _check(cs(cc, cin_vr, n_link, y_buf), ctrl, "fmi2SetReal")
         if k == steps:                       # last point: record only
             np.take(y_np, rec_ix, out=data[k, :n_rec])
@@ -186,6 +249,29 @@ def _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y
         _check(cd(cc, t, step_size, true), ctrl, "fmi2DoStep")
         _check(cg(cc, v_vr_c, n_v, v_buf), ctrl, "fmi2GetReal")
         _check(ps(pc, v_vr_p, n_v, v_buf), plant, "fmi2SetReal")
+        _check(pd(pc, t, step_size, true), plant, "fmi2DoStep")
+        np.take(y_np, rec_ix, out=data[k, :n_rec])
+        data[k, n_rec:] = v_np
+
+
+def _loop_jacobi(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c,
+                 v_vr_p, v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip):
+    """The Jacobi stepping loop (module docstring): get every output, set every input,
+    step both."""
+    true = 1
+    for k in range(steps + 1):
+        t = k * step_size
+        plant.t = ctrl.t = t
+        _check(pg(pc, y_vr, n_y, y_buf), plant, "fmi2GetReal")
+        _watch(y_buf, ip, itip, t, step_size, bound)
+        if k == steps:
+            np.take(y_np, rec_ix, out=data[k, :n_rec])
+            data[k, n_rec:] = np.nan
+            break
+        _check(cg(cc, v_vr_c, n_v, v_buf), ctrl, "fmi2GetReal")
+        _check(cs(cc, cin_vr, n_link, y_buf), ctrl, "fmi2SetReal")
+        _check(ps(pc, v_vr_p, n_v, v_buf), plant, "fmi2SetReal")
+        _check(cd(cc, t, step_size, true), ctrl, "fmi2DoStep")
         _check(pd(pc, t, step_size, true), plant, "fmi2DoStep")
         np.take(y_np, rec_ix, out=data[k, :n_rec])
         data[k, n_rec:] = v_np
@@ -218,13 +304,13 @@ MODE_AMPLITUDE = 1e-5
 
 
 def default_runs(fmu_dir, stop_time: float, step_size: float,
-                 roll_rate: float | None = None) -> dict[str, CoSimResult]:
+                 roll_rate: float | None = None, master: str = "gauss-seidel") -> dict[str, CoSimResult]:
     """'roll': the manoeuvre from rest (P(0) = 0, command P_d); 'modes': from the trimmed
     roll (roll_rate [rad/s], the design rate; None: the roll run's final rate), an initial
     disturbance of the first and second modal coordinates."""
-    roll = cosimulate(fmu_dir, stop_time, step_size)
+    roll = cosimulate(fmu_dir, stop_time, step_size, master=master)
     rate0 = roll_rate if roll_rate is not None else float(roll["roll_rate"][-1])
-    modes = cosimulate(fmu_dir, min(stop_time, 1.5), step_size,
+    modes = cosimulate(fmu_dir, min(stop_time, 1.5), step_size, master=master,
                        plant_parameters={"roll_rate_0": rate0, "chi_0[1]": MODE_AMPLITUDE,
                                          "chi_0[2]": MODE_AMPLITUDE})
     return {"roll": roll, "modes": modes}

@@ -42,6 +42,7 @@ from .config import WingConfig
 from .errors import ModelError
 from .reduction import ReducedModel, modal_reduction
 from .rss import RSSDesign, rss_lqr
+from .sampled import SampledLoop, make_loop, simulate, stability_map
 
 
 @dataclass(frozen=True)
@@ -49,13 +50,25 @@ class ControllerDesign:
     """A designed controller for one wing case.
 
     reduced        : ReducedModel (x = [dP, chi, chi'], u = dV)
-    rss            : RSSDesign (A, B, G, H, Q, R, S, K); the law is V = u* p - K x'  [V]
+    rss            : RSSDesign (A, B, G, H, Q, R, S, K); the continuous law is V = u* p - K x'  [V]
     voltage_limit  : allowed peak electrode voltage [V] (field limit x thinnest layer)
+    loop           : SampledLoop that the FMUs run: cfg.control.law ("sampled": the RSS-LQR
+                     optimal for the sampled loop; "continuous": K sampled) at
+                     cfg.fmu.step_size [s] under cfg.fmu.master (builder.sampled)
+    stability      : builder.sampled.stability_map: spectral radius against the step for
+                     both laws and orderings, and the largest stable step of each
     """
 
     reduced: ReducedModel
     rss: RSSDesign
     voltage_limit: float
+    loop: SampledLoop | None = None
+    stability: dict | None = None
+
+    @property
+    def largest_stable_step(self) -> float:
+        """The largest stable communication step [s] of the configured law and ordering."""
+        return self.stability[self.loop.law][self.loop.master]["largest_stable_step_s"]
 
     @property
     def gain(self) -> np.ndarray:
@@ -75,7 +88,9 @@ def design_controller(cfg: WingConfig, model: AeroelasticModel) -> ControllerDes
     red = modal_reduction(model, cfg.reduction.n_modes, cfg.reduction.static_correction)
     A, B = red.state_matrices()
     Q, R = weights(cfg, red)
-    return ControllerDesign(red, rss_lqr(A, B, Q, R), cfg.voltage_limit)
+    rss = rss_lqr(A, B, Q, R)
+    loop = make_loop(cfg.control.law, A, B, rss.Q, rss.R, rss.K, cfg.fmu.step_size, cfg.fmu.master)
+    return ControllerDesign(red, rss, cfg.voltage_limit, loop, stability_map(A, B, rss.Q, rss.R, rss.K))
 
 
 # ----------------------------------------------------------------------------------
@@ -334,6 +349,12 @@ def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDe
                      "closed_loop_stable": rep["poles"]["closed_loop_max_real_per_s"] < 0,
                      "peak_voltage_within_limit": max(rep["manoeuvre"]["peak_voltage_V"],
                                                       rep["mode_decay"]["peak_voltage_V"]) <= design.voltage_limit}
+    if design.loop is not None:
+        rep["sampled"] = sampled_report(design)
+        rep["checks"]["sampled_loop_stable"] = rep["sampled"]["spectral_radius"] < 1.0
+        rep["checks"]["peak_voltage_within_limit"] = max(
+            rep["sampled"]["manoeuvre"]["peak_voltage_V"], rep["sampled"]["mode_decay"]["peak_voltage_V"]) \
+            <= design.voltage_limit
     if spill is not None:
         ld = spill.least_damped
         rep["spillover"] = {"full_order_states": int(spill.closed_loop.size), "stable": spill.stable,
@@ -342,6 +363,36 @@ def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDe
                                                          if spill.open_loop.size else None)}
         rep["checks"]["full_order_closed_loop_stable"] = spill.stable
     return rep
+
+
+def sampled_report(design: ControllerDesign) -> dict:
+    """The loop that the FMUs run (design.loop), simulated exactly at its sampling
+    instants: the roll manoeuvre from rest (4 s) and the mode decay (1.2 s) as in the
+    continuous report, with peak voltages (before the FMU's clipping), the roll error
+    after 2 s and the mode envelope after 1 s; the spectral radius; the stability map's
+    largest stable steps."""
+    loop, red = design.loop, design.reduced
+    h = loop.h
+    n_roll, n_mode = int(round(REPORT_MANOEUVRE_S / h)), int(round(1.2 / h))
+    x, u = simulate(loop, roll_start(design), n_roll)
+    xm, um = simulate(loop, mode_start(design, REPORT_MODE_AMPLITUDE), n_mode)
+    V_trim = red.trim_voltage * red.roll_pattern
+    P = x[:, 0] + red.roll_rate
+    t = np.arange(n_roll + 1) * h
+    tm = np.arange(n_mode + 1) * h
+    return {
+        "law": loop.law, "master": loop.master, "step_size_s": h, "spectral_radius": loop.spectral_radius,
+        "largest_stable_step_s": design.largest_stable_step,
+        "gain_K_x": loop.K_x.tolist(), "gain_K_u": loop.K_u.tolist(),
+        "manoeuvre": {"max_rate_deviation_after_2s": float(np.max(np.abs(P[t >= 2.0] / red.roll_rate - 1))),
+                      "peak_voltage_V": float(np.abs(u + V_trim).max())},
+        "mode_decay": {"peak_voltage_V": float(np.abs(um + V_trim).max()),
+                       "envelope_after_1s": [float(np.abs(xm[tm >= 1.0, 1 + i]).max() / REPORT_MODE_AMPLITUDE)
+                                             for i in (0, 1)]},
+        "stability_map": {law: {m: {"largest_stable_step_s": r["largest_stable_step_s"],
+                                    "stable_on_grid": r["stable_on_grid"]} for m, r in per.items()}
+                          for law, per in design.stability.items()},
+    }
 
 
 def failed_checks(rep: dict) -> list[str]:
@@ -380,6 +431,18 @@ def report_summary(rep: dict) -> str:
         lines.append(f"  spillover     full order ({s['full_order_states']} states): "
                      f"{'stable' if s['stable'] else 'UNSTABLE'}, least-damped eigenvalue "
                      f"{s['least_damped_per_s'][0]:+.3e} {s['least_damped_per_s'][1]:+.1f}j 1/s")
+    if "sampled" in rep:
+        sm = rep["sampled"]
+        lim = {f"{law}/{m}": (f">= {r['largest_stable_step_s'] * 1e3:.3g}" if r["stable_on_grid"] else
+                              f"{r['largest_stable_step_s'] * 1e3:.3g}")
+               for law, per in sm["stability_map"].items() for m, r in per.items()}
+        lines.append(f"  sampled loop  {sm['law']} law, {sm['master']} master, h = {sm['step_size_s'] * 1e3:g} ms: "
+                     f"spectral radius {sm['spectral_radius']:.6f}; max |P/P_d - 1| after 2 s "
+                     f"{100 * sm['manoeuvre']['max_rate_deviation_after_2s']:.3f} %, peak "
+                     f"{sm['manoeuvre']['peak_voltage_V']:.1f} V; modes after 1 s "
+                     f"{', '.join(f'{100 * e:.2f} %' for e in sm['mode_decay']['envelope_after_1s'])}, peak "
+                     f"{sm['mode_decay']['peak_voltage_V']:.1f} V")
+        lines.append("  stable steps  " + ", ".join(f"{k} up to {v} ms" for k, v in lim.items()))
     failed = failed_checks(rep)
     lines.append("  checks        " + ("all passed" if not failed else "FAILED: " + ", ".join(failed)))
     return "\n".join(lines)

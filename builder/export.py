@@ -49,7 +49,9 @@ from . import __version__
 from .aeroelastic import AeroelasticModel, build_aeroelastic
 from .config import WingConfig
 from .errors import ModelError, SmartwingError
-from .design import ControllerDesign, design_controller, design_report, report_summary, tip_nodes, tip_rows
+from .design import (ControllerDesign, design_controller, design_report, failed_checks, report_summary, tip_nodes,
+                     tip_rows)
+from .sampled import plot_stability_map
 from .fmu_interface import (DATA_FILE, UNITS, Variable, connections, controller_variables, plant_variables,
                             table_json, value_references, write_model_data)
 
@@ -76,8 +78,10 @@ class FmuData:
 
     plant      : A (N, N), B (N, ne), c (N,), V_trim (ne,) [V], C_out (ny, N), D_out (ny, ne),
                  y0 (ny,), roll_rate_design [rad/s]; x = [phi, dP, chi, chi'], N = 2 + 2 n
-    controller : K (ne, 1 + 2n) [V per unit x'], B (1 + 2n, ne), W = (I + K B)^-1,
-                 trim_per_rate (ne,) [V s/rad]
+    controller : the law V = T P_cmd - K1 m + K2 V_held + K3 V_prev (controller_law):
+                 T (ne,) [V s/rad], K1 (ne, 1 + 2n), K2, K3 (ne, ne), their *_naive
+                 versions, trim_per_rate (ne,) [V s/rad], V_limit [V], step_range [s],
+                 law, master
     plant_native, controller_native : the arrays of the native runtime's data file
                  (fmu_interface.MODEL_DATA: the above plus the value references)
     plant_vars, controller_vars : the variable tables, with the real dependencies
@@ -134,8 +138,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign) ->
         add(np.zeros(N), np.eye(ne)[j], V_trim[j])
     plant = {"A": A, "B": B, "c": c, "V_trim": V_trim, "C_out": np.array(rows_C), "D_out": np.array(rows_D),
              "y0": np.array(y0), "roll_rate_design": np.array(red.roll_rate)}
-    K = des.gain
-    ctrl = {"K": K, "B": Br, "W": np.linalg.inv(np.eye(ne) + K @ Br), "trim_per_rate": V_trim / red.roll_rate}
+    ctrl = controller_law(des, Br, V_trim / red.roll_rate)
     pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate)
     cv = controller_variables(n, red.electrode_names, V_trim, red.roll_rate)
     outputs = [v.name for v in pv if v.causality == "output"]
@@ -154,12 +157,42 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign) ->
                    "vr_m": value_references(cv, m_names),
                    "vr_held": value_references(cv, [f"V_held[{j + 1}]" for j in range(ne)]),
                    "vr_V": value_references(cv, [f"V[{j + 1}]" for j in range(ne)]),
-                   "vr_compensate": value_references(cv, ["compensate_feedthrough"])}
-    # The controller's V is sampled: no direct feedthrough at the FMI level; before the
-    # first step it is the trim of the command, V = trim_per_rate P_cmd.
-    cv = [replace(v, init_depends=("roll_rate_command",) if v.causality == "output" and
-                  ctrl["trim_per_rate"][int(v.name[2:-1]) - 1] != 0 else ()) for v in cv]
+                   "vr_compensate": value_references(cv, ["compensate_feedthrough"]),
+                   "vr_saturated": value_references(cv, ["saturated"]),
+                   "vr_saturated_steps": value_references(cv, ["saturated_steps"])}
+    # The controller's outputs are sampled: no direct feedthrough at the FMI level; before
+    # the first step V is the trim of the command, clipped (saturated with it), and the
+    # count of saturated steps is 0.
+    cv = [replace(v, init_depends=("roll_rate_command",) if v.causality == "output" and (
+        v.name == "saturated" or (v.name.startswith("V[") and ctrl["trim_per_rate"][int(v.name[2:-1]) - 1] != 0))
+        else ()) for v in cv]
     return FmuData(plant, ctrl, pv, cv, plant_native, ctrl_native)
+
+
+def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarray) -> dict:
+    """The controller FMU's data (fmu_interface.MODEL_DATA["controller"] without the value
+    references): the gains of V = T P_cmd - K1 m + K2 V_held + K3 V_prev from the loop
+    that runs (builder.sampled), for compensate_feedthrough = true and false, the voltage
+    limit and the accepted steps: the design step to a relative 1e-9 for the sampled law,
+    up to the largest stable step for the continuous one."""
+    loop = des.loop
+    A = des.rss.A
+    g = loop.port_gains(trim_per_rate, A, B)
+    ne = B.shape[1]
+    if loop.law == "continuous":
+        # naive: the law on the measured accelerations as they are, V = V_trim - K m
+        naive = {"T": trim_per_rate, "K1": des.gain, "K2": np.zeros((ne, ne)), "K3": np.zeros((ne, ne))}
+        steps = [0.0, des.largest_stable_step]
+    else:
+        naive = {"T": trim_per_rate, "K1": g["K1"], "K2": np.zeros((ne, ne)), "K3": g["K3"]}
+        steps = [loop.h * (1 - STEP_RTOL), loop.h * (1 + STEP_RTOL)]
+    return {**g, **{f"{k}_naive": v for k, v in naive.items()}, "trim_per_rate": trim_per_rate,
+            "V_limit": np.array([des.voltage_limit]), "step_range": np.array(steps), "law": loop.law,
+            "master": loop.master}
+
+
+STEP_RTOL = 1e-9
+"""A sampled controller accepts its design step to this relative tolerance."""
 
 
 def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.ndarray, D_out: np.ndarray,
@@ -182,16 +215,15 @@ def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.
     return out
 
 
-def loop_condition(data: FmuData, h: float) -> dict:
-    """Stability of the sampled acceleration loop at step h [s], both ways.
+def loop_condition(data: FmuData, K: np.ndarray, h: float) -> dict:
+    """Stability of the continuous-time RSS law K sampled at step h [s], every way.
 
     Naive master (the controller uses the accelerations of the previous voltages): state
     [x_k, dV_{k-1}] with dV_k = -K (A_r x_k + B_r dV_{k-1}); its spectral radius must be
     < 1, and as h -> 0 it tends to max(rho(Phi), rho(K B)), so rho(K B) < 1 is the
     condition for small steps.  Compensated (the shipped default): dV_k = -(I + K B)^-1 K A_r x_k."""
-    p, c = data.plant, data.controller
+    p = data.plant
     A, B = p["A"][1:, 1:], p["B"][1:]                     # roll angle is a pure integrator: left out
-    K = c["K"]
     n, m = A.shape[0], B.shape[1]
     Z = np.zeros((n + m, n + m))
     Z[:n, :n], Z[:n, n:] = A * h, B * h
@@ -297,8 +329,9 @@ def _npz_bytes(arrays: dict) -> bytes:
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
         for name in sorted(arrays):
             a = io.BytesIO()
-            np.lib.format.write_array(a, np.array(arrays[name], dtype=float),
-                                      allow_pickle=False)
+            value = arrays[name]
+            np.lib.format.write_array(a, np.array(value) if isinstance(value, str) else
+                                      np.array(value, dtype=float), allow_pickle=False)
             info = zipfile.ZipInfo(f"{name}.npy", _ZIP_DATE)
             info.compress_type = zipfile.ZIP_DEFLATED
             z.writestr(info, a.getvalue())
@@ -556,13 +589,23 @@ def write_ssp(path: Path, plant_fmu: Path, controller_fmu: Path, data: FmuData, 
 # The whole build
 # ----------------------------------------------------------------------------------
 
-def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross: bool = False) -> dict:
-    """Run the offline chain for one case and write the FMUs, the SSP and the build summary
-    (build_summary.json, design_report.json, design_summary.txt) into out_dir.
+class DesignCheckError(SmartwingError, ValueError):
+    """The controller design fails a check of the loop that the FMUs would run."""
+
+
+def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross: bool = False,
+          allow_failed_checks: bool = False) -> dict:
+    """Run the offline chain for one case and write the FMUs, the SSP, the stability map
+    and the build summary (build_summary.json, design_report.json, design_summary.txt,
+    stability_map.png) into out_dir.
 
     backend: "native" (C runtime; a C compiler is required), "python" (pythonfmu), or
     "auto" (native when a compiler is found, else python with one warning line through
-    progress); cross: also build win64 and darwin64 binaries with zig ([cross] extra)."""
+    progress); cross: also build win64 and darwin64 binaries with zig ([cross] extra).
+    Refused before any FMU is written (DesignCheckError): a sampled closed loop that is
+    unstable at [fmu] step_size under [fmu] master with [control] law (the message names
+    the largest stable step), and, unless allow_failed_checks, any failed design check
+    (peak voltages within the limit, closed loops stable)."""
     backend, compiler = choose_backend(backend, cross, warn=progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -577,8 +620,10 @@ def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross
         return r
     model = step("finite elements, aerodynamics, trim, deformed structure", lambda: build_aeroelastic(cfg))
     des = step("modal reduction and RSS-LQR design", lambda: design_controller(cfg, model))
+    rep = step("design report", lambda: design_report(cfg, model, des))
+    _refuse_failed_design(cfg, des, rep, allow_failed_checks)
     data = fmu_data(cfg, model, des)
-    loop = loop_condition(data, cfg.fmu.step_size)
+    loop = loop_condition(data, des.gain, cfg.fmu.step_size)
     guid = {kind: content_guid(cfg, kind, backend) for kind in ("plant", "controller")}
     descriptions = {"plant": _plant_description(cfg, des),
                     "controller": f"RSS-LQR controller of the smart wing '{cfg.name}'"}
@@ -597,7 +642,8 @@ def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross
             "smartwing_controller.py", "controller.npz", data.controller, data.controller_vars, guid["controller"],
             descriptions["controller"], cfg, out / CONTROLLER_FILE))
     ssp = step("SSP", lambda: write_ssp(out / SSP_FILE, plant, ctrl, data, cfg))
-    rep = step("design report", lambda: design_report(cfg, model, des))
+    step("stability map", lambda: plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
+                                                     f"{cfg.name}: sampled closed loop against the step"))
     rep["source"] = Path(cfg.source).name          # no machine-specific paths in fmus/
     (out / "design_report.json").write_text(json.dumps(rep, indent=1) + "\n")
     (out / "design_summary.txt").write_text(report_summary(rep) + "\n")
@@ -608,13 +654,49 @@ def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross
                "inputs": list(des.reduced.electrode_names), "trim_voltage_V": des.reduced.trim_voltage,
                "roll_rate_design_rad_per_s": des.reduced.roll_rate,
                "step_size_s": cfg.fmu.step_size, "stop_time_s": cfg.fmu.stop_time,
-               "acceleration_loop": loop, "timings_s": timings,
-               "total_s": round(time.perf_counter() - t0, 3),
+               "master": des.loop.master, "law": des.loop.law,
+               "sampled_loop": {"spectral_radius": des.loop.spectral_radius,
+                                "largest_stable_step_s": des.largest_stable_step,
+                                "accepted_step_range_s": [float(v) for v in data.controller["step_range"]],
+                                "peak_voltage_V": max(rep["sampled"]["manoeuvre"]["peak_voltage_V"],
+                                                      rep["sampled"]["mode_decay"]["peak_voltage_V"]),
+                                "max_rate_deviation_after_2s": rep["sampled"]["manoeuvre"][
+                                    "max_rate_deviation_after_2s"]},
+               "other_ordering": _other_ordering(des.loop),
+               "stability_map": des.stability,
+               "acceleration_loop": loop,
                "closed_loop_max_real_per_s": rep["poles"]["closed_loop_max_real_per_s"],
-               "peak_voltage_V": rep["manoeuvre"]["peak_voltage_V"], "voltage_limit_V": rep["voltage_limit_V"]}
+               "peak_voltage_V": rep["manoeuvre"]["peak_voltage_V"], "voltage_limit_V": rep["voltage_limit_V"],
+               "failed_checks": failed_checks(rep)}
+    # Run-specific figures (timings) stay out of build_summary.json, which is committed
+    # with fmus/: a rebuild of the same case leaves it unchanged.
     (out / "build_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out / "interface.md").write_text(interface_markdown(data, cfg))
-    return summary
+    return {**summary, "timings_s": timings, "total_s": round(time.perf_counter() - t0, 3)}
+
+
+def _other_ordering(loop) -> dict:
+    """This controller run by a master of the other ordering than it is designed for."""
+    other = "jacobi" if loop.master == "gauss-seidel" else "gauss-seidel"
+    rho = loop.spectral_radius_under(other)
+    return {"master": other, "spectral_radius": rho, "stable": rho < 1.0}
+
+
+def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, allow_failed_checks: bool) -> None:
+    loop = des.loop
+    if loop.spectral_radius >= 1.0:
+        lim = des.largest_stable_step
+        raise DesignCheckError(
+            f"the {loop.law} law is unstable at [fmu] step_size = {loop.h:g} s under a {loop.master} master "
+            f"(spectral radius {loop.spectral_radius:.4f}); the largest stable step is {lim:.4g} s: set "
+            f"[fmu] step_size <= {lim:.4g}" + ("" if loop.law == "sampled" else ' or [control] law = "sampled"'))
+    failed = failed_checks(rep)
+    if failed and not allow_failed_checks:
+        peak = max(rep["sampled"]["manoeuvre"]["peak_voltage_V"], rep["sampled"]["mode_decay"]["peak_voltage_V"])
+        detail = {"peak_voltage_within_limit": f"peak {peak:.1f} V > limit {des.voltage_limit:.1f} V"}
+        raise DesignCheckError("design check(s) failed: " + ", ".join(
+            f"{k}" + (f" ({detail[k]})" if k in detail else "") for k in failed) +
+            "; no FMU written (smartwing build --allow-failed-checks writes them anyway)")
 
 
 def interface_markdown(data: FmuData, cfg: WingConfig) -> str:
@@ -641,22 +723,31 @@ def _plant_description(cfg: WingConfig, des: ControllerDesign) -> str:
 
 
 def summary_text(s: dict) -> str:
-    lp = s["acceleration_loop"]
+    lp, sl = s["acceleration_loop"], s["sampled_loop"]
+    smap = s["stability_map"]
+
+    def lim(law, m):
+        r = smap[law][m]
+        return (">= " if r["stable_on_grid"] else "") + f"{r['largest_stable_step_s'] * 1e3:.3g} ms"
     lines = [f"built {s['fmus']['plant']}, {s['fmus']['controller']}, {s['fmus']['ssp']} for '{s['case']}' "
-             f"in {s['total_s']:.1f} s",
+             f"({s['backend']} backend) in {s['total_s']:.1f} s",
              f"  plant        {s['free_dof']} free DOF -> {s['retained_modes']} modes; inputs "
              f"{', '.join(s['inputs'])}; trim {s['trim_voltage_V']:.2f} V",
-             f"  closed loop  max Re {s['closed_loop_max_real_per_s']:+.3f} 1/s; manoeuvre peak "
-             f"{s['peak_voltage_V']:.1f} V (limit {s['voltage_limit_V']:.0f} V)",
-             f"  accel. loop  at h = {lp['step_size_s'] * 1e3:g} ms: compensated spectral radius "
-             f"{lp['compensated_spectral_radius']:.6f} ({'stable' if lp['compensated_stable'] else 'UNSTABLE'}); "
+             f"  controller   {s['law']} RSS-LQR for h = {s['step_size_s'] * 1e3:g} ms, {s['master']} master: "
+             f"spectral radius {sl['spectral_radius']:.6f}; roll within {100 * sl['max_rate_deviation_after_2s']:.3f} % "
+             f"after 2 s; peak {sl['peak_voltage_V']:.1f} V (clipped at {s['voltage_limit_V']:.0f} V)",
+             f"  stable steps sampled law: gauss-seidel {lim('sampled', 'gauss-seidel')}, jacobi "
+             f"{lim('sampled', 'jacobi')}; continuous law: gauss-seidel {lim('continuous', 'gauss-seidel')}, "
+             f"jacobi {lim('continuous', 'jacobi')} (stability_map.png)",
+             f"  continuous   max Re {s['closed_loop_max_real_per_s']:+.3f} 1/s; at h = {lp['step_size_s'] * 1e3:g} ms "
              f"naive one-step-delay master: rho(K B) = {lp['rho_KB']:.4g}, spectral radius "
-             f"{lp['naive_spectral_radius']:.4g} ({'stable' if lp['naive_stable'] else 'UNSTABLE'}); Jacobi "
-             f"master (law one step late): {lp['jacobi_spectral_radius']:.4g} "
-             f"({'stable' if lp['jacobi_stable'] else 'UNSTABLE'})"]
-    if not lp["naive_stable"]:
-        lines.append("  WARNING      this design needs the controller's feedthrough compensation "
-                     "(compensate_feedthrough = true, the default): with a naive master that feeds back the "
-                     "previous step's accelerations the sampled loop is unstable at this step "
-                     f"(spectral radius {lp['naive_spectral_radius']:.4g} >= 1)")
+             f"{lp['naive_spectral_radius']:.4g} ({'stable' if lp['naive_stable'] else 'UNSTABLE'})"]
+    oo = s["other_ordering"]
+    if not oo["stable"]:
+        lines.append(f"  WARNING      this controller is unstable under a {oo['master']} master at this step (spectral "
+                     f"radius {oo['spectral_radius']:.4g}): import it only in a {s['master']} master, or rebuild with "
+                     f"[fmu] master = \"{oo['master']}\"")
+    if s["failed_checks"]:
+        lines.append(f"  WARNING      failed design checks (written with --allow-failed-checks): "
+                     f"{', '.join(s['failed_checks'])}")
     return "\n".join(lines)

@@ -49,7 +49,7 @@ UNITS = {
 @dataclass(frozen=True)
 class Variable:
     """One FMU variable.  causality: input | output | parameter; variability: continuous |
-    fixed | tunable | discrete; type: Real | Boolean; start: float (or bool); depends: the
+    fixed | tunable | discrete; type: Real | Boolean | Integer; start: float (or bool); depends: the
     names of the inputs an output depends on directly (FMI ModelStructure Outputs);
     init_depends: the inputs and parameters an output depends on in Initialization Mode
     (ModelStructure InitialUnknowns; filled by builder.export from the model's matrices)."""
@@ -133,12 +133,17 @@ def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltage
                      f"voltage of electrode {e} that the measured accelerations were computed with", float(v))
             for nm, e, v in zip(_arr("V_held", len(electrodes)), electrodes, trim_voltages)]
     out += [Variable(nm, "output", "discrete", "V",
-                     f"voltage of electrode {e}: V = V_trim(P_cmd) - K x' (sampled, held over the step)")
+                     f"voltage of electrode {e}: the RSS-LQR law V = T P_cmd - K1 x'_meas + K2 V_held + K3 V_prev, "
+                     "clipped to +-V_limit (sampled, held over the step)")
             for nm, e in zip(_arr("V", len(electrodes)), electrodes)]
+    out.append(Variable("saturated", "output", "discrete", "1",
+                        "true when the last computed voltage was clipped to the field limit", type="Boolean"))
+    out.append(Variable("saturated_steps", "output", "discrete", "1",
+                        "number of steps since initialisation whose voltage was clipped", type="Integer"))
     out.append(Variable("compensate_feedthrough", "parameter", "fixed", "1",
                         "remove the plant's direct feedthrough of V_held from the measured accelerations "
-                        "(exact u = -K x' at the sampling instants); false = naive (one-step-delayed loop)",
-                        True, type="Boolean"))
+                        "(exact state reconstruction at the sampling instants); false = naive: the law on the "
+                        "measured accelerations as they are (one-step-delayed loop)", True, type="Boolean"))
     return out
 
 
@@ -189,19 +194,32 @@ MODEL_DATA = {
         "x0_offset": ("N", "x0 = values[x0_vr] + x0_offset (dP0 = roll_rate_0 - P_d)"),
     },
     "controller": {
-        "K": ("ne, nm", "RSS gain on x' = [dP', chi', chi''] (nm = 1 + 2n) [V per unit x']"),
-        "B": ("nm, ne", "the plant's input matrix of x' (the feedthrough of V)"),
-        "W": ("ne, ne", "(I + K B)^-1"),
-        "trim_per_rate": ("ne", "V_trim per rad/s of command [V s/rad]"),
+        # V = T P_cmd - K1 m + K2 V_held + K3 V_prev (builder.sampled), clipped to +-V_limit;
+        # the *_naive set is used with compensate_feedthrough = false
+        "T": ("ne", "voltage per rad/s of command [V s/rad]"),
+        "K1": ("ne, nm", "gain on the measured x' = [dP', chi', chi''] (nm = 1 + 2n)"),
+        "K2": ("ne, ne", "gain on V_held (the plant's feedthrough removed)"),
+        "K3": ("ne, ne", "gain on the controller's previous output (Jacobi design)"),
+        "T_naive": ("ne", "T of the naive law"),
+        "K1_naive": ("ne, nm", "K1 of the naive law"),
+        "K2_naive": ("ne, ne", "K2 of the naive law (0)"),
+        "K3_naive": ("ne, ne", "K3 of the naive law"),
+        "trim_per_rate": ("ne", "V_trim per rad/s of command [V s/rad]: the voltage before the first step"),
+        "V_limit": ("1", "clipping limit of every voltage [V] (field limit x thinnest layer)"),
+        "step_range": ("2", "accepted communication steps [h_min, h_max] [s]"),
+        "law": ("text", "sampled | continuous (for messages)"),
+        "master": ("text", "gauss-seidel | jacobi: the ordering the law is designed for"),
         "vr_cmd": ("1", "value reference of roll_rate_command"),
-        "vr_m": ("nm", "value references of the measured x', in K's column order"),
+        "vr_m": ("nm", "value references of the measured x', in K1's column order"),
         "vr_held": ("ne", "value references of V_held[i]"),
         "vr_V": ("ne", "value references of the outputs V[i]"),
         "vr_compensate": ("1", "value reference of compensate_feedthrough"),
+        "vr_saturated": ("1", "value reference of saturated"),
+        "vr_saturated_steps": ("1", "value reference of saturated_steps"),
     },
 }
 
-_TYPE = {"Real": 0, "Boolean": 1}
+_TYPE = {"Real": 0, "Boolean": 1, "Integer": 2}
 _CAUSALITY = {"parameter": 0, "input": 1, "output": 2}
 _VARIABILITY = {"fixed": 1, "tunable": 2, "discrete": 3, "continuous": 4}
 

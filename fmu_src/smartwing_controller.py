@@ -1,31 +1,28 @@
-"""smartwing controller FMU: the reciprocal state-space (RSS) LQR, u = -K x'.
+"""smartwing controller FMU: the reciprocal state-space (RSS) LQR, a sampled law.
 
 Inputs: the roll-rate command P_cmd, the measured state derivative
 m = [dP/dt, chi' (n), chi'' (n)] and the voltages V_held that the plant computed them
-with (all plant outputs of the same names).  Output: the electrode voltages V (ne),
-computed in fmi2DoStep from the inputs at the start of the step and held over it (a
-sampled law; no direct feedthrough at the FMI level, so no algebraic loop between the
-FMUs):
+with (all plant outputs of the same names).  Outputs: the electrode voltages V, computed
+in fmi2DoStep from the inputs at the start of the step and held over it (no direct
+feedthrough at the FMI level, so no algebraic loop between the FMUs), clipped to the
+field limit, and whether (and how often) they were clipped:
 
-    V = V_trim(P_cmd) - K x',   V_trim(P_cmd) = P_cmd (u* p / P_d)     (paper Eq 120, ERRATA 11)
+    V = clip(T P_cmd - K1 m + K2 V_held + K3 V_prev, +-V_limit)
 
-The acceleration loop.  The plant's accelerations depend directly on V, and a
-conformant master (no fmi2GetReal after fmi2SetReal without a step) reads them after the
-plant's step, computed with the voltages held over that step, V_held:
-m = x'(x, V_held).  The controller knows that feedthrough (B, the plant's input matrix
-of x'), so it uses x' = m + B (V - V_held), which solved for V gives
+V_prev is the controller's previous output.  The builder (builder/sampled.py) sets the
+gains: for the "sampled" law the RSS-LQR optimal for the sampled loop of the design step
+and master ordering (the paper's cost discretised exactly over the hold; K3 != 0 for a
+Jacobi master); for the "continuous" law the paper's u = -K x', exact at the sampling
+instants because the plant's feedthrough B (V - V_held) is removed:
+K1 = (I + K B)^-1 K, K2 = K1 B, T = (I + K B)^-1 trim_per_rate.  compensate_feedthrough
+= false uses the *_naive gains (the law on m as it is).  Before the first step
+V = clip(trim_per_rate P_cmd).  A step outside step_range (a sampled law holds at its
+design step only; the continuous law up to its largest stable step) is refused.
 
-    (I + K B) V = V_trim(P_cmd) - K m + K B V_held          (compensate_feedthrough = true)
-
-exactly u = -K x'(x, V) at the sampling instants, whatever the master's ordering
-(Gauss-Seidel or Jacobi), because V_held comes from the plant itself.  With
-compensate_feedthrough = false the law uses m as it is: with a Gauss-Seidel master the
-map V_held -> V is then -K B, a one-step-delayed algebraic loop that is stable only
-when the sampled loop is (the builder reports the condition, rho(K B) < 1 for small
-steps, and the spectral radius at the configured step).
-
-Data: resources/controller.npz (K, B, W = (I + K B)^-1, trim_per_rate) and
-resources/variables.json.  Runtime: standard library, numpy, pythonfmu.
+Data: resources/controller.npz (the arrays of builder.fmu_interface.MODEL_DATA
+["controller"] without the value references) and resources/variables.json.  Runtime:
+standard library, numpy, pythonfmu.  The native runtime (native/smartwing_controller.c)
+implements the same equations.
 """
 
 import importlib.util
@@ -60,27 +57,47 @@ class SmartwingController(_common.TableSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         d = _common.load_data(self.resources, "controller.npz")
-        self.K, self.Bm, self.W, self.trim_per_rate = d["K"], d["B"], d["W"], d["trim_per_rate"]
-        self.KB = self.K @ self.Bm
+        self.gains = {True: tuple(d[k] for k in ("T", "K1", "K2", "K3")),
+                      False: tuple(d[k + "_naive"] for k in ("T", "K1", "K2", "K3"))}
+        self.trim_per_rate, self.V_limit = d["trim_per_rate"], float(d["V_limit"][0])
+        self.h_min, self.h_max = (float(v) for v in d["step_range"])
+        self.law, self.master = str(d["law"]), str(d["master"])
         names = [v["name"] for v in self.table]
-        ne = self.K.shape[0]
-        self.m_ix = np.array([i for i, v in enumerate(self.table) if v["causality"] == "input"
-                              and v["name"] != "roll_rate_command" and not v["name"].startswith("V_held")], dtype=int)
+        ne = self.trim_per_rate.size
+        self.m_ix = np.array([names.index(n) for n in ["roll_acceleration"] +
+                              [n for n in names if n.startswith("chi_dot[")] +
+                              [n for n in names if n.startswith("chi_ddot[")]], dtype=int)
         self.held_ix = np.array([names.index(f"V_held[{i + 1}]") for i in range(ne)], dtype=int)
+        self.V_ix = np.array([names.index(f"V[{i + 1}]") for i in range(ne)], dtype=int)
         self.cmd_ix = names.index("roll_rate_command")
+        self.sat_ix, self.nsat_ix = names.index("saturated"), names.index("saturated_steps")
         self.reset_state()
 
     def reset_state(self):
-        # Before the first step the output is the trim of the commanded rate.
-        self.values[self.output_ix] = self.trim_per_rate * self.values[self.cmd_ix]
+        # Before the first step the output is the trim of the commanded rate, clipped.
+        V = self.trim_per_rate * self.values[self.cmd_ix]
+        self.values[self.V_ix] = np.clip(V, -self.V_limit, self.V_limit)
+        self.values[self.sat_ix] = float(np.any(np.abs(V) > self.V_limit))
+        self.values[self.nsat_ix] = 0.0
 
     def advance(self, t, h):
-        u = self.trim_per_rate * self.values[self.cmd_ix] - self.K @ self.values[self.m_ix]
-        if self.flags["compensate_feedthrough"]:
-            u += self.KB @ self.values[self.held_ix]
-            self.values[self.output_ix] = self.W @ u
-        else:
-            self.values[self.output_ix] = u
+        if not (self.h_min <= h <= self.h_max):
+            if self.law == "sampled":
+                return (f"communicationStepSize = {h!r} s, but this sampled controller is designed for h = "
+                        f"{0.5 * (self.h_min + self.h_max)!r} s (relative tolerance 1e-9); rebuild it with "
+                        f"[fmu] step_size = {h:g}")
+            return (f"communicationStepSize = {h!r} s exceeds {self.h_max!r} s, the largest step at which this "
+                    f"controller ({self.law} law, {self.master} master) is stable")
+        T, K1, K2, K3 = self.gains[self.flags["compensate_feedthrough"]]
+        v = self.values
+        V = T * v[self.cmd_ix] - K1 @ v[self.m_ix] + K2 @ v[self.held_ix] + K3 @ v[self.V_ix]
+        if not np.isfinite(V).all():
+            return "the voltage is not finite"
+        sat = bool(np.any(np.abs(V) > self.V_limit))
+        v[self.V_ix] = np.clip(V, -self.V_limit, self.V_limit)
+        v[self.sat_ix] = float(sat)
+        v[self.nsat_ix] += float(sat)
+        return ""
 
     def update_outputs(self):
         pass            # the outputs change only in fmi2DoStep (sampled law)

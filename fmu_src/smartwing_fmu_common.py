@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
-from pythonfmu.variables import Boolean, Real
+from pythonfmu.variables import Boolean, Integer, Real
 
 
 # ----------------------------------------------------------------------------------
@@ -103,7 +103,8 @@ class TableSlave(Fmi2Slave):
         self.table = table
         self.index = {v["name"]: i for i, v in enumerate(table)}
         self.values = np.array([float(v["start"]) if v["start"] is not None else 0.0 for v in table])
-        self.flags = {v["name"]: bool(v["start"]) for v in table if v["type"] == "Boolean"}
+        self.flags = {v["name"]: bool(v["start"]) for v in table
+                      if v["type"] == "Boolean" and v["causality"] == "parameter"}
         self.is_real = np.array([v["type"] == "Real" for v in table])
         caus = [v["causality"] for v in table]
         self.settable_running = np.array([c == "input" for c in caus])
@@ -122,16 +123,22 @@ class TableSlave(Fmi2Slave):
             if v["type"] == "Real":
                 var = Real(v["name"], start=v["start"], getter=(lambda i=i: self._get_one(i)),
                            setter=(lambda x, i=i: self.set_real([i], [x])), **kw)
+            elif v["type"] == "Integer":           # outputs only (saturated_steps)
+                var = Integer(v["name"], start=v["start"], getter=(lambda i=i: int(self._get_one(i))), **kw)
             else:
-                var = Boolean(v["name"], start=v["start"], getter=(lambda n=v["name"]: self.flags[n]),
-                              setter=(lambda x, n=v["name"]: self._set_flag(n, x)), **kw)
+                if v["causality"] == "parameter":
+                    var = Boolean(v["name"], start=v["start"], getter=(lambda n=v["name"]: self.flags[n]),
+                                  setter=(lambda x, n=v["name"]: self._set_flag(n, x)), **kw)
+                else:                              # a Boolean output, kept among the values
+                    var = Boolean(v["name"], start=v["start"], getter=(lambda i=i: bool(self._get_one(i))), **kw)
             self.register_variable(var, nested=False)
 
     # -- subclass hooks ---------------------------------------------------------------
     def reset_state(self) -> None:
         raise NotImplementedError
 
-    def advance(self, t: float, h: float) -> None:
+    def advance(self, t: float, h: float) -> str:
+        """One step; returns '' or the reason to refuse it (the state must be unchanged)."""
         raise NotImplementedError
 
     def update_outputs(self) -> None:
@@ -178,7 +185,9 @@ class TableSlave(Fmi2Slave):
         if not math.isfinite(current_time) or abs(current_time - self.time) > 1e-9 * max(1.0, abs(self.time)):
             return self._refuse(f"fmi2DoStep: currentCommunicationPoint = {current_time} s, but this instance is "
                                 f"at t = {self.time} s")
-        self.advance(current_time, step_size)
+        why = self.advance(current_time, step_size)
+        if why:
+            return self._refuse(f"fmi2DoStep at t = {current_time}: {why}; the state is unchanged")
         self.time = current_time + step_size
         self.outputs_stale = True
         return True
@@ -252,12 +261,14 @@ class TableSlave(Fmi2Slave):
         self.flags[name] = bool(x)
 
     def get_boolean(self, vrs):
-        return [self.flags[self.table[i]["name"]] for i in vrs]
+        self._refresh()
+        return [self.flags[self.table[i]["name"]] if self.table[i]["name"] in self.flags else bool(self.values[i])
+                for i in vrs]
 
     def set_boolean(self, vrs, values):
         for i, x in zip(vrs, values):
-            if self.table[i]["type"] != "Boolean":
-                self.fail(f"fmi2SetBoolean: value reference {i} is not a Boolean")
+            if self.table[i]["type"] != "Boolean" or self.table[i]["causality"] != "parameter":
+                self.fail(f"fmi2SetBoolean: value reference {i} is not a settable Boolean")
                 return
             self._set_flag(self.table[i]["name"], x)
 

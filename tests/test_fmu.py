@@ -65,14 +65,23 @@ def test_modes_decay_from_an_initial_disturbance():
         assert np.max(np.abs(chi[late])) < 0.5 * 1e-5   # mode_decay's criterion (open loop grows e^(74.5 t))
 
 
-def test_converges_to_the_continuous_closed_loop_at_first_order(default_design):
+def test_converges_to_the_continuous_closed_loop_at_first_order(default_design, tmp_path):
+    """The paper's continuous law ([control] law = "continuous", which accepts any step up
+    to its largest stable one) sampled at h: the co-simulation tends to the continuous
+    closed loop at first order in h."""
+    import tomllib
+    from builder import config
+    from builder.export import build
     cfg, model, des = default_design
+    raw = tomllib.loads(config.default_path().read_text())
+    raw["control"]["law"] = "continuous"
+    build(config.from_dict(raw, "continuous"), tmp_path, progress=lambda *_: None)
     t = np.linspace(0.0, 4.0, 4001)
     x, _ = closed_loop_response(des, t, roll_start(des))
     P_ct = x[0] + des.reduced.roll_rate
     errs = []
     for h in (1e-3, 5e-4, 2.5e-4):
-        r = cosimulate(FMUS, 4.0, h, record=("roll_rate",))
+        r = cosimulate(tmp_path, 4.0, h, record=("roll_rate",))
         errs.append(np.max(np.abs(np.interp(t, r.time, r["roll_rate"]) - P_ct)) / P_D)
     assert errs[0] < 0.01                                # issue: under 1 % at 1 ms (measured 0.12 %)
     # First order: each halving of h at least halves the error, up to 10 % for the

@@ -88,7 +88,7 @@ def test_sanitized_c_host_runs_every_misuse_sequence_clean(tmp_path, cc):
         if v.causality == "input" and v.name in pv:
             wiring.append(f"p2c {pv[v.name]} {v.valueReference}")
     for v in mds["controller"].modelVariables:
-        if v.causality == "output":
+        if v.causality == "output" and v.name in pv:
             wiring.append(f"c2p {v.valueReference} {pv[v.name]}")
     wiring += [f"plant_roll_rate {pv['roll_rate']}", f"plant_chi1 {pv['chi[1]']}", f"plant_chi0_1 {pv['chi_0[1]']}",
                f"plant_V1 {pv['V[1]']}", f"plant_rr0 {pv['roll_rate_0']}", f"ctrl_cmd {cv['roll_rate_command']}",
@@ -279,7 +279,8 @@ def test_declared_initial_dependencies_are_the_true_ones(name):
         reals = [v for v in md.modelVariables if v.type == "Real"]
         outs = [v for v in reals if v.causality == "output"]
         knowns = [v for v in reals if v.causality in ("input", "parameter")]
-        declared = {u.variable.name: {k.name for k in u.dependencies} for u in md.initialUnknowns}
+        declared = {u.variable.name: {k.name for k in u.dependencies} for u in md.initialUnknowns
+                    if u.variable.type == "Real"}
         assert set(declared) == {v.name for v in outs}
         base = fmu.getReal([v.valueReference for v in outs])
         seen = {v.name: set() for v in outs}
@@ -384,3 +385,33 @@ def test_native_runtime_includes_only_libc_libm_and_the_fmi_headers():
     for src in (ROOT / "fmu_src" / "native").glob("*.[ch]"):
         found = set(re.findall(r"^#include\s+([<\"][^>\"]+[>\"])", src.read_text(), re.M))
         assert found <= allowed, f"{src.name} includes {found - allowed}"
+
+
+def test_a_huge_command_is_clipped_from_initialisation_on():
+    """The issue's probe: a 1e6 rad/s command gave 1.8e7 V.  Now V is clipped to the
+    field limit (15 kV) already in Initialization Mode, `saturated` says so there (its
+    declared initial dependency on roll_rate_command), and every step counts."""
+    md = read_model_description(str(FMUS / CONTROLLER_FILE))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    d = extract(str(FMUS / CONTROLLER_FILE))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="clip")
+    try:
+        f.instantiate()
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        assert f.getBoolean([vr["saturated"]]) == [False]
+        f.setReal([vr["roll_rate_command"]], [1e6])
+        assert f.getBoolean([vr["saturated"]]) == [True]
+        assert max(abs(x) for x in f.getReal([vr["V[1]"], vr["V[2]"]])) == 15000.0
+        f.exitInitializationMode()
+        for k in range(3):
+            f.doStep(k * 1e-3, 1e-3)
+        assert f.getInteger([vr["saturated_steps"]]) == [3]
+        assert max(abs(x) for x in f.getReal([vr["V[1]"], vr["V[2]"]])) == 15000.0
+        init = next(u for u in md.initialUnknowns if u.variable.name == "saturated")
+        assert [k.name for k in init.dependencies] == ["roll_rate_command"]
+        f.terminate()
+    finally:
+        f.freeInstance()
+        shutil.rmtree(d, ignore_errors=True)

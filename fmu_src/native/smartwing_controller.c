@@ -1,41 +1,55 @@
 /*
- * smartwing controller: the reciprocal state-space (RSS) LQR, u = -K x' (paper Section
- * VI, Eq 120 with ERRATA 11), a sampled law.
+ * smartwing controller: the reciprocal state-space (RSS) LQR (paper Section VI, Eq 120
+ * with ERRATA 11), a sampled law.
  *
  * Inputs: the roll-rate command P_cmd, the measured state derivative
  * m = [dP/dt, chi' (n), chi'' (n)] and the voltages V_held that the plant computed them
  * with.  Output: the electrode voltages V, computed in fmi2DoStep from the inputs at the
  * start of the step and held over it (no direct feedthrough, so no algebraic loop
- * between the FMUs):
+ * between the FMUs), clipped to the field limit:
  *
- *     V = V_trim(P_cmd) - K x',   V_trim(P_cmd) = P_cmd trim_per_rate
+ *     V = clip(T P_cmd - K1 m + K2 V_held + K3 V_prev, +-V_limit)
  *
- * The plant's accelerations depend directly on V; it reports them computed with V_held,
- * so x' = m + B (V - V_held), which solved for V gives
+ * with V_prev the controller's own previous output.  The builder (builder/sampled.py)
+ * sets the gains for the law and master ordering of the case:
+ *   - sampled (default): the RSS-LQR optimal for the sampled loop of step h (the paper's
+ *     cost discretised exactly over the hold); K3 != 0 for a Jacobi master, whose
+ *     voltages reach the plant one step late;
+ *   - continuous: the paper's law u = -K x', exact at the sampling instants because the
+ *     plant's feedthrough is removed with V_held: K1 = (I + K B)^-1 K, K2 = K1 B, K3 = 0.
+ * With compensate_feedthrough = false the *_naive gains are used (the law on m as it is).
+ * Before the first step (Initialization Mode and after it) V = clip(trim_per_rate P_cmd),
+ * from the command set there.
  *
- *     (I + K B) V = V_trim(P_cmd) - K m + K B V_held        (compensate_feedthrough)
+ * The step: a sampled law holds only at its design step, so an h outside step_range is
+ * refused (fmi2Error, message with both values), as is, for the continuous law, an h
+ * beyond the largest stable step found at build.
  *
- * exactly u = -K x'(x, V) at the sampling instants, for a Gauss-Seidel or a Jacobi
- * master.  With compensate_feedthrough = false: V = V_trim(P_cmd) - K m.  Before the
- * first step (Initialization Mode and after it) V = V_trim(P_cmd), from the command set
- * there, so V depends on nothing but roll_rate_command at initialisation.
- *
- * Data (resources/smartwing_data.bin): K (ne x nm), B (nm x ne), W = (I + K B)^-1
- * (ne x ne), trim_per_rate (ne) [V s/rad], vr_cmd (1), vr_m (nm), vr_held (ne),
- * vr_V (ne), vr_compensate (1).
+ * Data (resources/smartwing_data.bin): T (ne), K1 (ne x nm), K2, K3 (ne x ne), the same
+ * with _naive, trim_per_rate (ne) [V s/rad], V_limit (1) [V], step_range (2) [s],
+ * law and master (text), vr_cmd, vr_m (nm), vr_held (ne), vr_V (ne), vr_compensate,
+ * vr_saturated, vr_saturated_steps.
  */
 #include <math.h>
 #include <stdio.h>
+#include <string.h>
 
 #include "smartwing_runtime.h"
 
 const char SMW_MODEL_KIND[] = "controller";
 
+typedef struct {
+    const double *T, *K1, *K2, *K3;
+} Law;
+
 struct smw_model {
     size_t ne, nm;
-    const double *K, *W, *trim;
-    double *KB, *u, *V_new;
-    size_t vr_cmd, vr_comp, *vr_m, *vr_held, *vr_V;
+    Law law[2];                  /* [0]: compensated, [1]: naive */
+    const double *trim;
+    double V_limit, h_min, h_max;
+    const char *law_name, *master;
+    double *V_new;
+    size_t vr_cmd, vr_comp, vr_sat, vr_nsat, *vr_m, *vr_held, *vr_V;
 };
 
 static int vr_list(const smw_data *d, const char *name, size_t n, size_t nv, size_t *out, char *err, size_t len)
@@ -57,8 +71,6 @@ static int vr_list(const smw_data *d, const char *name, size_t n, size_t nv, siz
 void smw_model_free(smw_model *m, const smw_alloc *a)
 {
     if (!m) return;
-    a->free_fn(m->KB);
-    a->free_fn(m->u);
     a->free_fn(m->V_new);
     a->free_fn(m->vr_m);
     a->free_fn(m->vr_held);
@@ -66,40 +78,71 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
     a->free_fn(m);
 }
 
+static int read_law(const smw_data *d, const char *suffix, size_t ne, size_t nm, Law *law, char *err, size_t len)
+{
+    char name[32];
+    size_t one = 1, r, c;
+    snprintf(name, sizeof name, "T%s", suffix);
+    if (!(law->T = smw_data_matrix(d, name, &ne, &one, err, len))) return 1;
+    snprintf(name, sizeof name, "K1%s", suffix);
+    r = ne, c = nm;
+    if (!(law->K1 = smw_data_matrix(d, name, &r, &c, err, len))) return 1;
+    snprintf(name, sizeof name, "K2%s", suffix);
+    r = ne, c = ne;
+    if (!(law->K2 = smw_data_matrix(d, name, &r, &c, err, len))) return 1;
+    snprintf(name, sizeof name, "K3%s", suffix);
+    if (!(law->K3 = smw_data_matrix(d, name, &r, &c, err, len))) return 1;
+    return 0;
+}
+
 int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc *a, char *err, size_t len)
 {
     smw_model *m = (smw_model *)a->calloc_fn(1, sizeof(smw_model));
-    size_t ne = 0, nm = 0, one = 1;
-    const double *B;
+    size_t ne = 0, nm = 0, one = 1, two = 2;
+    const double *lim, *range;
     *out = NULL;
     if (!m) {
         snprintf(err, len, "out of memory");
         return 1;
     }
-    if (!(m->K = smw_data_matrix(d, "K", &ne, &nm, err, len))) goto fail;
+    if (!smw_data_matrix(d, "K1", &ne, &nm, err, len)) goto fail;
     if (ne == 0 || nm == 0) {
-        snprintf(err, len, "model data: K is %lu x %lu", (unsigned long)ne, (unsigned long)nm);
+        snprintf(err, len, "model data: K1 is %lu x %lu", (unsigned long)ne, (unsigned long)nm);
         goto fail;
     }
-    if (!(B = smw_data_matrix(d, "B", &nm, &ne, err, len))) goto fail;
-    if (!(m->W = smw_data_matrix(d, "W", &ne, &ne, err, len))) goto fail;
-    if (!(m->trim = smw_data_matrix(d, "trim_per_rate", &ne, &one, err, len))) goto fail;
     m->ne = ne;
     m->nm = nm;
-    m->KB = (double *)a->calloc_fn(ne * ne, sizeof(double));
-    m->u = (double *)a->calloc_fn(ne, sizeof(double));
+    if (read_law(d, "", ne, nm, &m->law[0], err, len) || read_law(d, "_naive", ne, nm, &m->law[1], err, len))
+        goto fail;
+    if (!(m->trim = smw_data_matrix(d, "trim_per_rate", &ne, &one, err, len))) goto fail;
+    if (!(lim = smw_data_matrix(d, "V_limit", &one, &one, err, len))) goto fail;
+    if (!(range = smw_data_matrix(d, "step_range", &two, &one, err, len))) goto fail;
+    m->V_limit = lim[0];
+    m->h_min = range[0];
+    m->h_max = range[1];
+    if (!(m->V_limit > 0.0) || !(m->h_min >= 0.0 && m->h_max > m->h_min)) {
+        snprintf(err, len, "model data: V_limit = %g V or step_range [%g, %g] s is invalid", m->V_limit, m->h_min,
+                 m->h_max);
+        goto fail;
+    }
+    m->law_name = smw_data_text(d, "law");
+    m->master = smw_data_text(d, "master");
+    if (!m->law_name || !m->master) {
+        snprintf(err, len, "model data: no text law or master");
+        goto fail;
+    }
     m->V_new = (double *)a->calloc_fn(ne, sizeof(double));
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
     m->vr_held = (size_t *)a->calloc_fn(ne, sizeof(size_t));
     m->vr_V = (size_t *)a->calloc_fn(ne, sizeof(size_t));
-    if (!m->KB || !m->u || !m->V_new || !m->vr_m || !m->vr_held || !m->vr_V) {
+    if (!m->V_new || !m->vr_m || !m->vr_held || !m->vr_V) {
         snprintf(err, len, "out of memory");
         goto fail;
     }
-    smw_matmul(ne, nm, ne, m->K, B, m->KB);
     if (vr_list(d, "vr_cmd", 1, nv, &m->vr_cmd, err, len) || vr_list(d, "vr_compensate", 1, nv, &m->vr_comp, err, len) ||
-        vr_list(d, "vr_m", nm, nv, m->vr_m, err, len) || vr_list(d, "vr_held", ne, nv, m->vr_held, err, len) ||
-        vr_list(d, "vr_V", ne, nv, m->vr_V, err, len))
+        vr_list(d, "vr_saturated", 1, nv, &m->vr_sat, err, len) ||
+        vr_list(d, "vr_saturated_steps", 1, nv, &m->vr_nsat, err, len) || vr_list(d, "vr_m", nm, nv, m->vr_m, err, len) ||
+        vr_list(d, "vr_held", ne, nv, m->vr_held, err, len) || vr_list(d, "vr_V", ne, nv, m->vr_V, err, len))
         goto fail;
     *out = m;
     return 0;
@@ -108,53 +151,79 @@ fail:
     return 1;
 }
 
+/* clip to +-V_limit; returns 1 if it clipped */
+static int clip(double *v, double limit)
+{
+    if (*v > limit) {
+        *v = limit;
+        return 1;
+    }
+    if (*v < -limit) {
+        *v = -limit;
+        return 1;
+    }
+    return 0;
+}
+
 void smw_model_start(smw_model *m, double *values)
 {
     size_t j;
-    for (j = 0; j < m->ne; j++) values[m->vr_V[j]] = m->trim[j] * values[m->vr_cmd];
+    int sat = 0;
+    for (j = 0; j < m->ne; j++) {
+        double v = m->trim[j] * values[m->vr_cmd];
+        sat |= clip(&v, m->V_limit);
+        values[m->vr_V[j]] = v;
+    }
+    values[m->vr_sat] = sat ? 1.0 : 0.0;
+    values[m->vr_nsat] = 0.0;
 }
 
 void smw_model_outputs(smw_model *m, double *values, int phase)
 {
-    /* V is discrete: it changes in fmi2DoStep only; before the first step it is the trim */
+    /* the outputs are discrete: they change in fmi2DoStep only; before the first step V
+       is the trim of the command */
     if (phase == SMW_PHASE_INIT) smw_model_start(m, values);
 }
 
 int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t len)
 {
     const size_t ne = m->ne, nm = m->nm;
+    const Law *L = &m->law[values[m->vr_comp] != 0.0 ? 0 : 1];
     const double cmd = values[m->vr_cmd];
-    const int compensate = values[m->vr_comp] != 0.0;
     size_t i, j;
+    int sat = 0;
     (void)t;
-    (void)h;
-    for (i = 0; i < ne; i++) {
-        double s = m->trim[i] * cmd;
-        for (j = 0; j < nm; j++) s -= m->K[i * nm + j] * values[m->vr_m[j]];
-        if (compensate)
-            for (j = 0; j < ne; j++) s += m->KB[i * ne + j] * values[m->vr_held[j]];
-        m->u[i] = s;
+    if (h < m->h_min || h > m->h_max) {
+        if (strcmp(m->law_name, "sampled") == 0)
+            snprintf(err, len, "communicationStepSize = %.17g s, but this sampled controller is designed for h = "
+                     "%.17g s (relative tolerance 1e-9); rebuild it with [fmu] step_size = %g", h,
+                     0.5 * (m->h_min + m->h_max), h);
+        else
+            snprintf(err, len, "communicationStepSize = %.17g s exceeds %.17g s, the largest step at which this "
+                     "controller (%s law, %s master) is stable", h, m->h_max, m->law_name, m->master);
+        return 1;
     }
     for (i = 0; i < ne; i++) {
-        double s = m->u[i];
-        if (compensate) {
-            s = 0.0;
-            for (j = 0; j < ne; j++) s += m->W[i * ne + j] * m->u[j];
-        }
+        double s = L->T[i] * cmd;
+        for (j = 0; j < nm; j++) s -= L->K1[i * nm + j] * values[m->vr_m[j]];
+        for (j = 0; j < ne; j++) s += L->K2[i * ne + j] * values[m->vr_held[j]] + L->K3[i * ne + j] * values[m->vr_V[j]];
         if (!isfinite(s)) {
             snprintf(err, len, "the voltage V[%lu] is not finite", (unsigned long)i + 1);
             return 1;
         }
+        sat |= clip(&s, m->V_limit);
         m->V_new[i] = s;
     }
     for (i = 0; i < ne; i++) values[m->vr_V[i]] = m->V_new[i];
+    values[m->vr_sat] = sat ? 1.0 : 0.0;
+    values[m->vr_nsat] += sat ? 1.0 : 0.0;
     return 0;
 }
 
 size_t smw_model_state_size(const smw_model *m)
 {
     (void)m;
-    return 0;            /* the law is static: V lives among the values */
+    return 0;            /* V, saturated and the count live among the values */
 }
 
 double *smw_model_state(smw_model *m)

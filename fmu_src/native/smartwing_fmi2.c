@@ -12,7 +12,7 @@
  * on (or restored with fmi2SetFMUstate).  Messages of errors are always logged; info
  * messages only with loggingOn.
  *
- * Values: one double per variable (Booleans as 0/1), value reference = row of the
+ * Values: one double per variable (Booleans as 0/1, Integers exactly), value reference = row of the
  * variable table in the model data.  Outputs are computed when they are read after a
  * change (lazily): in Initialization Mode from the parameters and inputs set there, after
  * a step from the new state, after fmi2Terminate from the final state.
@@ -162,7 +162,7 @@ static int load_table(Instance *c, char *err, size_t errlen)
         return 1;
     }
     for (i = 0; i < nv; i++) {
-        if (!(ty[i] == SMW_REAL || ty[i] == SMW_BOOLEAN) ||
+        if (!(ty[i] == SMW_REAL || ty[i] == SMW_BOOLEAN || ty[i] == SMW_INTEGER) ||
             !(ca[i] == SMW_PARAMETER || ca[i] == SMW_INPUT || ca[i] == SMW_OUTPUT) ||
             !(va[i] >= SMW_FIXED && va[i] <= SMW_CONTINUOUS) || !isfinite(st[i])) {
             snprintf(err, errlen, "model data: variable %lu has an invalid type, causality, variability or start",
@@ -388,7 +388,7 @@ static void refresh(Instance *c)
     c->outputs_valid = 1;
 }
 
-static const char *type_name(int t) { return t == SMW_BOOLEAN ? "Boolean" : "Real"; }
+static const char *type_name(int t) { return t == SMW_BOOLEAN ? "Boolean" : t == SMW_INTEGER ? "Integer" : "Real"; }
 
 /* Checks shared by every get: state, arrays, references and their type. */
 static int check_get(Instance *c, const char *call, const fmi2ValueReference vr[], size_t nvr, const void *value,
@@ -520,16 +520,27 @@ static fmi2Status no_such_type(Instance *c, const char *call, size_t nvr, const 
     return fmi2Error;
 }
 
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
+fmi2Status fmi2GetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[])
 {
-    (void)value;
-    return no_such_type((Instance *)c, "fmi2GetInteger", nvr, vr);
+    Instance *c = (Instance *)comp;
+    size_t i;
+    if (!c) return fmi2Error;
+    if (check_get(c, "fmi2GetInteger", vr, nvr, value, SMW_INTEGER)) return fmi2Error;
+    if (nvr == 0) return fmi2OK;
+    refresh(c);
+    for (i = 0; i < nvr; i++) value[i] = (fmi2Integer)c->values[vr[i]];
+    return fmi2OK;
 }
 
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
+fmi2Status fmi2SetInteger(fmi2Component comp, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[])
 {
-    (void)value;
-    return no_such_type((Instance *)c, "fmi2SetInteger", nvr, vr);
+    Instance *c = (Instance *)comp;
+    size_t i;
+    if (!c) return fmi2Error;
+    if (check_set(c, "fmi2SetInteger", vr, nvr, value, SMW_INTEGER)) return fmi2Error;
+    for (i = 0; i < nvr; i++) c->values[vr[i]] = (double)value[i];
+    if (nvr) c->outputs_valid = 0;
+    return fmi2OK;
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])

@@ -51,7 +51,7 @@ const char *smw_data_text(const smw_data *d, const char *name);
 int smw_uri_to_path(const char *uri, char *out, size_t outlen);
 
 /* --- the variable table -------------------------------------------------------------- */
-enum { SMW_REAL = 0, SMW_BOOLEAN = 1 };
+enum { SMW_REAL = 0, SMW_BOOLEAN = 1, SMW_INTEGER = 2 };
 enum { SMW_PARAMETER = 0, SMW_INPUT = 1, SMW_OUTPUT = 2 };
 enum { SMW_FIXED = 1, SMW_TUNABLE = 2, SMW_DISCRETE = 3, SMW_CONTINUOUS = 4 };
 
