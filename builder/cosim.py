@@ -199,10 +199,10 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
                                   _raw(ctrl, "fmi2GetReal"), _raw(plant, "fmi2SetReal"), _raw(plant, "fmi2DoStep"))
         pc, cc = plant.fmu.component, ctrl.fmu.component
         t0 = _time.perf_counter()
-        loop = _loop if master == "gauss-seidel" else _loop_jacobi
         try:
-            loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c,
-                 v_vr_p, v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip)
+            _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c,
+                  v_vr_p, v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip,
+                  master == "jacobi")
         except CoSimulationError:
             raise
         except Exception as exc:
@@ -233,45 +233,29 @@ def _watch(y_buf, ip: int, itip: list, t: float, h: float, bound: float) -> None
 
 
 def _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c, v_vr_p,
-          v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip):
-    """The Gauss-Seidel stepping loop (module docstring); locals only, nothing allocated per step."""
+          v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip, jacobi):
+    """The stepping loop (module docstring), Gauss-Seidel or Jacobi; locals only, nothing
+    allocated per step."""
     true = 1
     for k in range(steps + 1):
         t = k * step_size
         plant.t = ctrl.t = t
         _check(pg(pc, y_vr, n_y, y_buf), plant, "fmi2GetReal")
         _watch(y_buf, ip, itip, t, step_size, bound)
-        _check(cs(cc, cin_vr, n_link, y_buf), ctrl, "fmi2SetReal")
         if k == steps:                       # last point: record only
             np.take(y_np, rec_ix, out=data[k, :n_rec])
             data[k, n_rec:] = np.nan
             break
-        _check(cd(cc, t, step_size, true), ctrl, "fmi2DoStep")
-        _check(cg(cc, v_vr_c, n_v, v_buf), ctrl, "fmi2GetReal")
-        _check(ps(pc, v_vr_p, n_v, v_buf), plant, "fmi2SetReal")
-        _check(pd(pc, t, step_size, true), plant, "fmi2DoStep")
-        np.take(y_np, rec_ix, out=data[k, :n_rec])
-        data[k, n_rec:] = v_np
-
-
-def _loop_jacobi(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c,
-                 v_vr_p, v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip):
-    """The Jacobi stepping loop (module docstring): get every output, set every input,
-    step both."""
-    true = 1
-    for k in range(steps + 1):
-        t = k * step_size
-        plant.t = ctrl.t = t
-        _check(pg(pc, y_vr, n_y, y_buf), plant, "fmi2GetReal")
-        _watch(y_buf, ip, itip, t, step_size, bound)
-        if k == steps:
-            np.take(y_np, rec_ix, out=data[k, :n_rec])
-            data[k, n_rec:] = np.nan
-            break
-        _check(cg(cc, v_vr_c, n_v, v_buf), ctrl, "fmi2GetReal")
-        _check(cs(cc, cin_vr, n_link, y_buf), ctrl, "fmi2SetReal")
-        _check(ps(pc, v_vr_p, n_v, v_buf), plant, "fmi2SetReal")
-        _check(cd(cc, t, step_size, true), ctrl, "fmi2DoStep")
+        if jacobi:                           # every output first, then every input, then the steps
+            _check(cg(cc, v_vr_c, n_v, v_buf), ctrl, "fmi2GetReal")
+            _check(cs(cc, cin_vr, n_link, y_buf), ctrl, "fmi2SetReal")
+            _check(ps(pc, v_vr_p, n_v, v_buf), plant, "fmi2SetReal")
+            _check(cd(cc, t, step_size, true), ctrl, "fmi2DoStep")
+        else:                                # the controller's new voltages reach the plant now
+            _check(cs(cc, cin_vr, n_link, y_buf), ctrl, "fmi2SetReal")
+            _check(cd(cc, t, step_size, true), ctrl, "fmi2DoStep")
+            _check(cg(cc, v_vr_c, n_v, v_buf), ctrl, "fmi2GetReal")
+            _check(ps(pc, v_vr_p, n_v, v_buf), plant, "fmi2SetReal")
         _check(pd(pc, t, step_size, true), plant, "fmi2DoStep")
         np.take(y_np, rec_ix, out=data[k, :n_rec])
         data[k, n_rec:] = v_np

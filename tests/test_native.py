@@ -154,7 +154,7 @@ int main(void) {{
 """)
     src = ROOT / "fmu_src" / "native"
     _run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(tmp_path / "t"), str(tmp_path / "t.c"),
-               str(src / "smartwing_data.c")])
+               str(src / "smartwing_data.c"), "-lm"])
     assert "0 failed" in _run([str(tmp_path / "t")]).stdout
 
 
@@ -212,11 +212,30 @@ def test_native_and_pythonfmu_pairs_give_the_same_trajectories(both_backends):
     native, python = both_backends
     roll = [cosimulate(d, 4.0, 1e-3) for d in (native, python)]
     # Same matrices (one design), same exact-ZOH algorithm (Pade 13 expm): round-off only.
-    # Measured 2e-12 over 4000 steps; the issue's bound is 1e-10.
+    # Measured 6.7e-11 (roll) and 2.1e-11 (modes), in the weakly excited chi[7] and the tip
+    # accelerations; the issue's bound is 1e-10.
     assert _relative_difference(*roll) <= 1e-10
     params = {"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5}
     modes = [cosimulate(d, 1.5, 1e-3, plant_parameters=params) for d in (native, python)]
     assert _relative_difference(*modes) <= 1e-10
+
+
+def test_backends_agree_on_a_jacobi_design_at_5ms(tmp_path):
+    """The Jacobi law's gain on the controller's previous output (K3) in both runtimes.
+    Bound 1e-9, not the default pair's 1e-10: at 5 ms the two matrix exponentials (numpy's
+    BLAS against the C loops) differ in round-off that, relative to the small amplitude of
+    the weakly excited modes (chi[7], chi_dot[3]), measured up to 1.6e-10 (the default
+    pair: 6.7e-11)."""
+    import tomllib
+    from builder import config
+    from builder.export import build
+    raw = tomllib.loads(config.default_path().read_text())
+    raw["fmu"].update(step_size=5e-3, master="jacobi")
+    cfg = config.from_dict(raw, "jacobi 5 ms")
+    for backend in ("native", "python"):
+        build(cfg, tmp_path / backend, progress=lambda *_: None, backend=backend)
+    runs = [cosimulate(tmp_path / b, 2.0, 5e-3, master="jacobi") for b in ("native", "python")]
+    assert _relative_difference(*runs) <= 1e-9
 
 
 def test_backends_share_the_variable_table(both_backends):
@@ -266,16 +285,31 @@ def test_libcosim_and_our_master_agree_after_the_transient():
 # Dependencies are the true ones (ModelStructure)
 # ----------------------------------------------------------------------------------
 
+class InitMode:
+    """An instance of a committed FMU in Initialization Mode (freed on exit)."""
+
+    def __init__(self, name: str, instance: str):
+        self.md = read_model_description(str(FMUS / name))
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.dir = extract(str(FMUS / name))
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.dir,
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance)
+
+    def __enter__(self):
+        self.fmu.instantiate()
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        return self
+
+    def __exit__(self, *exc):
+        self.fmu.freeInstance()
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+
 @pytest.mark.parametrize("name", [PLANT_FILE, CONTROLLER_FILE])
 def test_declared_initial_dependencies_are_the_true_ones(name):
-    md = read_model_description(str(FMUS / name))
-    d = extract(str(FMUS / name))
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="deps")
-    try:
-        fmu.instantiate()
-        fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
+    with InitMode(name, "deps") as im:
+        md, fmu = im.md, im.fmu
         reals = [v for v in md.modelVariables if v.type == "Real"]
         outs = [v for v in reals if v.causality == "output"]
         knowns = [v for v in reals if v.causality in ("input", "parameter")]
@@ -293,9 +327,6 @@ def test_declared_initial_dependencies_are_the_true_ones(name):
                     seen[v.name].add(k.name)
             fmu.setReal([k.valueReference], [start])
         assert seen == declared
-    finally:
-        fmu.freeInstance()
-        shutil.rmtree(d, ignore_errors=True)
 
 
 def test_outputs_list_only_the_direct_feedthrough():
@@ -391,15 +422,8 @@ def test_a_huge_command_is_clipped_from_initialisation_on():
     """The issue's probe: a 1e6 rad/s command gave 1.8e7 V.  Now V is clipped to the
     field limit (15 kV) already in Initialization Mode, `saturated` says so there (its
     declared initial dependency on roll_rate_command), and every step counts."""
-    md = read_model_description(str(FMUS / CONTROLLER_FILE))
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    d = extract(str(FMUS / CONTROLLER_FILE))
-    f = FMU2Slave(guid=md.guid, unzipDirectory=d, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="clip")
-    try:
-        f.instantiate()
-        f.setupExperiment(startTime=0.0)
-        f.enterInitializationMode()
+    with InitMode(CONTROLLER_FILE, "clip") as im:
+        md, vr, f = im.md, im.vr, im.fmu
         assert f.getBoolean([vr["saturated"]]) == [False]
         f.setReal([vr["roll_rate_command"]], [1e6])
         assert f.getBoolean([vr["saturated"]]) == [True]
@@ -412,6 +436,3 @@ def test_a_huge_command_is_clipped_from_initialisation_on():
         init = next(u for u in md.initialUnknowns if u.variable.name == "saturated")
         assert [k.name for k in init.dependencies] == ["roll_rate_command"]
         f.terminate()
-    finally:
-        f.freeInstance()
-        shutil.rmtree(d, ignore_errors=True)

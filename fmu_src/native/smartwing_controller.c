@@ -52,22 +52,6 @@ struct smw_model {
     size_t vr_cmd, vr_comp, vr_sat, vr_nsat, *vr_m, *vr_held, *vr_V;
 };
 
-static int vr_list(const smw_data *d, const char *name, size_t n, size_t nv, size_t *out, char *err, size_t len)
-{
-    size_t one = 1, i;
-    const double *v = smw_data_matrix(d, name, &n, &one, err, len);
-    if (!v) return 1;
-    for (i = 0; i < n; i++) {
-        if (!(v[i] >= 0 && v[i] < (double)nv && v[i] == floor(v[i]))) {
-            snprintf(err, len, "model data: %s[%lu] = %g is not a value reference (0..%lu)", name,
-                     (unsigned long)i, v[i], (unsigned long)nv - 1);
-            return 1;
-        }
-        out[i] = (size_t)v[i];
-    }
-    return 0;
-}
-
 void smw_model_free(smw_model *m, const smw_alloc *a)
 {
     if (!m) return;
@@ -139,10 +123,12 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
         snprintf(err, len, "out of memory");
         goto fail;
     }
-    if (vr_list(d, "vr_cmd", 1, nv, &m->vr_cmd, err, len) || vr_list(d, "vr_compensate", 1, nv, &m->vr_comp, err, len) ||
-        vr_list(d, "vr_saturated", 1, nv, &m->vr_sat, err, len) ||
-        vr_list(d, "vr_saturated_steps", 1, nv, &m->vr_nsat, err, len) || vr_list(d, "vr_m", nm, nv, m->vr_m, err, len) ||
-        vr_list(d, "vr_held", ne, nv, m->vr_held, err, len) || vr_list(d, "vr_V", ne, nv, m->vr_V, err, len))
+    if (smw_data_vrs(d, "vr_cmd", 1, nv, &m->vr_cmd, err, len) ||
+        smw_data_vrs(d, "vr_compensate", 1, nv, &m->vr_comp, err, len) ||
+        smw_data_vrs(d, "vr_saturated", 1, nv, &m->vr_sat, err, len) ||
+        smw_data_vrs(d, "vr_saturated_steps", 1, nv, &m->vr_nsat, err, len) ||
+        smw_data_vrs(d, "vr_m", nm, nv, m->vr_m, err, len) || smw_data_vrs(d, "vr_held", ne, nv, m->vr_held, err, len) ||
+        smw_data_vrs(d, "vr_V", ne, nv, m->vr_V, err, len))
         goto fail;
     *out = m;
     return 0;

@@ -14,6 +14,7 @@
  * Every size is checked against the file length before it is used; anything else is a
  * named error, never a read out of bounds.
  */
+#include <math.h>
 #include <stdio.h>
 #include <string.h>
 
@@ -190,6 +191,22 @@ const char *smw_data_text(const smw_data *d, const char *name)
     for (i = 0; i < d->n; i++)
         if (d->entries[i].is_text && strcmp(d->entries[i].name, name) == 0) return d->entries[i].text;
     return NULL;
+}
+
+int smw_data_vrs(const smw_data *d, const char *name, size_t n, size_t nv, size_t *out, char *err, size_t errlen)
+{
+    size_t one = 1, i;
+    const double *v = smw_data_matrix(d, name, &n, &one, err, errlen);
+    if (!v) return 1;
+    for (i = 0; i < n; i++) {
+        if (!(v[i] >= 0 && v[i] < (double)nv && v[i] == floor(v[i]))) {
+            snprintf(err, errlen, "model data: %s[%lu] = %g is not a value reference (0..%lu)", name,
+                     (unsigned long)i, v[i], (unsigned long)nv - 1);
+            return 1;
+        }
+        out[i] = (size_t)v[i];
+    }
+    return 0;
 }
 
 static int hexval(char c)

@@ -46,22 +46,6 @@ struct smw_model {
     size_t *piv;
 };
 
-static int vr_list(const smw_data *d, const char *name, size_t n, size_t nv, size_t *out, char *err, size_t len)
-{
-    size_t one = 1, i;
-    const double *v = smw_data_matrix(d, name, &n, &one, err, len);
-    if (!v) return 1;
-    for (i = 0; i < n; i++) {
-        if (!(v[i] >= 0 && v[i] < (double)nv && v[i] == floor(v[i]))) {
-            snprintf(err, len, "model data: %s[%lu] = %g is not a value reference (0..%lu)", name,
-                     (unsigned long)i, v[i], (unsigned long)nv - 1);
-            return 1;
-        }
-        out[i] = (size_t)v[i];
-    }
-    return 0;
-}
-
 void smw_model_free(smw_model *m, const smw_alloc *a)
 {
     int k;
@@ -132,8 +116,8 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
             goto fail;
         }
     }
-    if (vr_list(d, "vr_V", ne, nv, m->vr_V, err, len) || vr_list(d, "vr_out", ny, nv, m->vr_out, err, len) ||
-        vr_list(d, "x0_vr", N, nv, m->x0_vr, err, len))
+    if (smw_data_vrs(d, "vr_V", ne, nv, m->vr_V, err, len) || smw_data_vrs(d, "vr_out", ny, nv, m->vr_out, err, len) ||
+        smw_data_vrs(d, "x0_vr", N, nv, m->x0_vr, err, len))
         goto fail;
     *out = m;
     return 0;

@@ -46,6 +46,8 @@ void smw_data_free(smw_data *d, const smw_alloc *a);
 const double *smw_data_matrix(const smw_data *d, const char *name, size_t *rows, size_t *cols, char *err,
                               size_t errlen);
 const char *smw_data_text(const smw_data *d, const char *name);
+/* The n value references of the column `name` (each an integer in 0..nv-1) into out. */
+int smw_data_vrs(const smw_data *d, const char *name, size_t n, size_t nv, size_t *out, char *err, size_t errlen);
 
 /* file URI (RFC 8089 forms that importers pass) -> local path; nonzero on failure. */
 int smw_uri_to_path(const char *uri, char *out, size_t outlen);

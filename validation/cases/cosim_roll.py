@@ -5,8 +5,10 @@ prebuilt) run under the FMI-conformant master builder.cosim at 1 ms.  Reference:
 continuous-time closed loop of the same design (python-control, builder.design), an
 independent integration of the same equations without sampling.  Value: the largest
 deviation of the co-simulated roll rate from it over 0..4 s, relative to P_d; tolerance
-1 % (the issue's figure; the sampled law is first order in the step: 1 ms x the largest
-roll acceleration, ~10 rad/s^2, gives ~0.7 %, and the ZOH-exact plant adds nothing).
+1 % (the issue's figure; the continuous law sampled is first order in the step: 1 ms x
+the largest roll acceleration, ~10 rad/s^2, bounds it by ~0.7 %, measured 0.12 %; the
+default sampled-data design, optimal for the same cost on the sampled loop, measured
+0.0053 %; the ZOH-exact plant adds nothing).
 Also required: P within 1 % of 1.5 rad/s after 2 s, and the envelope of chi_1, chi_2
 after 1 s of the mode-decay run below half the initial value.
 """
