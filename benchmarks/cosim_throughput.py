@@ -37,7 +37,7 @@ from builder.cosim import cosimulate  # noqa: E402
 from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, build  # noqa: E402
 
 FMUS = HERE.parent / "fmus"
-REPEATS = 7
+REPEATS = 9
 CALLS = 20000
 GOAL_RATIO = 3.0
 
@@ -66,7 +66,7 @@ def per_call(fmu_path: Path, floor: bool = False) -> dict:
         fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
         fmu.exitInitializationMode()
-        outs = [v.valueReference for v in md.modelVariables if v.causality == "output"]
+        outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
         ins = [v.valueReference for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         start = [float(v.start) for v in md.modelVariables if v.causality == "input" and v.type == "Real"]
         o_vr, o_buf = (ctypes.c_uint * len(outs))(*outs), (ctypes.c_double * len(outs))()
@@ -92,13 +92,23 @@ def per_call(fmu_path: Path, floor: bool = False) -> dict:
         shutil.rmtree(unzip, ignore_errors=True)
 
 
-def pair_rate(fmu_dir: Path) -> dict:
-    rates = []
-    for _ in range(REPEATS):
-        r = cosimulate(fmu_dir, 4.0, 1e-3)
-        rates.append(r.steps / r.wall_s)
+def _stats(rates: list) -> dict:
     return {"median": round(statistics.median(rates)), "min": round(min(rates)), "max": round(max(rates)),
-            "runs": REPEATS, "steps_per_run": 4000, "step_size_s": 1e-3}
+            "runs": len(rates), "steps_per_run": 4000, "step_size_s": 1e-3}
+
+
+def pair_rates(dirs: dict) -> dict:
+    """Macro steps per second of each pair, the runs interleaved (A B A B ...) so that
+    both pairs see the same load of a shared machine; the ratio is the median of the
+    per-round ratios."""
+    rates = {k: [] for k in dirs}
+    for _ in range(REPEATS):
+        for k, d in dirs.items():
+            r = cosimulate(d, 4.0, 1e-3)
+            rates[k].append(r.steps / r.wall_s)
+    out = {k: _stats(v) for k, v in rates.items()}
+    out["ratio_per_round"] = [round(a / b, 2) for a, b in zip(rates["native"], rates["python"])]
+    return out
 
 
 def libcosim_rate(ssp: Path) -> dict:
@@ -111,23 +121,23 @@ def libcosim_rate(ssp: Path) -> dict:
         t0 = time.perf_counter()
         ex.simulate_until(int(4e9))
         rates.append(4000 / (time.perf_counter() - t0))
-    return {"median": round(statistics.median(rates)), "min": round(min(rates)), "max": round(max(rates)),
-            "runs": REPEATS, "steps_per_run": 4000, "step_size_s": 1e-3}
+    return _stats(rates)
 
 
 def main() -> int:
     with tempfile.TemporaryDirectory(prefix="smartwing_bench_") as tmp:
         py_dir = Path(tmp)
         build(config.load_default(), py_dir, progress=lambda *_: None, backend="python")
-        native, python = pair_rate(FMUS), pair_rate(py_dir)
+        pairs = pair_rates({"native": FMUS, "python": py_dir})
         calls = {"native": {"plant": per_call(FMUS / PLANT_FILE, floor=True),
                             "controller": per_call(FMUS / CONTROLLER_FILE)},
                  "python": {"plant": per_call(py_dir / PLANT_FILE), "controller": per_call(py_dir / CONTROLLER_FILE)}}
-    ratio = native["median"] / python["median"]
+    ratio = statistics.median(pairs["ratio_per_round"])
     out = {"machine": platform.platform(), "python": platform.python_version(),
            "command": "python benchmarks/cosim_throughput.py",
-           "macro_steps_per_s": {"native_fmpy_master": native, "python_fmpy_master": python,
+           "macro_steps_per_s": {"native_fmpy_master": pairs["native"], "python_fmpy_master": pairs["python"],
                                  "native_libcosim": libcosim_rate(FMUS / SSP_FILE)},
+           "native_over_python_per_round": pairs["ratio_per_round"],
            "native_over_python": round(ratio, 2), "goal_ratio": GOAL_RATIO, "goal_met": ratio >= GOAL_RATIO,
            "per_call_us": calls}
     (HERE / "results").mkdir(exist_ok=True)

@@ -26,6 +26,7 @@ implements the same equations.
 """
 
 import importlib.util
+import math
 import sys
 from pathlib import Path
 
@@ -57,8 +58,9 @@ class SmartwingController(_common.TableSlave):
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         d = _common.load_data(self.resources, "controller.npz")
-        self.gains = {True: tuple(d[k] for k in ("T", "K1", "K2", "K3")),
-                      False: tuple(d[k + "_naive"] for k in ("T", "K1", "K2", "K3"))}
+        # V = T P_cmd + G [m; V_held; V_prev] with G = [-K1, K2, K3]: one product per step
+        self.gains = {flag: (d["T" + sfx], np.hstack([-d["K1" + sfx], d["K2" + sfx], d["K3" + sfx]]))
+                      for flag, sfx in ((True, ""), (False, "_naive"))}
         self.trim_per_rate, self.V_limit = d["trim_per_rate"], float(d["V_limit"][0])
         self.h_min, self.h_max = (float(v) for v in d["step_range"])
         self.law, self.master = str(d["law"]), str(d["master"])
@@ -70,6 +72,7 @@ class SmartwingController(_common.TableSlave):
         self.held_ix = np.array([names.index(f"V_held[{i + 1}]") for i in range(ne)], dtype=int)
         self.V_ix = np.array([names.index(f"V[{i + 1}]") for i in range(ne)], dtype=int)
         self.cmd_ix = names.index("roll_rate_command")
+        self.in_ix = np.concatenate([self.m_ix, self.held_ix, self.V_ix])
         self.sat_ix, self.nsat_ix = names.index("saturated"), names.index("saturated_steps")
         self.reset_state()
 
@@ -88,13 +91,14 @@ class SmartwingController(_common.TableSlave):
                         f"[fmu] step_size = {h:g}")
             return (f"communicationStepSize = {h!r} s exceeds {self.h_max!r} s, the largest step at which this "
                     f"controller ({self.law} law, {self.master} master) is stable")
-        T, K1, K2, K3 = self.gains[self.flags["compensate_feedthrough"]]
+        T, G = self.gains[self.flags["compensate_feedthrough"]]
         v = self.values
-        V = T * v[self.cmd_ix] - K1 @ v[self.m_ix] + K2 @ v[self.held_ix] + K3 @ v[self.V_ix]
-        if not np.isfinite(V).all():
+        V = T * v[self.cmd_ix] + G @ v[self.in_ix]
+        peak = float(np.abs(V).max())
+        if not math.isfinite(peak):
             return "the voltage is not finite"
-        sat = bool(np.any(np.abs(V) > self.V_limit))
-        v[self.V_ix] = np.clip(V, -self.V_limit, self.V_limit)
+        sat = peak > self.V_limit
+        v[self.V_ix] = np.clip(V, -self.V_limit, self.V_limit) if sat else V
         v[self.sat_ix] = float(sat)
         v[self.nsat_ix] += float(sat)
         return ""
