@@ -390,33 +390,42 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
         if key not in TOP_LEVEL:
             problems.append(Problem(key, "unknown table", f"top-level tables are {list(TOP_LEVEL)}"))
 
-    case = data.get("case", {})
+    case = _table(data, "case", problems)
+    typo = _unknown_keys(case, "case", ("name", "description"), problems)
     name = str(case.get("name", Path(source).stem))
     description = str(case.get("description", ""))
 
-    g = data.get("geometry", {})
+    g = _table(data, "geometry", problems)
+    typo |= _unknown_keys(g, "geometry", ("chord", "semi_span", "model"), problems)
     chord = _num(g, "chord", "geometry", problems, lo=0.0, lo_open=True, unit="m")
     semi_span = _num(g, "semi_span", "geometry", problems, lo=0.0, lo_open=True, unit="m")
     model = _choice(g, "model", "geometry", MODELS, problems, default="whole")
 
-    m = data.get("mesh", {})
+    m = _table(data, "mesh", problems)
+    typo |= _unknown_keys(m, "mesh", ("chordwise", "spanwise", "element"), problems)
     chordwise = _int(m, "chordwise", "mesh", problems, default=1)
     spanwise = _int(m, "spanwise", "mesh", problems, default=4)
     element = _choice(m, "element", "mesh", ELEMENTS, problems, default="incompatible")
 
     # Materials: library, overridden/extended by the case's [materials.NAME] tables.
     raw_materials = dict(load_library())
-    for mname, tbl in data.get("materials", {}).items():
-        raw_materials[mname] = tbl
+    for mname, tbl in _table(data, "materials", problems).items():
+        if isinstance(tbl, dict):
+            raw_materials[mname] = tbl
+        else:
+            problems.append(Problem(f"materials.{mname}", tbl, "a table ([materials.NAME]) is required"))
 
     layers: list[Layer] = []
-    raw_layers = data.get("layers", [])
-    if not isinstance(raw_layers, list) or not raw_layers:
-        problems.append(Problem("layers", raw_layers, "at least one [[layers]] table is required"))
-        raw_layers = []
+    n_problems = len(problems)
+    raw_layers = _entries(data, "layers", problems)
+    if not raw_layers and len(problems) == n_problems:
+        problems.append(Problem("layers", data.get("layers", []), "at least one [[layers]] table is required"))
+    layers_ok = len(problems) == n_problems         # the electrodes' surfaces refer to the layers
     used: dict[str, Material] = {}
     for i, tbl in enumerate(raw_layers):
         where = f"layers[{i}]"
+        typo |= _unknown_keys(tbl, where, ("name", "material", "thickness", "skew_deg", "poling", "divisions"),
+                              problems)
         lname = str(tbl.get("name", f"layer{i + 1}"))
         mat = tbl.get("material")
         if mat not in raw_materials:
@@ -438,10 +447,11 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
     geometry_ok = None not in (semi_span, model, spanwise)  # all the span stations need
 
     electrodes: list[Electrode] = []
-    raw_el = data.get("electrodes", [])
+    raw_el = _entries(data, "electrodes", problems)
     names = set()
     for i, tbl in enumerate(raw_el):
         where = f"electrodes[{i}]"
+        typo |= _unknown_keys(tbl, where, ("name", "surface", "side", "span", "grounded"), problems)
         ename = tbl.get("name")
         if not isinstance(ename, str) or not ename:
             problems.append(Problem(f"{where}.name", ename, "a non-empty string is required"))
@@ -450,7 +460,9 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
             problems.append(Problem(f"{where}.name", ename, "electrode names must be unique"))
         names.add(ename)
         surface = tbl.get("surface")
-        if not isinstance(surface, str) or surface_plane(surface, len(raw_layers)) is None:
+        if not layers_ok:
+            surface = None                          # not checkable against broken layers
+        elif not isinstance(surface, str) or surface_plane(surface, len(raw_layers)) is None:
             problems.append(Problem(f"{where}.surface", surface,
                                     f"'bottom', 'top' or 'interface:i' with i in [1, {len(raw_layers) - 1}]"
                                     if len(raw_layers) > 1 else "'bottom' or 'top' (one layer: no interfaces)"))
@@ -472,7 +484,8 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
             side = None
         electrodes.append(Electrode(ename, surface, side, tuple(span) if span else None, grounded))
 
-    b = data.get("boundary", {})
+    b = _table(data, "boundary", problems)
+    typo |= _unknown_keys(b, "boundary", ("clamp_y",), problems)
     clamp_y = b.get("clamp_y", [0.0])
     if (not isinstance(clamp_y, list) or not clamp_y
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in clamp_y)):
@@ -481,8 +494,9 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
         clamp_y = None
     boundary = Boundary(tuple(float(v) for v in clamp_y) if clamp_y else ())
 
-    # Checks that need the node stations of the mesh.
-    if geometry_ok:
+    # Checks that need the node stations of the mesh (not after a typo: a mistyped key
+    # falls back to its default, and what follows from that would only mislead).
+    if geometry_ok and layers_ok and not typo:
         y = span_stations(geometry, mesh)
         if clamp_y:
             for v in clamp_y:
@@ -510,9 +524,9 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
                 owner[(plane, int(r))] = el.name
 
     warn: list[str] = []
-    flight = _parse_flight(data.get("flight", DEFAULT_FLIGHT), problems, warn)
-    aero = _parse_aero(data.get("aero", {}), problems)
-    roll = _parse_roll(data.get("roll", {}), [e for e in electrodes if e.grounded is False], problems)
+    flight = _parse_flight(_table(data, "flight", problems, DEFAULT_FLIGHT), problems, warn)
+    aero = _parse_aero(_table(data, "aero", problems), problems)
+    roll = _parse_roll(_table(data, "roll", problems), [e for e in electrodes if e.grounded is False], problems)
     reduction = _parse_reduction(_table(data, "reduction", problems), problems)
     control = _parse_control(_table(data, "control", problems), problems)
     damping = _parse_damping(_table(data, "damping", problems), problems)
@@ -544,18 +558,41 @@ def _parse_damping(d: dict, problems: list[Problem]) -> DampingSpec:
     return DampingSpec(ratio, freq) if freq is not None else DampingSpec()
 
 
-def _table(data: dict, key: str, problems: list[Problem]) -> dict:
-    t = data.get(key, {})
+def _table(data: dict, key: str, problems: list[Problem], default=None) -> dict:
+    t = data.get(key, {} if default is None else default)
     if not isinstance(t, dict):
-        problems.append(Problem(key, t, "a table"))
+        problems.append(Problem(key, t, f"a table ([{key}] section) is required"))
         return {}
     return t
 
 
-def _unknown_keys(tbl: dict, where: str, allowed, problems: list[Problem]) -> None:
+def _unknown_keys(tbl: dict, where: str, allowed, problems: list[Problem]) -> bool:
+    """Every key of tbl outside allowed is a problem (with the closest allowed key as a
+    "did you mean"); returns whether there was one."""
+    import difflib
+    found = False
     for k in tbl:
         if k not in allowed:
-            problems.append(Problem(f"{where}.{k}", tbl[k], f"unknown key; allowed keys are {list(allowed)}"))
+            close = difflib.get_close_matches(str(k), list(allowed), n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            problems.append(Problem(f"{where}.{k}", tbl[k], f"unknown key; {hint}allowed keys are {list(allowed)}"))
+            found = True
+    return found
+
+
+def _entries(data: dict, key: str, problems: list[Problem]) -> list[dict]:
+    """The tables of an array of tables ([[key]]); anything else is a problem."""
+    raw = data.get(key, [])
+    if not isinstance(raw, list):
+        problems.append(Problem(key, raw, f"an array of tables ([[{key}]] sections) is required"))
+        return []
+    out = []
+    for i, t in enumerate(raw):
+        if isinstance(t, dict):
+            out.append(t)
+        else:
+            problems.append(Problem(f"{key}[{i}]", t, f"a table (a [[{key}]] section) is required"))
+    return out
 
 
 def _parse_reduction(r: dict, problems: list[Problem]) -> ReductionSpec:
@@ -590,6 +627,7 @@ def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
 
 
 def _parse_flight(f: dict, problems: list[Problem], warn: list[str]) -> FlightCondition | None:
+    _unknown_keys(f, "flight", ("mach", "altitude", "density", "speed_of_sound"), problems)
     mach = _num(f, "mach", "flight", problems, default=None, unit="-")
     if mach is not None and mach <= 1.0:
         problems.append(Problem("flight.mach", mach, "must be > 1: piston theory is a supersonic theory"))
@@ -617,6 +655,7 @@ def _parse_flight(f: dict, problems: list[Problem], warn: list[str]) -> FlightCo
 
 
 def _parse_aero(a: dict, problems: list[Problem]) -> AeroSpec:
+    _unknown_keys(a, "aero", ("wetted_faces", "damping"), problems)
     faces = a.get("wetted_faces", 2)
     if faces not in (1, 2) or isinstance(faces, bool):
         problems.append(Problem("aero.wetted_faces", faces, "1 (the paper's one-sided formula) or 2 (a wing)"))
@@ -629,6 +668,7 @@ def _parse_aero(a: dict, problems: list[Problem]) -> AeroSpec:
 
 
 def _parse_roll(r: dict, inputs: list, problems: list[Problem]) -> RollSpec:
+    _unknown_keys(r, "roll", ("rate", "twist_stiffness", "pattern"), problems)
     rate = _num(r, "rate", "roll", problems, default=1.5, unit="rad/s")
     if rate is not None and not (0.0 < abs(rate) <= 20.0):
         problems.append(Problem("roll.rate", rate, "|P_d| must lie in (0, 20] rad/s"))

@@ -96,8 +96,17 @@ def _is_pd(a: np.ndarray) -> bool:
 
 
 def parse_material(name: str, table: dict, field: str, problems: list[Problem]) -> Material | None:
-    """Build a Material from a TOML table, appending every problem found to ``problems``."""
+    """Build a Material from a TOML table, appending every problem found to ``problems``
+    (unknown keys too, with the closest allowed key as a "did you mean")."""
+    import difflib
     form = table.get("form", "engineering")
+    allowed = ("form", "source", "description") + (_ENGINEERING_KEYS if form == "engineering" else
+                                                    ("c", "e", "eps_S", "rho"))
+    for k in table:
+        if k not in allowed:
+            close = difflib.get_close_matches(str(k), list(allowed), n=1, cutoff=0.6)
+            hint = f"did you mean {close[0]!r}? " if close else ""
+            problems.append(Problem(f"{field}.{k}", table[k], f"unknown key; {hint}allowed keys are {list(allowed)}"))
     source = str(table.get("source", ""))
     n0 = len(problems)
     if form == "engineering":
