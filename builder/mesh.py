@@ -10,10 +10,12 @@ with xi along x, eta along y, zeta along z, so every element has a positive Jaco
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from .config import WingConfig, electrode_rows, span_stations, surface_plane, thickness_stations
+from .errors import SmartwingError
 
 # Reference-cube corner signs of the hex8 nodes (xi, eta, zeta), in element node order.
 HEX8_CORNERS = np.array([[-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1],
@@ -118,3 +120,99 @@ def build_mesh(cfg: WingConfig) -> Mesh:
     sets = {k: _frozen(v.astype(np.int64)) for k, v in sets.items()}
     return Mesh(_frozen(nodes), _frozen(elements.astype(np.int64)), _frozen(element_layer.astype(np.int64)),
                 (nx, ny, nz), sets)
+
+
+# ----------------------------------------------------------------------------------
+# Memory guard: estimate before anything is allocated
+# ----------------------------------------------------------------------------------
+
+MEMORY_BASE = 64 * 2 ** 20
+MEMORY_PER_ELEMENT = 160 * 2 ** 10
+"""Peak memory of the whole chain (`smartwing build`: assembly, aerodynamics, trim, the
+deformed structure, two shift-invert eigen-solves, the design) ~ MEMORY_BASE +
+MEMORY_PER_ELEMENT x bricks.  Calibrated on the default wing's builds on this project's
+machine (/usr/bin/time -v smartwing build, maximum resident set): 462 MiB at 16 x 48 per
+half (3,072 bricks), 1,065 MiB at 24 x 72 (6,912 bricks); the estimate (544, 1,144 MiB) is
+7-18 % above, and the sparse factorisations' fill grows a little faster than linear."""
+
+
+class MemoryLimitError(SmartwingError, MemoryError):
+    """A mesh too large for the memory this process can get."""
+
+
+class MemoryWarning(UserWarning):
+    """A mesh that will use more than half of the available memory."""
+
+
+def brick_count(cfg: WingConfig) -> int:
+    halves = 2 if cfg.geometry.model == "whole" else 1
+    return cfg.mesh.chordwise * cfg.mesh.spanwise * halves * sum(l.divisions for l in cfg.layers)
+
+
+def memory_estimate(cfg: WingConfig) -> int:
+    """Estimated peak memory [bytes] of the chain for this mesh (see MEMORY_PER_ELEMENT)."""
+    return MEMORY_BASE + MEMORY_PER_ELEMENT * brick_count(cfg)
+
+
+def available_memory() -> tuple[int, str] | None:
+    """(bytes this process can still allocate, what limits it): the smallest of the
+    machine's available memory (/proc/meminfo MemAvailable), the cgroup's limit less its
+    usage, and the address-space limit (ulimit -v) less what is mapped; None where none
+    of them can be read."""
+    import resource
+    found = []
+
+    def meminfo(key, path="/proc/meminfo"):
+        try:
+            for line in Path(path).read_text().splitlines():
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) * 1024
+        except (OSError, ValueError, IndexError):
+            return None
+        return None
+    avail = meminfo("MemAvailable")
+    if avail:
+        found.append((avail, "the machine's available memory"))
+    for limit_file, usage_file in (("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+                                   ("/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                                    "/sys/fs/cgroup/memory/memory.usage_in_bytes")):
+        try:
+            limit = Path(limit_file).read_text().strip()
+            if limit != "max" and int(limit) < 2 ** 60:
+                found.append((int(limit) - int(Path(usage_file).read_text().strip()), "the cgroup's memory limit"))
+            break
+        except (OSError, ValueError):
+            continue
+    for rlim, what in ((resource.RLIMIT_AS, "the address-space limit (ulimit -v)"),
+                       (resource.RLIMIT_DATA, "the data-segment limit (ulimit -d)")):
+        soft = resource.getrlimit(rlim)[0]
+        if soft != resource.RLIM_INFINITY:
+            mapped = meminfo("VmSize", "/proc/self/status") if rlim == resource.RLIMIT_AS else \
+                meminfo("VmData", "/proc/self/status")
+            found.append((soft - (mapped or 0), what))
+    return min(found) if found else None
+
+
+def check_memory(cfg: WingConfig) -> None:
+    """Refuse a mesh whose estimated peak exceeds the available memory (naming the
+    estimate, the limit and the largest mesh of the same aspect that fits); warn
+    (MemoryWarning) above half of it."""
+    import math
+    import warnings
+    avail = available_memory()
+    if avail is None:
+        return
+    free, what = avail
+    need = memory_estimate(cfg)
+    gib = lambda b: f"{b / 2 ** 30:.3g} GiB"
+    m = cfg.mesh
+    if need > free:
+        f = math.sqrt(max(free - MEMORY_BASE, 0) / (need - MEMORY_BASE))
+        cw, sw = max(1, int(m.chordwise * f)), max(1, int(m.spanwise * f))
+        raise MemoryLimitError(
+            f"mesh {m.chordwise} x {m.spanwise} per half ({brick_count(cfg):,} bricks) needs about {gib(need)}, "
+            f"more than the {gib(free)} of {what}; the largest mesh of this aspect that fits is chordwise = {cw}, "
+            f"spanwise = {sw}")
+    if need > 0.5 * free:
+        warnings.warn(f"mesh {m.chordwise} x {m.spanwise} per half needs about {gib(need)}, more than half of "
+                      f"the {gib(free)} of {what}", MemoryWarning, stacklevel=3)

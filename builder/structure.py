@@ -31,7 +31,7 @@ from .assembly import GlobalMatrices, assemble
 from .config import WingConfig
 from .errors import ModelError
 from .materials import layer_tables
-from .mesh import Mesh, build_mesh
+from .mesh import Mesh, build_mesh, check_memory
 
 LARGE_SCHUR_DOF = 20000
 """Above this many displacement DOF coupled to condensed potentials, warn (dense block)."""
@@ -193,7 +193,8 @@ def build_structure(cfg: WingConfig, nodes: np.ndarray | None = None, progress=N
                     fixed: np.ndarray | None = None) -> StructuralModel:
     """Mesh, assemble and condense a wing case.  ``nodes`` replaces the node coordinates
     (the deformed structure of a later step reuses the same topology); ``fixed`` replaces
-    the root clamp (see condense)."""
+    the root clamp (see condense).  The mesh's memory is estimated first (mesh.check_memory)."""
+    check_memory(cfg)
     mesh = build_mesh(cfg)
     if nodes is not None:
         mesh = mesh.with_nodes(nodes)
