@@ -98,8 +98,12 @@ class _Instance:
         self.label, self.path = label, Path(path)
         if not self.path.is_file():
             raise CoSimulationError(f"{label} FMU not found: {self.path}")
-        self.md = read_model_description(str(self.path))
-        self.unzip = extract(str(self.path))
+        try:
+            self.md = read_model_description(str(self.path))
+            self.unzip = extract(str(self.path))
+        except Exception as exc:          # zipfile.BadZipFile, a broken modelDescription.xml, ...
+            raise CoSimulationError(f"{label} FMU {self.path} cannot be read ({type(exc).__name__}: {exc}); "
+                                    "rebuild it with smartwing build") from None
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
@@ -158,6 +162,7 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
     try:
         plant = _Instance("plant", fmu_dir / PLANT_FILE, "plant")
         ctrl = _Instance("controller", fmu_dir / CONTROLLER_FILE, "controller")
+        check_pair(fmu_dir, {"plant": plant.md.guid, "controller": ctrl.md.guid})
         c_inputs = [v.name for v in ctrl.md.modelVariables if v.causality == "input"]
         linked = [n for n in c_inputs if n in plant.vars]                   # fed by the plant
         volt = [v.name for v in ctrl.md.modelVariables if v.causality == "output" and v.name in plant.vars
@@ -259,6 +264,29 @@ def _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y
         _check(pd(pc, t, step_size, true), plant, "fmi2DoStep")
         np.take(y_np, rec_ix, out=data[k, :n_rec])
         data[k, n_rec:] = v_np
+
+
+def check_pair(fmu_dir: Path, guids: dict) -> None:
+    """The two FMUs must be the pair that fmu_dir's build_summary.json records (a build
+    writes the three together): otherwise name the file that does not belong."""
+    summary = Path(fmu_dir) / "build_summary.json"
+    if not summary.is_file():
+        return
+    import json
+    try:
+        recorded = json.loads(summary.read_text()).get("guid", {})
+    except (OSError, ValueError) as exc:
+        raise CoSimulationError(f"{summary} cannot be read ({exc}); rebuild with smartwing build") from None
+    bad = [k for k in ("plant", "controller") if k in recorded and recorded[k] != guids[k]]
+    if not bad:
+        return
+    files = {"plant": PLANT_FILE, "controller": CONTROLLER_FILE}
+    if len(bad) == 2:
+        raise CoSimulationError(f"{summary.name} is stale: neither {PLANT_FILE} nor {CONTROLLER_FILE} is the pair it "
+                                f"records; rebuild with smartwing build")
+    good = "controller" if bad[0] == "plant" else "plant"
+    raise CoSimulationError(f"{files[bad[0]]} is stale: its GUID {guids[bad[0]]} is not the {recorded[bad[0]]} that "
+                            f"{summary.name} records with {files[good]}; rebuild with smartwing build")
 
 
 def _raw(inst: _Instance, name: str):

@@ -607,8 +607,92 @@ def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross
     the largest stable step), and, unless allow_failed_checks, any failed design check
     (peak voltages within the limit, closed loops stable)."""
     backend, compiler = choose_backend(backend, cross, warn=progress)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    final = Path(out_dir)
+    out = _stage_dir(final)                # everything is written here, then moved into place
+    try:
+        summary = _build_into(cfg, out, progress, backend, compiler, cross, allow_failed_checks)
+        _publish(out, final)
+    except OSError as exc:
+        if isinstance(exc, SmartwingError):
+            raise
+        raise OutputError(f"--out {final}: the build failed while writing ({exc.strerror or exc}); the previous "
+                          f"set in {final} is unchanged") from None
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    return summary
+
+
+class OutputError(SmartwingError, OSError):
+    """The output folder cannot be written."""
+
+
+def _stage_dir(final: Path) -> Path:
+    """A new sibling folder of final for the build (same file system, so the finished set
+    moves into place by rename); refuses a final that is a file or an unwritable place."""
+    if final.exists() and not final.is_dir():
+        raise OutputError(f"--out {final}: is a file, not a folder; name a folder (it is created if missing)")
+    _recover(final)
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(prefix=f".{final.name}.building-{os.getpid()}-", dir=final.parent))
+    except OSError as exc:
+        raise OutputError(f"--out {final}: cannot write there ({exc.strerror or exc})") from None
+
+
+def _previous(final: Path) -> list[Path]:
+    return sorted(final.parent.glob(f".{final.name}.previous-*")) if final.parent.is_dir() else []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True                      # exists, not ours to signal
+    return True
+
+
+def _recover(final: Path) -> None:
+    """A build killed between its two renames leaves the previous set as
+    .NAME.previous-*: put it back (it is the last complete set); the staging folders of
+    killed builds (.NAME.building-PID-*, PID no longer running) are removed."""
+    if final.parent.is_dir():
+        prefix = f".{final.name}.building-"
+        for d in final.parent.glob(prefix + "*"):
+            pid = d.name[len(prefix):].split("-")[0]
+            if pid.isdigit() and not _alive(int(pid)):
+                shutil.rmtree(d, ignore_errors=True)
+    prev = _previous(final)
+    if not final.exists() and prev:
+        os.rename(prev[-1], final)
+        prev = prev[:-1]
+    for p in prev:
+        shutil.rmtree(p, ignore_errors=True)
+
+
+def _publish(stage: Path, final: Path) -> None:
+    """Move the complete set from stage to final: files of final that the build does not
+    write are carried over, then final is renamed aside and stage into its place (two
+    renames; a build that fails before leaves the previous set untouched)."""
+    try:
+        if final.is_dir():
+            for item in final.iterdir():
+                if not (stage / item.name).exists():
+                    (shutil.copytree if item.is_dir() else shutil.copy2)(item, stage / item.name)
+            old = final.parent / f".{final.name}.previous-{os.getpid()}"
+            os.rename(final, old)
+            os.rename(stage, final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.rename(stage, final)
+    except OSError as exc:
+        raise OutputError(f"--out {final}: cannot move the finished build into place ({exc.strerror or exc})") \
+            from None
+
+
+def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cross: bool,
+                allow_failed_checks: bool) -> dict:
     t0 = time.perf_counter()
     timings = {}
 
