@@ -110,6 +110,10 @@ def _cmd_flutter(args) -> int:
     from . import config
     from .aeroelastic import build_aeroelastic
     from .flutter import flutter_analysis, plot_flutter, summary
+    if args.points < 2:
+        print(f"smartwing flutter: --points = {args.points}; an integer >= 2 is required (sweep points)",
+              file=sys.stderr)
+        return 2
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
     t0 = time.perf_counter()
@@ -256,7 +260,9 @@ def _cmd_modes(args) -> int:
 
 
 def main(argv=None) -> int:
+    from . import __version__
     parser = argparse.ArgumentParser(prog="smartwing", description="Smart piezo-actuated wing to FMUs.")
+    parser.add_argument("--version", action="version", version=f"smartwing-fmu {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("validate", help="run validation cases against published references")
     p.add_argument("case", nargs="?", help="case name (omit to run all)")
@@ -309,11 +315,24 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="modes", help="output folder (default: ./modes)")
     p.set_defaults(func=_cmd_modes)
     args = parser.parse_args(argv)
+    import warnings
+
+    from .mesh import MemoryWarning
+    previous = warnings.showwarning
+
+    def show(message, category, *rest):
+        if issubclass(category, MemoryWarning):
+            print(f"warning: {message}", file=sys.stderr)
+        else:
+            previous(message, category, *rest)
+    warnings.showwarning = show
     try:
         return args.func(args)
     except SmartwingError as exc:
         print(f"smartwing {args.command}: {exc}", file=sys.stderr)
         return 2
+    finally:
+        warnings.showwarning = previous
 
 
 if __name__ == "__main__":

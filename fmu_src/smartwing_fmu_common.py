@@ -12,8 +12,9 @@ What lives here (the FMI state machine and data handling, no physics):
   settable in the current state) before anything is stored, so a rejected call leaves
   the state untouched; doStep checks the state machine and the step size.  pythonfmu
   turns any Python exception into fmi2Fatal, so nothing here raises: a refused doStep
-  logs the reason (fmi2Error category) and returns fmi2Error; a refused get/set logs the
-  reason, stores nothing, and makes the next doStep return fmi2Error.
+  logs the reason (fmi2Error category) and returns False, which pythonfmu reports as
+  fmi2Discard; a refused get/set logs the reason, stores nothing, and makes the next
+  doStep return fmi2Discard.  (The native runtime returns fmi2Error from the call itself.)
 * expm / zoh: the matrix exponential (scaling and squaring with the [13/13] Pade
   approximant, Higham 2005) and the exact zero-order-hold discretisation of
   x' = A x + B u:  [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] h).
@@ -176,6 +177,9 @@ class TableSlave(Fmi2Slave):
                      f"call was rejected ({self.rejected}); the state is unchanged", Fmi2Status.error)
             self.rejected = ""                 # reported once; the next valid step proceeds
             return False
+        if self.phase == "terminated":
+            return self._refuse(f"fmi2DoStep at t = {current_time}: the instance is terminated (fmi2Reset and "
+                                "initialise it again to go on)")
         if self.phase != "running":
             return self._refuse(f"fmi2DoStep at t = {current_time}: not initialised (call "
                                 "fmi2EnterInitializationMode and fmi2ExitInitializationMode first)")
