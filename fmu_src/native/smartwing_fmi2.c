@@ -740,29 +740,37 @@ static void state_read(Instance *c, const unsigned char *blob)
     c->start_time = h.start_time;
 }
 
-/* An FMUstate is a block of state_bytes(c) bytes, preceded by its size. */
+/* An FMUstate is a block of state_bytes(c) bytes, preceded by its size.  The block in
+ * *FMUstate is reused (FMI 2.0: a non-NULL *FMUstate is overwritten) or allocated. */
+static size_t *state_block(Instance *c, const char *call, fmi2FMUstate *FMUstate)
+{
+    size_t *block;
+    if (!FMUstate) {
+        log_error(c, "%s: FMUstate is NULL", call);
+        return NULL;
+    }
+    block = (size_t *)*FMUstate;
+    if (block && block[0] != state_bytes(c)) {
+        log_error(c, "%s: *FMUstate is not a state of this FMU", call);
+        return NULL;
+    }
+    if (!block) {
+        block = (size_t *)c->alloc.calloc_fn(1, sizeof(size_t) + state_bytes(c));
+        if (!block) {
+            log_error(c, "%s: out of memory", call);
+            return NULL;
+        }
+        block[0] = state_bytes(c);
+    }
+    return block;
+}
+
 fmi2Status fmi2GetFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate)
 {
     Instance *c = (Instance *)comp;
     size_t *block;
     if (!c) return fmi2Error;
-    if (!FMUstate) {
-        log_error(c, "fmi2GetFMUstate: FMUstate is NULL");
-        return fmi2Error;
-    }
-    block = (size_t *)*FMUstate;
-    if (block && block[0] != state_bytes(c)) {
-        log_error(c, "fmi2GetFMUstate: *FMUstate is not a state of this FMU");
-        return fmi2Error;
-    }
-    if (!block) {
-        block = (size_t *)c->alloc.calloc_fn(1, sizeof(size_t) + state_bytes(c));
-        if (!block) {
-            log_error(c, "fmi2GetFMUstate: out of memory");
-            return fmi2Error;
-        }
-        block[0] = state_bytes(c);
-    }
+    if (!(block = state_block(c, "fmi2GetFMUstate", FMUstate))) return fmi2Error;
     state_write(c, (unsigned char *)(block + 1));
     *FMUstate = block;
     return fmi2OK;
@@ -828,24 +836,8 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serialized
     Instance *c = (Instance *)comp;
     size_t *block;
     if (!c) return fmi2Error;
-    if (!FMUstate) {
-        log_error(c, "fmi2DeSerializeFMUstate: FMUstate is NULL");
-        return fmi2Error;
-    }
     if (state_check(c, "fmi2DeSerializeFMUstate", (const unsigned char *)serializedState, size)) return fmi2Error;
-    block = (size_t *)*FMUstate;
-    if (block && block[0] != size) {
-        log_error(c, "fmi2DeSerializeFMUstate: *FMUstate is not a state of this FMU");
-        return fmi2Error;
-    }
-    if (!block) {
-        block = (size_t *)c->alloc.calloc_fn(1, sizeof(size_t) + size);
-        if (!block) {
-            log_error(c, "fmi2DeSerializeFMUstate: out of memory");
-            return fmi2Error;
-        }
-        block[0] = size;
-    }
+    if (!(block = state_block(c, "fmi2DeSerializeFMUstate", FMUstate))) return fmi2Error;
     memcpy(block + 1, serializedState, size);
     *FMUstate = block;
     return fmi2OK;
