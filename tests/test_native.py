@@ -436,3 +436,18 @@ def test_a_huge_command_is_clipped_from_initialisation_on():
         init = next(u for u in md.initialUnknowns if u.variable.name == "saturated")
         assert [k.name for k in init.dependencies] == ["roll_rate_command"]
         f.terminate()
+
+
+@pytest.mark.parametrize("damage,words", [(lambda raw: raw[: len(raw) // 2], "is truncated"),
+                                          (lambda raw: b"NOTSMW00" + raw[8:], "is not a smartwing model data file"),
+                                          (lambda raw: b"", "is not a smartwing model data file")])
+def test_instantiate_refuses_an_unreadable_resource(tmp_path, capfd, damage, words):
+    md = read_model_description(str(FMUS / PLANT_FILE))
+    d = _unpack(FMUS / PLANT_FILE, tmp_path / "plant")
+    data = d / "resources" / "smartwing_data.bin"
+    data.write_bytes(damage(data.read_bytes()))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=str(d), modelIdentifier="SmartwingPlant", instanceName="bad")
+    with pytest.raises(Exception, match="[Ff]ailed to instantiate"):
+        f.instantiate()
+    f.freeLibrary()
+    assert words in capfd.readouterr().out
