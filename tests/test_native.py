@@ -451,3 +451,24 @@ def test_instantiate_refuses_an_unreadable_resource(tmp_path, capfd, damage, wor
         f.instantiate()
     f.freeLibrary()
     assert words in capfd.readouterr().out
+
+
+def test_the_data_reader_survives_damaged_files(tmp_path, cc):
+    """20,000 deterministic mutations of the plant's data file (flipped bits, huge or zero
+    size fields, truncation, junk) read by the sanitized reader: every one is accepted or
+    refused, none reads out of bounds (ASan/UBSan abort otherwise).  Measured: 8,501
+    refused, 11,499 accepted (damage inside the payload that the format cannot see; the
+    variable table's and the model's checks come after the reader)."""
+    src = ROOT / "fmu_src" / "native"
+    exe = tmp_path / "fuzz"
+    _run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(exe), str(ROOT / "tests/c/fuzz_data.c"),
+               str(src / "smartwing_data.c"), "-lm"])
+    with zipfile.ZipFile(FMUS / PLANT_FILE) as z:
+        (tmp_path / "data.bin").write_bytes(z.read("resources/smartwing_data.bin"))
+    env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1", "UBSAN_OPTIONS": "halt_on_error=1"}
+    proc = subprocess.run([str(exe), str(tmp_path / "data.bin"), str(tmp_path / "scratch.bin"), "20000"],
+                          capture_output=True, text=True, timeout=600, env=env)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 0 and "Sanitizer" not in out and "runtime error" not in out, out[-3000:]
+    accepted, refused = (int(w) for w in proc.stdout.split()[::2][:2])
+    assert accepted + refused == 20000 and accepted > 0 and refused > 0       # both paths exercised
