@@ -37,9 +37,12 @@ class ConfigError(SmartwingError, ValueError):
     def __init__(self, problems: list[Problem], source: str = "configuration"):
         self.problems = list(problems)
         self.source = source
-        lines = "\n".join(f"  - {p}" for p in self.problems)
         n = len(self.problems)
-        super().__init__(f"{source}: {n} problem{'s' if n != 1 else ''}:\n{lines}")
+        if n == 1:                            # one problem: one line
+            super().__init__(f"{source}: {self.problems[0]}")
+            return
+        lines = "\n".join(f"  - {p}" for p in self.problems)
+        super().__init__(f"{source}: {n} problems:\n{lines}")
 
 
 class ModelError(SmartwingError, ArithmeticError):

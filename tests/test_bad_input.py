@@ -126,6 +126,9 @@ def test_bad_config(tmp_path, capsys, what, cmd, edits, code, words):
     assert "Traceback" not in err
     for w in words:
         assert w in err, (w, err)
+    # one problem, one line; several problems: one line each under a count
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 or lines[0].endswith("problems:"), err
 
 
 @pytest.fixture
