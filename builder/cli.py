@@ -261,6 +261,7 @@ def _cmd_modes(args) -> int:
 
 def main(argv=None) -> int:
     from . import __version__
+    from .config import MASTERS
     parser = argparse.ArgumentParser(prog="smartwing", description="Smart piezo-actuated wing to FMUs.")
     parser.add_argument("--version", action="version", version=f"smartwing-fmu {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -307,7 +308,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="cosim_results", help="folder for CSV and PNG (default: ./cosim_results)")
     p.add_argument("--stop-time", type=float, help="run length [s] (default: the build's, 4 s)")
     p.add_argument("--step", type=float, help="communication step [s] (default: the build's, 1 ms)")
-    p.add_argument("--master", choices=("gauss-seidel", "jacobi"),
+    p.add_argument("--master", choices=MASTERS,
                    help="ordering of the master (default: the one the build's controller is designed for)")
     p.set_defaults(func=_cmd_cosim)
     p = sub.add_parser("modes", help="export the mesh, mode shapes and trim twist (VTK/XDMF for ParaView, PNG)")

@@ -713,9 +713,18 @@ def default_path() -> Path:
     return Path(str(resources.files("builder").joinpath(f"data/{DEFAULT_CASE}")))
 
 
-def load_default() -> WingConfig:
-    """The paper's example wing, refined mesh (``builder/data/default_wing.toml``)."""
-    return load(default_path())
+def load_default(overrides: dict | None = None) -> WingConfig:
+    """The paper's example wing, refined mesh (``builder/data/default_wing.toml``);
+    overrides: {"table.key": value} set in the file's tables before it is validated
+    (e.g. {"fmu.step_size": 5e-3, "fmu.master": "jacobi"})."""
+    if not overrides:
+        return load(default_path())
+    raw = tomllib.loads(default_path().read_text(encoding="utf-8"))
+    for dotted, value in overrides.items():
+        table, key = dotted.split(".", 1)
+        raw.setdefault(table, {})[key] = value
+    edits = ", ".join(f"{k} = {v!r}" for k, v in overrides.items())
+    return from_dict(raw, f"{default_path().name} with {edits}")
 
 
 def shipped_case(name: str) -> Path:

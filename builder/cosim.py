@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .config import MASTERS
 from .errors import SmartwingError
 from .export import CONTROLLER_FILE, PLANT_FILE
 
@@ -61,7 +62,6 @@ DIVERGENCE_FACTOR = 10.0
 DIVERGENCE_TIP_M = 1.0
 """... or when a tip deflection exceeds this [m]: a linear plate model has long left its
 range of validity there (the default wing's semi-span is 0.3 m)."""
-MASTERS = ("gauss-seidel", "jacobi")
 
 
 @dataclass(frozen=True)
@@ -87,6 +87,13 @@ class CoSimResult:
         np.savetxt(path, np.column_stack([self.time, self.values]), delimiter=",", header=header, comments="",
                    fmt="%.10g")
         return path
+
+
+def _check_run(stop_time: float, step_size: float) -> None:
+    if not (np.isfinite(step_size) and step_size > 0):
+        raise ValueError(f"step_size: {step_size} s given, a finite number > 0 required")
+    if not (np.isfinite(stop_time) and stop_time >= step_size):
+        raise ValueError(f"stop_time: {stop_time} s given, a finite number >= step_size ({step_size} s) required")
 
 
 class _Instance:
@@ -152,10 +159,7 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
     one, build_summary.json "master")."""
     if master not in MASTERS:
         raise ValueError(f"master: {master!r}; one of {list(MASTERS)}")
-    if not (np.isfinite(step_size) and step_size > 0):
-        raise ValueError(f"step_size: {step_size} s given, a finite number > 0 required")
-    if not (np.isfinite(stop_time) and stop_time >= step_size):
-        raise ValueError(f"stop_time: {stop_time} s given, a finite number >= step_size ({step_size} s) required")
+    _check_run(stop_time, step_size)
     fmu_dir = Path(fmu_dir)
     steps = int(round(stop_time / step_size))
     plant = ctrl = None
@@ -380,10 +384,7 @@ def cosimulate_libcosim(ssp_path, stop_time: float, step_size: float, record: tu
         from libcosimpy.CosimObserver import CosimObserver
     except ImportError as exc:
         raise CoSimulationError(f"libcosim runs need libcosimpy (pip install libcosimpy): {exc}") from None
-    if not (np.isfinite(step_size) and step_size > 0):
-        raise ValueError(f"step_size: {step_size} s given, a finite number > 0 required")
-    if not (np.isfinite(stop_time) and stop_time >= step_size):
-        raise ValueError(f"stop_time: {stop_time} s given, a finite number >= step_size ({step_size} s) required")
+    _check_run(stop_time, step_size)
     log_output_level(CosimLogLevel.WARNING)
     ssp_path = Path(ssp_path)
     if not ssp_path.is_file():

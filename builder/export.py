@@ -43,7 +43,6 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import numpy as np
-import scipy.linalg as la
 
 from . import __version__
 from .aeroelastic import AeroelasticModel, build_aeroelastic
@@ -51,7 +50,7 @@ from .config import WingConfig
 from .errors import ModelError, SmartwingError
 from .design import (ControllerDesign, design_controller, design_report, failed_checks, report_summary, tip_nodes,
                      tip_rows)
-from .sampled import plot_stability_map
+from .sampled import continuous_law, plot_stability_map
 from .fmu_interface import (DATA_FILE, UNITS, Variable, connections, controller_variables, plant_variables,
                             table_json, value_references, write_model_data)
 
@@ -202,6 +201,7 @@ def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.
     those and on the parameters that start the states with C_out[i, k] != 0.  The table's
     declared `depends` is an upper bound: a computed dependency outside it is a bug."""
     row = {name: i for i, name in enumerate(outputs)}
+    position = {w.name: k for k, w in enumerate(variables)}     # FMI lists dependencies in table order
     out = []
     for v in variables:
         if v.causality != "output":
@@ -211,38 +211,32 @@ def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.
         dep = tuple(V_names[j] for j in np.flatnonzero(D_out[i]))
         assert set(dep) <= set(v.depends), f"{v.name} depends on {dep}, declared {v.depends}"
         init = set(dep) | {x0_names[k] for k in np.flatnonzero(C_out[i])}
-        out.append(replace(v, depends=dep, init_depends=tuple(sorted(init, key=[w.name for w in variables].index))))
+        out.append(replace(v, depends=dep, init_depends=tuple(sorted(init, key=position.get))))
     return out
 
 
-def loop_condition(data: FmuData, K: np.ndarray, h: float) -> dict:
+def loop_condition(des: ControllerDesign, h: float) -> dict:
     """Stability of the continuous-time RSS law K sampled at step h [s], every way.
 
-    Naive master (the controller uses the accelerations of the previous voltages): state
-    [x_k, dV_{k-1}] with dV_k = -K (A_r x_k + B_r dV_{k-1}); its spectral radius must be
-    < 1, and as h -> 0 it tends to max(rho(Phi), rho(K B)), so rho(K B) < 1 is the
-    condition for small steps.  Compensated (the shipped default): dV_k = -(I + K B)^-1 K A_r x_k."""
-    p = data.plant
-    A, B = p["A"][1:, 1:], p["B"][1:]                     # roll angle is a pure integrator: left out
-    n, m = A.shape[0], B.shape[1]
-    Z = np.zeros((n + m, n + m))
-    Z[:n, :n], Z[:n, n:] = A * h, B * h
-    E = la.expm(Z)
-    Phi, Gam = E[:n, :n], E[:n, n:]
+    Compensated (the controller removes the plant's feedthrough with V_held): the sampled
+    loop of builder.sampled.continuous_law, u_k = -(I + K B)^-1 K A x_k, under a
+    Gauss-Seidel master and under a Jacobi one (the law one step late).  Naive (the
+    controller uses the accelerations of the previous voltages as they are): state
+    [x_k, dV_{k-1}] with dV_k = -K (A x_k + B dV_{k-1}); its spectral radius must be < 1,
+    and as h -> 0 it tends to max(rho(Phi), rho(K B)), so rho(K B) < 1 is the condition
+    for small steps."""
+    rss = des.rss
+    A, B, K = rss.A, rss.B, rss.K
+    loop = continuous_law(A, B, rss.Q, rss.R, K, h, "gauss-seidel")
+    Phi, Gam = loop.Phi, loop.Gamma
     KB = K @ B
     naive = np.block([[Phi - Gam @ K @ A, -Gam @ KB], [-K @ A, -KB]])
-    G = np.linalg.solve(np.eye(m) + KB, K @ A)
-    comp = Phi - Gam @ G
-    # Jacobi master (all FMUs step in parallel on the previous step's outputs, as fmpy's
-    # SSP runner does): the compensated law acts one step late, dV_k = -G x_{k-1}.
-    jacobi = np.block([[Phi, -Gam @ G], [np.eye(n), np.zeros((n, n))]])
     rho = lambda M: float(np.abs(np.linalg.eigvals(M)).max())
+    comp, jacobi = loop.spectral_radius_under("gauss-seidel"), loop.spectral_radius_under("jacobi")
     return {"step_size_s": h, "rho_KB": rho(KB), "naive_spectral_radius": rho(naive),
-            "naive_stable": rho(naive) < 1.0, "compensated_spectral_radius": rho(comp),
-            "compensated_stable": rho(comp) < 1.0, "jacobi_spectral_radius": rho(jacobi),
-            "jacobi_stable": rho(jacobi) < 1.0,
-            "closed_loop_fastest_pole_per_s": float(np.abs(np.linalg.eigvals(
-                np.linalg.solve(np.eye(n) + B @ K, A))).max())}
+            "naive_stable": rho(naive) < 1.0, "compensated_spectral_radius": comp,
+            "compensated_stable": comp < 1.0, "jacobi_spectral_radius": jacobi, "jacobi_stable": jacobi < 1.0,
+            "closed_loop_fastest_pole_per_s": float(np.abs(np.linalg.eigvals(rss.closed_loop)).max())}
 
 
 # ----------------------------------------------------------------------------------
@@ -707,7 +701,7 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     rep = step("design report", lambda: design_report(cfg, model, des))
     _refuse_failed_design(cfg, des, rep, allow_failed_checks)
     data = fmu_data(cfg, model, des)
-    loop = loop_condition(data, des.gain, cfg.fmu.step_size)
+    loop = loop_condition(des, cfg.fmu.step_size)
     guid = {kind: content_guid(cfg, kind, backend) for kind in ("plant", "controller")}
     descriptions = {"plant": _plant_description(cfg, des),
                     "controller": f"RSS-LQR controller of the smart wing '{cfg.name}'"}

@@ -47,9 +47,9 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as la
 
+from .config import MASTERS
 from .errors import ModelError
 
-MASTER_ORDERINGS = ("gauss-seidel", "jacobi")
 MAP_GRID_S = tuple(float(h) for h in np.geomspace(1e-4, 5e-2, 28))
 """The stability map's log grid of communication steps, 0.1-50 ms [s]."""
 
@@ -161,8 +161,8 @@ def _dare_gain(a, b, q, r, s):
 
 def sampled_design(A, B, Q, R, h: float, master: str) -> SampledLoop:
     """The sampled-data RSS-LQR for step h [s] and the master ordering (module docstring)."""
-    if master not in MASTER_ORDERINGS:
-        raise ValueError(f"master: {master!r}; one of {list(MASTER_ORDERINGS)}")
+    if master not in MASTERS:
+        raise ValueError(f"master: {master!r}; one of {list(MASTERS)}")
     Phi, Gam, W = discretise(A, B, Q, R, h)
     n, m = B.shape
     if master == "gauss-seidel":
@@ -177,8 +177,8 @@ def sampled_design(A, B, Q, R, h: float, master: str) -> SampledLoop:
 def continuous_law(A, B, Q, R, K, h: float, master: str) -> SampledLoop:
     """The continuous-time RSS gain K (u = -K x') applied at the sampling instants:
     exactly u_k = -(I + K B)^-1 K A x_k, on the sampled loop of step h."""
-    if master not in MASTER_ORDERINGS:
-        raise ValueError(f"master: {master!r}; one of {list(MASTER_ORDERINGS)}")
+    if master not in MASTERS:
+        raise ValueError(f"master: {master!r}; one of {list(MASTERS)}")
     Phi, Gam, W = discretise(A, B, Q, R, h)
     m = B.shape[1]
     Kx = np.linalg.solve(np.eye(m) + K @ B, K @ A)
@@ -213,7 +213,7 @@ def largest_stable_step(law: str, A, B, Q, R, K, master: str, grid=MAP_GRID_S) -
 
 def stability_map(A, B, Q, R, K, grid=MAP_GRID_S) -> dict:
     """{law: {master: largest_stable_step(...)}} for both laws and both orderings."""
-    return {law: {master: largest_stable_step(law, A, B, Q, R, K, master, grid) for master in MASTER_ORDERINGS}
+    return {law: {master: largest_stable_step(law, A, B, Q, R, K, master, grid) for master in MASTERS}
             for law in ("sampled", "continuous")}
 
 

@@ -69,13 +69,10 @@ def test_converges_to_the_continuous_closed_loop_at_first_order(default_design, 
     """The paper's continuous law ([control] law = "continuous", which accepts any step up
     to its largest stable one) sampled at h: the co-simulation tends to the continuous
     closed loop at first order in h."""
-    import tomllib
     from builder import config
     from builder.export import build
     cfg, model, des = default_design
-    raw = tomllib.loads(config.default_path().read_text())
-    raw["control"]["law"] = "continuous"
-    build(config.from_dict(raw, "continuous"), tmp_path, progress=lambda *_: None)
+    build(config.load_default({"control.law": "continuous"}), tmp_path, progress=lambda *_: None)
     t = np.linspace(0.0, 4.0, 4001)
     x, _ = closed_loop_response(des, t, roll_start(des))
     P_ct = x[0] + des.reduced.roll_rate

@@ -226,12 +226,9 @@ def test_backends_agree_on_a_jacobi_design_at_5ms(tmp_path):
     BLAS against the C loops) differ in round-off that, relative to the small amplitude of
     the weakly excited modes (chi[7], chi_dot[3]), measured up to 1.6e-10 (the default
     pair: 6.7e-11)."""
-    import tomllib
     from builder import config
     from builder.export import build
-    raw = tomllib.loads(config.default_path().read_text())
-    raw["fmu"].update(step_size=5e-3, master="jacobi")
-    cfg = config.from_dict(raw, "jacobi 5 ms")
+    cfg = config.load_default({"fmu.step_size": 5e-3, "fmu.master": "jacobi"})
     for backend in ("native", "python"):
         build(cfg, tmp_path / backend, progress=lambda *_: None, backend=backend)
     runs = [cosimulate(tmp_path / b, 2.0, 5e-3, master="jacobi") for b in ("native", "python")]

@@ -34,12 +34,7 @@ def plant():
 
 
 def _cfg(**over):
-    import tomllib
-    raw = tomllib.loads(config.default_path().read_text())
-    for dotted, value in over.items():
-        table, key = dotted.split(".")
-        raw.setdefault(table, {})[key] = value
-    return config.from_dict(raw, "test")
+    return config.load_default(over)
 
 
 # ----------------------------------------------------------------------------------

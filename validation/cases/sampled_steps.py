@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import functools
 import tempfile
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -33,10 +32,7 @@ MASTERS = ("gauss-seidel", "jacobi")
 
 
 def _cfg(h: float, master: str):
-    raw = tomllib.loads(config.default_path().read_text())
-    raw["fmu"]["step_size"] = h
-    raw["fmu"]["master"] = master
-    return config.from_dict(raw, f"default wing at {h * 1e3:g} ms, {master}")
+    return config.load_default({"fmu.step_size": h, "fmu.master": master})
 
 
 @functools.lru_cache(maxsize=2)
