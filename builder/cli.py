@@ -6,7 +6,7 @@
     smartwing info [CONFIG]              check a case file and summarise its structural model
     smartwing flutter [CONFIG]           flutter/divergence boundaries, trim, summary, plots
     smartwing design [CONFIG]            reduction + RSS-LQR: design report (JSON, text), FRF plot
-    smartwing build [CONFIG] [--out D] [--backend native|python] [--cross]
+    smartwing build [CONFIG] [--out D] [--backend native|python] [--cross] [--fmi 2|3]
                                          plant + controller FMUs, SSP, build summary (default ./fmus)
     smartwing cosim [FMU_DIR] [--plot]   co-simulate the FMUs: roll manoeuvre and mode decay, CSV, PNGs
     smartwing modes [CONFIG] [--out D]   mode shapes and the trim twist to VTK/XDMF (ParaView) and PNG
@@ -164,15 +164,23 @@ def _cmd_design(args) -> int:
 
 
 def _cmd_build(args) -> int:
+    from dataclasses import replace
+
     from . import config
     from .export import build, summary_text
     cfg = config.load(args.config) if args.config else config.load_default()
+    if args.fmi is not None and args.fmi != cfg.fmu.fmi_version:
+        cfg = replace(cfg, fmu=replace(cfg.fmu, fmi_version=args.fmi))
     _warn(cfg)
     s = build(cfg, args.out, progress=lambda msg: print(msg, file=sys.stderr, flush=True), backend=args.backend,
               cross=args.cross, allow_failed_checks=args.allow_failed_checks)
     print(summary_text(s))
-    print(f"  written      {args.out}/: {s['fmus']['plant']}, {s['fmus']['controller']}, {s['fmus']['ssp']}, "
-          "build_summary.json, design_report.json, design_summary.txt, stability_map.png")
+    files = ", ".join(f for f in s["fmus"].values() if f)
+    print(f"  written      {args.out}/: {files}, build_summary.json, design_report.json, design_summary.txt, "
+          "stability_map.png, interface.md")
+    if s["fmus"]["ssp"] is None:
+        print("  no SSP       SSP 1.0 has no array connectors and no FMI 3.0 components: the pair's connections "
+              f"are in {args.out}/interface.md")
     return 0
 
 
@@ -298,7 +306,10 @@ def main(argv=None) -> int:
                    help="native: C runtime, no Python needed in the host (needs a C compiler); python: pythonfmu "
                         "slaves; auto (default): native when a C compiler is found, else python with a warning")
     p.add_argument("--cross", action="store_true",
-                   help="also build win64 and darwin64 binaries with zig (pip install 'smartwing-fmu[cross]')")
+                   help="also build the Windows and macOS binaries with zig (pip install 'smartwing-fmu[cross]')")
+    p.add_argument("--fmi", type=int, choices=(2, 3),
+                   help="FMI version of the FMUs (default: [fmu] fmi_version of the case, 2): 3 writes FMI 3.0 "
+                        "FMUs with array variables and no SSP")
     p.add_argument("--allow-failed-checks", action="store_true",
                    help="write the FMUs even when a design check fails (peak voltage over the limit, ...)")
     p.set_defaults(func=_cmd_build)

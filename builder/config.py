@@ -217,6 +217,7 @@ class ControlSpec:
 
 LAWS = ("sampled", "continuous")
 MASTERS = ("gauss-seidel", "jacobi")
+FMI_VERSIONS = (2, 3)
 
 
 @dataclass(frozen=True)
@@ -226,11 +227,13 @@ class FmuSpec:
     length [s]; master: the importer's ordering the controller is designed for,
     "gauss-seidel" (the controller's output reaches the plant in the same step) or
     "jacobi" (one step late: every FMU steps on the previous step's outputs, as libcosim
-    does)."""
+    does); fmi_version: 2 (FMI 2.0, scalar variables, an SSP of the pair) or 3 (FMI 3.0,
+    array variables; docs/fmu_usage.md says when to pick which)."""
 
     step_size: float = 1e-3
     stop_time: float = 4.0
     master: str = "gauss-seidel"
+    fmi_version: int = 2
 
 
 @dataclass(frozen=True)
@@ -540,13 +543,18 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
 
 def _parse_fmu(f: dict, problems: list[Problem]) -> FmuSpec:
     d = FmuSpec()
-    _unknown_keys(f, "fmu", ("step_size", "stop_time", "master"), problems)
+    _unknown_keys(f, "fmu", ("step_size", "stop_time", "master", "fmi_version"), problems)
     h = _num(f, "step_size", "fmu", problems, default=d.step_size, lo=1e-6, hi=0.1, unit="s")
     T = _num(f, "stop_time", "fmu", problems, default=d.stop_time, lo=0.0, lo_open=True, hi=3600.0, unit="s")
     if h is not None and T is not None and h > T:
         problems.append(Problem("fmu.step_size", h, f"must not exceed fmu.stop_time = {T:g} s"))
     master = _choice(f, "master", "fmu", MASTERS, problems, default=d.master)
-    return FmuSpec(h if h is not None else d.step_size, T if T is not None else d.stop_time, master or d.master)
+    fmi = f.get("fmi_version", d.fmi_version)
+    if isinstance(fmi, bool) or fmi not in FMI_VERSIONS:
+        problems.append(Problem("fmu.fmi_version", fmi, f"one of {list(FMI_VERSIONS)} (FMI 2.0 or 3.0)"))
+        fmi = d.fmi_version
+    return FmuSpec(h if h is not None else d.step_size, T if T is not None else d.stop_time, master or d.master,
+                   int(fmi))
 
 
 def _parse_damping(d: dict, problems: list[Problem]) -> DampingSpec:

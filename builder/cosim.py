@@ -1,5 +1,5 @@
-"""Co-simulation master for the plant and controller FMUs (fmpy FMU2Slave), FMI 2.0
-conformant, fixed communication step.
+"""Co-simulation master for the plant and controller FMUs (fmpy FMU2Slave or FMU3Slave),
+FMI 2.0 and 3.0 conformant, fixed communication step.
 
 One macro step from t_k to t_k + h, Gauss-Seidel (controller first, the default):
 
@@ -97,11 +97,17 @@ def _check_run(stop_time: float, step_size: float) -> None:
 
 
 class _Instance:
-    """One FMU instance with fmpy; every call goes through call() (one status check)."""
+    """One FMU instance with fmpy (FMU2Slave or FMU3Slave, from the modelDescription's
+    fmiVersion); every call goes through call() (one status check).
+
+    Names: the master works with the variables of the FMU (FMI 2.0: scalars such as
+    chi[1]; FMI 3.0: arrays such as chi) and records their scalar elements, which are
+    named alike in both versions (chi[1] is element 1 of the FMI 3.0 array chi)."""
 
     def __init__(self, label: str, path: Path, instance_name: str):
         from fmpy import extract, read_model_description
         from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
         self.label, self.path = label, Path(path)
         if not self.path.is_file():
             raise CoSimulationError(f"{label} FMU not found: {self.path}")
@@ -111,9 +117,14 @@ class _Instance:
         except Exception as exc:          # zipfile.BadZipFile, a broken modelDescription.xml, ...
             raise CoSimulationError(f"{label} FMU {self.path} cannot be read ({type(exc).__name__}: {exc}); "
                                     "rebuild it with smartwing build") from None
+        self.fmi = 3 if self.md.fmiVersion.startswith("3") else 2
         self.vars = {v.name: v for v in self.md.modelVariables}
-        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
-                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
+        self.length = {v.name: int(np.prod([int(d.start) for d in v.dimensions])) if v.dimensions else 1
+                       for v in self.md.modelVariables}
+        self.is_array = {v.name: bool(v.dimensions) for v in self.md.modelVariables}
+        cls = FMU3Slave if self.fmi == 3 else FMU2Slave
+        self.fmu = cls(guid=self.md.guid, unzipDirectory=self.unzip,
+                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self.instantiated = False
         self.t = 0.0
 
@@ -124,11 +135,83 @@ class _Instance:
             raise CoSimulationError(f"{self.label} FMU ({self.path.name}): {name} failed at t = {self.t:.9g} s: "
                                     f"{exc}") from None
 
+    def names(self, causality: str) -> list[str]:
+        return [v.name for v in self.md.modelVariables if v.causality == causality]
+
+    def elements(self, name: str) -> list[str]:
+        """The scalar names of a variable (chi -> chi[1], ..., chi[n]; a scalar: itself)."""
+        return [f"{name}[{i + 1}]" for i in range(self.length[name])] if self.is_array[name] else [name]
+
+    def variable_of(self, scalar: str) -> tuple[str, int]:
+        """(variable, element index) of a scalar name."""
+        if scalar in self.vars:
+            return scalar, 0
+        base, _, rest = scalar.partition("[")
+        if base in self.vars and self.is_array[base] and rest.endswith("]") and rest[:-1].isdigit() and \
+                1 <= int(rest[:-1]) <= self.length[base]:
+            return base, int(rest[:-1]) - 1
+        raise CoSimulationError(f"{self.label} FMU ({self.path.name}) has no variable {scalar}")
+
     def vrs(self, names) -> ctypes.Array:
         missing = [n for n in names if n not in self.vars]
         if missing:
             raise CoSimulationError(f"{self.label} FMU ({self.path.name}) has no variable(s) {missing}")
         return (ctypes.c_uint * len(names))(*[self.vars[n].valueReference for n in names])
+
+    def start(self):
+        """Instantiate and enter Initialization Mode at t = 0."""
+        self.call("instantiate")
+        self.instantiated = True
+        if self.fmi == 3:
+            self.call("enterInitializationMode", None, 0.0)
+        else:
+            self.call("setupExperiment", None, 0.0)
+            self.call("enterInitializationMode")
+
+    def set_scalars(self, values: dict) -> None:
+        """Set Float64/Real scalars by name (an FMI 3.0 array element: the whole array,
+        its other elements at their start values)."""
+        whole: dict[str, list[float]] = {}
+        for scalar, value in values.items():
+            name, k = self.variable_of(scalar)
+            if name not in whole:
+                start = self.vars[name].start
+                whole[name] = [float(x) for x in str(start).split()] if start is not None else \
+                    [0.0] * self.length[name]
+            whole[name][k] = float(value)
+        names = list(whole)
+        flat = [x for n in names for x in whole[n]]
+        self.call("setFloat64" if self.fmi == 3 else "setReal", list(self.vrs(names)), flat)
+
+    def get_integer(self, name: str) -> int:
+        return int(self.call("getInt32" if self.fmi == 3 else "getInteger", [self.vars[name].valueReference])[0])
+
+    def reals(self, names: list[str], buf) -> tuple:
+        """(get, set): calls of the raw Float64/Real get and set of the variables `names`
+        on the ctypes buffer buf (their elements in order), returning the status."""
+        vr, nvr, n = self.vrs(names), len(names), len(buf)
+        comp = self.fmu.component
+        if self.fmi == 3:
+            g, s = _raw(self, "fmi3GetFloat64"), _raw(self, "fmi3SetFloat64")
+            return (lambda: g(comp, vr, nvr, buf, n)), (lambda: s(comp, vr, nvr, buf, n))
+        g, s = _raw(self, "fmi2GetReal"), _raw(self, "fmi2SetReal")
+        return (lambda: g(comp, vr, nvr, buf)), (lambda: s(comp, vr, nvr, buf))
+
+    def stepper(self, h: float):
+        """do_step(t): the raw doStep over [t, t + h], returning the status."""
+        comp = self.fmu.component
+        if self.fmi == 3:
+            d = _raw(self, "fmi3DoStep")
+            flags = [ctypes.pointer(ctypes.c_bool(False)) for _ in range(3)]
+            last = ctypes.pointer(ctypes.c_double(0.0))
+            return lambda t: d(comp, t, h, True, flags[0], flags[1], flags[2], last)
+        d = _raw(self, "fmi2DoStep")
+        return lambda t: d(comp, t, h, 1)
+
+    def call_name(self, what: str) -> str:
+        return {"get": f"fmi{self.fmi}Get{'Float64' if self.fmi == 3 else 'Real'}",
+                "set": f"fmi{self.fmi}Set{'Float64' if self.fmi == 3 else 'Real'}",
+                "step": f"fmi{self.fmi}DoStep"}[what]
 
     def close(self):
         try:
@@ -166,37 +249,41 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
     try:
         plant = _Instance("plant", fmu_dir / PLANT_FILE, "plant")
         ctrl = _Instance("controller", fmu_dir / CONTROLLER_FILE, "controller")
+        if plant.fmi != ctrl.fmi:
+            raise CoSimulationError(f"{PLANT_FILE} is FMI {plant.fmi}.0 and {CONTROLLER_FILE} FMI {ctrl.fmi}.0: "
+                                    "rebuild the pair with smartwing build")
         check_pair(fmu_dir, {"plant": plant.md.guid, "controller": ctrl.md.guid})
-        c_inputs = [v.name for v in ctrl.md.modelVariables if v.causality == "input"]
-        linked = [n for n in c_inputs if n in plant.vars]                   # fed by the plant
-        volt = [v.name for v in ctrl.md.modelVariables if v.causality == "output" and v.name in plant.vars
-                and plant.vars[v.name].causality == "input"]
-        outs = [v.name for v in plant.md.modelVariables if v.causality == "output"]
-        rec = list(record) if record is not None else outs
-        # One buffer of plant outputs: the controller's linked inputs are read straight from it.
-        order = linked + [n for n in rec if n not in linked]
+        # variables (FMI 2.0 scalars, FMI 3.0 arrays), linked by name
+        linked = [n for n in ctrl.names("input") if n in plant.vars]          # fed by the plant
+        volt = [n for n in ctrl.names("output") if n in plant.vars and plant.vars[n].causality == "input"]
+        outs = plant.names("output")
+        rec = list(record) if record is not None else [e for n in outs for e in plant.elements(n)]
+        # One buffer of plant outputs: the controller's linked inputs are read straight from
+        # its front; then the variables of the recorded and the watched scalars.
         watched = ["roll_rate"] + [n for n in ("tip_w_le", "tip_w_te") if n in plant.vars]
-        order += [n for n in watched if n not in order]          # watched for divergence
-        ip = order.index("roll_rate")
-        itip = [order.index(n) for n in watched[1:]]
-        y_vr, y_buf = plant.vrs(order), (ctypes.c_double * len(order))()
-        cin_vr = ctrl.vrs(linked)
-        v_vr_c, v_vr_p, v_buf = ctrl.vrs(volt), plant.vrs(volt), (ctypes.c_double * len(volt))()
-        n_link, n_y, n_v = len(linked), len(order), len(volt)
+        order = list(linked)
+        for scalar in rec + watched:
+            name = plant.variable_of(scalar)[0]
+            if name not in order:
+                order.append(name)
+        scalars = [e for n in order for e in plant.elements(n)]
+        ip = scalars.index("roll_rate")
+        itip = [scalars.index(n) for n in watched[1:]]
+        n_link = sum(plant.length[n] for n in linked)
+        y_buf = (ctypes.c_double * len(scalars))()
+        cin_buf = (ctypes.c_double * n_link).from_buffer(y_buf)               # the front of y_buf, no copy
+        volt_scalars = [e for n in volt for e in ctrl.elements(n)]
+        v_buf = (ctypes.c_double * len(volt_scalars))()
         y_np = np.ctypeslib.as_array(y_buf)
         v_np = np.ctypeslib.as_array(v_buf)
-        rec_ix = np.array([order.index(n) for n in rec], dtype=int)
-        data = np.empty((steps + 1, len(rec) + n_v))
+        rec_ix = np.array([scalars.index(n) for n in rec], dtype=int)
+        data = np.empty((steps + 1, len(rec) + len(volt_scalars)))
         for inst in (plant, ctrl):
-            inst.call("instantiate")
-            inst.instantiated = True
-            inst.call("setupExperiment", None, 0.0)
-            inst.call("enterInitializationMode")
+            inst.start()
         if plant_parameters:
-            plant.call("setReal", list(plant.vrs(list(plant_parameters))),
-                       [float(v) for v in plant_parameters.values()])
+            plant.set_scalars(plant_parameters)
         if roll_rate_command is not None:
-            ctrl.call("setReal", [ctrl.vars["roll_rate_command"].valueReference], [float(roll_rate_command)])
+            ctrl.set_scalars({"roll_rate_command": float(roll_rate_command)})
             command = float(roll_rate_command)
         else:
             command = float(ctrl.vars["roll_rate_command"].start)
@@ -204,23 +291,20 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
         ctrl.call("setBoolean", [ctrl.vars["compensate_feedthrough"].valueReference], [bool(compensate_feedthrough)])
         for inst in (plant, ctrl):
             inst.call("exitInitializationMode")
-        pg, cs, cd, cg, ps, pd = (_raw(plant, "fmi2GetReal"), _raw(ctrl, "fmi2SetReal"), _raw(ctrl, "fmi2DoStep"),
-                                  _raw(ctrl, "fmi2GetReal"), _raw(plant, "fmi2SetReal"), _raw(plant, "fmi2DoStep"))
-        pc, cc = plant.fmu.component, ctrl.fmu.component
+        ops = (plant.reals(order, y_buf)[0], ctrl.reals(linked, cin_buf)[1], ctrl.reals(volt, v_buf)[0],
+               plant.reals(volt, v_buf)[1], ctrl.stepper(step_size), plant.stepper(step_size))
         t0 = _time.perf_counter()
         try:
-            _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c,
-                  v_vr_p, v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip,
+            _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip,
                   master == "jacobi")
         except CoSimulationError:
             raise
         except Exception as exc:
             raise CoSimulationError(f"co-simulation failed at t = {plant.t:.9g} s: {exc}") from None
         wall = _time.perf_counter() - t0
-        nsat = -1
-        if "saturated_steps" in ctrl.vars:
-            nsat = int(ctrl.call("getInteger", [ctrl.vars["saturated_steps"].valueReference])[0])
-        return CoSimResult(np.arange(steps + 1) * step_size, tuple(rec) + tuple(volt), data, wall, steps, nsat)
+        nsat = ctrl.get_integer("saturated_steps") if "saturated_steps" in ctrl.vars else -1
+        return CoSimResult(np.arange(steps + 1) * step_size, tuple(rec) + tuple(volt_scalars), data, wall, steps,
+                           nsat)
     finally:
         for inst in (ctrl, plant):
             if inst is not None:
@@ -241,31 +325,32 @@ def _watch(y_buf, ip: int, itip: list, t: float, h: float, bound: float) -> None
                                        f"deflection {w:.6g} m (bound {DIVERGENCE_TIP_M:g} m)", t, h)
 
 
-def _loop(steps, step_size, plant, ctrl, pg, cs, cd, cg, ps, pd, pc, cc, y_vr, y_buf, cin_vr, v_vr_c, v_vr_p,
-          v_buf, n_link, n_y, n_v, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip, jacobi):
-    """The stepping loop (module docstring), Gauss-Seidel or Jacobi; locals only, nothing
-    allocated per step."""
-    true = 1
+def _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip, jacobi):
+    """The stepping loop (module docstring), Gauss-Seidel or Jacobi; ops: the raw calls
+    (get_y, set_cin, get_v, set_v, ctrl_step, plant_step) of _Instance.reals/stepper;
+    locals only, nothing allocated per step."""
+    get_y, set_cin, get_v, set_v, ctrl_step, plant_step = ops
+    n_get, n_set, n_step = (plant.call_name(w) for w in ("get", "set", "step"))
     for k in range(steps + 1):
         t = k * step_size
         plant.t = ctrl.t = t
-        _check(pg(pc, y_vr, n_y, y_buf), plant, "fmi2GetReal")
+        _check(get_y(), plant, n_get)
         _watch(y_buf, ip, itip, t, step_size, bound)
         if k == steps:                       # last point: record only
             np.take(y_np, rec_ix, out=data[k, :n_rec])
             data[k, n_rec:] = np.nan
             break
         if jacobi:                           # every output first, then every input, then the steps
-            _check(cg(cc, v_vr_c, n_v, v_buf), ctrl, "fmi2GetReal")
-            _check(cs(cc, cin_vr, n_link, y_buf), ctrl, "fmi2SetReal")
-            _check(ps(pc, v_vr_p, n_v, v_buf), plant, "fmi2SetReal")
-            _check(cd(cc, t, step_size, true), ctrl, "fmi2DoStep")
+            _check(get_v(), ctrl, n_get)
+            _check(set_cin(), ctrl, n_set)
+            _check(set_v(), plant, n_set)
+            _check(ctrl_step(t), ctrl, n_step)
         else:                                # the controller's new voltages reach the plant now
-            _check(cs(cc, cin_vr, n_link, y_buf), ctrl, "fmi2SetReal")
-            _check(cd(cc, t, step_size, true), ctrl, "fmi2DoStep")
-            _check(cg(cc, v_vr_c, n_v, v_buf), ctrl, "fmi2GetReal")
-            _check(ps(pc, v_vr_p, n_v, v_buf), plant, "fmi2SetReal")
-        _check(pd(pc, t, step_size, true), plant, "fmi2DoStep")
+            _check(set_cin(), ctrl, n_set)
+            _check(ctrl_step(t), ctrl, n_step)
+            _check(get_v(), ctrl, n_get)
+            _check(set_v(), plant, n_set)
+        _check(plant_step(t), plant, n_step)
         np.take(y_np, rec_ix, out=data[k, :n_rec])
         data[k, n_rec:] = v_np
 
@@ -294,7 +379,8 @@ def check_pair(fmu_dir: Path, guids: dict) -> None:
 
 
 def _raw(inst: _Instance, name: str):
-    """The C function itself (fmpy keeps the typed ctypes pointers in FMU2Slave._functions),
+    """The C function itself (fmpy keeps the typed ctypes pointers in FMU2Slave._functions
+    and FMU3Slave._functions),
     so that the loop pays no wrapper overhead; its status is checked by _check."""
     fn = getattr(inst.fmu, "_functions", {}).get(name)
     if fn is None:       # another fmpy layout: its wrappers raise on error, caught in cosimulate
@@ -303,10 +389,12 @@ def _raw(inst: _Instance, name: str):
 
 
 def _check(status: int, inst: _Instance, call: str) -> None:
-    # fmpy's wrappers already raise on fmi2Error/fmi2Fatal (FMICallException); a direct
-    # call of the raw function pointer returns the status, checked here in one place.
+    # fmpy's wrappers already raise on Error/Fatal (FMICallException); a direct call of the
+    # raw function pointer returns the status, checked here in one place (fmi2Status and
+    # fmi3Status share the codes).
     if status > 1:
-        label = {2: "fmi2Discard", 3: "fmi2Error", 4: "fmi2Fatal"}.get(status, f"status {status}")
+        label = {2: "Discard", 3: "Error", 4: "Fatal"}.get(status)
+        label = f"fmi{inst.fmi}{label}" if label else f"status {status}"
         raise CoSimulationError(f"{inst.label} FMU ({inst.path.name}): {call} returned {label} at "
                                 f"t = {inst.t:.9g} s")
 

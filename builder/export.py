@@ -51,6 +51,8 @@ from .errors import ModelError, SmartwingError
 from .design import (ControllerDesign, design_controller, design_report, failed_checks, report_summary, tip_nodes,
                      tip_rows)
 from .sampled import continuous_law, plot_stability_map
+from . import fmi3
+from .fmi3 import PLATFORMS3, host_platform_tuple
 from .fmu_interface import (DATA_FILE, UNITS, Variable, connections, controller_variables, plant_variables,
                             table_json, value_references, write_model_data)
 
@@ -384,19 +386,32 @@ class CompilerError(SmartwingError, RuntimeError):
     """No C compiler was found, or the native runtime did not compile."""
 
 
-NATIVE_RUNTIME = ("smartwing_fmi2.c", "smartwing_data.c", "smartwing_linalg.c")
-NATIVE_HEADERS = ("smartwing_runtime.h",)
+NATIVE_HEADERS = ("smartwing_runtime.h", "smartwing_instance.h")
 NATIVE_MODEL = {"plant": "smartwing_plant.c", "controller": "smartwing_controller.c"}
 # FMI 2.0 platform folder -> (shared-library suffix, zig target when cross-compiling)
 PLATFORMS = {"linux64": (".so", "x86_64-linux-gnu"), "win64": (".dll", "x86_64-windows-gnu"),
              "darwin64": (".dylib", "x86_64-macos")}
+
+
+def native_runtime(fmi: int = 2) -> tuple[str, ...]:
+    """The runtime's C files for an FMI version: its thin layer and the shared instance,
+    data reader and linear algebra."""
+    return (f"smartwing_fmi{fmi}.c", "smartwing_instance.c", "smartwing_data.c", "smartwing_linalg.c")
+
+
+def platforms(fmi: int = 2) -> dict[str, tuple[str, str]]:
+    """platform folder -> (library suffix, zig target): FMI 2.0 folders or FMI 3.0 tuples."""
+    return PLATFORMS if fmi == 2 else PLATFORMS3
 CFLAGS = ("-std=c99", "-O2", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror", "-pedantic")
 LOG_CATEGORIES = ("logStatusError", "logAll")
 
 
-def host_platform() -> str:
-    """The FMI 2.0 platform folder of this machine (linux64, win64, darwin64)."""
+def host_platform(fmi: int = 2) -> str:
+    """The platform folder of this machine: FMI 2.0 (linux64, win64, darwin64) or FMI 3.0
+    (x86_64-linux, ...)."""
     import platform
+    if fmi == 3:
+        return host_platform_tuple()
     system = {"Linux": "linux", "Windows": "win", "Darwin": "darwin"}.get(platform.system(), platform.system().lower())
     return f"{system}64"
 
@@ -433,25 +448,25 @@ def fmi2_headers() -> Path:
     return path
 
 
-def native_sources(kind: str) -> dict[str, bytes]:
-    """sources/ of a native FMU: the runtime, its header and the one model file."""
-    names = NATIVE_HEADERS + NATIVE_RUNTIME + (NATIVE_MODEL[kind],)
+def native_sources(kind: str, fmi: int = 2) -> dict[str, bytes]:
+    """sources/ of a native FMU: the runtime, its headers and the one model file."""
+    names = NATIVE_HEADERS + native_runtime(fmi) + (NATIVE_MODEL[kind],)
     return {name: (FMU_SRC / "native" / name).read_bytes() for name in names}
 
 
 def compile_native(kind: str, model_identifier: str, platform: str, compiler: list[str], target: str | None = None,
-                   extra_flags: tuple[str, ...] = ()) -> bytes:
-    """Compile the runtime and the model file of `kind` into one shared library for
-    `platform` (warnings are errors) and return its bytes."""
-    suffix = PLATFORMS[platform][0]
+                   extra_flags: tuple[str, ...] = (), fmi: int = 2) -> bytes:
+    """Compile the runtime (FMI `fmi`) and the model file of `kind` into one shared
+    library for `platform` (warnings are errors) and return its bytes."""
+    suffix = platforms(fmi)[platform][0]
     with tempfile.TemporaryDirectory(prefix="smartwing_cc_") as tmp:
         src = Path(tmp)
-        files = native_sources(kind)
+        files = native_sources(kind, fmi)
         for name, raw in files.items():
             (src / name).write_bytes(raw)
         out = f"{model_identifier}{suffix}"
         cmd = list(compiler) + (["-target", target] if target else []) + list(CFLAGS) + list(extra_flags)
-        if platform != "win64":
+        if "win" not in platform:
             cmd.append("-fPIC")
         cmd += ["-I.", f"-I{fmi2_headers()}", "-o", out] + [n for n in files if n.endswith(".c")] + ["-lm"]
         try:
@@ -464,23 +479,24 @@ def compile_native(kind: str, model_identifier: str, platform: str, compiler: li
         return (src / out).read_bytes()
 
 
-def native_binaries(kind: str, model_identifier: str, compiler: list[str] | None, cross: bool) -> dict[str, bytes]:
+def native_binaries(kind: str, model_identifier: str, compiler: list[str] | None, cross: bool,
+                    fmi: int = 2) -> dict[str, bytes]:
     """binaries/<platform>/<id>.<suffix> for the host (with `compiler`) and, with
-    cross = True and zig available, for the other platforms of PLATFORMS."""
-    host = host_platform()
+    cross = True and zig available, for the other platforms of platforms(fmi)."""
+    host, table = host_platform(fmi), platforms(fmi)
     out = {}
-    if compiler is not None and host in PLATFORMS:
-        out[host] = compile_native(kind, model_identifier, host, compiler)
+    if compiler is not None and host in table:
+        out[host] = compile_native(kind, model_identifier, host, compiler, fmi=fmi)
     zig = zig_cc() if cross else None
     if cross and zig is None:
         raise CompilerError("cross-compiling needs the [cross] extra: pip install 'smartwing-fmu[cross]' (ziglang)")
     if zig:
-        for plat, (_, target) in PLATFORMS.items():
+        for plat, (_, target) in table.items():
             if plat not in out:
-                out[plat] = compile_native(kind, model_identifier, plat, zig, target)
+                out[plat] = compile_native(kind, model_identifier, plat, zig, target, fmi=fmi)
     if not out:
         raise CompilerError("no binary was built: no C compiler for this platform")
-    return {f"binaries/{plat}/{model_identifier}{PLATFORMS[plat][0]}": raw for plat, raw in sorted(out.items())}
+    return {f"binaries/{plat}/{model_identifier}{table[plat][0]}": raw for plat, raw in sorted(out.items())}
 
 
 def native_cosim_element(model_identifier: str, kind: str) -> ET.Element:
@@ -491,7 +507,7 @@ def native_cosim_element(model_identifier: str, kind: str) -> ET.Element:
         "canBeInstantiatedOnlyOncePerProcess": "false", "canNotUseMemoryManagementFunctions": "false",
         "canGetAndSetFMUstate": "true", "canSerializeFMUstate": "true", "providesDirectionalDerivative": "false"})
     files = ET.SubElement(cosim, "SourceFiles")
-    for name in NATIVE_RUNTIME + (NATIVE_MODEL[kind],):
+    for name in native_runtime(2) + (NATIVE_MODEL[kind],):
         ET.SubElement(files, "File", {"name": name})
     return cosim
 
@@ -499,23 +515,37 @@ def native_cosim_element(model_identifier: str, kind: str) -> ET.Element:
 def build_native_fmu(kind: str, model_identifier: str, arrays: dict, variables: list[Variable], guid: str,
                      description: str, cfg: WingConfig, dest: Path, compiler: list[str] | None,
                      cross: bool = False) -> Path:
-    """One native FMU: modelDescription.xml, binaries/, sources/, resources/smartwing_data.bin."""
-    entries = {"modelDescription.xml": model_description(
-        variables, guid, model_identifier, description, cfg, native_cosim_element(model_identifier, kind),
-        list(LOG_CATEGORIES), f"smartwing-fmu {__version__} (native C99 runtime)")}
-    entries.update(native_binaries(kind, model_identifier, compiler, cross))
-    entries.update({f"sources/{name}": raw for name, raw in native_sources(kind).items()})
+    """One native FMU of FMI version cfg.fmu.fmi_version: modelDescription.xml,
+    binaries/, sources/ (FMI 3.0: with buildDescription.xml),
+    resources/smartwing_data.bin."""
+    fmi = cfg.fmu.fmi_version
+    if fmi == 3:
+        md = fmi3.model_description(variables, guid, model_identifier, description, cfg, list(LOG_CATEGORIES))
+    else:
+        md = model_description(variables, guid, model_identifier, description, cfg,
+                               native_cosim_element(model_identifier, kind), list(LOG_CATEGORIES),
+                               f"smartwing-fmu {__version__} (native C99 runtime)")
+    entries = {"modelDescription.xml": md}
+    entries.update(native_binaries(kind, model_identifier, compiler, cross, fmi))
+    entries.update({f"sources/{name}": raw for name, raw in native_sources(kind, fmi).items()})
+    if fmi == 3:
+        entries["sources/buildDescription.xml"] = fmi3.build_description(
+            model_identifier, list(native_runtime(3) + (NATIVE_MODEL[kind],)))
     entries[f"resources/{DATA_FILE}"] = write_model_data(kind, guid, variables, arrays)
     dest.parent.mkdir(parents=True, exist_ok=True)
     _write_zip(dest, entries)
     return dest
 
 
-def choose_backend(backend: str, cross: bool = False, warn=print) -> tuple[str, list[str] | None]:
+def choose_backend(backend: str, cross: bool = False, warn=print, fmi: int = 2) -> tuple[str, list[str] | None]:
     """(backend, host compiler) for a requested backend: "native" needs a C compiler (or
-    zig with cross), "auto" falls back to "python" with one warning line."""
+    zig with cross), "auto" falls back to "python" with one warning line (FMI 2.0 only:
+    pythonfmu writes no FMI 3.0)."""
     if backend not in ("auto", "native", "python"):
         raise ValueError(f"backend: {backend!r}; one of 'auto', 'native', 'python'")
+    if backend == "python" and fmi == 3:
+        raise CompilerError("--backend python writes FMI 2.0 only (pythonfmu); FMI 3.0 FMUs are native: "
+                            "use --backend native (or auto) with a C compiler")
     if backend == "python":
         return "python", None
     cc = find_c_compiler()
@@ -523,8 +553,9 @@ def choose_backend(backend: str, cross: bool = False, warn=print) -> tuple[str, 
         return "native", cc
     how = ("install a C compiler (cc, gcc or clang; or set CC), or the [cross] extra: "
            "pip install 'smartwing-fmu[cross]'")
-    if backend == "native":
-        raise CompilerError(f"--backend native: no C compiler found; {how}")
+    if backend == "native" or fmi == 3:
+        raise CompilerError(f"{'--backend native' if backend == 'native' else 'FMI 3.0'}: no C compiler found; "
+                            f"{how}")
     warn(f"warning: no C compiler found, building pythonfmu FMUs (they need Python with numpy in the host); "
          f"for native FMUs {how}")
     return "python", None
@@ -600,7 +631,7 @@ def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross
     unstable at [fmu] step_size under [fmu] master with [control] law (the message names
     the largest stable step), and, unless allow_failed_checks, any failed design check
     (peak voltages within the limit, closed loops stable)."""
-    backend, compiler = choose_backend(backend, cross, warn=progress)
+    backend, compiler = choose_backend(backend, cross, warn=progress, fmi=cfg.fmu.fmi_version)
     final = Path(out_dir)
     out = _stage_dir(final)                # everything is written here, then moved into place
     try:
@@ -665,6 +696,9 @@ def _recover(final: Path) -> None:
         shutil.rmtree(p, ignore_errors=True)
 
 
+BUILD_SET = (PLANT_FILE, CONTROLLER_FILE, SSP_FILE)
+
+
 def _publish(stage: Path, final: Path) -> None:
     """Move the complete set from stage to final: files of final that the build does not
     write are carried over, then final is renamed aside and stage into its place (two
@@ -672,7 +706,9 @@ def _publish(stage: Path, final: Path) -> None:
     try:
         if final.is_dir():
             for item in final.iterdir():
-                if not (stage / item.name).exists():
+                # an FMU set's own files are never carried over: an FMI 3.0 build leaves
+                # no SSP of an earlier FMI 2.0 build beside its FMUs
+                if item.name not in BUILD_SET and not (stage / item.name).exists():
                     (shutil.copytree if item.is_dir() else shutil.copy2)(item, stage / item.name)
             old = final.parent / f".{final.name}.previous-{os.getpid()}"
             os.rename(final, old)
@@ -719,14 +755,17 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
         ctrl = step("controller FMU (pythonfmu)", lambda: build_fmu(
             "smartwing_controller.py", "controller.npz", data.controller, data.controller_vars, guid["controller"],
             descriptions["controller"], cfg, out / CONTROLLER_FILE))
-    ssp = step("SSP", lambda: write_ssp(out / SSP_FILE, plant, ctrl, data, cfg))
+    fmi = cfg.fmu.fmi_version
+    # SSP 1.0 has neither array connectors nor FMI 3.0 components (fmi3 module docstring)
+    ssp = step("SSP", lambda: write_ssp(out / SSP_FILE, plant, ctrl, data, cfg)) if fmi == 2 else None
     step("stability map", lambda: plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
                                                      f"{cfg.name}: sampled closed loop against the step"))
     rep["source"] = Path(cfg.source).name          # no machine-specific paths in fmus/
     (out / "design_report.json").write_text(json.dumps(rep, indent=1) + "\n")
     (out / "design_summary.txt").write_text(report_summary(rep) + "\n")
     summary = {"case": cfg.name, "source": Path(cfg.source).name, "version": __version__, "backend": backend,
-               "fmus": {"plant": plant.name, "controller": ctrl.name, "ssp": ssp.name},
+               "fmi_version": fmi,
+               "fmus": {"plant": plant.name, "controller": ctrl.name, "ssp": ssp.name if ssp else None},
                "guid": guid,
                "free_dof": model.n_free, "retained_modes": des.reduced.n_modes,
                "inputs": list(des.reduced.electrode_names), "trim_voltage_V": des.reduced.trim_voltage,
@@ -778,21 +817,38 @@ def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, all
 
 
 def interface_markdown(data: FmuData, cfg: WingConfig) -> str:
-    """The FMU interface documentation, generated from the variable tables."""
+    """The FMU interface documentation of the build, generated from the variable tables:
+    the FMI version built first; the FMI 2.0 scalars and the FMI 3.0 arrays are the same
+    table (value references differ: FMI 2.0 numbers every scalar, FMI 3.0 every variable
+    by the row of its first element)."""
     from .fmu_interface import markdown_table
+    fmi = cfg.fmu.fmi_version
     conns = connections(data.plant_vars, data.controller_vars)
+    conns3 = sorted({(a, av.split("[")[0], b, bv.split("[")[0]) for a, av, b, bv in conns},
+                    key=lambda c: (c[0] != "plant", c[1]))
+    fmi2_part = [
+        "## FMI 2.0 (`[fmu] fmi_version = 2`): scalar variables, value reference = row", "",
+        "### Plant", "", markdown_table(data.plant_vars), "",
+        "### Controller", "", markdown_table(data.controller_vars), "",
+        f"### Connections ({len(conns)} scalars, as in `{SSP_FILE}`)", "",
+        "| from | to |", "| --- | --- |", *[f"| {a}.{av} | {b}.{bv} |" for a, av, b, bv in conns], "",
+        "`controller.roll_rate_command` is left unconnected in the SSP: it keeps its start value (the design "
+        "rate) unless the importer sets or connects it.", ""]
+    fmi3_part = [
+        "## FMI 3.0 (`[fmu] fmi_version = 3`, `smartwing build --fmi 3`): array variables", "",
+        "Arrays are Float64 with a `<Dimension>`; get and set move all their elements. No SSP is written "
+        "(SSP 1.0 has no array connectors and no FMI 3.0 components): connect the pair as below.", "",
+        "### Plant", "", fmi3.variable_table_markdown(data.plant_vars), "",
+        "### Controller", "", fmi3.variable_table_markdown(data.controller_vars), "",
+        f"### Connections ({len(conns3)} variables, {len(conns)} values)", "",
+        "| from | to |", "| --- | --- |", *[f"| {a}.{av} | {b}.{bv} |" for a, av, b, bv in conns3], "",
+        "`controller.roll_rate_command` is left unconnected: it keeps its start value (the design rate).", ""]
     return "\n".join([
         f"# FMU interface ({cfg.name}; generated by `smartwing build` from builder/fmu_interface.py)", "",
-        f"`{PLANT_FILE}` (model identifier `{PLANT_NAME}`) and `{CONTROLLER_FILE}` (`{CONTROLLER_NAME}`): FMI 2.0 "
-        "co-simulation; value reference = row order. Sign conventions: roll rate positive right tip up; w "
-        "positive up; chi are the mass-normalised real modal coordinates (kg^0.5 m).", "",
-        "## Plant", "", markdown_table(data.plant_vars), "",
-        "## Controller", "", markdown_table(data.controller_vars), "",
-        f"## Connections ({len(conns)}, as in `{SSP_FILE}`)", "",
-        "| from | to |", "| --- | --- |",
-        *[f"| {a}.{av} | {b}.{bv} |" for a, av, b, bv in conns], "",
-        "`controller.roll_rate_command` is left unconnected in the SSP: it keeps its start value (the design "
-        "rate) unless the importer sets or connects it.", ""])
+        f"`{PLANT_FILE}` (model identifier `{PLANT_NAME}`) and `{CONTROLLER_FILE}` (`{CONTROLLER_NAME}`): "
+        f"co-simulation, this build FMI {fmi}.0. Sign conventions: roll rate positive right tip up; w positive "
+        "up; chi are the mass-normalised real modal coordinates (kg^0.5 m).", "",
+        *(fmi2_part + fmi3_part if fmi == 2 else fmi3_part + fmi2_part)])
 
 
 def _plant_description(cfg: WingConfig, des: ControllerDesign) -> str:
@@ -807,8 +863,9 @@ def summary_text(s: dict) -> str:
     def lim(law, m):
         r = smap[law][m]
         return (">= " if r["stable_on_grid"] else "") + f"{r['largest_stable_step_s'] * 1e3:.3g} ms"
-    lines = [f"built {s['fmus']['plant']}, {s['fmus']['controller']}, {s['fmus']['ssp']} for '{s['case']}' "
-             f"({s['backend']} backend) in {s['total_s']:.1f} s",
+    files = ", ".join(f for f in s["fmus"].values() if f)
+    lines = [f"built {files} for '{s['case']}' (FMI {s['fmi_version']}.0, {s['backend']} backend) in "
+             f"{s['total_s']:.1f} s",
              f"  plant        {s['free_dof']} free DOF -> {s['retained_modes']} modes; inputs "
              f"{', '.join(s['inputs'])}; trim {s['trim_voltage_V']:.2f} V",
              f"  controller   {s['law']} RSS-LQR for h = {s['step_size_s'] * 1e3:g} ms, {s['master']} master: "

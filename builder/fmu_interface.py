@@ -23,6 +23,7 @@ coordinates of builder.reduction (q = T chi, T mass-normalised, so chi is in kg^
 from __future__ import annotations
 
 import json
+import re
 import struct
 from dataclasses import asdict, dataclass
 
@@ -147,6 +148,53 @@ def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltage
     return out
 
 
+@dataclass(frozen=True)
+class ArrayVariable:
+    """One variable of an FMI 3.0 FMU: rows first..first + length - 1 of the scalar table.
+    name: the table's name without the index ("chi" for chi[1..8]); is_array: declared
+    with a <Dimension> (even of length 1); value reference = first (the row of element 1)."""
+
+    name: str
+    first: int
+    length: int
+    is_array: bool
+
+
+_INDEXED = re.compile(r"^(.+)\[(\d+)\]$")
+
+
+def array_groups(variables: list[Variable]) -> list[ArrayVariable]:
+    """The FMI 3.0 variables of a scalar table: consecutive rows name[1], name[2], ...
+    name[n] (one type, causality, variability and unit) form the array `name`; every other
+    row is a scalar of its own."""
+    out: list[ArrayVariable] = []
+    i = 0
+    while i < len(variables):
+        m = _INDEXED.match(variables[i].name)
+        if not m or m.group(2) != "1":
+            out.append(ArrayVariable(variables[i].name, i, 1, False))
+            i += 1
+            continue
+        base, first, n = m.group(1), variables[i], 1
+        while i + n < len(variables):
+            v = variables[i + n]
+            if v.name != f"{base}[{n + 1}]" or (v.type, v.causality, v.variability, v.unit) != (
+                    first.type, first.causality, first.variability, first.unit):
+                break
+            n += 1
+        out.append(ArrayVariable(base, i, n, True))
+        i += n
+    return out
+
+
+def var_span(variables: list[Variable]) -> list[int]:
+    """Per scalar row: the length of the FMI 3.0 variable that starts there, 0 inside an array."""
+    span = [0] * len(variables)
+    for g in array_groups(variables):
+        span[g.first] = g.length
+    return span
+
+
 def table_json(variables: list[Variable]) -> str:
     """The table as shipped in the FMU resources (variables.json)."""
     return json.dumps([asdict(v) for v in variables], indent=1)
@@ -239,8 +287,8 @@ def write_model_data(kind: str, guid: str, variables: list[Variable], arrays: di
     "SMWDATA1", then uint32 n_entries and 0, then per entry a 32-byte NUL-padded name,
     uint32 kind (1 float64 matrix row-major, 2 UTF-8 text), rows, cols, 0 and the payload
     (float64 little-endian, or the text NUL-padded to 8 bytes).  Entries: kind, guid, the
-    variable table (var_names, var_type, var_causality, var_variability, var_start) and
-    the model's arrays (MODEL_DATA[kind], each checked to be present, finite and 2-D or 1-D)."""
+    variable table (var_names, var_type, var_causality, var_variability, var_start, and
+    var_span: the FMI 3.0 array variables, array_groups) and the model's arrays (MODEL_DATA[kind], each checked to be present, finite and 2-D or 1-D)."""
     layout = MODEL_DATA[kind]
     if set(arrays) != set(layout):
         raise ValueError(f"{kind} data: arrays {sorted(arrays)}, expected {sorted(layout)}")
@@ -250,7 +298,7 @@ def write_model_data(kind: str, guid: str, variables: list[Variable], arrays: di
         ("var_type", [_TYPE[v.type] for v in variables]),
         ("var_causality", [_CAUSALITY[v.causality] for v in variables]),
         ("var_variability", [_VARIABILITY[v.variability] for v in variables]),
-        ("var_start", starts)]
+        ("var_start", starts), ("var_span", var_span(variables))]
     entries += [(name, arrays[name]) for name in layout]
     out = [b"SMWDATA1", struct.pack("<II", len(entries), 0)]
     for name, value in entries:

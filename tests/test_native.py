@@ -408,8 +408,8 @@ def test_compile_errors_name_the_platform(monkeypatch):
 
 def test_native_runtime_includes_only_libc_libm_and_the_fmi_headers():
     import re
-    allowed = {"<math.h>", "<stdarg.h>", "<stddef.h>", "<stdio.h>", "<stdlib.h>", "<string.h>",
-               '"fmi2Functions.h"', '"smartwing_runtime.h"'}
+    allowed = {"<math.h>", "<stdarg.h>", "<stddef.h>", "<stdint.h>", "<stdio.h>", "<stdlib.h>", "<string.h>",
+               '"fmi2Functions.h"', '"fmi3Functions.h"', '"smartwing_runtime.h"', '"smartwing_instance.h"'}
     for src in (ROOT / "fmu_src" / "native").glob("*.[ch]"):
         found = set(re.findall(r"^#include\s+([<\"][^>\"]+[>\"])", src.read_text(), re.M))
         assert found <= allowed, f"{src.name} includes {found - allowed}"

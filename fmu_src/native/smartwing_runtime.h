@@ -1,11 +1,12 @@
 /*
- * smartwing-fmu native runtime: what the FMI layer (smartwing_fmi2.c) and the models
- * (smartwing_plant.c, smartwing_controller.c) share.  C99, libc and libm only.
+ * smartwing-fmu native runtime: what the FMI layers and the models (smartwing_plant.c,
+ * smartwing_controller.c) share.  C99, libc and libm only.
  *
- * Layout (after the Modelica Reference FMUs): the FMI 2.0 state machine, the argument
- * checks, logging and the FMU state live in smartwing_fmi2.c and know no physics; each
- * model is one small file of equations behind the smw_model_* functions below; one FMU
- * ships the runtime and exactly one model file.
+ * Layout (after the Modelica Reference FMUs): the state machine, the argument checks,
+ * logging and the FMU state live in smartwing_instance.c (no FMI types) and know no
+ * physics; smartwing_fmi2.c and smartwing_fmi3.c are thin layers over it for FMI 2.0
+ * and 3.0; each model is one small file of equations behind the smw_model_* functions
+ * below; one FMU ships the instance, one layer and exactly one model file.
  *
  * Model data: resources/smartwing_data.bin, written by the builder
  * (builder/fmu_interface.py, write_model_data, which also documents the format).  It
