@@ -468,7 +468,9 @@ def compile_native(kind: str, model_identifier: str, platform: str, compiler: li
         cmd = list(compiler) + (["-target", target] if target else []) + list(CFLAGS) + list(extra_flags)
         if "win" not in platform:
             cmd.append("-fPIC")
-        cmd += ["-I.", f"-I{fmi2_headers()}", "-o", out] + [n for n in files if n.endswith(".c")] + ["-lm"]
+        # the FMI headers as system headers: the standard's own fmi3FunctionTypes.h declares
+        # two callbacks without a prototype, which clang -pedantic flags; our code stays -Werror
+        cmd += ["-I.", "-isystem", str(fmi2_headers()), "-o", out] + [n for n in files if n.endswith(".c")] + ["-lm"]
         try:
             proc = subprocess.run(cmd, cwd=src, capture_output=True, text=True, timeout=300)
         except (OSError, subprocess.TimeoutExpired) as exc:
