@@ -1,8 +1,10 @@
-"""Co-simulation throughput of the default wing: the native pair (fmus/) against the
-pythonfmu pair (built from the same case into a temporary folder), in the same run.
+"""Co-simulation throughput of the default wing: the native FMI 2.0 pair (fmus/) against
+the pythonfmu pair and the native FMI 3.0 pair (both built from the same case into a
+temporary folder), in the same run.
 
 * macro steps per second of the coupled run through our fmpy master (builder.cosim,
-  1 ms communication step, 4 s = 4000 steps), median of REPEATS runs, for both pairs;
+  1 ms communication step, 4 s = 4000 steps), median of REPEATS runs, for the three
+  pairs (FMI 3.0: FMU3Slave, array variables);
 * microseconds per FMI call, per FMU and backend: fmi2DoStep, the batched fmi2GetReal of
   all outputs and the batched fmi2SetReal of all inputs, called through fmpy's raw ctypes
   functions with preallocated buffers (as the master does), median over CALLS calls;
@@ -101,7 +103,7 @@ def pair_rates(dirs: dict) -> dict:
     """Macro steps per second of each pair, the runs interleaved (A B A B ...) so that
     both pairs see the same load of a shared machine; the ratio is the median of the
     per-round ratios."""
-    rates = {k: [] for k in dirs}
+    rates: dict[str, list] = {k: [] for k in dirs}
     for _ in range(REPEATS):
         for k, d in dirs.items():
             r = cosimulate(d, 4.0, 1e-3)
@@ -126,9 +128,10 @@ def libcosim_rate(ssp: Path) -> dict:
 
 def main() -> int:
     with tempfile.TemporaryDirectory(prefix="smartwing_bench_") as tmp:
-        py_dir = Path(tmp)
+        py_dir, fmi3_dir = Path(tmp) / "python", Path(tmp) / "fmi3"
         build(config.load_default(), py_dir, progress=lambda *_: None, backend="python")
-        pairs = pair_rates({"native": FMUS, "python": py_dir})
+        build(config.load_default({"fmu.fmi_version": 3}), fmi3_dir, progress=lambda *_: None, backend="native")
+        pairs = pair_rates({"native": FMUS, "python": py_dir, "native_fmi3": fmi3_dir})
         calls = {"native": {"plant": per_call(FMUS / PLANT_FILE, floor=True),
                             "controller": per_call(FMUS / CONTROLLER_FILE)},
                  "python": {"plant": per_call(py_dir / PLANT_FILE), "controller": per_call(py_dir / CONTROLLER_FILE)}}
@@ -136,6 +139,7 @@ def main() -> int:
     out = {"machine": platform.platform(), "python": platform.python_version(),
            "command": "python benchmarks/cosim_throughput.py",
            "macro_steps_per_s": {"native_fmpy_master": pairs["native"], "python_fmpy_master": pairs["python"],
+                                 "native_fmi3_fmpy_master": pairs["native_fmi3"],
                                  "native_libcosim": libcosim_rate(FMUS / SSP_FILE)},
            "native_over_python_per_round": pairs["ratio_per_round"],
            "native_over_python": round(ratio, 2), "goal_ratio": GOAL_RATIO, "goal_met": ratio >= GOAL_RATIO,

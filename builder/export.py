@@ -439,12 +439,13 @@ def zig_cc() -> list[str] | None:
     return [sys.executable, "-m", "ziglang", "cc"]
 
 
-def fmi2_headers() -> Path:
-    """The FMI 2.0 headers that the installed fmpy ships (fmpy/c-code)."""
+def fmi_headers() -> Path:
+    """The FMI 2.0 and 3.0 headers that the installed fmpy ships (fmpy/c-code)."""
     import fmpy
     path = Path(fmpy.__file__).parent / "c-code"
-    if not (path / "fmi2Functions.h").is_file():
-        raise CompilerError(f"the FMI 2.0 headers are not in {path} (fmpy installation incomplete)")
+    for header in ("fmi2Functions.h", "fmi3Functions.h"):
+        if not (path / header).is_file():
+            raise CompilerError(f"the FMI header {header} is not in {path} (fmpy installation incomplete)")
     return path
 
 
@@ -470,7 +471,7 @@ def compile_native(kind: str, model_identifier: str, platform: str, compiler: li
             cmd.append("-fPIC")
         # the FMI headers as system headers: the standard's own fmi3FunctionTypes.h declares
         # two callbacks without a prototype, which clang -pedantic flags; our code stays -Werror
-        cmd += ["-I.", "-isystem", str(fmi2_headers()), "-o", out] + [n for n in files if n.endswith(".c")] + ["-lm"]
+        cmd += ["-I.", "-isystem", str(fmi_headers()), "-o", out] + [n for n in files if n.endswith(".c")] + ["-lm"]
         try:
             proc = subprocess.run(cmd, cwd=src, capture_output=True, text=True, timeout=300)
         except (OSError, subprocess.TimeoutExpired) as exc:

@@ -168,6 +168,9 @@ def test_reduction_control_and_damping_defaults():
     ("control", "q", 1.0, "unknown key"),
     ("damping", "ratio", 0.5, "[0, 0.2]"),
     ("damping", "frequency", -1.0, "(0,"),
+    ("fmu", "fmi_version", 4, "[2, 3]"),
+    ("fmu", "fmi_version", "3.0", "[2, 3]"),
+    ("fmu", "fmi_version", True, "[2, 3]"),
 ])
 def test_bad_reduction_control_damping(default_dict, table, key, value, words):
     default_dict.setdefault(table, {})[key] = value

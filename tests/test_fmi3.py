@@ -32,7 +32,7 @@ from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
 from builder.cosim import cosimulate
-from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, find_c_compiler, fmi2_headers
+from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, find_c_compiler, fmi_headers
 
 ROOT = Path(__file__).resolve().parent.parent
 FMUS = ROOT / "fmus"                         # the committed FMI 2.0 pair of the default case
@@ -210,7 +210,7 @@ def test_sanitized_c_host_runs_every_fmi3_misuse_sequence_clean(fmi3_dir, tmp_pa
         ident = md.coSimulation.modelIdentifier
         lib = d / "binaries" / "x86_64-linux" / f"{ident}.so"
         sources = sorted(str(p) for p in (d / "sources").glob("*.c"))
-        _run(cc + ["-std=c99", "-shared", "-fPIC", *SANITIZE, f"-I{d / 'sources'}", f"-I{fmi2_headers()}",
+        _run(cc + ["-std=c99", "-shared", "-fPIC", *SANITIZE, f"-I{d / 'sources'}", f"-I{fmi_headers()}",
                    "-o", str(lib), *sources, "-lm"])
         wiring += [f"{kind}_lib {lib}", f"{kind}_dir {d / 'resources'}{os.sep}", f"{kind}_token {md.guid}"]
     pv = {v.name: v for v in mds["plant"].modelVariables}
@@ -231,7 +231,7 @@ def test_sanitized_c_host_runs_every_fmi3_misuse_sequence_clean(fmi3_dir, tmp_pa
                f"ctrl_sat_steps {cv['saturated_steps'].valueReference}"]
     (tmp_path / "wiring.txt").write_text("\n".join(wiring) + "\n")
     host = tmp_path / "host3"
-    _run(cc + ["-std=c99", *SANITIZE, f"-I{fmi2_headers()}", "-o", str(host),
+    _run(cc + ["-std=c99", *SANITIZE, f"-I{fmi_headers()}", "-o", str(host),
                str(ROOT / "tests/c/smartwing_host3.c"), "-ldl", "-lm"])
     env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1:abort_on_error=0",
            "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1"}

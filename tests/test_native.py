@@ -31,7 +31,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from builder.cosim import cosimulate, cosimulate_libcosim
-from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, find_c_compiler, fmi2_headers
+from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, find_c_compiler, fmi_headers
 
 ROOT = Path(__file__).resolve().parent.parent
 FMUS = ROOT / "fmus"
@@ -73,7 +73,7 @@ def test_sanitized_c_host_runs_every_misuse_sequence_clean(tmp_path, cc):
         ident = md.coSimulation.modelIdentifier
         sources = sorted(str(p) for p in (d / "sources").glob("*.c"))
         lib = d / "binaries" / "linux64" / f"{ident}.so"
-        _run(cc + ["-std=c99", "-shared", "-fPIC", *SANITIZE, f"-I{d / 'sources'}", f"-I{fmi2_headers()}",
+        _run(cc + ["-std=c99", "-shared", "-fPIC", *SANITIZE, f"-I{d / 'sources'}", f"-I{fmi_headers()}",
                    "-o", str(lib), *sources, "-lm"])
         libs[kind] = lib
         uri = (d / "resources").as_uri()
@@ -95,7 +95,7 @@ def test_sanitized_c_host_runs_every_misuse_sequence_clean(tmp_path, cc):
                f"ctrl_V1 {cv['V[1]']}", f"ctrl_flag {cv['compensate_feedthrough']}"]
     (tmp_path / "wiring.txt").write_text("\n".join(wiring) + "\n")
     host = tmp_path / "host"
-    _run(cc + ["-std=c99", *SANITIZE, f"-I{fmi2_headers()}", "-o", str(host), str(ROOT / "tests/c/smartwing_host.c"),
+    _run(cc + ["-std=c99", *SANITIZE, f"-I{fmi_headers()}", "-o", str(host), str(ROOT / "tests/c/smartwing_host.c"),
                "-ldl", "-lm"])
     env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1:abort_on_error=0",
            "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1"}
@@ -392,6 +392,19 @@ def test_native_backend_without_compiler_is_a_one_line_cli_error(monkeypatch, tm
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "no C compiler found" in err and "Traceback" not in err
     assert not list(tmp_path.iterdir())                       # nothing half-written
+
+
+def test_fmi3_without_a_compiler_or_with_pythonfmu_is_a_one_line_cli_error(monkeypatch, tmp_path, capsys):
+    """pythonfmu writes FMI 2.0 only: an FMI 3.0 build never falls back to it."""
+    from builder.cli import main
+    assert main(["build", "--backend", "python", "--fmi", "3", "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "FMI 2.0 only" in err
+    _no_compiler(monkeypatch)
+    assert main(["build", "--fmi", "3", "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "FMI 3.0: no C compiler found" in err
+    assert not list(tmp_path.iterdir())
 
 
 def test_unknown_backend_is_refused():
