@@ -53,8 +53,8 @@ from .design import (ControllerDesign, design_controller, design_report, failed_
 from .sampled import continuous_law, plot_stability_map
 from . import fmi3
 from .fmi3 import PLATFORMS3, host_platform_tuple
-from .fmu_interface import (DATA_FILE, UNITS, Variable, connections, controller_variables, plant_variables,
-                            table_json, value_references, write_model_data)
+from .fmu_interface import (DATA_FILE, Variable, common_elements, connections, controller_variables,
+                            plant_variables, table_json, value_references, write_model_data)
 
 def _fmu_src() -> Path:
     """The slave sources (the top-level fmu_src package, installed alongside builder)."""
@@ -278,17 +278,7 @@ def model_description(variables: list[Variable], guid: str, model_name: str, des
              "variableNamingConvention": "structured", "numberOfEventIndicators": "0"}
     root = ET.Element("fmiModelDescription", attrs)
     root.append(cosim)
-    units = ET.SubElement(root, "UnitDefinitions")
-    for name in sorted({v.unit for v in variables if v.type == "Real"}):
-        u = ET.SubElement(units, "Unit", {"name": name})
-        base = UNITS[name]
-        if base:
-            ET.SubElement(u, "BaseUnit", {k: str(e) for k, e in base.items()})
-    cats = ET.SubElement(root, "LogCategories")
-    for c in log_categories:
-        ET.SubElement(cats, "Category", {"name": c})
-    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": _num(cfg.fmu.stop_time),
-                                              "stepSize": _num(cfg.fmu.step_size)})
+    common_elements(root, variables, log_categories, cfg.fmu.stop_time, cfg.fmu.step_size)
     mv = ET.SubElement(root, "ModelVariables")
     index = {}
     for vr, v in enumerate(variables):

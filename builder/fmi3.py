@@ -26,7 +26,7 @@ from xml.etree import ElementTree as ET
 
 from . import __version__
 from .config import WingConfig
-from .fmu_interface import UNITS, ArrayVariable, Variable, array_groups
+from .fmu_interface import ArrayVariable, Variable, array_groups, common_elements
 
 FMI3_TYPE = {"Real": "Float64", "Boolean": "Boolean", "Integer": "Int32"}
 
@@ -115,16 +115,7 @@ def model_description(variables: list[Variable], token: str, model_identifier: s
         "generationTool": f"smartwing-fmu {__version__} (native C99 runtime, FMI 3.0)",
         "variableNamingConvention": "structured"})
     root.append(cosim_element(model_identifier))
-    units = ET.SubElement(root, "UnitDefinitions")
-    for name in sorted({v.unit for v in variables if v.type == "Real"} | {"s"}):
-        u = ET.SubElement(units, "Unit", {"name": name})
-        if UNITS[name]:
-            ET.SubElement(u, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
-    cats = ET.SubElement(root, "LogCategories")
-    for c in log_categories:
-        ET.SubElement(cats, "Category", {"name": c})
-    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": _num(cfg.fmu.stop_time),
-                                              "stepSize": _num(cfg.fmu.step_size)})
+    common_elements(root, variables, log_categories, cfg.fmu.stop_time, cfg.fmu.step_size, extra_units=("s",))
     mv = ET.SubElement(root, "ModelVariables")
     # the independent variable: value reference one past the table (the runtime returns
     # the instance's time for it and refuses to set it)

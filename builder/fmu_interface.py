@@ -195,6 +195,25 @@ def var_span(variables: list[Variable]) -> list[int]:
     return span
 
 
+def common_elements(root, variables: list[Variable], log_categories, stop_time: float, step_size: float,
+                    extra_units=()) -> None:
+    """The modelDescription.xml elements that FMI 2.0 and 3.0 write alike, appended to
+    root (an ElementTree element) after the interface element: UnitDefinitions (every
+    Real's unit and extra_units, with BaseUnit exponents where SI expresses them),
+    LogCategories and the DefaultExperiment [s]."""
+    from xml.etree import ElementTree as ET
+    units = ET.SubElement(root, "UnitDefinitions")
+    for name in sorted({v.unit for v in variables if v.type == "Real"} | set(extra_units)):
+        u = ET.SubElement(units, "Unit", {"name": name})
+        if UNITS[name]:
+            ET.SubElement(u, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+    cats = ET.SubElement(root, "LogCategories")
+    for c in log_categories:
+        ET.SubElement(cats, "Category", {"name": c})
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(stop_time)),
+                                              "stepSize": repr(float(step_size))})
+
+
 def table_json(variables: list[Variable]) -> str:
     """The table as shipped in the FMU resources (variables.json)."""
     return json.dumps([asdict(v) for v in variables], indent=1)

@@ -33,6 +33,7 @@ from fmpy.validation import validate_fmu
 
 from builder.cosim import cosimulate
 from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, find_c_compiler, fmi_headers
+from trajectories import relative_difference
 
 ROOT = Path(__file__).resolve().parent.parent
 FMUS = ROOT / "fmus"                         # the committed FMI 2.0 pair of the default case
@@ -48,16 +49,6 @@ def fmi3_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmi3") / "fmus"
     build(config.load_default({"fmu.fmi_version": 3}), out, progress=lambda *_: None, backend="native")
     return out
-
-
-def _relative_difference(a, b) -> float:
-    worst = 0.0
-    for n in a.names:
-        x, y = a[n][:-1], b[n][:-1]          # the last row holds no voltages
-        scale = np.max(np.abs(x))
-        if scale > 0:
-            worst = max(worst, float(np.max(np.abs(x - y)) / scale))
-    return worst
 
 
 def test_the_build_writes_fmi3_and_no_ssp(fmi3_dir):
@@ -111,7 +102,7 @@ def test_fmi3_and_fmi2_pairs_give_the_same_trajectories(fmi3_dir, master):
         a = cosimulate(FMUS, step_size=1e-3, master=master, **kw)
         b = cosimulate(fmi3_dir, step_size=1e-3, master=master, **kw)
         assert a.names == b.names
-        assert _relative_difference(a, b) <= 1e-10, kw
+        assert relative_difference(a, b) <= 1e-10, kw
 
 
 def test_arrays_units_and_structure(fmi3_dir):
@@ -267,4 +258,4 @@ def test_sources_alone_compile_with_fmpy_and_cosimulate_the_same(fmi3_dir, tmp_p
     ref = cosimulate(fmi3_dir, 2.0, 1e-3)
     new = cosimulate(out, 2.0, 1e-3)
     # the same C code by another compiler invocation (CMake's Release flags): round-off only
-    assert _relative_difference(ref, new) <= 1e-10
+    assert relative_difference(ref, new) <= 1e-10

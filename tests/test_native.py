@@ -32,6 +32,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from builder.cosim import cosimulate, cosimulate_libcosim
 from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, find_c_compiler, fmi_headers
+from trajectories import relative_difference
 
 ROOT = Path(__file__).resolve().parent.parent
 FMUS = ROOT / "fmus"
@@ -198,26 +199,16 @@ def both_backends(tmp_path_factory):
     return root / "native", root / "python"
 
 
-def _relative_difference(a, b) -> float:
-    worst = 0.0
-    for n in a.names:
-        x, y = a[n][:-1], b[n][:-1]          # the last row holds no voltages
-        scale = np.max(np.abs(x))
-        if scale > 0:
-            worst = max(worst, float(np.max(np.abs(x - y)) / scale))
-    return worst
-
-
 def test_native_and_pythonfmu_pairs_give_the_same_trajectories(both_backends):
     native, python = both_backends
     roll = [cosimulate(d, 4.0, 1e-3) for d in (native, python)]
     # Same matrices (one design), same exact-ZOH algorithm (Pade 13 expm): round-off only.
     # Measured 6.7e-11 (roll) and 2.1e-11 (modes), in the weakly excited chi[7] and the tip
     # accelerations; the bound is 1e-10.
-    assert _relative_difference(*roll) <= 1e-10
+    assert relative_difference(*roll) <= 1e-10
     params = {"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5}
     modes = [cosimulate(d, 1.5, 1e-3, plant_parameters=params) for d in (native, python)]
-    assert _relative_difference(*modes) <= 1e-10
+    assert relative_difference(*modes) <= 1e-10
 
 
 def test_backends_agree_on_a_jacobi_design_at_5ms(tmp_path):
@@ -232,7 +223,7 @@ def test_backends_agree_on_a_jacobi_design_at_5ms(tmp_path):
     for backend in ("native", "python"):
         build(cfg, tmp_path / backend, progress=lambda *_: None, backend=backend)
     runs = [cosimulate(tmp_path / b, 2.0, 5e-3, master="jacobi") for b in ("native", "python")]
-    assert _relative_difference(*runs) <= 1e-9
+    assert relative_difference(*runs) <= 1e-9
 
 
 def test_backends_share_the_variable_table(both_backends):

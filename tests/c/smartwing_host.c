@@ -24,18 +24,8 @@
 #include <string.h>
 
 #include "fmi2Functions.h"
+#include "host_common.h"
 
-static int failures = 0, errors_logged = 0;
-
-#define EXPECT(cond, ...)                                  \
-    do {                                                   \
-        if (!(cond)) {                                     \
-            failures++;                                    \
-            printf("FAIL (line %d): ", __LINE__);          \
-            printf(__VA_ARGS__);                           \
-            printf("\n");                                  \
-        }                                                  \
-    } while (0)
 
 static void logger(fmi2ComponentEnvironment env, fmi2String name, fmi2Status status, fmi2String category,
                    fmi2String message, ...)
@@ -76,23 +66,9 @@ typedef struct {
     fmi2SetDebugLoggingTYPE *debug_logging;
 } Api;
 
-static void *sym(void *lib, const char *name)
-{
-    void *p = dlsym(lib, name);
-    if (!p) {
-        printf("FAIL: symbol %s missing\n", name);
-        exit(1);
-    }
-    return p;
-}
-
 static void load(Api *a, const char *path)
 {
-    a->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!a->lib) {
-        printf("FAIL: dlopen %s: %s\n", path, dlerror());
-        exit(1);
-    }
+    a->lib = open_library(path);
     *(void **)&a->instantiate = sym(a->lib, "fmi2Instantiate");
     *(void **)&a->free_instance = sym(a->lib, "fmi2FreeInstance");
     *(void **)&a->setup = sym(a->lib, "fmi2SetupExperiment");
@@ -354,8 +330,5 @@ int main(int argc, char **argv)
     EXPECT(fabs(P / 1.5 - 1.0) < 0.005, "roll rate %g not within 0.5 %% of 1.5 rad/s", P);
     misuse_plant(&plant);
     misuse_controller(&ctrl);
-    dlclose(plant.lib);
-    dlclose(ctrl.lib);
-    printf("%d expectation(s) failed; %d error message(s) logged\n", failures, errors_logged);
-    return failures ? 1 : 0;
+    return finish(plant.lib, ctrl.lib);
 }

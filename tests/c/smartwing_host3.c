@@ -24,18 +24,8 @@
 #include <string.h>
 
 #include "fmi3Functions.h"
+#include "host_common.h"
 
-static int failures = 0, errors_logged = 0;
-
-#define EXPECT(cond, ...)                                  \
-    do {                                                   \
-        if (!(cond)) {                                     \
-            failures++;                                    \
-            printf("FAIL (line %d): ", __LINE__);          \
-            printf(__VA_ARGS__);                           \
-            printf("\n");                                  \
-        }                                                  \
-    } while (0)
 
 static void logger(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category, fmi3String message)
 {
@@ -74,23 +64,9 @@ typedef struct {
     fmi3GetVersionTYPE *version;
 } Api;
 
-static void *sym(void *lib, const char *name)
-{
-    void *p = dlsym(lib, name);
-    if (!p) {
-        printf("FAIL: symbol %s missing\n", name);
-        exit(1);
-    }
-    return p;
-}
-
 static void load(Api *a, const char *path)
 {
-    a->lib = dlopen(path, RTLD_NOW | RTLD_LOCAL);
-    if (!a->lib) {
-        printf("FAIL: dlopen %s: %s\n", path, dlerror());
-        exit(1);
-    }
+    a->lib = open_library(path);
     *(void **)&a->instantiate = sym(a->lib, "fmi3InstantiateCoSimulation");
     *(void **)&a->instantiate_me = sym(a->lib, "fmi3InstantiateModelExchange");
     *(void **)&a->free_instance = sym(a->lib, "fmi3FreeInstance");
@@ -411,8 +387,5 @@ int main(int argc, char **argv)
     EXPECT(fabs(P / 1.5 - 1.0) < 0.005, "roll rate %g not within 0.5 %% of 1.5 rad/s", P);
     misuse_plant(&plant);
     misuse_controller(&ctrl);
-    dlclose(plant.lib);
-    dlclose(ctrl.lib);
-    printf("%d expectation(s) failed; %d error message(s) logged\n", failures, errors_logged);
-    return failures ? 1 : 0;
+    return finish(plant.lib, ctrl.lib);
 }
