@@ -21,7 +21,6 @@ What is checked, and against what:
 
 import os
 import shutil
-import subprocess
 import zipfile
 from pathlib import Path
 
@@ -33,12 +32,12 @@ from fmpy.validation import validate_fmu
 
 from builder.cosim import cosimulate
 from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, find_c_compiler, fmi_headers
+from sanitized import compile_fmu_sources, run_host
 from trajectories import relative_difference
 
 ROOT = Path(__file__).resolve().parent.parent
 FMUS = ROOT / "fmus"                         # the committed FMI 2.0 pair of the default case
 P_D = 1.5
-SANITIZE = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=undefined", "-g"]
 MODES = {"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5}
 
 
@@ -182,12 +181,6 @@ def test_declared_initial_dependencies_are_the_true_ones(fmi3_dir, name):
 # The sanitized FMI 3.0 C host, and the sources alone
 # ----------------------------------------------------------------------------------
 
-def _run(cmd, **kw):
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kw)
-    assert proc.returncode == 0, f"{cmd[0]} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return proc
-
-
 def test_sanitized_c_host_runs_every_fmi3_misuse_sequence_clean(fmi3_dir, tmp_path):
     cc = find_c_compiler()
     assert cc is not None, "this test needs a C compiler (cc, gcc or clang)"
@@ -200,9 +193,7 @@ def test_sanitized_c_host_runs_every_fmi3_misuse_sequence_clean(fmi3_dir, tmp_pa
         md = mds[kind] = read_model_description(str(fmi3_dir / name))
         ident = md.coSimulation.modelIdentifier
         lib = d / "binaries" / "x86_64-linux" / f"{ident}.so"
-        sources = sorted(str(p) for p in (d / "sources").glob("*.c"))
-        _run(cc + ["-std=c99", "-shared", "-fPIC", *SANITIZE, f"-I{d / 'sources'}", f"-I{fmi_headers()}",
-                   "-o", str(lib), *sources, "-lm"])
+        compile_fmu_sources(cc, d / "sources", fmi_headers(), lib)
         wiring += [f"{kind}_lib {lib}", f"{kind}_dir {d / 'resources'}{os.sep}", f"{kind}_token {md.guid}"]
     pv = {v.name: v for v in mds["plant"].modelVariables}
     cv = {v.name: v for v in mds["controller"].modelVariables}
@@ -221,24 +212,15 @@ def test_sanitized_c_host_runs_every_fmi3_misuse_sequence_clean(fmi3_dir, tmp_pa
                f"ctrl_flag {cv['compensate_feedthrough'].valueReference}",
                f"ctrl_sat_steps {cv['saturated_steps'].valueReference}"]
     (tmp_path / "wiring.txt").write_text("\n".join(wiring) + "\n")
-    host = tmp_path / "host3"
-    _run(cc + ["-std=c99", *SANITIZE, f"-I{fmi_headers()}", "-o", str(host),
-               str(ROOT / "tests/c/smartwing_host3.c"), "-ldl", "-lm"])
-    env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1:abort_on_error=0",
-           "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1"}
-    proc = subprocess.run([str(host), str(tmp_path / "wiring.txt")], capture_output=True, text=True, timeout=600,
-                          env=env)
-    out = proc.stdout + proc.stderr
-    assert "AddressSanitizer" not in out and "LeakSanitizer" not in out and "runtime error" not in out, out[-4000:]
-    assert proc.returncode == 0, out[-4000:]
-    assert "0 expectation(s) failed" in proc.stdout
+    stdout = run_host(cc, ROOT / "tests/c/smartwing_host3.c", fmi_headers(), tmp_path / "wiring.txt",
+                      tmp_path / "host3")
     # refused calls log a message naming the call and the reason
-    assert "fmi3DoStep is not allowed in state Instantiated" in proc.stdout
-    assert "fmi3Terminate is not allowed in state Initialization Mode" in proc.stdout
-    assert "instantiationToken {00000000-0000-0000-0000-000000000000} does not match" in proc.stdout
-    assert "hold 8 values, nValues = 7" in proc.stdout
-    assert "time cannot be set" in proc.stdout
-    assert "hasEventMode = false" in proc.stdout
+    assert "fmi3DoStep is not allowed in state Instantiated" in stdout
+    assert "fmi3Terminate is not allowed in state Initialization Mode" in stdout
+    assert "instantiationToken {00000000-0000-0000-0000-000000000000} does not match" in stdout
+    assert "hold 8 values, nValues = 7" in stdout
+    assert "time cannot be set" in stdout
+    assert "hasEventMode = false" in stdout
 
 
 def test_sources_alone_compile_with_fmpy_and_cosimulate_the_same(fmi3_dir, tmp_path):

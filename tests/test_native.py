@@ -32,12 +32,12 @@ from fmpy.fmi2 import FMU2Slave
 
 from builder.cosim import cosimulate, cosimulate_libcosim
 from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, find_c_compiler, fmi_headers
+from sanitized import SANITIZE, compile_fmu_sources, run, run_host
 from trajectories import relative_difference
 
 ROOT = Path(__file__).resolve().parent.parent
 FMUS = ROOT / "fmus"
 P_D = 1.5
-SANITIZE = ["-fsanitize=address,undefined", "-fno-omit-frame-pointer", "-fno-sanitize-recover=undefined", "-g"]
 
 
 @pytest.fixture(scope="module")
@@ -53,12 +53,6 @@ def _unpack(fmu: Path, dest: Path) -> Path:
     return dest
 
 
-def _run(cmd, **kw):
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, **kw)
-    assert proc.returncode == 0, f"{cmd[0]} failed:\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}"
-    return proc
-
-
 # ----------------------------------------------------------------------------------
 # Memory safety: the sanitized C host
 # ----------------------------------------------------------------------------------
@@ -72,10 +66,8 @@ def test_sanitized_c_host_runs_every_misuse_sequence_clean(tmp_path, cc):
         d = _unpack(FMUS / name, base / kind)
         md = mds[kind] = read_model_description(str(FMUS / name))
         ident = md.coSimulation.modelIdentifier
-        sources = sorted(str(p) for p in (d / "sources").glob("*.c"))
         lib = d / "binaries" / "linux64" / f"{ident}.so"
-        _run(cc + ["-std=c99", "-shared", "-fPIC", *SANITIZE, f"-I{d / 'sources'}", f"-I{fmi_headers()}",
-                   "-o", str(lib), *sources, "-lm"])
+        compile_fmu_sources(cc, d / "sources", fmi_headers(), lib)
         libs[kind] = lib
         uri = (d / "resources").as_uri()
         assert "%20" in uri and "%25" in uri
@@ -95,21 +87,12 @@ def test_sanitized_c_host_runs_every_misuse_sequence_clean(tmp_path, cc):
                f"plant_V1 {pv['V[1]']}", f"plant_rr0 {pv['roll_rate_0']}", f"ctrl_cmd {cv['roll_rate_command']}",
                f"ctrl_V1 {cv['V[1]']}", f"ctrl_flag {cv['compensate_feedthrough']}"]
     (tmp_path / "wiring.txt").write_text("\n".join(wiring) + "\n")
-    host = tmp_path / "host"
-    _run(cc + ["-std=c99", *SANITIZE, f"-I{fmi_headers()}", "-o", str(host), str(ROOT / "tests/c/smartwing_host.c"),
-               "-ldl", "-lm"])
-    env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1:abort_on_error=0",
-           "UBSAN_OPTIONS": "halt_on_error=1:print_stacktrace=1"}
-    proc = subprocess.run([str(host), str(tmp_path / "wiring.txt")], capture_output=True, text=True, timeout=600,
-                          env=env)
-    out = proc.stdout + proc.stderr
-    assert "AddressSanitizer" not in out and "LeakSanitizer" not in out and "runtime error" not in out, out[-4000:]
-    assert proc.returncode == 0, out[-4000:]
-    assert "0 expectation(s) failed" in proc.stdout
+    stdout = run_host(cc, ROOT / "tests/c/smartwing_host.c", fmi_headers(), tmp_path / "wiring.txt",
+                      tmp_path / "host")
     # every refused call logged a message naming the call
-    assert "fmi2DoStep is not allowed in state Instantiated" in proc.stdout
-    assert "does not match this FMU" in proc.stdout                 # wrong GUID
-    assert "co-simulation only" in proc.stdout                      # model exchange
+    assert "fmi2DoStep is not allowed in state Instantiated" in stdout
+    assert "does not match this FMU" in stdout                      # wrong GUID
+    assert "co-simulation only" in stdout                           # model exchange
 
 
 URI_CASES = [
@@ -154,9 +137,9 @@ int main(void) {{
 }}
 """)
     src = ROOT / "fmu_src" / "native"
-    _run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(tmp_path / "t"), str(tmp_path / "t.c"),
+    run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(tmp_path / "t"), str(tmp_path / "t.c"),
                str(src / "smartwing_data.c"), "-lm"])
-    assert "0 failed" in _run([str(tmp_path / "t")]).stdout
+    assert "0 failed" in run([str(tmp_path / "t")]).stdout
 
 
 # ----------------------------------------------------------------------------------
@@ -462,7 +445,7 @@ def test_the_data_reader_survives_damaged_files(tmp_path, cc):
     variable table's and the model's checks come after the reader)."""
     src = ROOT / "fmu_src" / "native"
     exe = tmp_path / "fuzz"
-    _run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(exe), str(ROOT / "tests/c/fuzz_data.c"),
+    run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(exe), str(ROOT / "tests/c/fuzz_data.c"),
                str(src / "smartwing_data.c"), "-lm"])
     with zipfile.ZipFile(FMUS / PLANT_FILE) as z:
         (tmp_path / "data.bin").write_bytes(z.read("resources/smartwing_data.bin"))
