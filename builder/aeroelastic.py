@@ -79,9 +79,12 @@ class AeroelasticModel:
                 "B_V": rel(self.voltage_input, s0.voltage_input)}
 
 
-def build_aeroelastic(cfg: WingConfig, progress=None) -> AeroelasticModel:
-    """Structure -> aero -> roll/trim -> deformed structure, for one wing case."""
-    s0 = build_structure(cfg, progress=progress)
+def build_aeroelastic(cfg: WingConfig, progress=None, structure: StructuralModel | None = None) -> AeroelasticModel:
+    """Structure -> aero -> roll/trim -> deformed structure, for one wing case.
+    structure: the undeformed StructuralModel of cfg when already built (it depends on
+    the geometry, mesh, layers, electrodes, boundary and materials only; a parameter
+    study reuses it across flight conditions)."""
+    s0 = structure if structure is not None else build_structure(cfg, progress=progress)
     a0 = aero_matrices(s0, cfg.flight, cfg.aero)
     roll = roll_model(cfg, s0, a0.stiffness)
     sd, ad, q_tw = deformed_structure(cfg, s0, roll)

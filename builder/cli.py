@@ -10,8 +10,11 @@
                                          plant + controller FMUs, SSP, build summary (default ./fmus)
     smartwing cosim [FMU_DIR] [--plot]   co-simulate the FMUs: roll manoeuvre and mode decay, CSV, PNGs
     smartwing modes [CONFIG] [--out D]   mode shapes and the trim twist to VTK/XDMF (ParaView) and PNG
+    smartwing study FILE [--workers N] [--scheduler ADDR] [--out D]
+                                         parameter or robustness study on Dask: Parquet/CSV table, plots
 
-Exit codes: 0 success, 1 a validation case failed or a co-simulation diverged, 2 bad
+Exit codes: 0 success, 1 a validation case failed, a co-simulation diverged or a study
+case failed, 2 bad
 input or a refused build (configuration problems are listed field by field, a failed
 design check by name, never as a traceback).
 """
@@ -257,6 +260,28 @@ def _cmd_cosim(args) -> int:
     return 0
 
 
+def _cmd_study(args) -> int:
+    from .study import load_study, progress_bar, run_study
+    if args.workers < 0 or args.workers > 512:
+        print(f"smartwing study: --workers {args.workers}; allowed 0 (in this process) to 512", file=sys.stderr)
+        return 2
+    study = load_study(args.file)
+    out = args.out or f"study_{study.name}"
+    where = (f"the cluster at {args.scheduler}" if args.scheduler else
+             "this process" if args.workers == 0 else f"a LocalCluster of {args.workers} worker process(es)")
+    print(f"study '{study.name}' ({study.mode}, {study.design}): {len(study.cases)} cases of "
+          f"{', '.join(study.fields)} on {where}", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    rows = run_study(study, out, workers=args.workers, scheduler=args.scheduler, progress=progress_bar(),
+                     serial=args.workers == 0 and not args.scheduler, memory_limit=args.memory_limit)
+    failed = [r for r in rows if r.get("error")]
+    print(f"study '{study.name}': {len(rows)} cases, {len(failed)} failed, in {time.perf_counter() - t0:.1f} s")
+    for r in failed[:5]:
+        print(f"  case {r['index']}: {r['error']}")
+    print(f"  written      {out}/results.parquet, {out}/results.csv, {out}/rows.jsonl and the plots")
+    return 1 if failed else 0
+
+
 def _cmd_modes(args) -> int:
     from . import config
     from .modes import export_modes
@@ -322,6 +347,15 @@ def main(argv=None) -> int:
     p.add_argument("--master", choices=MASTERS,
                    help="ordering of the master (default: the one the build's controller is designed for)")
     p.set_defaults(func=_cmd_cosim)
+    p = sub.add_parser("study", help="a parameter or robustness study on Dask (LocalCluster or a scheduler)")
+    p.add_argument("file", help="study file (TOML; docs/studies.md, builder/data/studies/)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="worker processes of the LocalCluster (default 2; 0: run the cases in this process)")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786) to use instead")
+    p.add_argument("--memory-limit", default="auto",
+                   help="memory of each LocalCluster worker, e.g. 4GiB (default: the machine's memory / workers)")
+    p.add_argument("--out", help="output folder (default: ./study_NAME); a rerun computes only the missing rows")
+    p.set_defaults(func=_cmd_study)
     p = sub.add_parser("modes", help="export the mesh, mode shapes and trim twist (VTK/XDMF for ParaView, PNG)")
     p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
     p.add_argument("--out", default="modes", help="output folder (default: ./modes)")

@@ -96,9 +96,16 @@ class FmuData:
     controller_native: dict
 
 
-def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign) -> FmuData:
+def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
+             measured_basis: np.ndarray | None = None) -> FmuData:
+    """measured_basis: (n, n) W; the plant's chi, chi_dot and chi_ddot outputs become W chi,
+    W chi', W chi'' (the coordinates of another design's modal filter, for a perturbed
+    plant run with a nominal controller: builder.study); None: W = I."""
     red = des.reduced
     n, ne = red.n_modes, len(red.electrode_names)
+    W = np.eye(n) if measured_basis is None else np.asarray(measured_basis, dtype=float)
+    if W.shape != (n, n):
+        raise ValueError(f"measured_basis: shape {W.shape} given, ({n}, {n}) required")
     N = 2 + 2 * n
     Ar, Br = red.state_matrices()                        # x_r = [dP, chi, chi']
     A = np.zeros((N, N))
@@ -124,11 +131,11 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign) ->
     add(e[1], np.zeros(ne), red.roll_rate)                # roll_rate
     add(-red.roll_a * e[1], red.roll_input)               # roll_acceleration
     for i in range(n):
-        add(e[2 + i], np.zeros(ne))                       # chi
+        add(W[i] @ e[2:2 + n], np.zeros(ne))              # chi
     for i in range(n):
-        add(e[2 + n + i], np.zeros(ne))                   # chi'
+        add(W[i] @ e[2 + n:], np.zeros(ne))               # chi'
     for i in range(n):
-        add(acc_x[i], red.input[i])                       # chi''
+        add(W[i] @ acc_x, W[i] @ red.input)               # chi''
     for k in range(2):                                    # tip w: trim + T chi + R_s dV
         row = np.zeros(N)
         row[2:2 + n] = ST[k]
@@ -252,14 +259,15 @@ def _num(x: float) -> str:
 def content_guid(cfg: WingConfig, kind: str, backend: str = "native") -> str:
     """uuid5 of the canonical configuration (every parsed setting), the package version,
     the FMU kind and the backend: the same configuration gives the same GUID."""
-    canon = {"config": _canonical(cfg), "version": __version__, "kind": kind}
+    canon = {"config": canonical_config(cfg), "version": __version__, "kind": kind}
     if backend != "python":                  # the python backend keeps the GUIDs it always had
         canon["backend"] = backend
     digest = hashlib.sha256(json.dumps(canon, sort_keys=True, default=str).encode()).hexdigest()
     return "{" + str(uuid.uuid5(_GUID_NAMESPACE, digest)) + "}"
 
 
-def _canonical(cfg: WingConfig) -> dict:
+def canonical_config(cfg: WingConfig) -> dict:
+    """Every parsed setting of a case as JSON-ready data (the materials as used)."""
     d = {}
     for k in ("geometry", "mesh", "layers", "electrodes", "boundary", "flight", "aero", "roll", "damping",
               "reduction", "control", "fmu"):
