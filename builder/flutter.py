@@ -58,8 +58,11 @@ def pencil_eigenvalues(M, K, K1, C1, lam: float, g: float, n_modes: int = N_MODE
         mu = la.eigvals(np.column_stack([op(e) for e in np.eye(2 * n)]))
     else:
         try:
+            # a fixed Arnoldi start (ARPACK's default is a random vector from a sequence
+            # that runs on within a process): the same case gives the same numbers in any
+            # process, as a parameter study that mixes workers and reruns needs
             mu = spla.eigs(T, k=k, which="LM", return_eigenvectors=False, tol=1e-10,
-                           ncv=min(2 * n - 1, max(2 * k + 1, 60)), maxiter=5000)
+                           ncv=min(2 * n - 1, max(2 * k + 1, 60)), maxiter=5000, v0=np.ones(2 * n))
         except spla.ArpackNoConvergence as exc:
             if len(exc.eigenvalues) < k // 2:
                 raise
