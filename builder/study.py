@@ -615,6 +615,8 @@ def _cosim_outputs(cfg: WingConfig, model, nom: dict, controller_fmu: str) -> di
 # ----------------------------------------------------------------------------------
 
 ROWS_FILE, PARQUET_FILE, CSV_FILE = "rows.jsonl", "results.parquet", "results.csv"
+SCHEDULER_TIMEOUT_S = 30
+"""How long a --scheduler address may take to answer [s]."""
 
 
 def _tasks(study: Study, nominal: dict | None, controller_fmu: str | None) -> list[dict]:
@@ -665,7 +667,7 @@ def _client(workers: int, scheduler: str | None, memory_limit="auto"):
     from distributed import Client, LocalCluster
     if scheduler:
         try:
-            return Client(scheduler, timeout=30), None
+            return Client(scheduler, timeout=SCHEDULER_TIMEOUT_S), None
         except Exception as exc:
             raise StudyError(f"--scheduler {scheduler}: no Dask scheduler answered ({type(exc).__name__}: {exc})") \
                 from None
@@ -800,6 +802,17 @@ def read_table(out_dir) -> list[dict]:
 # Plots
 # ----------------------------------------------------------------------------------
 
+FIELD_UNITS = {"altitude": "m", "thickness": "m", "chord": "m", "semi_span": "m", "skew_deg": "deg", "E": "Pa",
+               "rho": "kg/m^3", "density": "kg/m^3", "speed_of_sound": "m/s", "step_size": "s", "ratio": "-",
+               "frequency": "Hz", "mach": "-"}
+
+
+def field_label(field: str) -> str:
+    """An axis label: the dotted name with its unit where the key's unit is known."""
+    unit = FIELD_UNITS.get(str(_path(field)[-1]))
+    return f"{field} [{unit}]" if unit else field
+
+
 def plot_study(rows: list[dict], study: Study, out: Path, nominal: dict | None = None) -> list[Path]:
     """The study's plots (PNG): the flutter boundary in the Mach-altitude plane with the
     flight point (a grid over flight.mach and flight.altitude); contours of trim voltage
@@ -824,7 +837,7 @@ def plot_study(rows: list[dict], study: Study, out: Path, nominal: dict | None =
             ax.scatter(x, [r["closed_loop_max_real_higher_order_per_s"] for r in good], s=14, marker="x",
                        label=f"higher order ({HIGHER_ORDER_FACTOR}x modes)")
             ax.axhline(0.0, color="k", lw=0.8)
-            ax.set_xlabel(f)
+            ax.set_xlabel(field_label(f))
             ax.set_ylabel("closed-loop max Re [1/s]")
             ax.grid(alpha=0.3)
         axes[0][0].legend(fontsize=8)
@@ -868,8 +881,8 @@ def plot_study(rows: list[dict], study: Study, out: Path, nominal: dict | None =
                                (axes[1], "flutter_margin", "flutter margin q_F / q - 1")):
             cs = ax.contourf(xs, ys, z(key), levels=16, cmap="viridis")
             fig.colorbar(cs, ax=ax, label=label)
-            ax.set_xlabel(fx)
-            ax.set_ylabel(fy)
+            ax.set_xlabel(field_label(fx))
+            ax.set_ylabel(field_label(fy))
         fig.suptitle(f"{study.name}: trim voltage and flutter margin")
         fig.tight_layout()
         paths.append(out / "design_contours.png")
@@ -882,7 +895,7 @@ def plot_study(rows: list[dict], study: Study, out: Path, nominal: dict | None =
     for i, f in enumerate(fields):
         for ax, (key, label) in zip(axes[i], keys):
             ax.scatter([r[f] for r in good], [r[key] for r in good], s=12)
-            ax.set_xlabel(f)
+            ax.set_xlabel(field_label(f))
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
     fig.suptitle(study.name)

@@ -158,6 +158,8 @@ def test_two_worker_cluster_equals_the_serial_run_row_by_row(tmp_path):
         assert a.keys() == b.keys()
         assert all(_same(a[k], b[k]) for k in a), {k: (a[k], b[k]) for k in a if not _same(a[k], b[k])}
     assert not any(r["error"] for r in dask_rows)
+    # the FE model of this flight-only study is built at most once per worker
+    assert sum(r["structure_reused"] for r in dask_rows) >= len(dask_rows) - 2
     # the table on disk: one row per case, in case order, the varied values and the hash
     table = read_table(tmp_path / "dask")
     assert [r["index"] for r in table] == [0, 1, 2, 3]
@@ -254,3 +256,42 @@ def test_cli_refuses_bad_workers_and_bad_files_in_one_line(tmp_path, capsys):
     assert main(["study", str(tmp_path / "missing.toml")]) == 2
     err = capsys.readouterr().err.strip()
     assert "cannot be read" in err and "Traceback" not in err
+
+
+def test_a_running_scheduler_is_used_by_its_address(tmp_path, monkeypatch):
+    """--scheduler: the same code path on a cluster that the study did not start."""
+    from distributed import LocalCluster
+    study = load_study(_flight_grid(tmp_path))
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40) as cluster:
+        rows = run_study(study, tmp_path / "out", scheduler=cluster.scheduler_address)
+        assert len(cluster.scheduler.workers) == 1                 # still running: not closed by the study
+    assert len(rows) == 4 and not any(r["error"] for r in rows)
+    import builder.study
+    monkeypatch.setattr(builder.study, "SCHEDULER_TIMEOUT_S", 2)
+    with pytest.raises(StudyError, match="no Dask scheduler answered"):
+        run_study(study, tmp_path / "other", scheduler="tcp://127.0.0.1:9")      # nothing listens there
+
+
+def test_robustness_cosimulation_of_the_nominal_plant_is_the_nominal_pair(tmp_path):
+    """cosimulate = true: the plant FMU rebuilt with outputs in the nominal modal
+    coordinates (W = I here) and the nominal controller FMU give the nominal pair's own
+    co-simulation (independent run of the pair that the study built, to 1e-12)."""
+    from builder.cosim import cosimulate
+    p = _study(tmp_path, f'''[study]
+name = "cosim"
+mode = "robustness"
+cosimulate = true
+{COARSE}
+[[vary]]
+field = "flight.mach"
+values = [2.0]
+''')
+    out = tmp_path / "out"
+    (row,) = run_study(load_study(p), out, serial=True)
+    assert row["error"] == ""
+    ref = cosimulate(out / "nominal_fmus", 4.0, 1e-3, record=("roll_rate",))
+    P = ref["roll_rate"]
+    expected = float(np.max(np.abs(P[ref.time >= 2.0] / 1.5 - 1)))
+    assert row["cosim_roll_error_after_2s"] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    assert row["cosim_roll_error_after_2s"] < 0.01                # the paper's manoeuvre
