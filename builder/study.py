@@ -813,6 +813,13 @@ def field_label(field: str) -> str:
     return f"{field} [{unit}]" if unit else field
 
 
+def _save(plt, fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def plot_study(rows: list[dict], study: Study, out: Path, nominal: dict | None = None) -> list[Path]:
     """The study's plots (PNG): the flutter boundary in the Mach-altitude plane with the
     flight point (a grid over flight.mach and flight.altitude); contours of trim voltage
@@ -842,10 +849,7 @@ def plot_study(rows: list[dict], study: Study, out: Path, nominal: dict | None =
             ax.grid(alpha=0.3)
         axes[0][0].legend(fontsize=8)
         fig.suptitle(f"{study.name}: nominal RSS-LQR (continuous law) on perturbed plants")
-        fig.tight_layout()
-        paths.append(out / "robustness_scatter.png")
-        fig.savefig(paths[-1], dpi=120)
-        plt.close(fig)
+        paths.append(_save(plt, fig, out / "robustness_scatter.png"))
         return paths
     if study.design == "grid" and len(fields) == 2:
         fx, fy = fields
@@ -871,10 +875,7 @@ def plot_study(rows: list[dict], study: Study, out: Path, nominal: dict | None =
             ax.set_ylabel("altitude [km]")
             ax.set_title(f"{study.name}: flutter boundary (black: q = q_F)")
             ax.legend(loc="upper left")
-            fig.tight_layout()
-            paths.append(out / "flutter_boundary.png")
-            fig.savefig(paths[-1], dpi=120)
-            plt.close(fig)
+            paths.append(_save(plt, fig, out / "flutter_boundary.png"))
             return paths
         fig, axes = plt.subplots(1, 2, figsize=(11, 4.4))
         for ax, key, label in ((axes[0], "trim_voltage_V", "trim voltage [V]"),
@@ -884,10 +885,7 @@ def plot_study(rows: list[dict], study: Study, out: Path, nominal: dict | None =
             ax.set_xlabel(field_label(fx))
             ax.set_ylabel(field_label(fy))
         fig.suptitle(f"{study.name}: trim voltage and flutter margin")
-        fig.tight_layout()
-        paths.append(out / "design_contours.png")
-        fig.savefig(paths[-1], dpi=120)
-        plt.close(fig)
+        paths.append(_save(plt, fig, out / "design_contours.png"))
         return paths
     keys = [("flutter_q_Pa", "q_F [Pa]"), ("trim_voltage_V", "trim voltage [V]"),
             ("flutter_margin", "flutter margin"), ("closed_loop_max_real_per_s", "closed-loop max Re [1/s]")]
@@ -899,10 +897,7 @@ def plot_study(rows: list[dict], study: Study, out: Path, nominal: dict | None =
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
     fig.suptitle(study.name)
-    fig.tight_layout()
-    paths.append(out / "study_outputs.png")
-    fig.savefig(paths[-1], dpi=120)
-    plt.close(fig)
+    paths.append(_save(plt, fig, out / "study_outputs.png"))
     return paths
 
 
