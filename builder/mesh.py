@@ -193,16 +193,17 @@ def available_memory() -> tuple[int, str] | None:
     return min(found) if found else None
 
 
-def check_memory(cfg: WingConfig) -> None:
+def check_memory(cfg: WingConfig, limits=()) -> None:
     """Refuse a mesh whose estimated peak exceeds the available memory (naming the
     estimate, the limit and the largest mesh of the same aspect that fits); warn
-    (MemoryWarning) above half of it."""
+    (MemoryWarning) above half of it.  limits: further (bytes, what) bounds of the
+    caller's (a Dask worker's memory limit, builder.study); the smallest counts."""
     import math
     import warnings
-    avail = available_memory()
-    if avail is None:
+    found = [a for a in (available_memory(), *limits) if a is not None]
+    if not found:
         return
-    free, what = avail
+    free, what = min(found)
     need = memory_estimate(cfg)
     gib = lambda b: f"{b / 2 ** 30:.3g} GiB"
     m = cfg.mesh

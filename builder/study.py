@@ -404,22 +404,20 @@ pauses a worker at 80 % of it and its nanny restarts the worker at 95 %)."""
 
 
 def check_worker_memory(cfg: WingConfig) -> None:
-    """In a Dask worker: refuse a case whose mesh's estimated peak (mesh.memory_estimate)
-    exceeds WORKER_MEMORY_FRACTION of the worker's memory limit, before it is built:
-    the nanny would kill the worker, and Dask would retry the case on the next one."""
-    from .mesh import MemoryLimitError, brick_count, memory_estimate
+    """In a Dask worker: refuse a case whose mesh's estimated peak exceeds
+    WORKER_MEMORY_FRACTION of the worker's memory limit, before it is built
+    (mesh.check_memory with that bound): the nanny would kill the worker, and Dask would
+    retry the case on the next one."""
+    from .mesh import check_memory
     try:
         from distributed import get_worker
         limit = get_worker().memory_manager.memory_limit
     except (ImportError, ValueError, AttributeError):
         return                                    # not in a worker (or no limit known)
-    need = memory_estimate(cfg)
-    if limit and need > WORKER_MEMORY_FRACTION * limit:
-        m = cfg.mesh
-        raise MemoryLimitError(f"mesh {m.chordwise} x {m.spanwise} per half ({brick_count(cfg):,} bricks) needs "
-                               f"about {need / 2 ** 30:.3g} GiB, more than {WORKER_MEMORY_FRACTION:.0%} of this Dask "
-                               f"worker's memory limit ({limit / 2 ** 30:.3g} GiB); use fewer workers per machine "
-                               "or a coarser mesh")
+    if limit:
+        check_memory(cfg, [(int(WORKER_MEMORY_FRACTION * limit),
+                            f"{WORKER_MEMORY_FRACTION:.0%} of this Dask worker's memory limit "
+                            f"({limit / 2 ** 30:.3g} GiB; use fewer workers per machine or a coarser mesh)")])
 
 
 def run_case(task: dict) -> dict:
@@ -433,6 +431,11 @@ def run_case(task: dict) -> dict:
         row["structure_reused"] = reused
         if task["mode"] == "robustness":
             row.update(_robustness_outputs(cfg, model, task["nominal"]))
+            if task.get("controller_fmu"):
+                try:                         # on the case's own model: no second FE build
+                    row.update(_cosim_outputs(cfg, model, task["nominal"], task["controller_fmu"]))
+                except Exception as exc:     # the robustness outputs above stay in the row
+                    row["error"] = f"cosimulate: {type(exc).__name__}: {exc}"[:2000]
         else:
             row.update(_case_outputs(cfg, model, task["flutter_points"]))
     except Exception as exc:                 # the study goes on; the row says why
@@ -646,20 +649,6 @@ def read_rows(out_dir: Path) -> dict[str, dict]:
     return rows
 
 
-def _run_task(task: dict) -> dict:
-    row = run_case(task)
-    if task["mode"] == "robustness" and task.get("controller_fmu") and not row["error"]:
-        t0 = time.perf_counter()
-        try:
-            cfg = _configure(task["base_raw"], task["values"], task["source"])
-            model, _ = cached_aeroelastic(cfg)
-            row.update(_cosim_outputs(cfg, model, task["nominal"], task["controller_fmu"]))
-        except Exception as exc:
-            row["error"] = f"cosimulate: {type(exc).__name__}: {exc}"[:2000]
-        row["wall_s"] += time.perf_counter() - t0
-    return row
-
-
 def _client(workers: int, scheduler: str | None, memory_limit="auto"):
     """(client, cluster): the cluster at `scheduler`, or a LocalCluster of `workers`
     single-threaded processes (BLAS held to one thread each, so N workers use N cores)
@@ -723,12 +712,12 @@ def run_study(study: Study, out_dir, workers: int = 2, scheduler: str | None = N
             fh.write("\n")
         if serial or not todo:
             for t in todo:
-                record(_run_task(t), fh)
+                record(run_case(t), fh)
         else:
             from distributed import as_completed
             client, cluster = _client(workers, scheduler, memory_limit)
             try:
-                futures = {client.submit(_run_task, t, key=f"smartwing-case-{t['hash']}", pure=False): t
+                futures = {client.submit(run_case, t, key=f"smartwing-case-{t['hash']}", pure=False): t
                            for t in todo}
                 for fut in as_completed(futures):
                     t = futures[fut]
