@@ -55,6 +55,7 @@ from . import fmi3
 from .fmi3 import PLATFORMS3, host_platform_tuple
 from .fmu_interface import (DATA_FILE, Variable, common_elements, connections, controller_variables,
                             plant_variables, table_json, value_references, write_model_data)
+from .fmu_interface import xml_number as _num
 
 def _fmu_src() -> Path:
     """The slave sources (the top-level fmu_src package, installed alongside builder)."""
@@ -251,10 +252,6 @@ def loop_condition(des: ControllerDesign, h: float) -> dict:
 # ----------------------------------------------------------------------------------
 # modelDescription.xml and packaging
 # ----------------------------------------------------------------------------------
-
-def _num(x: float) -> str:
-    return repr(float(x))
-
 
 def content_guid(cfg: WingConfig, kind: str, backend: str = "native") -> str:
     """uuid5 of the canonical configuration (every parsed setting), the package version,

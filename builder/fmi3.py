@@ -27,6 +27,7 @@ from xml.etree import ElementTree as ET
 from . import __version__
 from .config import WingConfig
 from .fmu_interface import ArrayVariable, Variable, array_groups, common_elements
+from .fmu_interface import xml_number as _num
 
 FMI3_TYPE = {"Real": "Float64", "Boolean": "Boolean", "Integer": "Int32"}
 
@@ -43,10 +44,6 @@ def host_platform_tuple() -> str:
     system = {"Linux": "linux", "Windows": "windows", "Darwin": "darwin"}.get(platform.system(),
                                                                             platform.system().lower())
     return f"{arch}-{system}"
-
-
-def _num(x: float) -> str:
-    return repr(float(x))
 
 
 def _start(v: Variable) -> str:
@@ -83,12 +80,10 @@ def fmi3_dependencies(variables: list[Variable], attr: str) -> dict[str, list[in
     """Per FMI 3.0 output: the value references of the variables its elements depend on
     (attr: "depends" while stepping, "init_depends" in Initialization Mode), in
     value-reference order."""
-    vr_of = {}
-    for g, rows in fmi3_variables(variables):
-        for v in rows:
-            vr_of[v.name] = g.first
+    groups = fmi3_variables(variables)
+    vr_of = {v.name: g.first for g, rows in groups for v in rows}
     out = {}
-    for g, rows in fmi3_variables(variables):
+    for g, rows in groups:
         if rows[0].causality == "output":
             out[g.name] = sorted({vr_of[d] for v in rows for d in getattr(v, attr)})
     return out

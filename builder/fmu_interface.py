@@ -195,6 +195,12 @@ def var_span(variables: list[Variable]) -> list[int]:
     return span
 
 
+def xml_number(x: float) -> str:
+    """A float for an XML attribute: repr round-trips the double (pythonfmu alone writes
+    too few digits)."""
+    return repr(float(x))
+
+
 def common_elements(root, variables: list[Variable], log_categories, stop_time: float, step_size: float,
                     extra_units=()) -> None:
     """The modelDescription.xml elements that FMI 2.0 and 3.0 write alike, appended to
@@ -210,8 +216,8 @@ def common_elements(root, variables: list[Variable], log_categories, stop_time: 
     cats = ET.SubElement(root, "LogCategories")
     for c in log_categories:
         ET.SubElement(cats, "Category", {"name": c})
-    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(float(stop_time)),
-                                              "stepSize": repr(float(step_size))})
+    ET.SubElement(root, "DefaultExperiment", {"startTime": "0.0", "stopTime": xml_number(stop_time),
+                                              "stepSize": xml_number(step_size)})
 
 
 def table_json(variables: list[Variable]) -> str:
