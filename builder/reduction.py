@@ -28,6 +28,7 @@ import scipy.sparse.linalg as spla
 from .aeroelastic import AeroelasticModel
 from .config import ReductionSpec
 from .errors import ModelError
+from .solvers import factorize
 
 DEFAULT_MODES = ReductionSpec().n_modes
 """Real modal coordinates kept by default: the four lowest mode shapes of each half of
@@ -123,8 +124,9 @@ def _real_basis(lam: np.ndarray, vec: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
-                    static_correction: bool = True) -> ReducedModel:
-    """Reduce an AeroelasticModel to n_modes real modal coordinates (see module docstring)."""
+                    static_correction: bool = True, progress=None) -> ReducedModel:
+    """Reduce an AeroelasticModel to n_modes real modal coordinates (see module docstring).
+    progress: callable(message) for the factorisation of a large model (solvers.factorize)."""
     nf = model.n_free
     if not (1 <= n_modes <= min(200, nf - 2)):
         raise ValueError(f"n_modes: {n_modes} given, an integer in [1, {min(200, nf - 2)}] allowed")
@@ -132,8 +134,11 @@ def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
     M = model.mass.tocsc()
     k = min(nf - 2, n_modes + 4)                     # a margin so that pairs are not cut
     v0 = np.ones(nf)                                  # fixed Arnoldi start: reproducible bases
-    lam_r, vr = spla.eigs(KA, k=k, M=M, sigma=0.0, which="LM", v0=v0)
-    lam_l, vl = spla.eigs(KA.T.tocsc(), k=k, M=M, sigma=0.0, which="LM", v0=v0)
+    # One LU of K + K_A serves the right run (OPinv = (K + K_A)^-1), the left run
+    # (transposed solves with the same factors) and the static correction.
+    lu = factorize(KA, label="K + K_A", progress=progress)
+    lam_r, vr = spla.eigs(KA, k=k, M=M, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator())
+    lam_l, vl = spla.eigs(KA.T.tocsc(), k=k, M=M, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator(transpose=True))
     lr, T = _real_basis(lam_r, vr)
     ll, L = _real_basis(lam_l, vl)
     if lr.size < n_modes or ll.size < n_modes:
@@ -150,18 +155,15 @@ def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
     F = L.T @ model.voltage_input
     Lam[np.abs(Lam) < 1e-12 * np.abs(Lam).max()] = 0.0
     if static_correction:
-        full = spla.splu(KA).solve(np.asarray(model.voltage_input))
+        full = lu.solve(np.asarray(model.voltage_input))
         resid = full - T @ np.linalg.solve(Lam, F)
     else:
         resid = np.zeros_like(model.voltage_input)
+    lu.release()
     r = model.roll
     # Roll moment per electrode volt: b_j = qcC_La R K_tw^-1 B_V e_j / I, the same static
-    # twist model as the trim (K or K + K_A, cfg.roll.twist_stiffness).
+    # twist model as the trim (K or K + K_A, cfg.roll.twist_stiffness), solved once in roll_model.
     qcc = r.gain * r.inertia / float(r.moment_operator @ r.twist_per_volt_dofs)     # q c C_La
-    K_tw = model.structure_undeformed.stiffness
-    if r.twist_stiffness == "aeroelastic":
-        K_tw = K_tw + model.aero_undeformed.stiffness
-    per_volt = spla.splu(K_tw.tocsc()).solve(np.asarray(model.structure_undeformed.voltage_input))
-    b_vec = qcc * (r.moment_operator @ per_volt) / r.inertia
+    b_vec = qcc * (r.moment_operator @ r.displacement_per_volt) / r.inertia
     return ReducedModel(lam, Lam, Cchi, F, T, L, resid, r.damping_coefficient, b_vec, r.trim_voltage,
                         r.pattern, r.rate, model.electrode_names)

@@ -28,10 +28,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from .config import WingConfig, span_stations
 from .errors import ModelError
+from .solvers import factorize
 from .structure import StructuralModel
 
 
@@ -90,6 +90,8 @@ class RollModel:
     moment_operator     : (nf,) R with int alpha y dy = R @ u [m^2]
     span_y2       : int y^2 dy over the modelled span [m^3]
     lift_slope    : C_La [1/rad];  twist_stiffness : 'structural' or 'aeroelastic'
+    displacement_per_volt : (nf, ne) K_tw^-1 B_V, static displacement per volt on each
+                    electrode [m/V] (twist_per_volt_dofs = displacement_per_volt @ pattern)
     """
 
     inertia: float
@@ -105,6 +107,7 @@ class RollModel:
     span_y2: float
     lift_slope: float
     twist_stiffness: str
+    displacement_per_volt: np.ndarray
 
     @property
     def time_constant(self) -> float:
@@ -130,7 +133,11 @@ def roll_model(cfg: WingConfig, model: StructuralModel, stiffness_aero=None) -> 
         if stiffness_aero is None:
             raise ValueError("stiffness_aero: required for twist_stiffness = 'aeroelastic'")
         K = K + stiffness_aero
-    u_unit = spla.spsolve(K.tocsc(), model.voltage_input @ pattern)
+    # one factorisation, all electrodes: the reduction's roll moment per electrode volt
+    # (b_j) uses the same static twist model as the trim
+    per_volt = factorize(K, symmetric=cfg.roll.twist_stiffness == "structural", label="K_tw").solve(
+        np.asarray(model.voltage_input))
+    u_unit = per_volt @ pattern
     y = span_stations(cfg.geometry, cfg.mesh)
     A = twist_operator(model)
     R = moment_weights(y) @ A
@@ -143,4 +150,4 @@ def roll_model(cfg: WingConfig, model: StructuralModel, stiffness_aero=None) -> 
     if abs(b) < 1e-300:
         raise ModelError("roll: the roll pattern produces no rolling moment (symmetric twist?)")
     return RollModel(I, a, b, a * cfg.roll.rate / b, pattern, cfg.roll.rate, y, A @ u_unit, u_unit, R, y2,
-                     cla, cfg.roll.twist_stiffness)
+                     cla, cfg.roll.twist_stiffness, per_volt)
