@@ -112,11 +112,16 @@ def _cmd_flutter(args) -> int:
 
     from . import config
     from .aeroelastic import build_aeroelastic
-    from .flutter import flutter_analysis, plot_flutter, summary
+    from .flutter import BASIS_MODES, flutter_analysis, plot_flutter, summary
     if args.points < 2:
         print(f"smartwing flutter: --points = {args.points}; an integer >= 2 is required (sweep points)",
               file=sys.stderr)
         return 2
+    if args.modes is not None and args.full_order:
+        print("smartwing flutter: --modes and --full-order exclude each other (the full-order sweep has no basis)",
+              file=sys.stderr)
+        return 2
+    n_modes = BASIS_MODES if args.modes is None else args.modes
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
     t0 = time.perf_counter()
@@ -126,7 +131,13 @@ def _cmd_flutter(args) -> int:
     if not (0 < q_range[0] < q_range[1]):
         print(f"smartwing flutter: --q-min/--q-max = {q_range} Pa: need 0 < q_min < q_max", file=sys.stderr)
         return 2
-    result = flutter_analysis(model, q_range, args.points, progress=_progress("sweep"))
+    if not (2 <= n_modes <= model.n_free - 2):
+        print(f"smartwing flutter: --modes = {n_modes}; an integer in [2, {model.n_free - 2}] is required "
+              f"(in-vacuo modes of this {model.n_free}-DOF model)", file=sys.stderr)
+        return 2
+    result = flutter_analysis(model, q_range, args.points, progress=_progress("sweep"),
+                              basis="full" if args.full_order else "modal", n_modes=n_modes,
+                              log=lambda msg: print(msg, file=sys.stderr, flush=True))
     print(f"case          : {cfg.name} ({cfg.source}), {model.n_free} free DOF, "
           f"{time.perf_counter() - t0:.1f} s")
     print(summary(model, result))
@@ -316,6 +327,10 @@ def main(argv=None) -> int:
     p.add_argument("--points", type=int, default=60, help="sweep points (default 60)")
     p.add_argument("--q-min", type=float, help="lowest dynamic pressure of the sweep [Pa] (default 1e-3 q)")
     p.add_argument("--q-max", type=float, help="highest dynamic pressure of the sweep [Pa] (default 1e2 q)")
+    p.add_argument("--modes", type=int, default=None,
+                   help="in-vacuo modes of the modal basis (default 40; checked against the full-order pencil)")
+    p.add_argument("--full-order", action="store_true",
+                   help="sweep the full-order pencil instead of the modal basis (slow; the check of the modal basis)")
     p.set_defaults(func=_cmd_flutter)
     p = sub.add_parser("design", help="modal reduction and RSS-LQR design: report and frequency-response plot")
     p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
