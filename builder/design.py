@@ -83,9 +83,10 @@ def weights(cfg: WingConfig, reduced: ReducedModel) -> tuple[np.ndarray, np.ndar
     return np.diag(q), c.voltage_weight * np.eye(len(reduced.electrode_names))
 
 
-def design_controller(cfg: WingConfig, model: AeroelasticModel) -> ControllerDesign:
-    """Reduce the model and design the RSS-LQR from cfg.reduction and cfg.control."""
-    red = modal_reduction(model, cfg.reduction.n_modes, cfg.reduction.static_correction)
+def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None) -> ControllerDesign:
+    """Reduce the model and design the RSS-LQR from cfg.reduction and cfg.control.
+    progress: callable(message) for the reduction's factorisation of a large model."""
+    red = modal_reduction(model, cfg.reduction.n_modes, cfg.reduction.static_correction, progress=progress)
     A, B = red.state_matrices()
     Q, R = weights(cfg, red)
     rss = rss_lqr(A, B, Q, R)
@@ -242,13 +243,25 @@ def spillover(model: AeroelasticModel, design: ControllerDesign, open_loop: bool
 # ----------------------------------------------------------------------------------
 
 def closed_loop_response(design: ControllerDesign, t: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """States x (n, nt) of x' = (I + B K)^-1 A x from x0 (python-control), and the electrode
-    voltages V = u* p - K x' [V] (ne, nt)."""
-    import control
+    """States x (n, nt) of x' = (I + B K)^-1 A x from x0 at the times t [s] (ascending,
+    t[0] = 0), and the electrode voltages V = u* p - K x' [V] (ne, nt).
+
+    Exact for the autonomous linear system: x(t_k) = e^{Acl t_k} x0, stepped with
+    e^{Acl dt} on a uniform grid (what python-control's initial_response computes, without
+    importing python-control and scipy.signal into every build: 2 s here)."""
+    import scipy.linalg as sla
     Acl = design.rss.closed_loop
-    n = Acl.shape[0]
-    resp = control.initial_response(control.ss(Acl, np.zeros((n, 1)), np.eye(n), np.zeros((n, 1))), T=t, X0=x0)
-    x = resp.states
+    t = np.asarray(t, dtype=float)
+    x = np.empty((Acl.shape[0], t.size))
+    x[:, 0] = x0
+    dt = np.diff(t)
+    if dt.size and np.allclose(dt, dt[0], rtol=1e-9, atol=0.0):
+        step = sla.expm(Acl * dt[0])
+        for k in range(1, t.size):
+            x[:, k] = step @ x[:, k - 1]
+    else:
+        for k in range(1, t.size):
+            x[:, k] = sla.expm(Acl * (t[k] - t[0])) @ x0
     red = design.reduced
     volts = red.trim_voltage * red.roll_pattern[:, None] - design.gain @ (Acl @ x)
     return x, volts

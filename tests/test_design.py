@@ -85,3 +85,22 @@ def test_design_report_is_json_and_consistent(paper, tmp_path):
     assert back["checks"]["closed_loop_stable"] and back["checks"]["peak_voltage_within_limit"]
     text = pt.read_text()
     assert "trim u*" in text and "margins" in text and "checks        all passed" in text
+
+
+def test_closed_loop_response_matches_python_control(paper):
+    # python-control's initial_response (its own ZOH discretisation and lsim) as the
+    # independent reference; both are exact for x' = Acl x, so they agree to round-off
+    import control
+    _, _, des = paper
+    from builder.design import closed_loop_response, roll_start
+    t = np.linspace(0.0, 0.5, 251)
+    x0 = roll_start(des)
+    x, _ = closed_loop_response(des, t, x0)
+    Acl = des.rss.closed_loop
+    n = Acl.shape[0]
+    ref = control.initial_response(control.ss(Acl, np.zeros((n, 1)), np.eye(n), np.zeros((n, 1))), T=t, X0=x0).states
+    np.testing.assert_allclose(x, ref, rtol=1e-8, atol=1e-12 * np.abs(ref).max())
+    # a non-uniform grid takes the expm at each time
+    tn = np.array([0.0, 0.01, 0.05, 0.3])
+    xn, _ = closed_loop_response(des, tn, x0)
+    np.testing.assert_allclose(xn[:, -1], x[:, 150], rtol=1e-8, atol=1e-12 * np.abs(ref).max())
