@@ -731,7 +731,8 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
         timings[label] = round(time.perf_counter() - t, 3)
         return r
     model = step("finite elements, aerodynamics, trim, deformed structure", lambda: build_aeroelastic(cfg))
-    des = step("modal reduction and RSS-LQR design", lambda: design_controller(cfg, model))
+    des = step("modal reduction and RSS-LQR design",
+               lambda: design_controller(cfg, model, progress=lambda msg: progress(f"           {msg}")))
     rep = step("design report", lambda: design_report(cfg, model, des))
     _refuse_failed_design(cfg, des, rep, allow_failed_checks)
     data = fmu_data(cfg, model, des)
@@ -742,10 +743,17 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     if backend == "native":
         make = lambda kind, ident, arrays, table, file: build_native_fmu(
             kind, ident, arrays, table, guid[kind], descriptions[kind], cfg, out / file, compiler, cross)
-        plant = step("plant FMU (native)", lambda: make("plant", PLANT_NAME, data.plant_native, data.plant_vars,
-                                                        PLANT_FILE))
-        ctrl = step("controller FMU (native)", lambda: make("controller", CONTROLLER_NAME, data.controller_native,
-                                                            data.controller_vars, CONTROLLER_FILE))
+        # the two FMUs compile in separate temporary folders: one thread each (the
+        # compiler runs as a subprocess, so the two cores are used)
+        from concurrent.futures import ThreadPoolExecutor
+
+        def both():
+            with ThreadPoolExecutor(2) as pool:
+                p = pool.submit(make, "plant", PLANT_NAME, data.plant_native, data.plant_vars, PLANT_FILE)
+                c = pool.submit(make, "controller", CONTROLLER_NAME, data.controller_native, data.controller_vars,
+                                CONTROLLER_FILE)
+                return p.result(), c.result()
+        plant, ctrl = step("plant and controller FMUs (native, compiled in parallel)", both)
     else:
         plant = step("plant FMU (pythonfmu)", lambda: build_fmu(
             "smartwing_plant.py", "plant.npz", data.plant, data.plant_vars, guid["plant"], descriptions["plant"], cfg,
