@@ -455,18 +455,21 @@ def compile_native(kind: str, model_identifier: str, platform: str, compiler: li
     """Compile the runtime (FMI `fmi`) and the model file of `kind` into one shared
     library for `platform` (warnings are errors) and return its bytes."""
     suffix = platforms(fmi)[platform][0]
+    files = native_sources(kind, fmi)
+    out = f"{model_identifier}{suffix}"
+    cmd = list(compiler) + (["-target", target] if target else []) + list(CFLAGS) + list(extra_flags)
+    if "win" not in platform:
+        cmd.append("-fPIC")
+    # the FMI headers as system headers: the standard's own fmi3FunctionTypes.h declares
+    # two callbacks without a prototype, which clang -pedantic flags; our code stays -Werror
+    cmd += ["-I.", "-isystem", str(fmi_headers()), "-o", out] + [n for n in files if n.endswith(".c")] + ["-lm"]
+    cached = _binary_cache(cmd, files, compiler)
+    if cached is not None and cached.is_file():
+        return cached.read_bytes()
     with tempfile.TemporaryDirectory(prefix="smartwing_cc_") as tmp:
         src = Path(tmp)
-        files = native_sources(kind, fmi)
         for name, raw in files.items():
             (src / name).write_bytes(raw)
-        out = f"{model_identifier}{suffix}"
-        cmd = list(compiler) + (["-target", target] if target else []) + list(CFLAGS) + list(extra_flags)
-        if "win" not in platform:
-            cmd.append("-fPIC")
-        # the FMI headers as system headers: the standard's own fmi3FunctionTypes.h declares
-        # two callbacks without a prototype, which clang -pedantic flags; our code stays -Werror
-        cmd += ["-I.", "-isystem", str(fmi_headers()), "-o", out] + [n for n in files if n.endswith(".c")] + ["-lm"]
         try:
             proc = subprocess.run(cmd, cwd=src, capture_output=True, text=True, timeout=300)
         except (OSError, subprocess.TimeoutExpired) as exc:
@@ -474,7 +477,44 @@ def compile_native(kind: str, model_identifier: str, platform: str, compiler: li
         if proc.returncode != 0:
             raise CompilerError(f"compiling the native {kind} runtime for {platform} with {' '.join(compiler)} "
                                 f"failed:\n{(proc.stderr or proc.stdout).strip()[-3000:]}")
-        return (src / out).read_bytes()
+        raw = (src / out).read_bytes()
+    if cached is not None:
+        try:
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            part = cached.with_suffix(f".{os.getpid()}.part")
+            part.write_bytes(raw)
+            os.replace(part, cached)                # atomic: concurrent builds never read half a file
+        except OSError:
+            pass                                    # a cache that cannot be written only costs time
+    return raw
+
+
+CACHE_ENV = "SMARTWING_CACHE"
+
+
+def _binary_cache(cmd: list[str], files: dict[str, bytes], compiler: list[str]) -> Path | None:
+    """Where the binary of this exact compilation is cached, or None (no cache).
+
+    A native FMU's binary does not depend on the wing (the data ships in resources/):
+    it is a function of the sources, the FMI headers, the command line and the compiler,
+    all hashed into the key (the compiler by its own --version text).  The cache lives
+    in $SMARTWING_CACHE or ~/.cache/smartwing-fmu/native; SMARTWING_CACHE=off disables it."""
+    root = os.environ.get(CACHE_ENV)
+    if root == "off":
+        return None
+    base = Path(root) if root else Path.home() / ".cache" / "smartwing-fmu"
+    try:
+        version = subprocess.run(list(compiler) + ["--version"], capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    h = hashlib.sha256()
+    for part in [version, *cmd]:
+        h.update(part.encode() + b"\0")
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + files[name] + b"\0")
+    for header in sorted(fmi_headers().glob("*.h")):
+        h.update(header.name.encode() + b"\0" + header.read_bytes() + b"\0")
+    return base / "native" / h.hexdigest()[:32] / cmd[cmd.index("-o") + 1]
 
 
 def native_binaries(kind: str, model_identifier: str, compiler: list[str] | None, cross: bool,
@@ -740,20 +780,26 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     guid = {kind: content_guid(cfg, kind, backend) for kind in ("plant", "controller")}
     descriptions = {"plant": _plant_description(cfg, des),
                     "controller": f"RSS-LQR controller of the smart wing '{cfg.name}'"}
+    def stability_plot():
+        return plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
+                                  f"{cfg.name}: sampled closed loop against the step")
     if backend == "native":
         make = lambda kind, ident, arrays, table, file: build_native_fmu(
             kind, ident, arrays, table, guid[kind], descriptions[kind], cfg, out / file, compiler, cross)
-        # the two FMUs compile in separate temporary folders: one thread each (the
-        # compiler runs as a subprocess, so the two cores are used)
+        # the two FMUs compile in separate temporary folders, one thread each (the
+        # compiler runs as a subprocess), and the stability map is drawn meanwhile (the
+        # only pyplot user at that time): the build's last second overlaps
         from concurrent.futures import ThreadPoolExecutor
 
         def both():
-            with ThreadPoolExecutor(2) as pool:
+            with ThreadPoolExecutor(3) as pool:
                 p = pool.submit(make, "plant", PLANT_NAME, data.plant_native, data.plant_vars, PLANT_FILE)
                 c = pool.submit(make, "controller", CONTROLLER_NAME, data.controller_native, data.controller_vars,
                                 CONTROLLER_FILE)
+                m = pool.submit(stability_plot)
+                m.result()
                 return p.result(), c.result()
-        plant, ctrl = step("plant and controller FMUs (native, compiled in parallel)", both)
+        plant, ctrl = step("plant and controller FMUs (native, compiled in parallel) and the stability map", both)
     else:
         plant = step("plant FMU (pythonfmu)", lambda: build_fmu(
             "smartwing_plant.py", "plant.npz", data.plant, data.plant_vars, guid["plant"], descriptions["plant"], cfg,
@@ -764,8 +810,8 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     fmi = cfg.fmu.fmi_version
     # SSP 1.0 has neither array connectors nor FMI 3.0 components (fmi3 module docstring)
     ssp = step("SSP", lambda: write_ssp(out / SSP_FILE, plant, ctrl, data, cfg)) if fmi == 2 else None
-    step("stability map", lambda: plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
-                                                     f"{cfg.name}: sampled closed loop against the step"))
+    if backend != "native":
+        step("stability map", stability_plot)
     rep["source"] = Path(cfg.source).name          # no machine-specific paths in fmus/
     (out / "design_report.json").write_text(json.dumps(rep, indent=1) + "\n")
     (out / "design_summary.txt").write_text(report_summary(rep) + "\n")

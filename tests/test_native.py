@@ -393,6 +393,25 @@ def test_compile_errors_name_the_platform(monkeypatch):
         compile_native("plant", "SmartwingPlant", "linux64", ["cc", "-DSMW_FORCE_ERROR", "-include", "/nonexistent.h"])
 
 
+def test_compiled_binaries_are_cached_by_their_exact_compilation(monkeypatch, tmp_path):
+    from builder.export import _binary_cache, compile_native, find_c_compiler
+    cc = find_c_compiler()
+    if cc is None:
+        pytest.fail("no C compiler: the native backend needs one (gcc or cc)")
+    monkeypatch.setenv("SMARTWING_CACHE", str(tmp_path))
+    first = compile_native("plant", "SmartwingPlant", "linux64", cc)
+    (entry,) = list((tmp_path / "native").glob("*/SmartwingPlant.so"))
+    assert entry.read_bytes() == first and first[:4] == b"\x7fELF"
+    entry.write_bytes(b"cached")                  # a second identical compilation reads the cache
+    assert compile_native("plant", "SmartwingPlant", "linux64", cc) == b"cached"
+    # another model file, other flags: other keys, compiled again
+    assert compile_native("controller", "SmartwingController", "linux64", cc)[:4] == b"\x7fELF"
+    assert compile_native("plant", "SmartwingPlant", "linux64", cc, extra_flags=("-O1",))[:4] == b"\x7fELF"
+    monkeypatch.setenv("SMARTWING_CACHE", "off")
+    assert compile_native("plant", "SmartwingPlant", "linux64", cc)[:4] == b"\x7fELF"
+    assert _binary_cache(["cc", "-o", "x"], {}, cc) is None
+
+
 def test_native_runtime_includes_only_libc_libm_and_the_fmi_headers():
     import re
     allowed = {"<math.h>", "<stdarg.h>", "<stddef.h>", "<stdint.h>", "<stdio.h>", "<stdlib.h>", "<string.h>",
