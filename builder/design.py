@@ -35,7 +35,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
 from .aeroelastic import AeroelasticModel
 from .config import WingConfig
@@ -43,6 +42,7 @@ from .errors import ModelError
 from .reduction import ReducedModel, modal_reduction
 from .rss import RSSDesign, rss_lqr
 from .sampled import SampledLoop, make_loop, simulate, stability_map
+from .solvers import factorize
 
 
 @dataclass(frozen=True)
@@ -147,7 +147,8 @@ def frequency_responses(model: AeroelasticModel, design: ControllerDesign, freq_
     n = red.n_modes
     for k, f in enumerate(freq_hz):
         w = 2 * math.pi * f
-        full[:, k] = -w ** 2 * (S @ spla.spsolve((KA + 1j * w * C - w ** 2 * M).tocsc(), b))
+        lu = factorize((KA + 1j * w * C - w ** 2 * M).tocsc(), label="K + K_A + i w C - w^2 M")
+        full[:, k] = -w ** 2 * (S @ lu.solve(b))
         chi = np.linalg.solve(red.stiffness + 1j * w * red.damping - w ** 2 * np.eye(n), red.input[:, electrode])
         reduced[:, k] = -w ** 2 * (ST @ chi + SR)
     return full, reduced
@@ -230,10 +231,19 @@ def full_order_matrices(model: AeroelasticModel, design: ControllerDesign) -> tu
     return A, A + Bz @ np.linalg.solve(W, Cz)
 
 
+SPILLOVER_DENSE_LIMIT = 12000
+"""Closed-loop states up to which spillover() makes its dense eigen-solve."""
+
+
 def spillover(model: AeroelasticModel, design: ControllerDesign, open_loop: bool = False) -> Spillover:
-    """All eigenvalues of the full-order closed loop (dense; the default wing's 7777 states
+    """All eigenvalues of the full-order closed loop (dense; 7,777 states, wing_8x24.toml,
     take about 1.5 minutes on two cores), and of the open loop when asked (as long again;
-    otherwise an empty array)."""
+    otherwise an empty array).  ModelError above SPILLOVER_DENSE_LIMIT states."""
+    n_states = 1 + 2 * model.n_free
+    if n_states > SPILLOVER_DENSE_LIMIT:
+        raise ModelError(f"full-order spillover: {n_states} states; the dense eigen-solve is limited to "
+                         f"{SPILLOVER_DENSE_LIMIT} (about {16 * n_states ** 2 / 2 ** 30:.0f} GiB and hours here); "
+                         "run it on a coarser mesh, e.g. builder/data/wing_8x24.toml (7,777 states, 1.5 min)")
     A, Acl = full_order_matrices(model, design)
     return Spillover(np.linalg.eigvals(A) if open_loop else np.empty(0, complex), np.linalg.eigvals(Acl))
 

@@ -108,9 +108,11 @@ class Factorization:
     fill: int
     _solve: object
     _release: object = None
+    dtype: type = float
 
     def solve(self, b, transpose: bool = False) -> np.ndarray:
-        b = np.asarray(b, dtype=float)
+        b = np.asarray(b)
+        b = b.astype(np.result_type(b.dtype, self.dtype), copy=False)
         if b.shape[0] != self.n:
             raise ValueError(f"b: {b.shape[0]} rows given, {self.n} required")
         return self._solve(b, transpose and not self.symmetric)
@@ -183,7 +185,7 @@ def _pardiso_factor(A: sp.spmatrix, symmetric: bool) -> Factorization:
 
 def _superlu_factor(A: sp.spmatrix, symmetric: bool, defaults: bool = False) -> Factorization:
     t = time.perf_counter()
-    A = sp.csc_matrix(A, dtype=float)
+    A = sp.csc_matrix(A, dtype=complex if np.iscomplexobj(A.data) else float)
     lu = spla.splu(A) if defaults else spla.splu(A, permc_spec="MMD_AT_PLUS_A",
                                                  diag_pivot_thresh=0.0 if symmetric else 0.01,
                                                  options={"SymmetricMode": True})
@@ -192,12 +194,12 @@ def _superlu_factor(A: sp.spmatrix, symmetric: bool, defaults: bool = False) -> 
     def solve(b, transpose):
         return lu.solve(b, trans="T" if transpose else "N")
     return Factorization(A.shape[0], "scipy" if defaults else "superlu", symmetric, seconds,
-                         int(lu.L.nnz + lu.U.nnz), solve)
+                         int(lu.L.nnz + lu.U.nnz), solve, dtype=A.dtype.type)
 
 
 def factorize(A, symmetric: bool = False, backend: str | None = None, label: str | None = None,
               progress=None) -> Factorization:
-    """Factorise the square sparse matrix A once for many solves.
+    """Factorise the square sparse matrix A (real, or complex: SuperLU) once for many solves.
 
     symmetric : A is symmetric positive definite (K, M): only its upper triangle is used
     backend   : "auto" | "pardiso" | "superlu" | "scipy" (None: $SMARTWING_SPARSE_SOLVER or "auto")
@@ -208,6 +210,8 @@ def factorize(A, symmetric: bool = False, backend: str | None = None, label: str
         raise ValueError(f"A: a square sparse matrix required, {type(A).__name__} of shape "
                          f"{getattr(A, 'shape', None)} given")
     name = available_backend(backend, A.shape[0])
+    if name == "pardiso" and np.iscomplexobj(A.data):
+        name = "superlu"                    # complex matrices (frequency responses): SuperLU
     loud = progress is not None and A.shape[0] > 20000
     if loud:
         progress(f"factorising {label or 'matrix'} ({A.shape[0]} unknowns, {A.nnz} nonzeros, {name}) ...")

@@ -168,3 +168,13 @@ def test_flutter_cli_refuses_bad_basis_options(capsys):
     assert "--modes = 1; an integer in [2," in capsys.readouterr().err
     assert main(["flutter", "--modes", "20", "--full-order"]) == 2
     assert "exclude each other" in capsys.readouterr().err
+
+
+def test_complex_matrices_factorise_with_superlu():
+    # K + i w C - w^2 M of the chain: frequency responses factorise complex matrices
+    K, M, _ = chain(200)
+    A = (K + 1j * 0.3 * K - 0.5 * M).tocsr()
+    b = np.random.default_rng(2).standard_normal(200)
+    f = factorize(A)
+    assert f.backend == "superlu"
+    np.testing.assert_allclose(f.solve(b), np.linalg.solve(A.toarray(), b), rtol=1e-9, atol=1e-12)
