@@ -21,7 +21,7 @@ def only_field(problems, field):
 
 
 def test_default_case_is_the_papers_wing():
-    for cfg, mesh in ((config.load_paper_mesh(), (1, 4)), (config.load_default(), (8, 24))):
+    for cfg, mesh in ((config.load_paper_mesh(), (1, 4)), (config.load_default(), (16, 48))):
         assert cfg.geometry.model == "whole"
         assert (cfg.mesh.chordwise, cfg.mesh.spanwise, len(cfg.layers)) == (*mesh, 2)
         assert [l.skew_deg for l in cfg.layers] == [-45.0, 45.0]

@@ -104,3 +104,10 @@ def test_closed_loop_response_matches_python_control(paper):
     tn = np.array([0.0, 0.01, 0.05, 0.3])
     xn, _ = closed_loop_response(des, tn, x0)
     np.testing.assert_allclose(xn[:, -1], x[:, 150], rtol=1e-8, atol=1e-12 * np.abs(ref).max())
+
+
+def test_spillover_refuses_a_dense_solve_beyond_its_limit(paper, monkeypatch):
+    _, model, des = paper
+    monkeypatch.setattr(dsg, "SPILLOVER_DENSE_LIMIT", 10)
+    with pytest.raises(ModelError, match=rf"{1 + 2 * model.n_free} states; the dense eigen-solve is limited to 10"):
+        dsg.spillover(model, des)

@@ -114,3 +114,20 @@ def wing_design(fast: bool):
     from builder.design import design_controller
     cfg, model = wing_model(fast)
     return cfg, model, design_controller(cfg, model)
+
+
+SPILLOVER_CASE = "wing_8x24"
+"""The shipped case the full-order spillover check runs on in full (see spillover.py)."""
+
+
+@functools.lru_cache(maxsize=1)
+def spillover_design():
+    """(cfg, AeroelasticModel, ControllerDesign) of builder/data/wing_8x24.toml: the
+    default wing on its former 8 x 24 mesh, whose 7,777 closed-loop states one dense
+    eigen-solve handles (the converged default has 29,377)."""
+    from builder import config
+    from builder.aeroelastic import build_aeroelastic
+    from builder.design import design_controller
+    cfg = config.load(config.shipped_case(SPILLOVER_CASE))
+    model = build_aeroelastic(cfg)
+    return cfg, model, design_controller(cfg, model)

@@ -46,12 +46,35 @@ def flutter_plots(fast: bool, out: Path) -> tuple[list[Path], str]:
     return [Path(p) for p in paths], f"flutter of `{cfg.name}`: q_F = {qf}, flight q = {res.flight_q:.1f} Pa"
 
 
+MESH_STUDY_FILES = ("mesh_convergence.png",)
+
+
+def mesh_study_section(out: Path) -> list[str]:
+    """The mesh and modal-basis studies (python -m validation.mesh_study [--basis]) when
+    their files are in out: they take minutes, so the report includes their last run."""
+    lines = []
+    conv, basis = out / "mesh_convergence.md", out / "modal_basis.md"
+    if conv.is_file():
+        lines += ["## Mesh convergence of the default wing", "",
+                  "Written by `python -m validation.mesh_study` (not by this command; docs/model.md explains the "
+                  "study): flutter q_F and trim voltage u* against the mesh, Richardson-extrapolated; the default "
+                  "mesh is the coarsest within 2 % (q_F) and 1 % (u*) of the extrapolation.", "",
+                  conv.read_text(), ""]
+        if (out / "mesh_convergence.png").is_file():
+            lines += ["![mesh_convergence](mesh_convergence.png)", ""]
+    if basis.is_file():
+        lines += ["## Modal-basis size for flutter", "", "Written by `python -m validation.mesh_study --basis`.", "",
+                  basis.read_text(), ""]
+    return lines
+
+
 def write_report(rows: list[tuple[object, CaseResult, float]], out_dir, fast: bool, log=print) -> Path:
     """rows: (case module, result, seconds).  Returns the path of report.md."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for old in out.glob("*.png"):
-        old.unlink()
+        if old.name not in MESH_STUDY_FILES:        # written by python -m validation.mesh_study, not here
+            old.unlink()
     figures: list[tuple[str, Path]] = []
     for mod, res, _ in rows:
         hook = getattr(mod, "plots", None)
@@ -79,7 +102,8 @@ def write_report(rows: list[tuple[object, CaseResult, float]], out_dir, fast: bo
         lines.append(f"| `{r.case}` | {_cell(r.quantity)} | {_fmt(r.value)} | {_fmt(r.reference)} | "
                      f"{_cell(getattr(mod, 'SOURCE', ''))} | {_fmt(r.tolerance)} | {r.unit} | "
                      f"{'pass' if r.passed else '**FAIL**'} | {sec:.1f} s |")
-    lines += ["", "## Figures", ""]
+    lines += [""] + mesh_study_section(out)
+    lines += ["## Figures", ""]
     for case, p in figures:
         if p.suffix == ".png":
             lines += [f"### {case}: {p.stem.replace('_', ' ')}", "", f"![{p.stem}]({p.name})", ""]

@@ -1,6 +1,6 @@
 """Static tip twist under the trim voltage: reduced model vs the full aeroelastic model.
 
-Reference: the full static solution (K_d + K_Ad) q = B_Vd u* p (sparse LU on 3 888 DOF)
+Reference: the full static solution (K_d + K_Ad) q = B_Vd u* p (sparse LU on 14 688 DOF)
 and its tip twist alpha(l) = -dw/dx.  Value: the reduced model's static solution
 q = T Lambda^-1 F_chi V + R_s V with the static correction on.  Tolerance 1 % (the
 issue's); with the correction the two agree to round-off, without it the truncation

@@ -1,11 +1,15 @@
 """Spillover: the reduced-order RSS-LQR closed around the full-order finite-element model.
 
 The gain K of rss_poles (designed on n_r modes) is applied to the full aeroelastic model
-(every mode of the mesh, 1 + 2 nf states: the default wing has 7777), with the modal
+(every mode of the mesh, 1 + 2 nf states), with the modal
 coordinates measured by the left-eigenvector projection chi = L^T M q and the algebraic
 acceleration loop solved exactly (builder.design module docstring).  All eigenvalues come
-from one dense eigen-solve (about 1.5 minutes on the default wing, two cores).  The open
-loop (flutter pair at Re = +74.5 1/s) is checked by rss_poles and roll_rate.
+from one dense eigen-solve, which bounds the mesh: the full case runs on
+builder/data/wing_8x24.toml, the default wing on its former 8 x 24 mesh (7,777 states,
+about 1.5 minutes on two cores); the converged 16 x 48 default has 29,377 states (a
+dense solve of hours and ~15 GiB, refused by builder.design.spillover).  The fast case
+runs on the paper's mesh.  The open loop (flutter pair at Re = +74.5 1/s) is checked by
+rss_poles and roll_rate.
 
 Check: every closed-loop eigenvalue has Re < 0.  Value: the least-damped closed-loop
 eigenvalue's real part [1/s]; reference 0 (the stability boundary).  The case file's
@@ -22,7 +26,7 @@ import numpy as np
 
 from builder.design import spillover
 
-from ..common import CaseResult, wing_design
+from ..common import CaseResult, spillover_design, wing_design
 
 NAME = "spillover"
 SUMMARY = "reduced-order RSS-LQR on the full-order model: all closed-loop eigenvalues stable"
@@ -30,7 +34,7 @@ SOURCE = "stability boundary Re s = 0 of the full-order closed loop"
 
 
 def run(fast: bool = False) -> CaseResult:
-    cfg, model, des = wing_design(fast)
+    cfg, model, des = wing_design(True) if fast else spillover_design()
     s = spillover(model, des)
     ld = s.least_damped
     red_cl = des.rss.poles()[1]
