@@ -62,7 +62,7 @@ def test_modes_decay_from_an_initial_disturbance():
     for i in (1, 2):
         chi = r[f"chi[{i}]"]
         assert chi[0] == 1e-5
-        assert np.max(np.abs(chi[late])) < 0.5 * 1e-5   # mode_decay's criterion (open loop grows e^(74.5 t))
+        assert np.max(np.abs(chi[late])) < 0.5 * 1e-5   # mode_decay's criterion (open loop grows e^(80.6 t))
 
 
 def test_converges_to_the_continuous_closed_loop_at_first_order(default_design, tmp_path):
@@ -80,7 +80,7 @@ def test_converges_to_the_continuous_closed_loop_at_first_order(default_design, 
     for h in (1e-3, 5e-4, 2.5e-4):
         r = cosimulate(tmp_path, 4.0, h, record=("roll_rate",))
         errs.append(np.max(np.abs(np.interp(t, r.time, r["roll_rate"]) - P_ct)) / P_D)
-    assert errs[0] < 0.01                                # issue: under 1 % at 1 ms (measured 0.12 %)
+    assert errs[0] < 0.01                                # issue: under 1 % at 1 ms (measured 0.13 %)
     # First order: each halving of h at least halves the error, up to 10 % for the
     # higher-order terms of the zero-order hold (measured ratios 1.98, 1.99).
     assert errs[0] / errs[1] >= 1.8 and errs[1] / errs[2] >= 1.8

@@ -57,8 +57,8 @@ def test_sampled_cost_weight_matches_the_scalar_closed_form():
 def test_sampled_gains_tend_to_the_continuous_rss_gain(plant, master):
     """As h -> 0 the sampled design's state gain tends to the continuous law's exact
     sampled form (I + K B)^-1 K A, at first order in h: the error is O(h |lambda|max)
-    with the fastest closed-loop pole at 190 1/s, so 2e-3 at h = 10 us (measured 1.2e-3
-    Gauss-Seidel, 5.8e-4 Jacobi), and it drops tenfold per decade of h."""
+    with the fastest closed-loop pole at 155 1/s, so 2e-3 at h = 10 us (measured 1.3e-3
+    Gauss-Seidel, 5.9e-4 Jacobi), and it drops tenfold per decade of h."""
     A, B, Q, R, K = plant
     ref = continuous_law(A, B, Q, R, K, 1e-5, master).K_x
     err = {}
@@ -131,24 +131,24 @@ def test_stability_map_reproduces_the_reported_limits_of_the_continuous_law(plan
 def test_build_refuses_an_unstable_law_and_names_the_largest_stable_step(tmp_path):
     cfg = _cfg(**{"control.law": "continuous", "fmu.step_size": 0.01})
     with pytest.raises(DesignCheckError, match=r"unstable at \[fmu\] step_size = 0.01 s under a gauss-seidel "
-                                               r"master .*largest stable step is 0.007\d* s"):
+                                               r"master .*largest stable step is 0.006\d* s"):
         build(cfg, tmp_path, progress=lambda *_: None)
     assert not list(tmp_path.glob("*.fmu"))
 
 
 def test_failed_voltage_check_stops_the_build_unless_allowed_and_the_fmu_clips(tmp_path):
-    # 1.1e5 V/m on the 0.5 mm layers: a 55 V limit, below the manoeuvre's 56.8 V peak but
-    # above the 49.88 V trim (at 50 V the open-loop unstable wing, +74.5 1/s, would have
+    # 1.02e5 V/m on the 0.5 mm layers: a 51 V limit, below the manoeuvre's 54.1 V peak but
+    # above the 47.38 V trim (at 47.4 V the open-loop unstable wing, +80.6 1/s, would have
     # no authority left and is lost: physics, not a fault of the clipping)
-    cfg = _cfg(**{"control.field_limit": 1.1e5})
-    with pytest.raises(DesignCheckError, match="peak_voltage_within_limit .*> limit 55.0 V"):
+    cfg = _cfg(**{"control.field_limit": 1.02e5})
+    with pytest.raises(DesignCheckError, match="peak_voltage_within_limit .*> limit 51.0 V"):
         build(cfg, tmp_path / "refused", progress=lambda *_: None)
     assert not (tmp_path / "refused").exists() or not list((tmp_path / "refused").glob("*.fmu"))
     s = build(cfg, tmp_path / "allowed", progress=lambda *_: None, allow_failed_checks=True)
     assert s["failed_checks"] == ["peak_voltage_within_limit"]
     r = cosimulate(tmp_path / "allowed", 4.0, 1e-3)
     V = np.abs(r.values[:-1, [r.names.index("V[1]"), r.names.index("V[2]")]])
-    assert V.max() == pytest.approx(55.0, rel=1e-12)              # clipped at the limit
+    assert V.max() == pytest.approx(51.0, rel=1e-12)              # clipped at the limit
     assert r.saturated_steps > 0
     late = r.time >= 2.0
     assert np.max(np.abs(r["roll_rate"][late] / P_D - 1)) < 0.01     # and still holds the roll
@@ -282,7 +282,7 @@ def test_a_diverging_run_stops_with_the_time_and_step(builds):
 
 
 def test_a_saturated_limit_cycle_is_bounded_and_reported(tmp_path):
-    """The naive continuous law (no feedthrough compensation; spectral radius 1.117 at
+    """The naive continuous law (no feedthrough compensation; spectral radius 1.26 at
     1 ms) no longer runs away: the clipped voltages chatter at the limit and the roll
     misses its command, which the run's saturation count shows."""
     d = tmp_path / "cont"

@@ -8,7 +8,7 @@ from one dense eigen-solve, which bounds the mesh: the full case runs on
 builder/data/wing_8x24.toml, the default wing on its former 8 x 24 mesh (7,777 states,
 about 1.5 minutes on two cores); the converged 16 x 48 default has 29,377 states (a
 dense solve of hours and ~15 GiB, refused by builder.design.spillover).  The fast case
-runs on the paper's mesh.  The open loop (flutter pair at Re = +74.5 1/s) is checked by
+runs on the paper's mesh.  The open loop (the default's flutter pair at Re = +80.6 1/s) is checked by
 rss_poles and roll_rate.
 
 Check: every closed-loop eigenvalue has Re < 0.  Value: the least-damped closed-loop
