@@ -7,7 +7,7 @@ acceleration loop solved exactly (builder.design module docstring).  All eigenva
 from one dense eigen-solve, which bounds the mesh: the full case runs on
 builder/data/wing_8x24.toml, the default wing on its former 8 x 24 mesh (7,777 states,
 about 1.5 minutes on two cores); the converged 16 x 48 default has 29,377 states (a
-dense solve of hours and ~15 GiB, refused by builder.design.spillover).  The fast case
+dense solve of hours and ~13 GiB, refused by builder.design.spillover).  The fast case
 runs on the paper's mesh.  The open loop (the default's flutter pair at Re = +80.6 1/s) is checked by
 rss_poles and roll_rate.
 
