@@ -3,7 +3,7 @@
 Every solve with K, K + K_A or its transpose goes through one ``Factorization``, made
 once per matrix and reused for all right-hand sides (the reduction's right and left
 Arnoldi runs, the static correction and the roll's twist per volt share one LU of
-K + K_A).  Two backends:
+K + K_A).  Backends:
 
 * ``"pardiso"``: Intel MKL PARDISO through pypardiso (optional, ``pip install
   ".[fast]"``; wheels for x86_64 Linux and Windows).  Supernodal, METIS nested
@@ -17,14 +17,15 @@ K + K_A).  Two backends:
   A^T + A and diagonal pivots (SymmetricMode; threshold 0 for SPD matrices, 0.01 for
   K + K_A, which is diagonally dominant enough that no off-diagonal pivot is needed in
   practice).  Measured in benchmarks/eigen_solve.py against scipy's default.
-
 * ``"scipy"``: scipy's defaults (``splu(A)``: COLAMD, partial pivoting), the path before
   this module; kept for the benchmarks' comparison (benchmarks/build_time.py).
 
 ``"auto"`` (the default) is pardiso for matrices of at least PARDISO_MIN_UNKNOWNS
 unknowns when pypardiso imports and loads MKL, else superlu (below that size SuperLU is
 as fast here: 32,400 unknowns, 50 ms a solve either way); the environment variable
-SMARTWING_SPARSE_SOLVER = auto | pardiso | superlu overrides it.
+SMARTWING_SPARSE_SOLVER = auto | pardiso | superlu | scipy overrides it (a bad value, or
+pardiso without MKL, is a SolverUnavailable error that the command line reports in one
+line).
 """
 
 from __future__ import annotations
@@ -37,13 +38,15 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from .errors import SmartwingError
+
 BACKENDS = ("auto", "pardiso", "superlu", "scipy")
 ENV = "SMARTWING_SPARSE_SOLVER"
 PARDISO_MIN_UNKNOWNS = 50000
 
 
-class SolverUnavailable(RuntimeError):
-    """The requested sparse backend cannot be used on this machine."""
+class SolverUnavailable(SmartwingError, ValueError):
+    """The requested sparse backend is unknown or cannot be used on this machine."""
 
 
 def _pardiso_module():
@@ -76,7 +79,7 @@ def available_backend(backend: str | None = None, n: int | None = None) -> str:
     global _PARDISO, _PARDISO_CHECKED
     name = backend if backend is not None else os.environ.get(ENV, "auto")
     if name not in BACKENDS:
-        raise ValueError(f"sparse solver backend: {name!r} given, one of {list(BACKENDS)} allowed"
+        raise SolverUnavailable(f"sparse solver backend: {name!r} given, one of {list(BACKENDS)} allowed"
                          + (f" (from ${ENV})" if backend is None else ""))
     if name in ("superlu", "scipy"):
         return name

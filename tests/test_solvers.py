@@ -178,3 +178,12 @@ def test_complex_matrices_factorise_with_superlu():
     f = factorize(A)
     assert f.backend == "superlu"
     np.testing.assert_allclose(f.solve(b), np.linalg.solve(A.toarray(), b), rtol=1e-9, atol=1e-12)
+
+
+def test_a_bad_solver_variable_is_one_line_on_the_command_line(monkeypatch, capsys):
+    from builder import config
+    from builder.cli import main
+    monkeypatch.setenv(solvers.ENV, "umfpack")
+    assert main(["flutter", str(config.shipped_case("paper_wing_16"))]) == 2
+    err = capsys.readouterr().err
+    assert "sparse solver backend: 'umfpack' given" in err and "Traceback" not in err
