@@ -328,7 +328,7 @@ def main(argv=None) -> int:
     p.add_argument("--q-min", type=float, help="lowest dynamic pressure of the sweep [Pa] (default 1e-3 q)")
     p.add_argument("--q-max", type=float, help="highest dynamic pressure of the sweep [Pa] (default 1e2 q)")
     p.add_argument("--modes", type=int, default=None,
-                   help="in-vacuo modes of the modal basis (default 40; checked against the full-order pencil)")
+                   help="in-vacuo modes of the modal basis (default 60, flutter.BASIS_MODES; checked against the full-order pencil)")
     p.add_argument("--full-order", action="store_true",
                    help="sweep the full-order pencil instead of the modal basis (slow; the check of the modal basis)")
     p.set_defaults(func=_cmd_flutter)

@@ -27,6 +27,7 @@ timestamps, so a rebuild is byte-identical on one machine.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
@@ -492,6 +493,15 @@ def compile_native(kind: str, model_identifier: str, platform: str, compiler: li
 CACHE_ENV = "SMARTWING_CACHE"
 
 
+@functools.lru_cache(maxsize=8)
+def _compiler_version(compiler: tuple[str, ...]) -> str | None:
+    """The compiler's --version text, asked once per process (None: it does not run)."""
+    try:
+        return subprocess.run(list(compiler) + ["--version"], capture_output=True, text=True, timeout=60).stdout
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+
+
 def _binary_cache(cmd: list[str], files: dict[str, bytes], compiler: list[str]) -> Path | None:
     """Where the binary of this exact compilation is cached, or None (no cache).
 
@@ -503,9 +513,8 @@ def _binary_cache(cmd: list[str], files: dict[str, bytes], compiler: list[str]) 
     if root == "off":
         return None
     base = Path(root) if root else Path.home() / ".cache" / "smartwing-fmu"
-    try:
-        version = subprocess.run(list(compiler) + ["--version"], capture_output=True, text=True, timeout=60).stdout
-    except (OSError, subprocess.TimeoutExpired):
+    version = _compiler_version(tuple(compiler))
+    if version is None:
         return None
     h = hashlib.sha256()
     for part in [version, *cmd]:

@@ -134,8 +134,7 @@ def modal_basis(model: AeroelasticModel, n_modes: int = BASIS_MODES, progress=No
         raise ValueError(f"n_modes: {n_modes} given, an integer in [2, {nf - 2}] allowed (modal-basis flutter "
                          f"of a {nf}-DOF model)")
     t = time.perf_counter()
-    lam, phi = lowest_modes(model.stiffness, model.mass, n_modes, progress=progress)
-    phi = phi / np.sqrt(np.einsum("ij,ij->j", phi, model.mass @ phi))
+    lam, phi = lowest_modes(model.stiffness, model.mass, n_modes, progress=progress)     # M-orthonormal
     a = model.aero
 
     def project(A):

@@ -86,12 +86,11 @@ class RollModel:
     pattern       : (n_inputs,) electrode weights; electrode voltages V = u_r * pattern
     rate          : P_d [rad/s]
     stations      : (ns,) span stations y [m];  twist_per_volt : (ns,) alpha(y) per unit u_r [rad/V]
-    twist_per_volt_dofs : (nf,) static displacement per unit u_r [m/V]
     moment_operator     : (nf,) R with int alpha y dy = R @ u [m^2]
     span_y2       : int y^2 dy over the modelled span [m^3]
     lift_slope    : C_La [1/rad];  twist_stiffness : 'structural' or 'aeroelastic'
     displacement_per_volt : (nf, ne) K_tw^-1 B_V, static displacement per volt on each
-                    electrode [m/V] (twist_per_volt_dofs = displacement_per_volt @ pattern)
+                    electrode [m/V]; twist_per_volt_dofs (property): per unit u_r
     """
 
     inertia: float
@@ -102,12 +101,16 @@ class RollModel:
     rate: float
     stations: np.ndarray
     twist_per_volt: np.ndarray
-    twist_per_volt_dofs: np.ndarray
     moment_operator: np.ndarray
     span_y2: float
     lift_slope: float
     twist_stiffness: str
     displacement_per_volt: np.ndarray
+
+    @property
+    def twist_per_volt_dofs(self) -> np.ndarray:
+        """(nf,) static displacement per unit u_r [m/V]: displacement_per_volt @ pattern."""
+        return self.displacement_per_volt @ self.pattern
 
     @property
     def time_constant(self) -> float:
@@ -149,5 +152,5 @@ def roll_model(cfg: WingConfig, model: StructuralModel, stiffness_aero=None) -> 
     b = qcc * float(R @ u_unit) / I
     if abs(b) < 1e-300:
         raise ModelError("roll: the roll pattern produces no rolling moment (symmetric twist?)")
-    return RollModel(I, a, b, a * cfg.roll.rate / b, pattern, cfg.roll.rate, y, A @ u_unit, u_unit, R, y2,
+    return RollModel(I, a, b, a * cfg.roll.rate / b, pattern, cfg.roll.rate, y, A @ u_unit, R, y2,
                      cla, cfg.roll.twist_stiffness, per_volt)

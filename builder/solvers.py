@@ -80,7 +80,7 @@ def available_backend(backend: str | None = None, n: int | None = None) -> str:
     name = backend if backend is not None else os.environ.get(ENV, "auto")
     if name not in BACKENDS:
         raise SolverUnavailable(f"sparse solver backend: {name!r} given, one of {list(BACKENDS)} allowed"
-                         + (f" (from ${ENV})" if backend is None else ""))
+                                + (f" (from ${ENV})" if backend is None else ""))
     if name in ("superlu", "scipy"):
         return name
     if name == "auto" and n is not None and n < PARDISO_MIN_UNKNOWNS:
@@ -100,7 +100,8 @@ class Factorization:
     """A factorised square sparse matrix A (n x n): ``solve(b)`` = A^-1 b and
     ``solve(b, transpose=True)`` = A^-T b for b of shape (n,) or (n, k).
 
-    backend : "pardiso" or "superlu";  seconds : wall time of the factorisation [s]
+    backend : "pardiso", "superlu" or "scipy";  seconds : wall time of the factorisation [s]
+    dtype   : float or complex (the matrix's)
     fill    : nonzeros of the factors (L + U; PARDISO: its own count)
     """
 
@@ -122,7 +123,7 @@ class Factorization:
 
     def operator(self, transpose: bool = False) -> spla.LinearOperator:
         """A^-1 (or A^-T) as a LinearOperator (ARPACK's OPinv)."""
-        return spla.LinearOperator((self.n, self.n), matvec=lambda x: self.solve(x, transpose), dtype=float)
+        return spla.LinearOperator((self.n, self.n), matvec=lambda x: self.solve(x, transpose), dtype=self.dtype)
 
     def release(self) -> None:
         """Free the factors now (PARDISO holds them outside Python's memory)."""

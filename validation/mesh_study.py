@@ -91,6 +91,10 @@ def analyse(rows: list[dict]) -> dict:
     adds each row's flutter_q_error and trim_voltage_error against the extrapolation."""
     plane = sorted((r for r in rows if r["divisions"] == 1), key=lambda r: -r["chordwise"])
     h = np.array([1.0 / r["chordwise"] for r in plane[:3]])
+    # the thickness correction comes from the finest mesh run with both 1 and 2 bricks per layer
+    two = [r for r in rows if r["divisions"] == 2]
+    fine2 = max(two, key=lambda r: r["chordwise"]) if two else None
+    fine1 = next(r for r in plane if r["chordwise"] == fine2["chordwise"]) if fine2 else None
     out = {}
     for key in ("flutter_q_Pa", "trim_voltage_V", "flutter_frequency_Hz"):
         try:
@@ -101,12 +105,7 @@ def analyse(rows: list[dict]) -> dict:
             out[key] = {"in_plane_extrapolated": None, "observed_order": None, "not_extrapolated": str(exc),
                         "finest": plane[0][key], "spread_three_finest": float(np.ptp([r[key] for r in plane[:3]]))}
             continue
-        thick = [(r, next(s for s in rows if s["chordwise"] == r["chordwise"] and s["divisions"] == 1))
-                 for r in rows if r["divisions"] == 2]
-        nx_t, corr = 0, 0.0
-        for r2, r1 in thick:
-            if r2["chordwise"] > nx_t:
-                nx_t, corr = r2["chordwise"], r2[key] / r1[key] - 1.0
+        nx_t, corr = (fine2["chordwise"], fine2[key] / fine1[key] - 1.0) if fine2 else (0, 0.0)
         out[key] = {"in_plane_extrapolated": f_star, "observed_order": p, "thickness_correction": corr,
                     "thickness_correction_mesh": nx_t, "extrapolated": f_star * (1.0 + corr)}
     for r in rows:
