@@ -17,6 +17,7 @@ traceback.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -180,7 +181,7 @@ class ReductionSpec:
     pair cut in half is completed, so the model may keep one more); static_correction: keep
     the truncated modes' static response to the voltages (exact static twist)."""
 
-    n_modes: int = 8
+    n_modes: int = 10
     static_correction: bool = True
 
 
@@ -213,9 +214,65 @@ class ControlSpec:
     voltage_weight: float = 1e-2
     field_limit: float = FIELD_LIMIT_V_PER_M
     law: str = "sampled"
+    feedback: str = "sensors"
+    estimator: str = "kalman"
+    process_noise: float = 1e-4
 
 
 LAWS = ("sampled", "continuous")
+FEEDBACKS = ("sensors", "state")
+ESTIMATORS = ("kalman", "modal")
+SENSOR_KINDS = ("accelerometer", "gyro", "angular_accelerometer")
+SENSOR_UNITS = {"accelerometer": "m/s2", "gyro": "rad/s", "angular_accelerometer": "rad/s2"}
+DEFAULT_NOISE_DENSITY = {"accelerometer": 1e-3, "gyro": 1e-4, "angular_accelerometer": 1e-2}
+"""Noise densities [unit/sqrt(Hz)] of a sensor entry that gives none (docs/model.md,
+"Sensors"): 1e-3 m/s^2/sqrt(Hz) (100 ug/sqrt(Hz), a MEMS accelerometer of the
+ADXL354/355 class, 20-25 ug/sqrt(Hz), with margin for the signal chain); 1e-4 rad/s/sqrt(Hz)
+(0.0057 deg/s/sqrt(Hz), a tactical-grade MEMS gyro); 1e-2 rad/s^2/sqrt(Hz) for an
+angular accelerometer."""
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """One sensor of the wing ([[sensors]]).
+
+    name          : port name suffix (the plant output is ``sensor_<name>``)
+    kind          : "accelerometer" (vertical acceleration w'' [m/s^2] of the upper surface at
+                    (x, y), rigid roll y dP/dt included, gravity excluded), "gyro" (roll rate
+                    [rad/s]) or "angular_accelerometer" (roll acceleration [rad/s^2])
+    x, y          : position on the upper surface [m] (accelerometers only; x from the
+                    leading edge, y from the root, y < 0 on the left half)
+    noise_density : white-noise density [unit/sqrt(Hz)], one-sided; sampled at step h the
+                    noise has the variance noise_density^2 / (2 h) (band-limited to 1/(2h))
+    """
+
+    name: str
+    kind: str
+    x: float = 0.0
+    y: float = 0.0
+    noise_density: float = 0.0
+
+    @property
+    def unit(self) -> str:
+        return SENSOR_UNITS[self.kind]
+
+
+def default_sensors(geometry: "Geometry") -> tuple[SensorSpec, ...]:
+    """The layout used when a case has no [[sensors]] (docs/model.md, "Sensors"): a roll-rate
+    gyro and ten accelerometers, five per half, mirrored about the root, at the leading
+    edge and the trailing edge (10 % and 90 % of the chord: torsion is seen as their
+    difference, bending as their sum) of the stations 0.55 l and 1.0 l, and at mid-chord at
+    0.8 l: bending and torsion of the first modes grow towards the tip, and three spanwise
+    stations separate the first from the second bending and torsion shapes."""
+    c, l = geometry.chord, geometry.semi_span
+    pts = [("le_tip", 0.1, 1.0), ("te_tip", 0.9, 1.0), ("mid_080", 0.5, 0.8), ("le_055", 0.1, 0.55),
+           ("te_055", 0.9, 0.55)]
+    acc = DEFAULT_NOISE_DENSITY["accelerometer"]
+    out = [SensorSpec("roll_rate", "gyro", noise_density=DEFAULT_NOISE_DENSITY["gyro"])]
+    sides = (("r", 1.0), ("l", -1.0)) if geometry.model == "whole" else (("r", 1.0),)
+    for tag, sign in sides:
+        out += [SensorSpec(f"acc_{name}_{tag}", "accelerometer", xc * c, sign * yl * l, acc) for name, xc, yl in pts]
+    return tuple(out)
 MASTERS = ("gauss-seidel", "jacobi")
 FMI_VERSIONS = (2, 3)
 
@@ -234,6 +291,14 @@ class FmuSpec:
     stop_time: float = 4.0
     master: str = "gauss-seidel"
     fmi_version: int = 2
+    plant_modes: int = 0
+
+
+PLANT_MODES_BELOW_HZ = 200.0
+"""[fmu] plant_modes = 0 (the default): the plant FMU (the truth plant) keeps every modal
+coordinate below this in-vacuo-like frequency |lambda|^(1/2) / 2 pi, and at least
+PLANT_MODES_FACTOR times the design model's (docs/model.md, "Truth plant")."""
+PLANT_MODES_FACTOR = 3
 
 
 @dataclass(frozen=True)
@@ -258,6 +323,7 @@ class WingConfig:
     control: ControlSpec = ControlSpec()
     damping: DampingSpec = DampingSpec()
     fmu: FmuSpec = FmuSpec()
+    sensors: tuple[SensorSpec, ...] = ()
 
     @property
     def voltage_limit(self) -> float:
@@ -283,7 +349,7 @@ class WingConfig:
 
 
 TOP_LEVEL = ("case", "geometry", "mesh", "layers", "electrodes", "boundary", "materials", "flight", "aero",
-             "roll", "damping", "reduction", "control", "fmu")
+             "roll", "damping", "reduction", "control", "fmu", "sensors")
 DEFAULT_FLIGHT = {"mach": 2.0, "altitude": 11000.0}
 
 
@@ -534,16 +600,72 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
     control = _parse_control(_table(data, "control", problems), problems)
     damping = _parse_damping(_table(data, "damping", problems), problems)
     fmu = _parse_fmu(_table(data, "fmu", problems), problems)
+    if reduction is not None and fmu.plant_modes and fmu.plant_modes < reduction.n_modes:
+        problems.append(Problem("fmu.plant_modes", fmu.plant_modes,
+                                f"at least reduction.n_modes = {reduction.n_modes} (the truth plant contains the "
+                                "design model), or 0 for the default"))
+    sensors = _parse_sensors(data, geometry if geometry_ok and chord is not None else None, control, problems)
 
     if problems:
         raise ConfigError(problems, source)
     return WingConfig(name, description, geometry, mesh, tuple(layers), tuple(electrodes), boundary,
-                      used, source, flight, aero, roll, tuple(warn), reduction, control, damping, fmu)
+                      used, source, flight, aero, roll, tuple(warn), reduction, control, damping, fmu, sensors)
+
+
+def _parse_sensors(data: dict, geometry, control: ControlSpec, problems: list[Problem]) -> tuple[SensorSpec, ...]:
+    """[[sensors]] entries, or the default layout when there are none."""
+    entries = _entries(data, "sensors", problems)
+    if not entries:
+        return default_sensors(geometry) if geometry is not None else ()
+    out, names = [], set()
+    for i, t in enumerate(entries):
+        where = f"sensors[{i}]"
+        _unknown_keys(t, where, ("name", "kind", "x", "y", "noise_density"), problems)
+        name = t.get("name")
+        if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,40}", name):
+            problems.append(Problem(f"{where}.name", name, "a name of letters, digits and _ (starting with a letter, "
+                                                             "at most 41 characters)"))
+            continue
+        if name in names:
+            problems.append(Problem(f"{where}.name", name, "is used by another sensor; names must be unique"))
+        names.add(name)
+        kind = _choice(t, "kind", where, SENSOR_KINDS, problems, default=None)
+        if kind is None:
+            if "kind" not in t:
+                problems.append(Problem(f"{where}.kind", None, f"required: one of {list(SENSOR_KINDS)}"))
+            continue
+        unit = SENSOR_UNITS[kind]
+        noise = _num(t, "noise_density", where, problems, default=DEFAULT_NOISE_DENSITY[kind], lo=0.0, hi=1e3,
+                     unit=f"{unit}/sqrt(Hz)")
+        x = y = 0.0
+        if kind == "accelerometer":
+            if geometry is None:
+                continue
+            lo_y = -geometry.semi_span if geometry.model == "whole" else 0.0
+            x = _num(t, "x", where, problems, default=None, lo=0.0, hi=geometry.chord, unit="m (from the leading edge)")
+            y = _num(t, "y", where, problems, default=None, lo=lo_y, hi=geometry.semi_span, unit="m (from the root)")
+            for k, v in (("x", x), ("y", y)):
+                if v is None and k not in t:
+                    problems.append(Problem(f"{where}.{k}", None, "required for an accelerometer [m]"))
+            if x is None or y is None:
+                continue
+        else:
+            for k in ("x", "y"):
+                if k in t:
+                    problems.append(Problem(f"{where}.{k}", t[k], f"a {kind} measures the rigid roll and has no "
+                                                                  "position; remove it"))
+        out.append(SensorSpec(name, kind, float(x), float(y), float(noise if noise is not None else 0.0)))
+    if control.feedback == "sensors" and out and not any(s.kind == "gyro" for s in out) and not problems:
+        problems.append(Problem("sensors", [s.name for s in out],
+                                "no gyro: the roll rate P is not observable from accelerations alone (they see "
+                                "dP/dt only); add a [[sensors]] entry with kind = \"gyro\""))
+    return tuple(out)
 
 
 def _parse_fmu(f: dict, problems: list[Problem]) -> FmuSpec:
     d = FmuSpec()
-    _unknown_keys(f, "fmu", ("step_size", "stop_time", "master", "fmi_version"), problems)
+    _unknown_keys(f, "fmu", ("step_size", "stop_time", "master", "fmi_version", "plant_modes"), problems)
+    plant_modes = _int(f, "plant_modes", "fmu", problems, default=d.plant_modes, lo=0, hi=400)
     h = _num(f, "step_size", "fmu", problems, default=d.step_size, lo=1e-6, hi=0.1, unit="s")
     T = _num(f, "stop_time", "fmu", problems, default=d.stop_time, lo=0.0, lo_open=True, hi=3600.0, unit="s")
     if h is not None and T is not None and h > T:
@@ -554,7 +676,7 @@ def _parse_fmu(f: dict, problems: list[Problem]) -> FmuSpec:
         problems.append(Problem("fmu.fmi_version", fmi, f"one of {list(FMI_VERSIONS)} (FMI 2.0 or 3.0)"))
         fmi = d.fmi_version
     return FmuSpec(h if h is not None else d.step_size, T if T is not None else d.stop_time, master or d.master,
-                   int(fmi))
+                   int(fmi), plant_modes if plant_modes is not None else d.plant_modes)
 
 
 def _parse_damping(d: dict, problems: list[Problem]) -> DampingSpec:
@@ -617,7 +739,7 @@ def _parse_reduction(r: dict, problems: list[Problem]) -> ReductionSpec:
 def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
     d = ControlSpec()
     keys = ("roll_weight", "modal_velocity_weight", "modal_acceleration_weight", "voltage_weight", "field_limit")
-    _unknown_keys(c, "control", keys + ("law",), problems)
+    _unknown_keys(c, "control", keys + ("law", "feedback", "estimator", "process_noise"), problems)
     units = {"roll_weight": "(rad/s^2)^-2", "modal_velocity_weight": "s^2", "modal_acceleration_weight": "s^4",
              "voltage_weight": "V^-2", "field_limit": "V/m"}
     vals = {}
@@ -631,7 +753,12 @@ def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
                                 "at least one of roll_weight, modal_velocity_weight, modal_acceleration_weight "
                                 "must be > 0"))
     law = _choice(c, "law", "control", LAWS, problems, default=d.law)
-    return ControlSpec(**vals, law=law or d.law)
+    feedback = _choice(c, "feedback", "control", FEEDBACKS, problems, default=d.feedback)
+    estimator = _choice(c, "estimator", "control", ESTIMATORS, problems, default=d.estimator)
+    qw = _num(c, "process_noise", "control", problems, default=d.process_noise, lo=0.0, lo_open=True, hi=1e6,
+              unit="(kg^0.5 m/s^2)^2/Hz")
+    return ControlSpec(**vals, law=law or d.law, feedback=feedback or d.feedback, estimator=estimator or d.estimator,
+                       process_noise=qw if qw is not None else d.process_noise)
 
 
 def _parse_flight(f: dict, problems: list[Problem], warn: list[str]) -> FlightCondition | None:

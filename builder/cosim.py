@@ -232,14 +232,19 @@ class _Instance:
 
 def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_rate_command: float | None = None,
                plant_parameters: dict | None = None, compensate_feedthrough: bool = True,
-               record: tuple[str, ...] | None = None, master: str = "gauss-seidel") -> CoSimResult:
+               record: tuple[str, ...] | None = None, master: str = "gauss-seidel",
+               noise_seed: int | None = None) -> CoSimResult:
     """Co-simulate the plant and controller FMUs in fmu_dir (module docstring).
 
     roll_rate_command [rad/s] (None: the controller's start value, the design rate);
     plant_parameters: start values of plant parameters (e.g. {"chi_0[1]": 1e-5,
     "roll_rate_0": 1.5}); record: plant outputs to record (default all); master:
     "gauss-seidel" or "jacobi" (the ordering; the controller of a build is designed for
-    one, build_summary.json "master")."""
+    one, build_summary.json "master"); noise_seed: drive the plant's noise inputs
+    (noise_<sensor>) with white Gaussian samples of the configured densities N
+    (build_summary.json "sensors"), standard deviation N / sqrt(2 h), one per step and
+    sensor from numpy's default_rng(noise_seed) (the samples of t_k are on the plant's
+    outputs at t_k); None: ideal sensors."""
     if master not in MASTERS:
         raise ValueError(f"master: {master!r}; one of {list(MASTERS)}")
     _check_run(stop_time, step_size)
@@ -278,10 +283,19 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
         v_np = np.ctypeslib.as_array(v_buf)
         rec_ix = np.array([scalars.index(n) for n in rec], dtype=int)
         data = np.empty((steps + 1, len(rec) + len(volt_scalars)))
+        noise = noise_names = None
+        if noise_seed is not None:
+            noise_names, std = _noise_levels(fmu_dir, plant, step_size)
+            noise = np.random.default_rng(noise_seed).standard_normal((steps + 1, len(std))) * std
         for inst in (plant, ctrl):
             inst.start()
         if plant_parameters:
             plant.set_scalars(plant_parameters)
+        noise_ops = None
+        if noise is not None:
+            plant.set_scalars(dict(zip(noise_names, noise[0])))
+            n_buf = (ctypes.c_double * len(noise_names))()
+            noise_ops = (plant.reals(noise_names, n_buf)[1], np.ctypeslib.as_array(n_buf), noise)
         if roll_rate_command is not None:
             ctrl.set_scalars({"roll_rate_command": float(roll_rate_command)})
             command = float(roll_rate_command)
@@ -296,7 +310,7 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
         t0 = _time.perf_counter()
         try:
             _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip,
-                  master == "jacobi")
+                  master == "jacobi", noise_ops)
         except CoSimulationError:
             raise
         except Exception as exc:
@@ -325,10 +339,30 @@ def _watch(y_buf, ip: int, itip: list, t: float, h: float, bound: float) -> None
                                        f"deflection {w:.6g} m (bound {DIVERGENCE_TIP_M:g} m)", t, h)
 
 
-def _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip, jacobi):
+def _noise_levels(fmu_dir: Path, plant: _Instance, h: float) -> tuple[list[str], np.ndarray]:
+    """(noise input names, standard deviations at step h) from build_summary.json."""
+    import json
+    summary = Path(fmu_dir) / "build_summary.json"
+    try:
+        sensors = json.loads(summary.read_text()).get("sensors") or []
+    except (OSError, ValueError) as exc:
+        raise CoSimulationError(f"noise_seed: {summary} cannot be read ({exc}); it lists the sensors' noise") from None
+    names = [s["noise_input"] for s in sensors if s["noise_input"] in plant.vars]
+    if not names:
+        raise CoSimulationError(f"noise_seed: the plant FMU in {fmu_dir} has no sensor noise inputs "
+                                "(built before sensors, or with none)")
+    std = np.array([s["noise_density_per_sqrt_Hz"] for s in sensors if s["noise_input"] in plant.vars]) / \
+        np.sqrt(2.0 * h)
+    return names, std
+
+
+def _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip, jacobi,
+          noise_ops=None):
     """The stepping loop (module docstring), Gauss-Seidel or Jacobi; ops: the raw calls
     (get_y, set_cin, get_v, set_v, ctrl_step, plant_step) of _Instance.reals/stepper;
-    locals only, nothing allocated per step."""
+    noise_ops: (set_noise, its buffer, samples (steps + 1, ns)) or None: the samples of
+    t_k+1 go to the plant with the voltages, before its step, so that its outputs at t_k+1
+    carry them; locals only, nothing allocated per step."""
     get_y, set_cin, get_v, set_v, ctrl_step, plant_step = ops
     n_get, n_set, n_step = (plant.call_name(w) for w in ("get", "set", "step"))
     for k in range(steps + 1):
@@ -350,6 +384,9 @@ def _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, n
             _check(ctrl_step(t), ctrl, n_step)
             _check(get_v(), ctrl, n_get)
             _check(set_v(), plant, n_set)
+        if noise_ops is not None:
+            noise_ops[1][:] = noise_ops[2][k + 1]
+            _check(noise_ops[0](), plant, n_set)
         _check(plant_step(t), plant, n_step)
         np.take(y_np, rec_ix, out=data[k, :n_rec])
         data[k, n_rec:] = v_np

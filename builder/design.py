@@ -37,11 +37,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .aeroelastic import AeroelasticModel
-from .config import WingConfig
+from .config import PLANT_MODES_BELOW_HZ, PLANT_MODES_FACTOR, WingConfig
 from .errors import ModelError
+from .estimator import Estimator, make_estimator, truth_stability
 from .reduction import ReducedModel, modal_reduction
 from .rss import RSSDesign, rss_lqr
 from .sampled import SampledLoop, make_loop, simulate, stability_map
+from .sensors import SensorModel, check_observable, sensor_model
 from .solvers import factorize
 
 
@@ -57,6 +59,13 @@ class ControllerDesign:
                      cfg.fmu.step_size [s] under cfg.fmu.master (builder.sampled)
     stability      : builder.sampled.stability_map: spectral radius against the step for
                      both laws and orderings, and the largest stable step of each
+    plant          : ReducedModel of the truth plant (the plant FMU): [fmu] plant_modes
+                     coordinates whose first n_r are `reduced`'s (None: the design model)
+    sensors        : SensorModel of the case's [[sensors]]
+    estimator      : Estimator of [control] feedback = "sensors" (None: state feedback)
+    truth          : builder.estimator.truth_stability of the loop the FMUs run, with the
+                     truth plant: spectral radius and the unstable modes by name
+    observability  : builder.sensors.observability of the design model (sensors mode)
     """
 
     reduced: ReducedModel
@@ -64,6 +73,19 @@ class ControllerDesign:
     voltage_limit: float
     loop: SampledLoop | None = None
     stability: dict | None = None
+    plant: ReducedModel | None = None
+    sensors: SensorModel | None = None
+    estimator: Estimator | None = None
+    truth: dict | None = None
+    observability: list | None = None
+
+    @property
+    def feedback(self) -> str:
+        return "sensors" if self.estimator is not None else "state"
+
+    @property
+    def truth_plant(self) -> ReducedModel:
+        return self.plant if self.plant is not None else self.reduced
 
     @property
     def largest_stable_step(self) -> float:
@@ -83,15 +105,63 @@ def weights(cfg: WingConfig, reduced: ReducedModel) -> tuple[np.ndarray, np.ndar
     return np.diag(q), c.voltage_weight * np.eye(len(reduced.electrode_names))
 
 
-def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None) -> ControllerDesign:
-    """Reduce the model and design the RSS-LQR from cfg.reduction and cfg.control.
-    progress: callable(message) for the reduction's factorisation of a large model."""
-    red = modal_reduction(model, cfg.reduction.n_modes, cfg.reduction.static_correction, progress=progress)
+PLANT_PROBE_MODES = 34
+"""Modes of the first reduction that looks for every mode below PLANT_MODES_BELOW_HZ
+(doubled until one is above it, up to 200)."""
+
+
+def truth_and_design(cfg: WingConfig, model: AeroelasticModel, progress=None) -> tuple[ReducedModel, ReducedModel]:
+    """(truth plant, design model) from one reduction: the design model is the truth
+    plant's first cfg.reduction.n_modes coordinates (ReducedModel.leading), so their
+    coordinates agree.  The truth plant keeps [fmu] plant_modes coordinates, or with 0 every
+    mode below PLANT_MODES_BELOW_HZ and at least PLANT_MODES_FACTOR times the design's; a
+    complex pair is never cut (one more coordinate)."""
+    n, sc = cfg.reduction.n_modes, cfg.reduction.static_correction
+    cap = min(200, model.n_free - 2)
+    want = cfg.fmu.plant_modes
+    probe = min(cap, want if want else max(PLANT_MODES_FACTOR * n + 4, PLANT_PROBE_MODES))
+    while True:
+        red = modal_reduction(model, max(probe, n), sc, progress=progress)
+        f = red.frequencies_hz
+        if want or f.max() >= PLANT_MODES_BELOW_HZ or probe >= cap:
+            break
+        probe = min(cap, 2 * probe)
+    n_p = want if want else max(PLANT_MODES_FACTOR * n, int(np.sum(f < PLANT_MODES_BELOW_HZ)))
+    n_p = min(n_p, red.n_modes)
+    if n_p < red.n_modes and red.eigenvalues[n_p - 1].imag > 0:
+        n_p += 1
+    plant = red.leading(n_p)
+    m = n + 1 if n < n_p and plant.eigenvalues[n - 1].imag > 0 else n
+    return plant, plant.leading(m)
+
+
+def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, truth: bool = True) -> ControllerDesign:
+    """Reduce the model and design the RSS-LQR from cfg.reduction and cfg.control, the
+    estimator of [control] feedback = "sensors" from cfg.sensors, and the check of the loop
+    with the truth plant ([fmu] plant_modes).  truth = False: the design model alone (the
+    studies' designs; no estimator, no truth plant).  progress: callable(message) for the
+    reduction's factorisation of a large model.  UnobservableError (a ModelError) when the
+    sensors cannot see a design mode."""
+    if truth:
+        plant, red = truth_and_design(cfg, model, progress)
+    else:
+        red = modal_reduction(model, cfg.reduction.n_modes, cfg.reduction.static_correction, progress=progress)
+        plant = None
     A, B = red.state_matrices()
     Q, R = weights(cfg, red)
     rss = rss_lqr(A, B, Q, R)
-    loop = make_loop(cfg.control.law, A, B, rss.Q, rss.R, rss.K, cfg.fmu.step_size, cfg.fmu.master)
-    return ControllerDesign(red, rss, cfg.voltage_limit, loop, stability_map(A, B, rss.Q, rss.R, rss.K))
+    h = cfg.fmu.step_size
+    loop = make_loop(cfg.control.law, A, B, rss.Q, rss.R, rss.K, h, cfg.fmu.master)
+    smap = stability_map(A, B, rss.Q, rss.R, rss.K)
+    if not truth:
+        return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap)
+    sensors = sensor_model(cfg, model)
+    est = obs = None
+    if cfg.control.feedback == "sensors":
+        obs = check_observable(red, sensors, h)
+        est = make_estimator(cfg.control.estimator, plant, red, sensors, h, cfg.control.process_noise)
+    return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap, plant, sensors, est,
+                            truth_stability(plant, sensors, est, loop, red), obs)
 
 
 # ----------------------------------------------------------------------------------
@@ -378,6 +448,9 @@ def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDe
         rep["checks"]["peak_voltage_within_limit"] = max(
             rep["sampled"]["manoeuvre"]["peak_voltage_V"], rep["sampled"]["mode_decay"]["peak_voltage_V"]) \
             <= design.voltage_limit
+    if design.truth is not None:
+        rep["sensors"] = sensor_report(design)
+        rep["checks"]["truth_plant_stable"] = bool(design.truth["stable"])
     if spill is not None:
         ld = spill.least_damped
         rep["spillover"] = {"full_order_states": int(spill.closed_loop.size), "stable": spill.stable,
@@ -416,6 +489,79 @@ def sampled_report(design: ControllerDesign) -> dict:
                                     "stable_on_grid": r["stable_on_grid"]} for m, r in per.items()}
                           for law, per in design.stability.items()},
     }
+
+
+def _truth_entry(r: dict) -> dict:
+    return {"spectral_radius": r["spectral_radius"], "stable": r["stable"], "estimator_modes": r["estimator_modes"],
+            "unstable_modes": sorted({u["mode"] for u in r["unstable"]}),
+            "largest_growth_per_s": max([u["growth_per_s"] for u in r["unstable"]], default=None)}
+
+
+def estimator_comparison(design: ControllerDesign) -> dict:
+    """The sampled closed loop's spectral radius with the truth plant for every way of
+    feeding the gain: the Kalman filter on the truth plant's modes (the default), on the
+    design modes only, the modal filter (when the layout allows one) and the paper's
+    state-derivative feedback; each with the modes that go unstable."""
+    from .estimator import kalman_filter, modal_filter
+    red, plant, sensors, loop = design.reduced, design.truth_plant, design.sensors, design.loop
+    h, q = loop.h, design.estimator.process_noise
+    out = {}
+    for label, make in (("kalman", lambda: kalman_filter(plant, sensors, h, q)),
+                        ("kalman_design_modes_only", lambda: kalman_filter(red, sensors, h, q)),
+                        ("modal", lambda: modal_filter(red, sensors, h, q))):
+        try:
+            out[label] = _truth_entry(truth_stability(plant, sensors, make(), loop, red))
+        except ModelError as exc:
+            out[label] = {"unavailable": str(exc)}
+    out["state"] = _truth_entry(truth_stability(plant, None, None, loop, red))
+    return out
+
+
+def sensor_report(design: ControllerDesign) -> dict:
+    """The sensors, the estimator and the truth plant of a design: the layout, the
+    observability of the design modes, the estimator's steady error of the roll rate, the
+    truth-plant loop (spectral radius, unstable modes), the estimator comparison and,
+    with sensors, the noise-free manoeuvre and mode decay on the truth plant."""
+    from .estimator import run_loop
+    sensors, plant, loop, est = design.sensors, design.truth_plant, design.loop, design.estimator
+    h = loop.h
+    rep = {"feedback": design.feedback,
+           "layout": [{"name": sp.name, "kind": sp.kind, "x_m": sp.x, "y_m": sp.y, "unit": sp.unit,
+                       "noise_density_per_sqrt_Hz": sp.noise_density, "noise_std_at_step": float(sd)}
+                      for sp, sd in zip(sensors.specs, sensors.noise_std(h))],
+           "truth_plant": {"modes": plant.n_modes, "highest_frequency_Hz": float(plant.frequencies_hz.max()),
+                           **_truth_entry(design.truth)},
+           "comparison": estimator_comparison(design) if est is not None else {}}
+    if design.observability is not None:
+        worst = min(design.observability, key=lambda o: o["seen"])
+        rep["observability"] = {"least_seen_mode": worst["mode"], "least_seen": worst["seen"]}
+    if est is not None:
+        red = design.reduced
+        from .estimator import noise_response
+        rep["estimator"] = {"kind": est.kind, "modes": est.n_modes, "states": est.n_states,
+                            "process_noise": est.process_noise,
+                            "roll_rate_error_std_rad_per_s": float(np.sqrt(est.error_covariance[0, 0]))}
+        rep["noise_response"] = noise_response(plant, sensors, est, loop, design.reduced)
+        n_p = plant.n_modes
+        steps = int(round(REPORT_MANOEUVRE_S / h))
+        x0 = np.zeros(1 + 2 * n_p)
+        x0[0] = -red.roll_rate
+        roll = run_loop(plant, sensors, est, loop, red, x0, steps)
+        x0m = np.zeros(1 + 2 * n_p)
+        x0m[1:3] = REPORT_MODE_AMPLITUDE
+        modes = run_loop(plant, sensors, est, loop, red, x0m, int(round(1.2 / h)))
+        t = np.arange(steps + 1) * h
+        tm = np.arange(modes["x"].shape[0]) * h
+        V_trim = red.trim_voltage * red.roll_pattern
+        rep["truth_manoeuvre"] = {
+            "max_rate_deviation_after_2s": float(np.max(np.abs((roll["x"][t >= 2.0, 0] + red.roll_rate)
+                                                               / red.roll_rate - 1))),
+            "peak_voltage_V": float(np.abs(roll["u"] + V_trim).max())}
+        rep["truth_mode_decay"] = {
+            "envelope_after_1s": [float(np.abs(modes["x"][tm >= 1.0, 1 + i]).max() / REPORT_MODE_AMPLITUDE)
+                                  for i in (0, 1)],
+            "peak_voltage_V": float(np.abs(modes["u"] + V_trim).max())}
+    return rep
 
 
 def failed_checks(rep: dict) -> list[str]:
@@ -466,9 +612,43 @@ def report_summary(rep: dict) -> str:
                      f"{', '.join(f'{100 * e:.2f} %' for e in sm['mode_decay']['envelope_after_1s'])}, peak "
                      f"{sm['mode_decay']['peak_voltage_V']:.1f} V")
         lines.append("  stable steps  " + ", ".join(f"{k} up to {v} ms" for k, v in lim.items()))
+    if "sensors" in rep:
+        lines += sensor_summary(rep["sensors"])
     failed = failed_checks(rep)
     lines.append("  checks        " + ("all passed" if not failed else "FAILED: " + ", ".join(failed)))
     return "\n".join(lines)
+
+
+def _truth_text(r: dict) -> str:
+    if "unavailable" in r:
+        return "unavailable (" + r["unavailable"].split(";")[0] + ")"
+    text = f"spectral radius {r['spectral_radius']:.6f}"
+    if not r["stable"]:
+        text += f", UNSTABLE: {', '.join(r['unstable_modes'])} (up to {r['largest_growth_per_s']:+.3g} 1/s)"
+    return text
+
+
+def sensor_summary(s: dict) -> list[str]:
+    kinds = [e["kind"] for e in s["layout"]]
+    counts = ", ".join(f"{kinds.count(k)} {k}{'s' if kinds.count(k) > 1 else ''}" for k in dict.fromkeys(kinds))
+    tp = s["truth_plant"]
+    lines = [f"  feedback      {s['feedback']}; sensors: {counts}",
+             f"  truth plant   {tp['modes']} modes (up to {tp['highest_frequency_Hz']:.1f} Hz): {_truth_text(tp)}"]
+    if "estimator" in s:
+        e = s["estimator"]
+        lines.append(f"  estimator     {e['kind']} on {e['modes']} modes ({e['states']} states); steady roll-rate "
+                     f"error std {e['roll_rate_error_std_rad_per_s']:.2e} rad/s; least-seen design mode "
+                     f"{s['observability']['least_seen_mode']} at {s['observability']['least_seen']:.2e}")
+        m, d = s["truth_manoeuvre"], s["truth_mode_decay"]
+        lines.append(f"  truth loop    max |P/P_d - 1| after 2 s {100 * m['max_rate_deviation_after_2s']:.3f} %, peak "
+                     f"{m['peak_voltage_V']:.1f} V; modes after 1 s "
+                     f"{', '.join(f'{100 * v:.2f} %' for v in d['envelope_after_1s'])} (noise-free)")
+        nr = s["noise_response"]
+        lines.append(f"  sensor noise  steady std of the roll rate {nr['roll_rate_std_rad_per_s']:.3g} rad/s, of the "
+                     f"voltages {', '.join(f'{v:.3g}' for v in nr['voltage_std_V'])} V (covariance of the truth loop)")
+        for label, r in s["comparison"].items():
+            lines.append(f"    with {label:<26s} {_truth_text(r)}")
+    return lines
 
 
 def write_report(rep: dict, out_dir) -> tuple:

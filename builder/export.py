@@ -54,8 +54,10 @@ from .design import (ControllerDesign, design_controller, design_report, failed_
 from .sampled import continuous_law, plot_stability_map
 from . import fmi3
 from .fmi3 import PLATFORMS3, host_platform_tuple
+from .estimator import estimator_gain
 from .fmu_interface import (DATA_FILE, Variable, common_elements, connections, controller_variables,
-                            plant_variables, table_json, value_references, write_model_data)
+                            plant_variables, sensor_port, table_json, value_references, write_model_data)
+from .sensors import measurement
 from .fmu_interface import xml_number as _num
 
 def _fmu_src() -> Path:
@@ -100,34 +102,43 @@ class FmuData:
 
 def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
              measured_basis: np.ndarray | None = None) -> FmuData:
-    """measured_basis: (n, n) W; the plant's chi, chi_dot and chi_ddot outputs become W chi,
+    """The plant is the design's truth plant (des.truth_plant: [fmu] plant_modes
+    coordinates, the design model's first), with the sensor signals of des.sensors as
+    outputs (and a noise input per sensor); the controller is the design's sampled law on
+    the sensors (des.estimator) or on the measured state derivative.
+
+    measured_basis: (n_p, n_p) W; the plant's chi, chi_dot and chi_ddot outputs become W chi,
     W chi', W chi'' (the coordinates of another design's modal filter, for a perturbed
     plant run with a nominal controller: builder.study); None: W = I."""
-    red = des.reduced
-    n, ne = red.n_modes, len(red.electrode_names)
+    red, plant_red = des.reduced, des.truth_plant
+    n, ne = plant_red.n_modes, len(red.electrode_names)
+    sensors = des.sensors.specs if des.sensors is not None else ()
+    ns = len(sensors)
     W = np.eye(n) if measured_basis is None else np.asarray(measured_basis, dtype=float)
     if W.shape != (n, n):
         raise ValueError(f"measured_basis: shape {W.shape} given, ({n}, {n}) required")
     N = 2 + 2 * n
-    Ar, Br = red.state_matrices()                        # x_r = [dP, chi, chi']
+    Ar, Br = plant_red.state_matrices()                  # x_r = [dP, chi, chi']
     A = np.zeros((N, N))
     A[0, 1] = 1.0                                        # phi' = dP + P_d
     A[1:, 1:] = Ar
-    B = np.zeros((N, ne))
-    B[1:] = Br
+    # inputs [V (ne); noise (ns)]: the noise enters the sensor outputs only
+    B = np.zeros((N, ne + ns))
+    B[1:, :ne] = Br
     c = np.zeros(N)
     c[0] = red.roll_rate
     V_trim = red.trim_voltage * red.roll_pattern
     S = tip_rows(model)
-    ST, SR = S @ red.right, S @ red.static_residual
+    ST, SR = S @ plant_red.right, S @ plant_red.static_residual
     tip_trim = np.asarray(model.twist_displacement)[tip_nodes(model), 2]
     acc_x = np.zeros((n, N))                              # chi'' = acc_x x + F dV
-    acc_x[:, 2:2 + n] = -red.stiffness
-    acc_x[:, 2 + n:] = -red.damping
+    acc_x[:, 2:2 + n] = -plant_red.stiffness
+    acc_x[:, 2 + n:] = -plant_red.damping
     rows_C, rows_D, y0 = [], [], []
+    no_noise = np.zeros(ns)
 
-    def add(C, D, y=0.0):
-        rows_C.append(C), rows_D.append(D), y0.append(y)
+    def add(C, D, y=0.0, noise=no_noise):
+        rows_C.append(C), rows_D.append(np.concatenate([D, noise])), y0.append(y)
     e = np.eye(N)
     add(e[0], np.zeros(ne))                               # roll_angle
     add(e[1], np.zeros(ne), red.roll_rate)                # roll_rate
@@ -137,20 +148,25 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     for i in range(n):
         add(W[i] @ e[2 + n:], np.zeros(ne))               # chi'
     for i in range(n):
-        add(W[i] @ acc_x, W[i] @ red.input)               # chi''
+        add(W[i] @ acc_x, W[i] @ plant_red.input)         # chi''
     for k in range(2):                                    # tip w: trim + T chi + R_s dV
         row = np.zeros(N)
         row[2:2 + n] = ST[k]
         add(row, SR[k], tip_trim[k])
     for k in range(2):                                    # tip a: T chi''
-        add(ST[k] @ acc_x, ST[k] @ red.input)
+        add(ST[k] @ acc_x, ST[k] @ plant_red.input)
     for j in range(ne):                                   # V_held = V = V_trim + dV
         add(np.zeros(N), np.eye(ne)[j], V_trim[j])
-    plant = {"A": A, "B": B, "c": c, "V_trim": V_trim, "C_out": np.array(rows_C), "D_out": np.array(rows_D),
-             "y0": np.array(y0), "roll_rate_design": np.array(red.roll_rate)}
-    ctrl = controller_law(des, Br, V_trim / red.roll_rate)
-    pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate)
-    cv = controller_variables(n, red.electrode_names, V_trim, red.roll_rate)
+    if ns:                                                # sensors (builder.sensors) + noise
+        Cs, Ds, off = measurement(plant_red, des.sensors)
+        for k in range(ns):
+            add(np.concatenate([[0.0], Cs[k]]), Ds[k], off[k], np.eye(ns)[k])
+    plant = {"A": A, "B": B, "c": c, "V_trim": np.concatenate([V_trim, np.zeros(ns)]), "C_out": np.array(rows_C),
+             "D_out": np.array(rows_D), "y0": np.array(y0), "roll_rate_design": np.array(red.roll_rate)}
+    ctrl_sensors = sensors if des.estimator is not None else None
+    ctrl = controller_law(des, red.state_matrices()[1], V_trim / red.roll_rate)
+    pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate, sensors)
+    cv = controller_variables(red.n_modes, red.electrode_names, V_trim, red.roll_rate, ctrl_sensors)
     outputs = [v.name for v in pv if v.causality == "output"]
     assert plant["C_out"].shape == (len(outputs), N), "plant output matrix out of step with the variable table"
     V_names = [v.name for v in pv if v.causality == "input"]
@@ -162,14 +178,21 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
                     "vr_V": value_references(pv, V_names), "vr_out": value_references(pv, outputs),
                     "x0_vr": value_references(pv, x0_names), "x0_offset": x0_offset}
     pv = _with_dependencies(pv, outputs, plant["C_out"], plant["D_out"], x0_names, V_names)
-    m_names = ["roll_acceleration"] + [f"chi_dot[{i + 1}]" for i in range(n)] + [f"chi_ddot[{i + 1}]" for i in range(n)]
+    if ctrl_sensors is None:
+        nr = red.n_modes
+        m_names = ["roll_acceleration"] + [f"chi_dot[{i + 1}]" for i in range(nr)] + \
+            [f"chi_ddot[{i + 1}]" for i in range(nr)]
+    else:
+        m_names = [sensor_port(sp.name) for sp in ctrl_sensors]
     ctrl_native = {**ctrl, "vr_cmd": value_references(cv, ["roll_rate_command"]),
                    "vr_m": value_references(cv, m_names),
                    "vr_held": value_references(cv, [f"V_held[{j + 1}]" for j in range(ne)]),
                    "vr_V": value_references(cv, [f"V[{j + 1}]" for j in range(ne)]),
                    "vr_compensate": value_references(cv, ["compensate_feedthrough"]),
                    "vr_saturated": value_references(cv, ["saturated"]),
-                   "vr_saturated_steps": value_references(cv, ["saturated_steps"])}
+                   "vr_saturated_steps": value_references(cv, ["saturated_steps"]),
+                   "vr_estimate": (value_references(cv, ["roll_rate_estimate"]) if ctrl_sensors is not None
+                                   else np.zeros(1))}
     # The controller's outputs are sampled: no direct feedthrough at the FMI level; before
     # the first step V is the trim of the command, clipped (saturated with it), and the
     # count of saturated steps is 0.
@@ -196,9 +219,43 @@ def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarr
     else:
         naive = {"T": trim_per_rate, "K1": g["K1"], "K2": np.zeros((ne, ne)), "K3": g["K3"]}
         steps = [loop.h * (1 - STEP_RTOL), loop.h * (1 + STEP_RTOL)]
-    return {**g, **{f"{k}_naive": v for k, v in naive.items()}, "trim_per_rate": trim_per_rate,
-            "V_limit": np.array([des.voltage_limit]), "step_range": np.array(steps), "law": loop.law,
-            "master": loop.master}
+    out = {**g, **{f"{k}_naive": v for k, v in naive.items()}, "trim_per_rate": trim_per_rate,
+           "V_limit": np.array([des.voltage_limit]), "step_range": np.array(steps), "law": loop.law,
+           "master": loop.master}
+    return {**out, **estimator_law(des, trim_per_rate, len(g["K1"][0]) if des.estimator is None else None)}
+
+
+def estimator_law(des: ControllerDesign, trim_per_rate: np.ndarray, n_measured: int | None) -> dict:
+    """The estimator entries of the controller data (fmu_interface.MODEL_DATA).  With
+    sensors: V = T P_cmd + v0 - K_est x^ + K3 V_prev with the deviations taken from the
+    commanded trim, x^ - x_eq(P_cmd), x_eq(P) = g (P - P_d), g = -A^-1 B trim_per_rate (the
+    trimmed roll at P of the design model), so
+    T = (I + K_u) trim_per_rate + K_x g, v0 = -K_x g P_d, K3 = -K_u; T, K1 = K2 = 0 replace
+    the state-feedback gains (and their naive versions: the naive estimator only drops
+    D dV).  n_measured: the number of measured signals of a state-feedback law (the
+    est_* entries are then placeholders)."""
+    red, loop, est = des.reduced, des.loop, des.estimator
+    ne = len(red.electrode_names)
+    V_trim_d = red.trim_voltage * red.roll_pattern
+    if est is None:
+        z = np.zeros((1, 1))
+        return {"n_est": np.array([0.0]), "est_Phi": z, "est_Gamma": np.zeros((1, ne)),
+                "est_C": np.zeros((n_measured, 1)), "est_D": np.zeros((n_measured, ne)),
+                "est_L": np.zeros((1, n_measured)), "est_J": np.zeros((1, n_measured)),
+                "m_offset": np.zeros(n_measured), "K_est": np.zeros((ne, 1)), "v0": np.zeros(ne),
+                "V_trim_d": V_trim_d, "P_design": np.array([red.roll_rate])}
+    A, B = red.state_matrices()
+    g = -np.linalg.solve(A, B @ trim_per_rate)
+    T = (np.eye(ne) + loop.K_u) @ trim_per_rate + loop.K_x @ g
+    ns = est.C.shape[0]
+    zeros = {"K1": np.zeros((ne, ns)), "K2": np.zeros((ne, ne)), "K3": -loop.K_u, "T": T}
+    return {**zeros, **{f"{k}_naive": v for k, v in zeros.items()},
+            "n_est": np.array([float(est.n_states)]), "est_Phi": est.Phi, "est_Gamma": est.Gamma, "est_C": est.C,
+            "est_D": est.D, "est_L": est.L, "est_J": est.J, "m_offset": est.offset,
+            "K_est": estimator_gain(loop, red.n_modes, est.n_modes), "v0": -loop.K_x @ g * red.roll_rate,
+            "V_trim_d": V_trim_d, "P_design": np.array([red.roll_rate]),
+            # the estimator's model is the ZOH at the design step: it holds at that step only
+            "step_range": np.array([loop.h * (1 - STEP_RTOL), loop.h * (1 + STEP_RTOL)])}
 
 
 STEP_RTOL = 1e-9
@@ -841,6 +898,15 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                                 "max_rate_deviation_after_2s": rep["sampled"]["manoeuvre"][
                                     "max_rate_deviation_after_2s"]},
                "other_ordering": _other_ordering(des.loop),
+               "feedback": des.feedback,
+               "plant_modes": des.truth_plant.n_modes,
+               "truth_plant": ({"spectral_radius": des.truth["spectral_radius"], "stable": des.truth["stable"],
+                                "estimator": des.truth["estimator"], "estimator_modes": des.truth["estimator_modes"]}
+                               if des.truth is not None else None),
+               "sensors": [{"name": sp.name, "kind": sp.kind, "unit": sp.unit, "port": sensor_port(sp.name),
+                            "noise_input": f"noise_{sp.name}", "noise_density_per_sqrt_Hz": sp.noise_density,
+                            "noise_std_at_step": float(sp.noise_density / np.sqrt(2 * cfg.fmu.step_size))}
+                           for sp in (des.sensors.specs if des.sensors is not None else ())],
                "stability_map": des.stability,
                "acceleration_loop": loop,
                "closed_loop_max_real_per_s": rep["poles"]["closed_loop_max_real_per_s"],
@@ -868,7 +934,21 @@ def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, all
             f"the {loop.law} law is unstable at [fmu] step_size = {loop.h:g} s under a {loop.master} master "
             f"(spectral radius {loop.spectral_radius:.4f}); the largest stable step is {lim:.4g} s: set "
             f"[fmu] step_size <= {lim:.4g}" + ("" if loop.law == "sampled" else ' or [control] law = "sampled"'))
-    failed = failed_checks(rep)
+    tr = des.truth
+    if tr is not None and not tr["stable"]:
+        modes = sorted({u["mode"] for u in tr["unstable"]})
+        worst = tr["unstable"][0]
+        hint = ('[control] feedback = "sensors"' if des.estimator is None else
+                '[control] estimator = "kalman"' if des.estimator.kind != "kalman" else
+                "more sensors, a larger [control] process_noise or a smaller [fmu] step_size")
+        raise DesignCheckError(
+            f"the truth plant ({tr['plant_modes']} modes, [fmu] plant_modes) makes the {loop.law} law with "
+            f"{des.feedback} feedback ({tr['estimator']} on {tr['estimator_modes']} modes) unstable at "
+            f"[fmu] step_size = {loop.h:g} s under a {loop.master} master: spectral radius "
+            f"{tr['spectral_radius']:.6f}; unstable: {', '.join(modes)} (fastest {worst['growth_per_s']:+.4g} 1/s "
+            f"at {worst['frequency_Hz']:.4g} Hz). No FMU written; try {hint}, or [fmu] plant_modes = "
+            f"{des.reduced.n_modes} to build the design model itself as the plant (no spillover shown)")
+    failed = [k for k in failed_checks(rep) if k != "truth_plant_stable"]
     if failed and not allow_failed_checks:
         peak = max(rep["sampled"]["manoeuvre"]["peak_voltage_V"], rep["sampled"]["mode_decay"]["peak_voltage_V"])
         detail = {"peak_voltage_within_limit": f"peak {peak:.1f} V > limit {des.voltage_limit:.1f} V"}
@@ -927,8 +1007,8 @@ def summary_text(s: dict) -> str:
     files = ", ".join(f for f in s["fmus"].values() if f)
     lines = [f"built {files} for '{s['case']}' (FMI {s['fmi_version']}.0, {s['backend']} backend) in "
              f"{s['total_s']:.1f} s",
-             f"  plant        {s['free_dof']} free DOF -> {s['retained_modes']} modes; inputs "
-             f"{', '.join(s['inputs'])}; trim {s['trim_voltage_V']:.2f} V",
+             f"  plant        {s['free_dof']} free DOF -> {s['plant_modes']} modes (truth plant; the design model "
+             f"{s['retained_modes']}); inputs {', '.join(s['inputs'])}; trim {s['trim_voltage_V']:.2f} V",
              f"  controller   {s['law']} RSS-LQR for h = {s['step_size_s'] * 1e3:g} ms, {s['master']} master: "
              f"spectral radius {sl['spectral_radius']:.6f}; roll within {100 * sl['max_rate_deviation_after_2s']:.3f} % "
              f"after 2 s; peak {sl['peak_voltage_V']:.1f} V (clipped at {s['voltage_limit_V']:.0f} V)",
@@ -938,6 +1018,10 @@ def summary_text(s: dict) -> str:
              f"  continuous   max Re {s['closed_loop_max_real_per_s']:+.3f} 1/s; at h = {lp['step_size_s'] * 1e3:g} ms "
              f"naive one-step-delay master: rho(K B) = {lp['rho_KB']:.4g}, spectral radius "
              f"{lp['naive_spectral_radius']:.4g} ({'stable' if lp['naive_stable'] else 'UNSTABLE'})"]
+    tp = s.get("truth_plant")
+    if tp is not None:
+        lines.append(f"  feedback     {s['feedback']} ({len(s['sensors'])} sensors, {tp['estimator']} on "
+                     f"{tp['estimator_modes']} modes): with the truth plant spectral radius {tp['spectral_radius']:.6f}")
     oo = s["other_ordering"]
     if not oo["stable"]:
         lines.append(f"  WARNING      this controller is unstable under a {oo['master']} master at this step (spectral "

@@ -78,14 +78,31 @@ def _arr(base: str, n: int) -> list[str]:
     return [f"{base}[{i + 1}]" for i in range(n)]
 
 
-def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, roll_rate: float) -> list[Variable]:
-    """The plant FMU's table.  trim_voltages: (ne,) start of the inputs [V] (the trim)."""
+SENSOR_TEXT = {"accelerometer": "vertical acceleration w'' of the upper surface at x = {x:.4g} m, y = {y:.4g} m "
+                                  "(rigid roll y dP/dt + elastic, every plant mode; gravity excluded)",
+               "gyro": "roll rate P (gyro)", "angular_accelerometer": "roll acceleration dP/dt (angular accelerometer)"}
+
+
+def sensor_port(name: str) -> str:
+    return f"sensor_{name}"
+
+
+def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, roll_rate: float,
+                    sensors=()) -> list[Variable]:
+    """The plant FMU's table.  trim_voltages: (ne,) start of the inputs [V] (the trim);
+    sensors: the SensorSpecs whose signals the plant outputs (sensor_<name>, with a noise
+    input noise_<name> added to each)."""
     ne = len(electrodes)
     V = _arr("V", ne)
     out: list[Variable] = []
     for name, e, v in zip(V, electrodes, trim_voltages):
         out.append(Variable(name, "input", "continuous", "V", f"voltage of electrode {e} (held over the step)",
                             float(v)))
+    for sp in sensors:
+        out.append(Variable(f"noise_{sp.name}", "input", "continuous", sp.unit,
+                            f"noise added to {sensor_port(sp.name)} (held over the step; the configured density "
+                            f"{sp.noise_density:g} {sp.unit}/sqrt(Hz) is a standard deviation of "
+                            f"noise_density / sqrt(2 h) per step)", 0.0))
     out += [
         Variable("roll_angle", "output", "continuous", "rad", "roll angle phi, right tip up positive"),
         Variable("roll_rate", "output", "continuous", "rad/s", "roll rate P = dphi/dt"),
@@ -112,6 +129,10 @@ def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, ro
         out.append(Variable(name, "output", "continuous", "V",
                             f"voltage of electrode {e} that the outputs were computed with (the input held over "
                             "the last step)", depends=(name.replace("V_held", "V"),)))
+    for sp in sensors:
+        out.append(Variable(sensor_port(sp.name), "output", "continuous", sp.unit,
+                            SENSOR_TEXT[sp.kind].format(x=sp.x, y=sp.y) + f" + noise_{sp.name}",
+                            depends=tuple(V) + (f"noise_{sp.name}",)))
     out.append(Variable("roll_angle_0", "parameter", "fixed", "rad", "initial roll angle", 0.0))
     out.append(Variable("roll_rate_0", "parameter", "fixed", "rad/s",
                         f"initial roll rate (0: from rest; {roll_rate:g}: trimmed roll)", 0.0))
@@ -122,21 +143,36 @@ def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, ro
     return out
 
 
-def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, roll_rate: float) -> list[Variable]:
-    """The RSS controller FMU's table (inputs named as the plant's outputs)."""
-    out = [Variable("roll_rate_command", "input", "continuous", "rad/s", "commanded roll rate P_d", float(roll_rate)),
-           Variable("roll_acceleration", "input", "continuous", "rad/s2", "measured roll acceleration dP/dt", 0.0)]
-    out += [Variable(nm, "input", "continuous", "kg0.5.m/s", f"measured modal velocity {i + 1}", 0.0)
-            for i, nm in enumerate(_arr("chi_dot", n_modes))]
-    out += [Variable(nm, "input", "continuous", "kg0.5.m/s2", f"measured modal acceleration {i + 1}", 0.0)
-            for i, nm in enumerate(_arr("chi_ddot", n_modes))]
+def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, roll_rate: float,
+                         sensors=None) -> list[Variable]:
+    """The RSS controller FMU's table (inputs named as the plant's outputs).  sensors:
+    None for state feedback (the paper's state-derivative ports), else the SensorSpecs
+    the estimator reads."""
+    out = [Variable("roll_rate_command", "input", "continuous", "rad/s", "commanded roll rate P_d", float(roll_rate))]
+    if sensors is None:
+        out.append(Variable("roll_acceleration", "input", "continuous", "rad/s2", "measured roll acceleration dP/dt",
+                            0.0))
+        out += [Variable(nm, "input", "continuous", "kg0.5.m/s", f"measured modal velocity {i + 1}", 0.0)
+                for i, nm in enumerate(_arr("chi_dot", n_modes))]
+        out += [Variable(nm, "input", "continuous", "kg0.5.m/s2", f"measured modal acceleration {i + 1}", 0.0)
+                for i, nm in enumerate(_arr("chi_ddot", n_modes))]
+        law = "V = T P_cmd - K1 x'_meas + K2 V_held + K3 V_prev"
+    else:
+        out += [Variable(sensor_port(sp.name), "input", "continuous", sp.unit,
+                         f"measured {SENSOR_TEXT[sp.kind].split(' (')[0].format(x=sp.x, y=sp.y)}",
+                         float(roll_rate) if sp.kind == "gyro" else 0.0) for sp in sensors]
+        law = "V = T P_cmd + v0 - K x^ + K3 V_prev on the estimate x^ of the sensors"
+    held = "the measured accelerations" if sensors is None else "the sensor signals"
     out += [Variable(nm, "input", "continuous", "V",
-                     f"voltage of electrode {e} that the measured accelerations were computed with", float(v))
+                     f"voltage of electrode {e} that {held} were computed with", float(v))
             for nm, e, v in zip(_arr("V_held", len(electrodes)), electrodes, trim_voltages)]
     out += [Variable(nm, "output", "discrete", "V",
-                     f"voltage of electrode {e}: the RSS-LQR law V = T P_cmd - K1 x'_meas + K2 V_held + K3 V_prev, "
+                     f"voltage of electrode {e}: the RSS-LQR law {law}, "
                      "clipped to +-V_limit (sampled, held over the step)")
             for nm, e in zip(_arr("V", len(electrodes)), electrodes)]
+    if sensors is not None:
+        out.append(Variable("roll_rate_estimate", "output", "discrete", "rad/s",
+                            "the estimator's roll rate P^ of the last step (before the first: the design rate)"))
     out.append(Variable("saturated", "output", "discrete", "1",
                         "true when the last computed voltage was clipped to the field limit", type="Boolean"))
     out.append(Variable("saturated_steps", "output", "discrete", "1",
@@ -144,7 +180,9 @@ def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltage
     out.append(Variable("compensate_feedthrough", "parameter", "fixed", "1",
                         "remove the plant's direct feedthrough of V_held from the measured accelerations "
                         "(exact state reconstruction at the sampling instants); false = naive: the law on the "
-                        "measured accelerations as they are (one-step-delayed loop)", True, type="Boolean"))
+                        "measured accelerations as they are (one-step-delayed loop)" if sensors is None else
+                        "the estimator models the sensors' direct feedthrough of V_held (D dV in its update); "
+                        "false = naive: it does not", True, type="Boolean"))
     return out
 
 
@@ -289,6 +327,22 @@ MODEL_DATA = {
         "vr_compensate": ("1", "value reference of compensate_feedthrough"),
         "vr_saturated": ("1", "value reference of saturated"),
         "vr_saturated_steps": ("1", "value reference of saturated_steps"),
+        # feedback = "sensors" (builder.estimator): n_est > 0 estimator states x^ and the law
+        # V = T P_cmd + v0 - K_est x^ + K3 V_prev (K1 = K2 = 0); n_est = 0: the law above on
+        # the measured x' and the est_* entries are 1 x 1 placeholders, not read
+        "n_est": ("1", "estimator states nx (0: state-derivative feedback)"),
+        "est_Phi": ("nx, nx", "predict x^- = Phi x^ + Gamma (V_held - V_trim_d)"),
+        "est_Gamma": ("nx, ne", "ZOH input matrix of the estimator's model"),
+        "est_C": ("nm, nx", "sensors' view y = C x + D dV + m_offset of the model"),
+        "est_D": ("nm, ne", "direct feedthrough of dV to the sensors"),
+        "est_L": ("nx, nm", "update x^ = x^- + L (y - m_offset - C x^- - D dV)"),
+        "est_J": ("nx, nm", "first prior x^-_0 = J (y_0 - m_offset)"),
+        "m_offset": ("nm", "sensor signals of the trimmed roll (the gyro's P_d)"),
+        "K_est": ("ne, nx", "sampled RSS gain on x^ (zeros beyond the design modes)"),
+        "v0": ("ne", "constant voltage term [V]"),
+        "V_trim_d": ("ne", "trim voltages of the design rate [V]: dV = V_held - V_trim_d"),
+        "P_design": ("1", "design roll rate P_d [rad/s]: roll_rate_estimate = x^[0] + P_d"),
+        "vr_estimate": ("1", "value reference of roll_rate_estimate"),
     },
 }
 

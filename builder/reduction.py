@@ -20,7 +20,7 @@ displacements, q = T chi + R_s V, so that the static twist under voltage is exac
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse.linalg as spla
@@ -69,6 +69,30 @@ class ReducedModel:
     @property
     def n_modes(self) -> int:
         return self.stiffness.shape[0]
+
+    def pair_start(self, i: int) -> int:
+        """The first coordinate of the mode that coordinate i belongs to (i - 1 for the
+        second coordinate of a complex pair, whose eigenvalues are lambda, conj(lambda))."""
+        return i - 1 if i > 0 and self.eigenvalues[i].imag < 0 else i
+
+    def leading(self, n: int) -> "ReducedModel":
+        """The model of the first n coordinates, as modal_reduction(model, n) gives it: the
+        design model inside a truth plant of more modes (same coordinates, so the truth
+        plant's chi[1..n] are the design's).  Lambda is block-diagonal, so the modes
+        left out add their static response T_o Lambda_o^-1 F_o to the static residual
+        (when there is one).  ValueError if n cuts a complex pair."""
+        N = self.n_modes
+        if not 1 <= n <= N:
+            raise ValueError(f"n: {n} given, an integer in [1, {N}] allowed")
+        if n < N and self.eigenvalues[n - 1].imag > 0:
+            raise ValueError(f"n: {n} cuts the complex pair of coordinates {n} and {n + 1} "
+                             f"({self.frequencies_hz[n - 1]:.2f} Hz); use {n + 1}")
+        resid = self.static_residual
+        if n < N and np.any(resid):
+            resid = resid + self.right[:, n:] @ np.linalg.solve(self.stiffness[n:, n:], self.input[n:])
+        return replace(self, eigenvalues=self.eigenvalues[:n], stiffness=self.stiffness[:n, :n].copy(),
+                       damping=self.damping[:n, :n].copy(), input=self.input[:n].copy(),
+                       right=self.right[:, :n], left=self.left[:, :n], static_residual=resid)
 
     @property
     def frequencies_hz(self) -> np.ndarray:

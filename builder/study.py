@@ -463,7 +463,7 @@ def _case_outputs(cfg: WingConfig, model, points: int) -> dict:
            "sampled_spectral_radius": math.nan, "peak_voltage_V": math.nan, "voltage_limit_V": cfg.voltage_limit,
            "design_checks_passed": False, "failed_checks": "", "design_error": ""}
     try:                             # a design that cannot be made is a result of the case, not its failure
-        des = design_controller(cfg, model)
+        des = design_controller(cfg, model, truth=False)     # the design model's loop (no truth plant)
         rep = design_report(cfg, model, des)
     except SmartwingError as exc:
         out["design_error"] = f"{type(exc).__name__}: {exc}"[:2000]
@@ -488,7 +488,7 @@ def nominal_controller(cfg: WingConfig) -> dict:
     from .aeroelastic import build_aeroelastic
     from .design import design_controller
     model = build_aeroelastic(cfg)
-    des = design_controller(cfg, model)
+    des = design_controller(cfg, model, truth=False)
     red, rss, loop = des.reduced, des.rss, des.loop
     filt = np.asarray(model.mass @ red.left)
     nom = {"K": rss.K, "K_x": loop.K_x, "K_u": loop.K_u, "h": loop.h, "master": loop.master, "A": rss.A,
@@ -576,8 +576,17 @@ def nominal_fmus(cfg: WingConfig, out_dir: Path) -> Path:
     controller FMU is shared by every case."""
     from .export import build
     dest = Path(out_dir) / "nominal_fmus"
-    build(cfg, dest, progress=lambda *_: None, backend="native")
+    build(state_feedback(cfg), dest, progress=lambda *_: None, backend="native")
     return dest / "smartwing_controller.fmu"
+
+
+def state_feedback(cfg: WingConfig) -> WingConfig:
+    """The case with the paper's state-derivative loop on the design model ([control]
+    feedback = "state", [fmu] plant_modes = the design's): what the robustness mode
+    studies (its modal-filter measurement map and its nominal controller FMU)."""
+    from dataclasses import replace
+    return replace(cfg, control=replace(cfg.control, feedback="state"),
+                   fmu=replace(cfg.fmu, plant_modes=cfg.reduction.n_modes))
 
 
 def _cosim_outputs(cfg: WingConfig, model, nom: dict, controller_fmu: str) -> dict:
@@ -591,7 +600,7 @@ def _cosim_outputs(cfg: WingConfig, model, nom: dict, controller_fmu: str) -> di
     from .design import design_controller
     from .export import (CONTROLLER_FILE, PLANT_FILE, PLANT_NAME, build_native_fmu, choose_backend, content_guid,
                          fmu_data)
-    des = design_controller(cfg, model)
+    des = design_controller(cfg, model, truth=False)
     if des.reduced.n_modes != nom["n_modes"]:
         raise StudyError("cosimulate: the perturbed plant must keep the nominal number of modes")
     W = nom["filter"].T @ des.reduced.right

@@ -19,6 +19,12 @@ K1 = (I + K B)^-1 K, K2 = K1 B, T = (I + K B)^-1 trim_per_rate.  compensate_feed
 V = clip(trim_per_rate P_cmd).  A step outside step_range (a sampled law holds at its
 design step only; the continuous law up to its largest stable step) is refused.
 
+Sensor feedback (n_est > 0; builder/estimator.py): m are the sensor signals, and a
+discrete filter of x = [dP, chi, chi'] runs on them with dV = V_held - V_trim_d:
+x^- = J (m - m_offset) on the first step, Phi x^ + Gamma dV after it;
+x^ = x^- + L (m - m_offset - C x^- - D dV) (D dV dropped with compensate_feedthrough =
+false); V = clip(T P_cmd + v0 - K_est x^ + K3 V_prev); roll_rate_estimate = x^[0] + P_d.
+
 Data: resources/controller.npz (the arrays of builder.fmu_interface.MODEL_DATA
 ["controller"] without the value references) and resources/variables.json.  Runtime:
 standard library, numpy, pythonfmu.  The native runtime (native/smartwing_controller.c)
@@ -53,7 +59,7 @@ class SmartwingController(_common.TableSlave):
 
     description = "smartwing-fmu: reciprocal state-space LQR (state-derivative feedback) of the smart wing"
     author = "smartwing-fmu"
-    hidden_state = ()
+    hidden_state = ("xhat", "first")
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -66,9 +72,17 @@ class SmartwingController(_common.TableSlave):
         self.law, self.master = str(d["law"]), str(d["master"])
         names = [v["name"] for v in self.table]
         ne = self.trim_per_rate.size
-        self.m_ix = np.array([names.index(n) for n in ["roll_acceleration"] +
-                              [n for n in names if n.startswith("chi_dot[")] +
-                              [n for n in names if n.startswith("chi_ddot[")]], dtype=int)
+        self.nx = int(d["n_est"][0])
+        if self.nx:
+            self.est = {k: d[k] for k in ("est_Phi", "est_Gamma", "est_C", "est_D", "est_L", "est_J", "m_offset",
+                                          "K_est", "v0", "V_trim_d")}
+            self.P_design = float(d["P_design"][0])
+            self.m_ix = np.array([i for i, v in enumerate(self.table) if v["name"].startswith("sensor_")], dtype=int)
+            self.est_ix = names.index("roll_rate_estimate")
+        else:
+            self.m_ix = np.array([names.index(n) for n in ["roll_acceleration"] +
+                                  [n for n in names if n.startswith("chi_dot[")] +
+                                  [n for n in names if n.startswith("chi_ddot[")]], dtype=int)
         self.held_ix = np.array([names.index(f"V_held[{i + 1}]") for i in range(ne)], dtype=int)
         self.V_ix = np.array([names.index(f"V[{i + 1}]") for i in range(ne)], dtype=int)
         self.cmd_ix = names.index("roll_rate_command")
@@ -82,6 +96,18 @@ class SmartwingController(_common.TableSlave):
         self.values[self.V_ix] = np.clip(V, -self.V_limit, self.V_limit)
         self.values[self.sat_ix] = float(np.any(np.abs(V) > self.V_limit))
         self.values[self.nsat_ix] = 0.0
+        self.xhat = np.zeros(self.nx)
+        self.first = np.array(1.0)
+        if self.nx:
+            self.values[self.est_ix] = self.P_design
+
+    def _estimate(self, compensate: bool):
+        e, v = self.est, self.values
+        du = v[self.held_ix] - e["V_trim_d"]
+        y = v[self.m_ix] - e["m_offset"]
+        xp = e["est_J"] @ y if float(self.first) else e["est_Phi"] @ self.xhat + e["est_Gamma"] @ du
+        innov = y - e["est_C"] @ xp - (e["est_D"] @ du if compensate else 0.0)
+        return xp + e["est_L"] @ innov
 
     def advance(self, t, h):
         if not (self.h_min <= h <= self.h_max):
@@ -94,6 +120,12 @@ class SmartwingController(_common.TableSlave):
         T, G = self.gains[self.flags["compensate_feedthrough"]]
         v = self.values
         V = T * v[self.cmd_ix] + G @ v[self.in_ix]
+        xi = None
+        if self.nx:
+            xi = self._estimate(self.flags["compensate_feedthrough"])
+            if not np.all(np.isfinite(xi)):
+                return "the estimate is not finite (a sensor signal or V_held is not finite)"
+            V = V + self.est["v0"] - self.est["K_est"] @ xi
         peak = float(np.abs(V).max())
         if not math.isfinite(peak):
             return "the voltage is not finite"
@@ -101,6 +133,9 @@ class SmartwingController(_common.TableSlave):
         v[self.V_ix] = np.clip(V, -self.V_limit, self.V_limit) if sat else V
         v[self.sat_ix] = float(sat)
         v[self.nsat_ix] += float(sat)
+        if xi is not None:
+            self.xhat, self.first = xi, np.array(0.0)
+            v[self.est_ix] = xi[0] + self.P_design
         return ""
 
     def update_outputs(self):

@@ -147,8 +147,10 @@ def test_cli_reports_problems_without_traceback(tmp_path):
 
 def test_reduction_control_and_damping_defaults():
     cfg = config.load_default()
-    assert cfg.reduction.n_modes == 8 and cfg.reduction.static_correction is True
+    assert cfg.reduction.n_modes == 10 and cfg.reduction.static_correction is True
     c = cfg.control
+    assert (c.feedback, c.estimator, cfg.fmu.plant_modes) == ("sensors", "kalman", 0)
+    assert [s.kind for s in cfg.sensors].count("accelerometer") == 10 and cfg.sensors[0].kind == "gyro"
     assert (c.roll_weight, c.modal_velocity_weight, c.modal_acceleration_weight, c.voltage_weight) == (1, 1, 1, 1e-2)
     # 30 V/um x the 0.5 mm layers
     assert cfg.voltage_limit == pytest.approx(15e3)

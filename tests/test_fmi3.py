@@ -19,6 +19,7 @@ What is checked, and against what:
   trajectories as the shipped binary.
 """
 
+import json
 import os
 import shutil
 import zipfile
@@ -97,7 +98,7 @@ def test_fmu3slave_pair_holds_the_roll_and_damps_the_modes(fmi3_dir):
 @pytest.mark.parametrize("master", ["gauss-seidel", "jacobi"])
 def test_fmi3_and_fmi2_pairs_give_the_same_trajectories(fmi3_dir, master):
     for kw in ({"stop_time": 4.0}, {"stop_time": 1.5, "plant_parameters": MODES},
-               {"stop_time": 1.0, "compensate_feedthrough": False}):
+               {"stop_time": 1.0, "noise_seed": 3}):
         a = cosimulate(FMUS, step_size=1e-3, master=master, **kw)
         b = cosimulate(fmi3_dir, step_size=1e-3, master=master, **kw)
         assert a.names == b.names
@@ -107,11 +108,14 @@ def test_fmi3_and_fmi2_pairs_give_the_same_trajectories(fmi3_dir, master):
 def test_arrays_units_and_structure(fmi3_dir):
     plant = read_model_description(str(fmi3_dir / PLANT_FILE))
     ctrl = read_model_description(str(fmi3_dir / CONTROLLER_FILE))
-    n = 8
+    n = json.loads((FMUS / "build_summary.json").read_text())["plant_modes"]     # the truth plant's modes
     dims = lambda md: {v.name: [int(d.start) for d in v.dimensions] for v in md.modelVariables if v.dimensions}
     assert dims(plant) == {"V": [2], "chi": [n], "chi_dot": [n], "chi_ddot": [n], "V_held": [2], "chi_0": [n],
                            "chi_dot_0": [n]}
-    assert dims(ctrl) == {"chi_dot": [n], "chi_ddot": [n], "V_held": [2], "V": [2]}
+    # the controller of the sensor feedback reads scalar sensor signals and the held voltages
+    assert dims(ctrl) == {"V_held": [2], "V": [2]}
+    sensors = {v.name for v in ctrl.modelVariables if v.causality == "input" and v.name.startswith("sensor_")}
+    assert len(sensors) == 11 and sensors <= {v.name for v in plant.modelVariables if v.causality == "output"}
     for md in (plant, ctrl):
         units = {u.name for u in md.unitDefinitions}
         floats = [v for v in md.modelVariables if v.type == "Float64"]
@@ -218,7 +222,8 @@ def test_sanitized_c_host_runs_every_fmi3_misuse_sequence_clean(fmi3_dir, tmp_pa
     assert "fmi3DoStep is not allowed in state Instantiated" in stdout
     assert "fmi3Terminate is not allowed in state Initialization Mode" in stdout
     assert "instantiationToken {00000000-0000-0000-0000-000000000000} does not match" in stdout
-    assert "hold 8 values, nValues = 7" in stdout
+    n = size(pv["chi"])
+    assert f"hold {n} values, nValues = {n - 1}" in stdout
     assert "time cannot be set" in stdout
     assert "hasEventMode = false" in stdout
 

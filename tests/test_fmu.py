@@ -72,7 +72,9 @@ def test_converges_to_the_continuous_closed_loop_at_first_order(default_design, 
     from builder import config
     from builder.export import build
     cfg, model, des = default_design
-    build(config.load_default({"control.law": "continuous"}), tmp_path, progress=lambda *_: None)
+    # the paper's state-derivative loop on the design model: the plant of closed_loop_response
+    build(config.load_default({"control.law": "continuous", "control.feedback": "state",
+                               "fmu.plant_modes": des.reduced.n_modes}), tmp_path, progress=lambda *_: None)
     t = np.linspace(0.0, 4.0, 4001)
     x, _ = closed_loop_response(des, t, roll_start(des))
     P_ct = x[0] + des.reduced.roll_rate
@@ -94,14 +96,17 @@ def test_ssp_runs_in_fmpy_and_agrees(roll_run):
     late = r["time"] >= 2.0
     assert np.max(np.abs(P[late] / P_D - 1)) < 0.01
     # fmpy's runner labels each row with the step's start time but records the values at
-    # its end, starts its connectors at 0 V and is a Jacobi master (the law acts one step
-    # later than in ours).  After re-labelling, the difference is the one-step delay times
-    # the roll acceleration: h max|dP/dt| ~ 1 ms x 10 rad/s^2 = 0.7 % of P_d during the
-    # rise (measured 0.78 % after 0.1 s), and nil once the roll is steady (2e-5 rad/s).
+    # its end, is a Jacobi master and starts every connector at 0 in its first step: the
+    # controller's estimator then reads a wing at rest with 0 V held (a 47 V jump of
+    # V_held against the trim) and its first voltages kick the roll (measured: up to
+    # 1.9 rad/s in the first 0.1 s; the difference to our run decays with the loop's slow
+    # poles, about 4 1/s: measured 0.66 rad/s after 0.1 s, 4.4e-4 after 2 s, 1.0e-5
+    # after 3 s). A master that initialises the connections (ours, libcosim) starts from
+    # the trim.  Once settled, the runs agree.
     t = r["time"] + 1e-3
     diff = np.abs(P - np.interp(t, roll_run.time, roll_run["roll_rate"]))
-    assert np.max(diff[t >= 0.1]) < 0.01 * P_D
-    assert np.max(diff[t >= 2.0]) < 1e-4 * P_D
+    assert np.max(diff[t >= 2.0]) < 1e-3 * P_D
+    assert np.max(diff[t >= 3.0]) < 1e-4 * P_D
 
 
 # ----------------------------------------------------------------------------------

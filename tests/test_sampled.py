@@ -37,6 +37,11 @@ def _cfg(**over):
     return config.load_default(over)
 
 
+PAPER_LOOP = {"control.feedback": "state", "fmu.plant_modes": 10}
+"""The paper's state-derivative loop on the design model itself (the continuous law's
+step limits are properties of that loop; on the truth plant it is unstable at 1 ms)."""
+
+
 # ----------------------------------------------------------------------------------
 # The discretisation and the design
 # ----------------------------------------------------------------------------------
@@ -260,7 +265,7 @@ def test_sampled_controller_refuses_another_step(builds, capfd):
 
 def test_continuous_controller_refuses_steps_beyond_its_stable_limit(tmp_path, capfd):
     d = tmp_path / "cont"
-    build(_cfg(**{"control.law": "continuous"}), d, progress=lambda *_: None)
+    build(_cfg(**PAPER_LOOP, **{"control.law": "continuous"}), d, progress=lambda *_: None)
     limit = json.loads((d / "build_summary.json").read_text())["sampled_loop"]["largest_stable_step_s"]
     f = _controller(d)
     try:
@@ -286,7 +291,7 @@ def test_a_saturated_limit_cycle_is_bounded_and_reported(tmp_path):
     1 ms) no longer runs away: the clipped voltages chatter at the limit and the roll
     misses its command, which the run's saturation count shows."""
     d = tmp_path / "cont"
-    build(_cfg(**{"control.law": "continuous"}), d, progress=lambda *_: None)
+    build(_cfg(**PAPER_LOOP, **{"control.law": "continuous"}), d, progress=lambda *_: None)
     r = cosimulate(d, 2.0, 1e-3, compensate_feedthrough=False)
     assert r.saturated_steps > 0.5 * r.steps
     assert np.max(np.abs(r.values[:-1, r.names.index("V[1]")])) == pytest.approx(15000.0, rel=1e-12)

@@ -138,14 +138,17 @@ def _stable(rows):
     return [{k: v for k, v in r.items() if k not in VOLATILE} for r in rows]
 
 
-def _same(a, b) -> bool:
-    """Strings, integers and Booleans exactly; floats to 1e-9 relative.  Not to the bit:
-    the workers run BLAS on one thread, this process on two, and the dense LAPACK of
-    the design then rounds differently (measured: 3.5e-11 in a peak voltage, 2.5e-14 in
-    a closed-loop pole); the eigen-solves start from a fixed vector, so the flutter
-    numbers agree to the bit."""
+def _same(a, b, key: str = "") -> bool:
+    """Strings, integers and Booleans exactly; floats to 1e-9 relative, closed-loop poles
+    (max_real) to 1e-6.  Not to the bit: the workers run BLAS on one thread, this process
+    on two, and the dense LAPACK of the design then rounds differently (measured: 3.5e-11
+    in a peak voltage).  The 10-mode design's closed loop has nearly coincident
+    eigenvalues (the two halves' modes), which round-off of size d moves by about
+    sqrt(d): measured 4.0e-8 in the largest real part.  The eigen-solves start from a
+    fixed vector, so the flutter numbers agree to the bit."""
     if isinstance(a, float) and isinstance(b, float):
-        return (math.isnan(a) and math.isnan(b)) or a == b or abs(a - b) <= 1e-9 * max(abs(a), abs(b))
+        tol = 1e-6 if "max_real" in key else 1e-9
+        return (math.isnan(a) and math.isnan(b)) or a == b or abs(a - b) <= tol * max(abs(a), abs(b))
     return a == b
 
 
@@ -156,7 +159,7 @@ def test_two_worker_cluster_equals_the_serial_run_row_by_row(tmp_path):
     assert len(dask_rows) == len(serial_rows) == 4
     for a, b in zip(_stable(dask_rows), _stable(serial_rows)):
         assert a.keys() == b.keys()
-        assert all(_same(a[k], b[k]) for k in a), {k: (a[k], b[k]) for k in a if not _same(a[k], b[k])}
+        assert all(_same(a[k], b[k], k) for k in a), {k: (a[k], b[k]) for k in a if not _same(a[k], b[k], k)}
     assert not any(r["error"] for r in dask_rows)
     # the FE model of this flight-only study is built at most once per worker
     assert sum(r["structure_reused"] for r in dask_rows) >= len(dask_rows) - 2
