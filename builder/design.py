@@ -189,15 +189,16 @@ def tip_rows(model: AeroelasticModel) -> np.ndarray:
     return rows
 
 
-def frf_grid(design: ControllerDesign, n: int) -> tuple[np.ndarray, float]:
-    """(frequencies [Hz], highest retained frequency f_top [Hz]): n points, geometric from
-    1 Hz to 3 f_top, wide enough to show where the reduced model stops holding."""
-    f_top = float(design.reduced.frequencies_hz.max())
+def frf_grid(design: ControllerDesign, n: int, reduced: ReducedModel | None = None) -> tuple[np.ndarray, float]:
+    """(frequencies [Hz], highest retained frequency f_top [Hz] of `reduced`, default the
+    design model): n points, geometric from 1 Hz to 3 f_top, wide enough to show where the
+    reduced model stops holding."""
+    f_top = float((reduced or design.reduced).frequencies_hz.max())
     return np.geomspace(1.0, 3.0 * f_top, n), f_top
 
 
 def frequency_responses(model: AeroelasticModel, design: ControllerDesign, freq_hz: np.ndarray,
-                        electrode: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                        electrode: int = 0, reduced: ReducedModel | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Open-loop transfer functions dV_electrode -> tip vertical acceleration
     [m/s^2 per V], (2, n_f) complex, of the full model
 
@@ -205,40 +206,56 @@ def frequency_responses(model: AeroelasticModel, design: ControllerDesign, freq_
 
     and of the reduced one, H_r(w) = -w^2 S [T (Lambda + i w C_chi - w^2)^-1 F_chi + R_s] e_j.
     (The default wing is open-loop unstable: these are the transfer functions, not
-    measurable steady states.)"""
+    measurable steady states.)  reduced: the reduced model to compare (default the design
+    model; design.truth_plant is the plant FMU's)."""
     S = tip_rows(model)
-    red = design.reduced
     KA = (model.stiffness + model.stiffness_aero).tocsc()
     C, M = model.damping.tocsc(), model.mass.tocsc()
     b = np.asarray(model.voltage_input)[:, electrode]
     full = np.empty((2, freq_hz.size), complex)
-    reduced = np.empty((2, freq_hz.size), complex)
-    ST, SR = S @ red.right, S @ red.static_residual[:, electrode]
-    n = red.n_modes
     for k, f in enumerate(freq_hz):
         w = 2 * math.pi * f
         lu = factorize((KA + 1j * w * C - w ** 2 * M).tocsc(), label="K + K_A + i w C - w^2 M")
         full[:, k] = -w ** 2 * (S @ lu.solve(b))
+    return full, reduced_response(model, reduced or design.reduced, freq_hz, electrode)
+
+
+def reduced_response(model: AeroelasticModel, red: ReducedModel, freq_hz: np.ndarray, electrode: int = 0) -> np.ndarray:
+    """(2, n_f) H_r(w) = -w^2 S [T (Lambda + i w C_chi - w^2)^-1 F_chi + R_s] e_j of a reduced
+    model at the tip points (frequency_responses)."""
+    S = tip_rows(model)
+    ST, SR = S @ red.right, S @ red.static_residual[:, electrode]
+    n = red.n_modes
+    out = np.empty((2, freq_hz.size), complex)
+    for k, f in enumerate(freq_hz):
+        w = 2 * math.pi * f
         chi = np.linalg.solve(red.stiffness + 1j * w * red.damping - w ** 2 * np.eye(n), red.input[:, electrode])
-        reduced[:, k] = -w ** 2 * (ST @ chi + SR)
-    return full, reduced
+        out[:, k] = -w ** 2 * (ST @ chi + SR)
+    return out
 
 
 FRF_BAND_FRACTION = 2.0 / 3.0
-"""The reduced model is checked against the full one below this fraction of its highest
-retained natural frequency (validation case reduction_frf)."""
+"""The plant FMU's reduced model is checked against the full one below this fraction of
+the design model's highest retained natural frequency, the band the controller is
+designed for (validation case reduction_frf)."""
 
 
-def plot_frequency_responses(freq, f_top, H, Hr, path, title):
-    """Overlay |H| (full) and |H_r| (reduced) of frequency_responses on log axes, PNG."""
+def plot_frequency_responses(freq, f_top, H, Hr, path, title, design=None, f_band=None):
+    """Overlay |H| (full) and |H_r| (reduced) of frequency_responses on log axes, PNG;
+    design: a second reduced response (the design model's) drawn dotted; f_band: the
+    check band's limit (default FRF_BAND_FRACTION f_top)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for k, (name, c) in enumerate((("leading edge", "C0"), ("trailing edge", "C1"))):
         ax.loglog(freq, np.abs(H[k]), c, lw=2, label=f"full FE, {name}")
-        ax.loglog(freq, np.abs(Hr[k]), c + "--", lw=1.2, label=f"reduced, {name}")
-    ax.axvline(FRF_BAND_FRACTION * f_top, color="0.5", ls=":", label="check band limit")
+        ax.loglog(freq, np.abs(Hr[k]), c + "--", lw=1.2, label=f"reduced{' (plant FMU)' if design is not None else ''}, "
+                                                                 f"{name}")
+        if design is not None:
+            ax.loglog(freq, np.abs(design[k]), c + ":", lw=1.0, label=f"design model, {name}")
+    ax.axvline(f_band if f_band is not None else FRF_BAND_FRACTION * f_top, color="0.5", ls=":",
+               label="check band limit")
     ax.axvline(f_top, color="0.3", ls="-.", lw=0.8, label="highest retained mode")
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("|tip acceleration / voltage| [m/s^2/V]")
