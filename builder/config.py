@@ -221,7 +221,7 @@ class ControlSpec:
 
 LAWS = ("sampled", "continuous")
 FEEDBACKS = ("sensors", "state")
-ESTIMATORS = ("kalman", "modal")
+ESTIMATORS = ("kalman", "modal", "identity")
 SENSOR_KINDS = ("accelerometer", "gyro", "angular_accelerometer")
 SENSOR_UNITS = {"accelerometer": "m/s2", "gyro": "rad/s", "angular_accelerometer": "rad/s2"}
 DEFAULT_NOISE_DENSITY = {"accelerometer": 1e-3, "gyro": 1e-4, "angular_accelerometer": 1e-2}

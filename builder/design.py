@@ -521,7 +521,8 @@ def estimator_comparison(design: ControllerDesign) -> dict:
     state-derivative feedback; each with the modes that go unstable."""
     from .estimator import kalman_filter, modal_filter
     red, plant, sensors, loop = design.reduced, design.truth_plant, design.sensors, design.loop
-    h, q = loop.h, design.estimator.process_noise
+    from .config import ControlSpec
+    h, q = loop.h, design.estimator.process_noise or ControlSpec().process_noise
     out = {}
     for label, make in (("kalman", lambda: kalman_filter(plant, sensors, h, q)),
                         ("kalman_design_modes_only", lambda: kalman_filter(red, sensors, h, q)),

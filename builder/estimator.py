@@ -25,6 +25,14 @@ Q_d = int_0^h e^{A s} G Q_c G^T e^{A^T s} ds.  Measurement noise: R = diag(N_i^2
 L = P C^T (C P C^T + R)^-1 with P the steady prior covariance of the discrete Riccati
 equation P = Phi (P - P C^T (C P C^T + R)^-1 C P) Phi^T + Q_d.
 
+Identity (estimator = "identity", ideal sensors): the controller reads the plant FMU's own
+roll_rate, chi[1..n] and chi_dot[1..n], which are the design coordinates (the truth
+plant's first n), noise-free: x^_k = y_k - offset (Phi = Gamma = C = D = J = 0, L = I).
+The sensor-feedback law on it equals the state-derivative law of the paper at the
+sampling instants, a check of the controller's algebra (tests/test_sensors.py); with a
+truth plant it is the loop with ideal observation of the design modes (control spillover
+only).
+
 Modal filter (estimator = "modal", at least as many accelerometers as design modes): the
 spatial filter E = (S_a T_n)^+ (pseudo-inverse of the accelerometers' view of the n
 design modes) turns the accelerations into modal accelerations,
@@ -70,6 +78,12 @@ class Estimator:
     J: np.ndarray
     error_covariance: np.ndarray
     process_noise: float = 0.0
+    measures: str = "sensors"
+
+    @property
+    def ideal(self) -> bool:
+        """True for the identity estimator: it reads the plant's [P, chi, chi'] ports."""
+        return self.measures == "state"
 
     @property
     def n_states(self) -> int:
@@ -175,13 +189,42 @@ def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_n
                      Pf, process_noise)
 
 
+def state_measurement(model: ReducedModel, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, D, offset) of the plant ports roll_rate, chi[1..n], chi_dot[1..n] on
+    x = [dP, chi, chi'] of `model` (n <= its modes)."""
+    n_p = model.n_modes
+    C = np.zeros((1 + 2 * n, 1 + 2 * n_p))
+    C[0, 0] = 1.0
+    C[1:1 + n, 1:1 + n] = np.eye(n)
+    C[1 + n:, 1 + n_p:1 + n_p + n] = np.eye(n)
+    off = np.zeros(1 + 2 * n)
+    off[0] = model.roll_rate
+    return C, np.zeros((1 + 2 * n, len(model.electrode_names))), off
+
+
+def identity_estimator(design: ReducedModel, h: float) -> Estimator:
+    """Ideal sensors of the design coordinates (module docstring)."""
+    nx, ne = 1 + 2 * design.n_modes, len(design.electrode_names)
+    _, _, off = state_measurement(design, design.n_modes)
+    Z = np.zeros((nx, nx))
+    return Estimator("identity", design.n_modes, h, Z, np.zeros((nx, ne)), Z.copy(), np.zeros((nx, ne)), off,
+                     np.eye(nx), Z.copy(), Z.copy(), 0.0, "state")
+
+
+def plant_measurement(plant: ReducedModel, sensors: SensorModel | None, est: Estimator):
+    """(C_p, D_p, offset) of what the estimator reads on the plant."""
+    return state_measurement(plant, est.n_modes) if est.ideal else measurement(plant, sensors)
+
+
 def make_estimator(kind: str, plant: ReducedModel, design: ReducedModel, sensors: SensorModel, h: float,
                    process_noise: float) -> Estimator:
+    if kind == "identity":
+        return identity_estimator(design, h)
     if kind == "kalman":
         return kalman_filter(plant, sensors, h, process_noise)
     if kind == "modal":
         return modal_filter(design, sensors, h, process_noise)
-    raise ValueError(f"estimator: {kind!r}; one of 'kalman', 'modal'")
+    raise ValueError(f"estimator: {kind!r}; one of 'kalman', 'modal', 'identity'")
 
 
 def estimator_gain(loop: SampledLoop, n_design: int, n_est: int) -> np.ndarray:
@@ -212,7 +255,7 @@ def truth_closed_loop(plant: ReducedModel, sensors: SensorModel | None, est: Est
     Phip, Gamp, _ = discretise(Ap, Bp, np.eye(Ap.shape[0]), np.eye(Bp.shape[1]), loop.h)
     m = Bp.shape[1]
     if est is not None:
-        Cp, Dp, _ = measurement(plant, sensors)
+        Cp, Dp, _ = plant_measurement(plant, sensors, est)
         Ae, Ly, Bh = est.recursion()
         Kc = estimator_gain(loop, n, est.n_modes)
         Xi_x, Xi_u = Ly @ Cp, Ly @ Dp + Bh
@@ -271,7 +314,7 @@ def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: Sa
     the sensor signals read.  noise: (steps, ns) added to the signals (None: ideal)."""
     Ap, Bp = plant.state_matrices()
     Phip, Gamp, _ = discretise(Ap, Bp, np.eye(Ap.shape[0]), np.eye(Bp.shape[1]), loop.h)
-    Cp, Dp, off = measurement(plant, sensors)
+    Cp, Dp, off = plant_measurement(plant, sensors, est)
     Kc = estimator_gain(loop, design.n_modes, est.n_modes)
     m = Bp.shape[1]
     x = np.empty((steps + 1, Ap.shape[0]))
@@ -302,6 +345,8 @@ def noise_response(plant: ReducedModel, sensors: SensorModel, est: Estimator, lo
     [x_k, x^_{k-1}, u_{k-1}(, u_k)] (Smith's doubling).  inf when the loop is unstable."""
     M = truth_closed_loop(plant, sensors, est, loop, design)
     ne = loop.K_x.shape[0]
+    if est.ideal:
+        return {"roll_rate_std_rad_per_s": 0.0, "voltage_std_V": [0.0] * ne}   # noise-free by definition
     if np.abs(np.linalg.eigvals(M)).max() >= 1.0:
         return {"roll_rate_std_rad_per_s": np.inf, "voltage_std_V": [np.inf] * ne}
     Ap, Bp = plant.state_matrices()

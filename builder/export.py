@@ -164,9 +164,10 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     plant = {"A": A, "B": B, "c": c, "V_trim": np.concatenate([V_trim, np.zeros(ns)]), "C_out": np.array(rows_C),
              "D_out": np.array(rows_D), "y0": np.array(y0), "roll_rate_design": np.array(red.roll_rate)}
     ctrl_sensors = sensors if des.estimator is not None else None
+    ideal = des.estimator is not None and des.estimator.ideal
     ctrl = controller_law(des, red.state_matrices()[1], V_trim / red.roll_rate)
     pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate, sensors)
-    cv = controller_variables(red.n_modes, red.electrode_names, V_trim, red.roll_rate, ctrl_sensors)
+    cv = controller_variables(red.n_modes, red.electrode_names, V_trim, red.roll_rate, ctrl_sensors, ideal)
     outputs = [v.name for v in pv if v.causality == "output"]
     assert plant["C_out"].shape == (len(outputs), N), "plant output matrix out of step with the variable table"
     V_names = [v.name for v in pv if v.causality == "input"]
@@ -182,6 +183,9 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
         nr = red.n_modes
         m_names = ["roll_acceleration"] + [f"chi_dot[{i + 1}]" for i in range(nr)] + \
             [f"chi_ddot[{i + 1}]" for i in range(nr)]
+    elif ideal:
+        nr = red.n_modes
+        m_names = ["roll_rate"] + [f"chi[{i + 1}]" for i in range(nr)] + [f"chi_dot[{i + 1}]" for i in range(nr)]
     else:
         m_names = [sensor_port(sp.name) for sp in ctrl_sensors]
     ctrl_native = {**ctrl, "vr_cmd": value_references(cv, ["roll_rate_command"]),

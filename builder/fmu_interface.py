@@ -144,12 +144,22 @@ def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, ro
 
 
 def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, roll_rate: float,
-                         sensors=None) -> list[Variable]:
+                         sensors=None, ideal: bool = False) -> list[Variable]:
     """The RSS controller FMU's table (inputs named as the plant's outputs).  sensors:
     None for state feedback (the paper's state-derivative ports), else the SensorSpecs
-    the estimator reads."""
+    the estimator reads; ideal: the identity estimator's inputs instead (the plant's
+    roll_rate, chi[1..n], chi_dot[1..n])."""
     out = [Variable("roll_rate_command", "input", "continuous", "rad/s", "commanded roll rate P_d", float(roll_rate))]
-    if sensors is None:
+    if ideal:
+        out.append(Variable("roll_rate", "input", "continuous", "rad/s", "ideal sensor: the plant's roll rate",
+                            float(roll_rate)))
+        out += [Variable(nm, "input", "continuous", "kg0.5.m", f"ideal sensor: the plant's modal coordinate {i + 1}",
+                         0.0) for i, nm in enumerate(_arr("chi", n_modes))]
+        out += [Variable(nm, "input", "continuous", "kg0.5.m/s", f"ideal sensor: the plant's modal velocity {i + 1}",
+                         0.0) for i, nm in enumerate(_arr("chi_dot", n_modes))]
+        law = "V = T P_cmd + v0 - K x^ + K3 V_prev on the ideal sensors x^ = [P - P_d, chi, chi']"
+        sensors = ()
+    elif sensors is None:
         out.append(Variable("roll_acceleration", "input", "continuous", "rad/s2", "measured roll acceleration dP/dt",
                             0.0))
         out += [Variable(nm, "input", "continuous", "kg0.5.m/s", f"measured modal velocity {i + 1}", 0.0)
@@ -157,12 +167,12 @@ def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltage
         out += [Variable(nm, "input", "continuous", "kg0.5.m/s2", f"measured modal acceleration {i + 1}", 0.0)
                 for i, nm in enumerate(_arr("chi_ddot", n_modes))]
         law = "V = T P_cmd - K1 x'_meas + K2 V_held + K3 V_prev"
-    else:
+    if sensors:
         out += [Variable(sensor_port(sp.name), "input", "continuous", sp.unit,
                          f"measured {SENSOR_TEXT[sp.kind].split(' (')[0].format(x=sp.x, y=sp.y)}",
                          float(roll_rate) if sp.kind == "gyro" else 0.0) for sp in sensors]
         law = "V = T P_cmd + v0 - K x^ + K3 V_prev on the estimate x^ of the sensors"
-    held = "the measured accelerations" if sensors is None else "the sensor signals"
+    held = "the measured accelerations" if sensors is None and not ideal else "the sensor signals"
     out += [Variable(nm, "input", "continuous", "V",
                      f"voltage of electrode {e} that {held} were computed with", float(v))
             for nm, e, v in zip(_arr("V_held", len(electrodes)), electrodes, trim_voltages)]

@@ -77,7 +77,12 @@ class SmartwingController(_common.TableSlave):
             self.est = {k: d[k] for k in ("est_Phi", "est_Gamma", "est_C", "est_D", "est_L", "est_J", "m_offset",
                                           "K_est", "v0", "V_trim_d")}
             self.P_design = float(d["P_design"][0])
-            self.m_ix = np.array([i for i, v in enumerate(self.table) if v["name"].startswith("sensor_")], dtype=int)
+            ins = [v["name"] for v in self.table if v["causality"] == "input"]
+            if "roll_rate" in ins:            # the identity estimator: the plant's P, chi, chi'
+                m = ["roll_rate"] + [n for n in ins if n.startswith("chi[")] + [n for n in ins if n.startswith("chi_dot[")]
+            else:
+                m = [n for n in ins if n.startswith("sensor_")]
+            self.m_ix = np.array([names.index(n) for n in m], dtype=int)
             self.est_ix = names.index("roll_rate_estimate")
         else:
             self.m_ix = np.array([names.index(n) for n in ["roll_acceleration"] +
