@@ -224,15 +224,16 @@ def _cmd_cosim(args) -> int:
     lo_hi = sampled.get("accepted_step_range_s")
     largest = sampled.get("largest_stable_step_s")
     if lo_hi and not (lo_hi[0] <= step <= lo_hi[1]):
-        if defaults.get("law") == "sampled":
-            why = (f"this build's sampled controller is designed for h = {defaults['step_size_s']:g} s; rebuild with "
+        if lo_hi[0] > 0:             # a sampled law, or any law on an estimator: one step only
+            why = (f"this build's controller is designed for h = {defaults['step_size_s']:g} s; rebuild with "
                    f"[fmu] step_size = {step:g}")
         else:
             why = f"beyond {largest:.4g} s, the largest stable step of this build's {defaults.get('law')} law"
         print(f"smartwing cosim: --step {step:g} s: {why}", file=sys.stderr)
         return 2
     try:
-        runs = default_runs(fmu_dir, stop, step, defaults.get("roll_rate_design_rad_per_s"), master)
+        runs = default_runs(fmu_dir, stop, step, defaults.get("roll_rate_design_rad_per_s"), master,
+                            noise_seed=args.noise_seed)
     except CoSimulationDiverged as exc:
         extra = f"; the largest stable step of this build ({defaults.get('law')} law, {defaults.get('master')} " \
                 f"master) is {largest:.4g} s" if largest else ""
@@ -245,12 +246,17 @@ def _cmd_cosim(args) -> int:
     Pd = defaults.get("roll_rate_design_rad_per_s", float(P[-1]))
     volts = [n for n in r.names if n.startswith("V[")]
     peak = np.nanmax(np.abs(r.values[:, [r.names.index(v) for v in volts]]))
-    print(f"co-simulation of {fmu_dir}: {r.steps} + {m.steps} macro steps of {step * 1e3:g} ms, {master} master")
+    noise = "ideal sensors" if args.noise_seed is None else f"sensor noise seed {args.noise_seed}"
+    print(f"co-simulation of {fmu_dir}: {r.steps} + {m.steps} macro steps of {step * 1e3:g} ms, {master} master, "
+          f"{noise}")
     line = f"  roll         P({r.time[-1]:g} s) = {P[-1]:.5f} rad/s (command {Pd:g}); "
     if r.time[-1] > SETTLING_S:
         dev = float(np.max(np.abs(P[r.time >= SETTLING_S] / Pd - 1)))
         line += (f"max |P/P_d - 1| for t >= {SETTLING_S:g} s: {100 * dev:.3f} %: command "
                  f"{'met' if dev <= 0.01 else 'NOT met'} (1 % after {SETTLING_S:g} s)")
+        if args.noise_seed is not None:
+            rms = float(np.sqrt(np.mean((P[r.time >= SETTLING_S] - Pd) ** 2)))
+            line += f"; RMS error {rms:.4f} rad/s"
     else:
         line += f"command not assessed (the run is shorter than the {SETTLING_S:g} s settling time)"
     print(line)
@@ -361,6 +367,9 @@ def main(argv=None) -> int:
     p.add_argument("--step", type=float, help="communication step [s] (default: the build's, 1 ms)")
     p.add_argument("--master", choices=MASTERS,
                    help="ordering of the master (default: the one the build's controller is designed for)")
+    p.add_argument("--noise-seed", type=int, metavar="N",
+                   help="drive the plant's sensor-noise inputs with the configured densities, seeded with N "
+                        "(default: ideal sensors)")
     p.set_defaults(func=_cmd_cosim)
     p = sub.add_parser("study", help="a parameter or robustness study on Dask (LocalCluster or a scheduler)")
     p.add_argument("file", help="study file (TOML; docs/studies.md, builder/data/studies/)")

@@ -297,7 +297,7 @@ class FmuSpec:
 PLANT_MODES_BELOW_HZ = 200.0
 """[fmu] plant_modes = 0 (the default): the plant FMU (the truth plant) keeps every modal
 coordinate below this in-vacuo-like frequency |lambda|^(1/2) / 2 pi, and at least
-PLANT_MODES_FACTOR times the design model's (docs/model.md, "Truth plant")."""
+PLANT_MODES_FACTOR times the design model's (docs/model.md, "Truth plant and spillover")."""
 PLANT_MODES_FACTOR = 3
 
 

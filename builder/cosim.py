@@ -445,15 +445,18 @@ MODE_AMPLITUDE = 1e-5
 
 
 def default_runs(fmu_dir, stop_time: float, step_size: float,
-                 roll_rate: float | None = None, master: str = "gauss-seidel") -> dict[str, CoSimResult]:
+                 roll_rate: float | None = None, master: str = "gauss-seidel",
+                 noise_seed: int | None = None) -> dict[str, CoSimResult]:
     """'roll': the manoeuvre from rest (P(0) = 0, command P_d); 'modes': from the trimmed
     roll (roll_rate [rad/s], the design rate; None: the roll run's final rate), an initial
-    disturbance of the first and second modal coordinates."""
-    roll = cosimulate(fmu_dir, stop_time, step_size, master=master)
+    disturbance of the first and second modal coordinates.  noise_seed: both runs with the
+    configured sensor noise (cosimulate; the mode run with seed + 1)."""
+    roll = cosimulate(fmu_dir, stop_time, step_size, master=master, noise_seed=noise_seed)
     rate0 = roll_rate if roll_rate is not None else float(roll["roll_rate"][-1])
     modes = cosimulate(fmu_dir, min(stop_time, 1.5), step_size, master=master,
                        plant_parameters={"roll_rate_0": rate0, "chi_0[1]": MODE_AMPLITUDE,
-                                         "chi_0[2]": MODE_AMPLITUDE})
+                                         "chi_0[2]": MODE_AMPLITUDE},
+                       noise_seed=None if noise_seed is None else noise_seed + 1)
     return {"roll": roll, "modes": modes}
 
 

@@ -312,3 +312,12 @@ def test_the_controller_saves_and_restores_its_estimate():
     finally:
         f.terminate()
         f.freeInstance()
+
+
+def test_cli_cosim_runs_with_seeded_sensor_noise(tmp_path, capsys):
+    from builder.cli import main
+    assert main(["cosim", str(FMUS), "--noise-seed", "3", "--stop-time", "2.5", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "sensor noise seed 3" in out and "RMS error" in out
+    assert main(["cosim", str(FMUS), "--stop-time", "2.5", "--out", str(tmp_path)]) == 0
+    assert "ideal sensors" in capsys.readouterr().out
