@@ -329,7 +329,7 @@ def canonical_config(cfg: WingConfig) -> dict:
     """Every parsed setting of a case as JSON-ready data (the materials as used)."""
     d = {}
     for k in ("geometry", "mesh", "layers", "electrodes", "boundary", "flight", "aero", "roll", "damping",
-              "reduction", "control", "fmu"):
+              "reduction", "control", "fmu", "sensors"):
         v = getattr(cfg, k)
         d[k] = [asdict(x) for x in v] if isinstance(v, tuple) else asdict(v)
     d["materials"] = {k: asdict(m) if hasattr(m, "__dataclass_fields__") else str(m) for k, m in cfg.materials.items()}

@@ -209,6 +209,9 @@ def test_guid_follows_the_configuration():
     d = config.load_default()
     other = config.from_dict({**_raw_default(), "roll": {"rate": 1.0}})
     assert content_guid(other, "plant") != content_guid(d, "plant")
+    # a sensor layout is part of both FMUs (the plant's outputs, the controller's filter)
+    fewer = config.from_dict({**_raw_default(), "sensors": [{"name": "g", "kind": "gyro"}]})
+    assert content_guid(fewer, "plant") != content_guid(d, "plant")
     assert read_model_description(str(FMUS / PLANT_FILE)).guid == content_guid(cfg, "plant")
 
 
