@@ -551,8 +551,11 @@ def sensor_report(design: ControllerDesign) -> dict:
                            **_truth_entry(design.truth)},
            "comparison": estimator_comparison(design) if est is not None else {}}
     if design.observability is not None:
-        worst = min(design.observability, key=lambda o: o["seen"])
-        rep["observability"] = {"least_seen_mode": worst["mode"], "least_seen": worst["seen"]}
+        modes = [o for o in design.observability if o["mode"] != "roll rate dP"]
+        worst = min(modes or design.observability, key=lambda o: o["seen"])
+        roll = [o["seen"] for o in design.observability if o["mode"] == "roll rate dP"]
+        rep["observability"] = {"least_seen_mode": worst["mode"], "least_seen": worst["seen"],
+                                "roll_rate_seen": roll[0] if roll else None}
     if est is not None:
         red = design.reduced
         from .estimator import noise_response
@@ -656,7 +659,8 @@ def sensor_summary(s: dict) -> list[str]:
         e = s["estimator"]
         lines.append(f"  estimator     {e['kind']} on {e['modes']} modes ({e['states']} states); steady roll-rate "
                      f"error std {e['roll_rate_error_std_rad_per_s']:.2e} rad/s; least-seen design mode "
-                     f"{s['observability']['least_seen_mode']} at {s['observability']['least_seen']:.2e}")
+                     f"{s['observability']['least_seen_mode']} at {s['observability']['least_seen']:.2f} of the "
+                     "best-seen (PBH, noise-weighted)")
         m, d = s["truth_manoeuvre"], s["truth_mode_decay"]
         lines.append(f"  truth loop    max |P/P_d - 1| after 2 s {100 * m['max_rate_deviation_after_2s']:.3f} %, peak "
                      f"{m['peak_voltage_V']:.1f} V; modes after 1 s "
