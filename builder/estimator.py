@@ -58,7 +58,7 @@ from .sensors import SensorModel, measurement, mode_label
 class Estimator:
     """A discrete filter of the sensors (module docstring), on x = [dP, chi (n_e), chi' (n_e)].
 
-    kind        : "kalman" | "modal" | "state" (the paper's state-derivative reconstruction)
+    kind        : "kalman" | "modal" | "identity" (module docstring)
     n_modes     : n_e, modes of the filter's model
     Phi, Gamma  : (nx, nx), (nx, ne) ZOH of the model at step h
     C, D, offset: (ns, nx), (ns, ne), (ns,) the sensors' view of the model

@@ -21,7 +21,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 OUT = Path(__file__).resolve().parent / "report"
 STEPS = (1e-3, 5e-3, 1e-2)
