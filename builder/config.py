@@ -273,6 +273,8 @@ def default_sensors(geometry: "Geometry") -> tuple[SensorSpec, ...]:
     for tag, sign in sides:
         out += [SensorSpec(f"acc_{name}_{tag}", "accelerometer", xc * c, sign * yl * l, acc) for name, xc, yl in pts]
     return tuple(out)
+
+
 MASTERS = ("gauss-seidel", "jacobi")
 FMI_VERSIONS = (2, 3)
 
