@@ -6,6 +6,11 @@ brute-force summation along its trajectory; the issue's own observations of the
 continuous law (stable at 1-5 ms and diverging at 10 ms in a Gauss-Seidel master,
 diverging at 5 ms and fine at 1-2 ms in libcosim's Jacobi master); the paper's manoeuvre
 (1.5 rad/s held, modes decaying) co-simulated in our master and in libcosim.
+
+The co-simulated pairs are the default's: the controller reads the default sensors
+through its Kalman filter and the plant is the 30-mode truth plant (issue "Physical
+sensor ports": 1 ms and 10 ms, both orderings, fmpy and libcosim; libcosim is a Jacobi
+master, so it runs the Jacobi builds).
 """
 
 import json
