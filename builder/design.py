@@ -508,7 +508,9 @@ def sampled_report(design: ControllerDesign) -> dict:
     }
 
 
-def _truth_entry(r: dict) -> dict:
+def truth_summary(r: dict) -> dict:
+    """The report's entry of a builder.estimator.truth_stability result: spectral radius,
+    stability, the filter's modes, the unstable modes by name and the fastest growth."""
     return {"spectral_radius": r["spectral_radius"], "stable": r["stable"], "estimator_modes": r["estimator_modes"],
             "unstable_modes": sorted({u["mode"] for u in r["unstable"]}),
             "largest_growth_per_s": max([u["growth_per_s"] for u in r["unstable"]], default=None)}
@@ -524,14 +526,18 @@ def estimator_comparison(design: ControllerDesign) -> dict:
     from .config import ControlSpec
     h, q = loop.h, design.estimator.process_noise or ControlSpec().process_noise
     out = {}
+    if design.estimator.kind == "kalman":        # the design's own filter and its check
+        out["kalman"] = truth_summary(design.truth)
     for label, make in (("kalman", lambda: kalman_filter(plant, sensors, h, q)),
                         ("kalman_design_modes_only", lambda: kalman_filter(red, sensors, h, q)),
                         ("modal", lambda: modal_filter(red, sensors, h, q))):
+        if label in out:
+            continue
         try:
-            out[label] = _truth_entry(truth_stability(plant, sensors, make(), loop, red))
+            out[label] = truth_summary(truth_stability(plant, sensors, make(), loop, red))
         except ModelError as exc:
             out[label] = {"unavailable": str(exc)}
-    out["state"] = _truth_entry(truth_stability(plant, None, None, loop, red))
+    out["state"] = truth_summary(truth_stability(plant, None, None, loop, red))
     return out
 
 
@@ -548,7 +554,7 @@ def sensor_report(design: ControllerDesign) -> dict:
                        "noise_density_per_sqrt_Hz": sp.noise_density, "noise_std_at_step": float(sd)}
                       for sp, sd in zip(sensors.specs, sensors.noise_std(h))],
            "truth_plant": {"modes": plant.n_modes, "highest_frequency_Hz": float(plant.frequencies_hz.max()),
-                           **_truth_entry(design.truth)},
+                           **truth_summary(design.truth)},
            "comparison": estimator_comparison(design) if est is not None else {}}
     if design.observability is not None:
         modes = [o for o in design.observability if o["mode"] != "roll rate dP"]

@@ -50,7 +50,7 @@ import scipy.linalg as la
 
 from .errors import ModelError
 from .reduction import ReducedModel
-from .sampled import SampledLoop, discretise
+from .sampled import SampledLoop, zoh
 from .sensors import SensorModel, measurement, mode_label
 
 
@@ -155,7 +155,7 @@ def _noise_cov(sensors: SensorModel, h: float) -> np.ndarray:
 def kalman_filter(model: ReducedModel, sensors: SensorModel, h: float, process_noise: float) -> Estimator:
     """The steady-state Kalman filter on every mode of `model` (module docstring)."""
     A, B = model.state_matrices()
-    Phi, Gam, _ = discretise(A, B, np.eye(A.shape[0]), np.eye(B.shape[1]), h)
+    Phi, Gam = zoh(A, B, h)
     C, D, off = measurement(model, sensors)
     R = _noise_cov(sensors, h)
     L, Pf = _kalman_gain(Phi, C, _process_noise(A, model.n_modes, process_noise, h), R)
@@ -172,7 +172,7 @@ def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_n
         raise ModelError(f"estimator = \"modal\" needs a gyro and at least as many accelerometers as design modes "
                          f"({n}); the sensors have {acc.size} accelerometers and {len(gyro)} gyros")
     A, B = design.state_matrices()
-    Phi, Gam, _ = discretise(A, B, np.eye(A.shape[0]), np.eye(B.shape[1]), h)
+    Phi, Gam = zoh(A, B, h)
     C, D, off = measurement(design, sensors)
     shapes = sensors.surface_rows[acc] @ design.right                  # (n_acc, n)
     E = np.linalg.pinv(shapes)
@@ -183,10 +183,10 @@ def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_n
     M = np.zeros((1 + n, len(sensors.specs)))
     M[0, gyro[0]] = 1.0
     M[1:, acc] = E
-    Rz = M @ _noise_cov(sensors, h) @ M.T
+    R = _noise_cov(sensors, h)
+    Rz = M @ R @ M.T
     Lz, Pf = _kalman_gain(Phi, M @ C, _process_noise(A, n, process_noise, h), 0.5 * (Rz + Rz.T))
-    return Estimator("modal", n, h, Phi, Gam, C, D, off, Lz @ M, _first_prior(design, C, _noise_cov(sensors, h)),
-                     Pf, process_noise)
+    return Estimator("modal", n, h, Phi, Gam, C, D, off, Lz @ M, _first_prior(design, C, R), Pf, process_noise)
 
 
 def state_measurement(model: ReducedModel, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -251,8 +251,8 @@ def truth_closed_loop(plant: ReducedModel, sensors: SensorModel | None, est: Est
     Gauss-Seidel: u_k = c_k, state [x_k, x^_{k-1}, u_{k-1}]; Jacobi: u_{k+1} = c_k, state
     [x_k, x^_{k-1}, u_{k-1}, u_k]."""
     Ap, Bp = plant.state_matrices()
-    n_p, n = plant.n_modes, design.n_modes
-    Phip, Gamp, _ = discretise(Ap, Bp, np.eye(Ap.shape[0]), np.eye(Bp.shape[1]), loop.h)
+    n = design.n_modes
+    Phip, Gamp = zoh(Ap, Bp, loop.h)
     m = Bp.shape[1]
     if est is not None:
         Cp, Dp, _ = plant_measurement(plant, sensors, est)
@@ -260,10 +260,7 @@ def truth_closed_loop(plant: ReducedModel, sensors: SensorModel | None, est: Est
         Kc = estimator_gain(loop, n, est.n_modes)
         Xi_x, Xi_u = Ly @ Cp, Ly @ Dp + Bh
     else:
-        S = np.zeros((1 + 2 * n, 1 + 2 * n_p))
-        S[0, 0] = 1.0
-        S[1:1 + n, 1:1 + n] = np.eye(n)
-        S[1 + n:, 1 + n_p:1 + n_p + n] = np.eye(n)
+        S = state_measurement(plant, n)[0]                           # the plant's first n coordinates
         A, B = design.state_matrices()
         G = np.linalg.inv(A)
         Ae = np.zeros((A.shape[0], A.shape[0]))
@@ -313,7 +310,7 @@ def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: Sa
     voltage deviations held over each step, estimate (steps, 1 + 2 n_e) x^_k, y (steps, ns)
     the sensor signals read.  noise: (steps, ns) added to the signals (None: ideal)."""
     Ap, Bp = plant.state_matrices()
-    Phip, Gamp, _ = discretise(Ap, Bp, np.eye(Ap.shape[0]), np.eye(Bp.shape[1]), loop.h)
+    Phip, Gamp = zoh(Ap, Bp, loop.h)
     Cp, Dp, off = plant_measurement(plant, sensors, est)
     Kc = estimator_gain(loop, design.n_modes, est.n_modes)
     m = Bp.shape[1]
@@ -350,7 +347,7 @@ def noise_response(plant: ReducedModel, sensors: SensorModel, est: Estimator, lo
     if np.abs(np.linalg.eigvals(M)).max() >= 1.0:
         return {"roll_rate_std_rad_per_s": np.inf, "voltage_std_V": [np.inf] * ne}
     Ap, Bp = plant.state_matrices()
-    _, Gamp, _ = discretise(Ap, Bp, np.eye(Ap.shape[0]), np.eye(ne), loop.h)
+    _, Gamp = zoh(Ap, Bp, loop.h)
     Kc = estimator_gain(loop, design.n_modes, est.n_modes)
     nx, nxe = Ap.shape[0], est.n_states
     Lv = est.L                                                  # x^_k += L v_k

@@ -907,10 +907,11 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                "truth_plant": ({"spectral_radius": des.truth["spectral_radius"], "stable": des.truth["stable"],
                                 "estimator": des.truth["estimator"], "estimator_modes": des.truth["estimator_modes"]}
                                if des.truth is not None else None),
-               "sensors": [{"name": sp.name, "kind": sp.kind, "unit": sp.unit, "port": sensor_port(sp.name),
-                            "noise_input": f"noise_{sp.name}", "noise_density_per_sqrt_Hz": sp.noise_density,
-                            "noise_std_at_step": float(sp.noise_density / np.sqrt(2 * cfg.fmu.step_size))}
-                           for sp in (des.sensors.specs if des.sensors is not None else ())],
+               "sensors": ([{"name": sp.name, "kind": sp.kind, "unit": sp.unit, "port": sensor_port(sp.name),
+                             "noise_input": f"noise_{sp.name}", "noise_density_per_sqrt_Hz": sp.noise_density,
+                             "noise_std_at_step": float(sd)}
+                            for sp, sd in zip(des.sensors.specs, des.sensors.noise_std(cfg.fmu.step_size))]
+                           if des.sensors is not None else []),
                "stability_map": des.stability,
                "acceleration_loop": loop,
                "closed_loop_max_real_per_s": rep["poles"]["closed_loop_max_real_per_s"],

@@ -132,6 +132,18 @@ class SampledLoop:
         return {"T": (np.eye(m) - K2 + self.K_u) @ trim_per_rate, "K1": K1, "K2": K2, "K3": -self.K_u}
 
 
+def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Gamma) of the exact zero-order hold of x' = A x + B u over a step h [s]:
+    [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] h) (discretise without the cost)."""
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"h: {h} s given, a finite step > 0 required")
+    n, m = B.shape
+    Z = np.zeros((n + m, n + m))
+    Z[:n, :n], Z[:n, n:] = A * h, B * h
+    E = la.expm(Z)
+    return E[:n, :n].copy(), E[:n, n:].copy()
+
+
 def discretise(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, h: float):
     """(Phi, Gamma, W_d): exact ZOH and the exact sampled cost weight (Van Loan)."""
     if not (np.isfinite(h) and h > 0):

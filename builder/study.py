@@ -528,9 +528,9 @@ def closed_loop_sampled(nom: dict, A_p, B_p, C_W) -> np.ndarray:
     (u_held = c_k-1; state [x_k, c_k-1]); Jacobi over step k + 1 (u_held = c_k-2; state
     [x_k, c_k-1, c_k-2]).  For the nominal plant (C_W = I) these are the loops of
     builder.sampled.SampledLoop.closed_loop_under (Jacobi with one more zero eigenvalue)."""
-    from .sampled import discretise
+    from .sampled import zoh
     nx, m = A_p.shape[0], B_p.shape[1]
-    Phi, Gam, _ = discretise(A_p, B_p, np.eye(nx), np.eye(m), nom["h"])
+    Phi, Gam = zoh(A_p, B_p, nom["h"])
     G = np.linalg.inv(nom["A"])
     E = nom["K_x"] @ G @ C_W @ A_p
     F = nom["K_x"] @ G @ (C_W @ B_p - nom["B"])

@@ -334,3 +334,18 @@ def test_config_refuses_an_unknown_law_or_master(over, words):
     from builder.errors import ConfigError
     with pytest.raises(ConfigError, match=words):
         _cfg(**over)
+
+
+def test_zoh_is_the_hold_of_the_cost_discretisation(plant):
+    """builder.sampled.zoh (the hold alone) against discretise's Phi and Gamma (the same
+    hold out of Van Loan's doubled exponential): one matrix exponential each, so equal to
+    round-off."""
+    from builder.sampled import zoh
+    A, B, Q, R, _ = plant
+    for h in (1e-3, 1e-2):
+        Phi, Gam = zoh(A, B, h)
+        Phi2, Gam2, _ = discretise(A, B, Q, R, h)
+        np.testing.assert_allclose(Phi, Phi2, rtol=0, atol=1e-12 * np.abs(Phi2).max())
+        np.testing.assert_allclose(Gam, Gam2, rtol=0, atol=1e-12 * np.abs(Gam2).max())
+    with pytest.raises(ValueError, match="h: 0.0 s given"):
+        zoh(A, B, 0.0)

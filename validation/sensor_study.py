@@ -28,16 +28,10 @@ MASTERS = ("gauss-seidel", "jacobi")
 EXTRA_TRUTH = (40, 60)
 
 
-def _entry(r: dict) -> dict:
-    return {"spectral_radius": r["spectral_radius"], "stable": r["stable"],
-            "unstable_modes": sorted({u["mode"] for u in r["unstable"]}),
-            "largest_growth_per_s": max([u["growth_per_s"] for u in r["unstable"]], default=None)}
-
-
 def main(argv=None) -> int:
     from builder import config
     from builder.aeroelastic import build_aeroelastic
-    from builder.design import design_controller, sensor_report
+    from builder.design import design_controller, sensor_report, truth_summary
     from builder.estimator import identity_estimator, kalman_filter, noise_response, truth_stability
     from builder.sensors import SensorModel
     t0 = time.perf_counter()
@@ -50,7 +44,7 @@ def main(argv=None) -> int:
             des = design_controller(cfg, model)
             rep = sensor_report(des)
             comp = dict(rep["comparison"])
-            comp["identity"] = _entry(truth_stability(des.truth_plant, des.sensors,
+            comp["identity"] = truth_summary(truth_stability(des.truth_plant, des.sensors,
                                                       identity_estimator(des.reduced, h), des.loop, des.reduced))
             rows.append({"step_s": h, "master": master, "truth_modes": des.truth_plant.n_modes,
                          "comparison": comp, "mode_decay_after_1s": rep["truth_mode_decay"]["envelope_after_1s"],
@@ -69,7 +63,7 @@ def main(argv=None) -> int:
     for n_truth in (n_filter,) + EXTRA_TRUTH:
         plant = big.truth_plant.leading(n_truth)
         beyond.append({"truth_modes": plant.n_modes, "filter_modes": n_filter,
-                       **_entry(truth_stability(plant, big.sensors, filt, big.loop, big.reduced))})
+                       **truth_summary(truth_stability(plant, big.sensors, filt, big.loop, big.reduced))})
     # the noise response by sensor kind (the other kinds' noise scaled by 1e-4)
     split = {}
     h, q = des.loop.h, des.estimator.process_noise
