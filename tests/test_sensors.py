@@ -321,3 +321,40 @@ def test_cli_cosim_runs_with_seeded_sensor_noise(tmp_path, capsys):
     assert "sensor noise seed 3" in out and "RMS error" in out
     assert main(["cosim", str(FMUS), "--stop-time", "2.5", "--out", str(tmp_path)]) == 0
     assert "ideal sensors" in capsys.readouterr().out
+
+
+def test_a_sensor_signal_that_overflows_the_law_is_refused_and_changes_nothing(capfd):
+    """Hostile input on the new path: a finite but huge sensor signal (1e308) passes the
+    estimate (the filter's gains are small) and overflows the voltage (the RSS gains reach
+    1e6 V per unit); fmi2DoStep returns fmi2Error naming it, and a retry with sane signals
+    gives exactly the voltages of an instance that never saw the bad one: the estimate was
+    not committed."""
+    from fmpy.fmi1 import FMICallException
+    md = read_model_description(str(FMUS / CONTROLLER_FILE))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    sensors = [v.name for v in md.modelVariables if v.name.startswith("sensor_")]
+
+    def instance(name):
+        f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(FMUS / CONTROLLER_FILE)),
+                      modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        f.instantiate(loggingOn=True)
+        f.setupExperiment(startTime=0.0)
+        f.enterInitializationMode()
+        f.exitInitializationMode()
+        return f
+    a, b = instance("a"), instance("b")
+    try:
+        a.setReal([vr[sensors[1]]], [1e308])
+        with pytest.raises(FMICallException):
+            a.doStep(0.0, 1e-3)
+        assert "the voltage V[1] is not finite; the state is unchanged" in capfd.readouterr().out
+        sane = [vr[s] for s in sensors], [0.0 if s != "sensor_roll_rate" else P_D for s in sensors]
+        for f in (a, b):
+            f.setReal(*sane)
+            f.doStep(0.0, 1e-3)
+        out = [f.getReal([vr["V[1]"], vr["V[2]"], vr["roll_rate_estimate"]]) for f in (a, b)]
+        assert out[0] == out[1] and all(np.isfinite(out[0]))
+    finally:
+        for f in (a, b):
+            f.terminate()
+            f.freeInstance()
