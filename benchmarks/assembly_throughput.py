@@ -43,10 +43,10 @@ def one(kind: str, nx: int, ny: int, nz: int) -> dict:
         n_qp = basis.X.shape[1]
         nnz = K.nnz
     else:
-        from builder.assembly import assemble
-        from builder.library import builtin
-        from builder.materials import lamina
-        from builder.mesh import Mesh, grid
+        from builder.fe.assembly import assemble
+        from builder.config.library import builtin
+        from builder.fe.materials import lamina
+        from builder.fe.mesh import Mesh, grid
         formulation = kind.split(":")[1]
         nodes, el = grid(x, y, z)
         mesh = Mesh(nodes, el.astype(np.int64), (np.arange(len(el)) >= len(el) // 2).astype(np.int64),

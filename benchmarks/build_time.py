@@ -4,7 +4,7 @@ Each command runs as a user runs it (a fresh process: interpreter start, imports
 whole chain, the FMU compilation), timed from outside, ``--repeat`` times (the minimum
 is reported, as the least disturbed by this shared VM).  Paths:
 
-* ``ours``: the defaults (builder.solvers "auto": SuperLU with a symmetric ordering below
+* ``ours``: the defaults (builder.fe.solvers "auto": SuperLU with a symmetric ordering below
   50,000 unknowns, PARDISO above when installed; modal-basis flutter);
 * ``scipy-default``: SMARTWING_SPARSE_SOLVER=scipy (scipy's splu defaults, the solver path
   before issue 12) and, for flutter, the full-order sweep (``--full-order``), as before;
@@ -99,7 +99,7 @@ def main() -> int:
                   + (f"; the command's own total {r['reported_by_command_s']:.1f} s" if r["reported_by_command_s"] else "")
                   + (f"; target {r['target_s']:g} s: {'met' if r['meets_target'] else 'NOT met'}" if r["target_s"] else ""),
                   flush=True)
-    from builder.solvers import available_backend
+    from builder.fe.solvers import available_backend
     env = {"python": platform.python_version(), "machine": platform.machine(), "cpus": os.cpu_count(),
            "large_matrix_backend": available_backend("auto", 10 ** 6)}
     out = HERE / "results" / "build.json"

@@ -2,7 +2,7 @@
 the pythonfmu pair and the native FMI 3.0 pair (both built from the same case into a
 temporary folder), in the same run.
 
-* macro steps per second of the coupled run through our fmpy master (builder.cosim,
+* macro steps per second of the coupled run through our fmpy master (builder.fmi.cosim,
   1 ms communication step, 4 s = 4000 steps), median of REPEATS runs, for the three
   pairs (FMI 3.0: FMU3Slave, array variables);
 * microseconds per FMI call, per FMU and backend: fmi2DoStep, the batched fmi2GetReal of
@@ -35,8 +35,9 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 from builder import config  # noqa: E402
-from builder.cosim import cosimulate  # noqa: E402
-from builder.export import CONTROLLER_FILE, PLANT_FILE, SSP_FILE, build  # noqa: E402
+from builder.fmi.cosim import cosimulate  # noqa: E402
+from builder.fmi.build import build  # noqa: E402
+from builder.fmi.interface import CONTROLLER_FILE, PLANT_FILE, SSP_FILE  # noqa: E402
 
 FMUS = HERE.parent / "fmus"
 REPEATS = 9

@@ -6,9 +6,9 @@ refined to about 150k and 600k free displacement DOF.  Paths, each in a fresh pr
 
 * ``scipy-default``: ``eigsh(K, 10, M, sigma=0)``, scipy's own shift-invert (SuperLU with
   COLAMD and partial pivoting), as the reduction was before issue 12;
-* ``superlu``: builder.solvers with the SuperLU backend (minimum degree on A^T + A,
+* ``superlu``: builder.fe.solvers with the SuperLU backend (minimum degree on A^T + A,
   diagonal pivots), the fallback when pypardiso is not installed;
-* ``pardiso``: builder.solvers with MKL PARDISO (the ``fast`` extra), when installed.
+* ``pardiso``: builder.fe.solvers with MKL PARDISO (the ``fast`` extra), when installed.
 
 The time is the factorisation plus the eigen-solve (the matrices are assembled once per
 size, in a separate process, and loaded from .npz).  A path is stopped after
@@ -43,7 +43,7 @@ def assemble(nx: int, ny: int, path: Path) -> int:
     import scipy.sparse as sp
 
     from builder import config
-    from builder.structure import build_structure
+    from builder.fe.structure import build_structure
     cfg = config.load_default()
     cfg = replace(cfg, mesh=replace(cfg.mesh, chordwise=nx, spanwise=ny))
     s = build_structure(cfg)
@@ -67,7 +67,7 @@ def one(path: str, method: str, cap_gib: float) -> dict:
         lam = spla.eigsh(K, 10, M, sigma=0.0, which="LM", return_eigenvectors=False)
         factor_s = None
     else:
-        from builder.solvers import factorize, lowest_modes
+        from builder.fe.solvers import factorize, lowest_modes
         f = factorize(K, symmetric=True, backend=method)
         factor_s = f.seconds
         lam = lowest_modes(K, M, 10, factor=f, vectors=False)
@@ -105,7 +105,7 @@ def main() -> int:
     if args.child:
         print(json.dumps(one(args.child[0], args.child[1], float(args.child[2]))))
         return 0
-    from builder.solvers import available_backend
+    from builder.fe.solvers import available_backend
     methods = ["scipy-default", "superlu"] + (["pardiso"] if available_backend("auto") == "pardiso" else [])
     import numpy
     import scipy

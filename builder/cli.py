@@ -77,7 +77,7 @@ def _cmd_info(args) -> int:
     import scipy.sparse.linalg as spla
 
     from . import config
-    from .structure import build_structure
+    from .fe.structure import build_structure
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
     t0 = time.perf_counter()
@@ -111,8 +111,8 @@ def _cmd_flutter(args) -> int:
     from pathlib import Path
 
     from . import config
-    from .aeroelastic import build_aeroelastic
-    from .flutter import BASIS_MODES, flutter_analysis, plot_flutter, summary
+    from .aero.aeroelastic import build_aeroelastic
+    from .aero.flutter import BASIS_MODES, flutter_analysis, plot_flutter, summary
     if args.points < 2:
         print(f"smartwing flutter: --points = {args.points}; an integer >= 2 is required (sweep points)",
               file=sys.stderr)
@@ -151,8 +151,8 @@ def _cmd_design(args) -> int:
     from pathlib import Path
 
     from . import config
-    from .aeroelastic import build_aeroelastic
-    from .design import (design_controller, design_report, failed_checks, frequency_responses, frf_grid,
+    from .aero.aeroelastic import build_aeroelastic
+    from .control.design import (design_controller, design_report, failed_checks, frequency_responses, frf_grid,
                          plot_frequency_responses, report_summary, spillover, write_report)
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
@@ -181,7 +181,7 @@ def _cmd_build(args) -> int:
     from dataclasses import replace
 
     from . import config
-    from .export import build, summary_text
+    from .fmi.build import build, summary_text
     cfg = config.load(args.config) if args.config else config.load_default()
     if args.fmi is not None and args.fmi != cfg.fmu.fmi_version:
         cfg = replace(cfg, fmu=replace(cfg.fmu, fmi_version=args.fmi))
@@ -209,7 +209,7 @@ def _cmd_cosim(args) -> int:
 
     import numpy as np
 
-    from .cosim import CoSimulationDiverged, default_runs, plot_runs
+    from .fmi.cosim import CoSimulationDiverged, default_runs, plot_runs
     fmu_dir = Path(args.fmu_dir)
     summary = fmu_dir / "build_summary.json"
     defaults = json.loads(summary.read_text()) if summary.is_file() else {}
@@ -301,7 +301,7 @@ def _cmd_study(args) -> int:
 
 def _cmd_modes(args) -> int:
     from . import config
-    from .modes import export_modes
+    from .control.modes import export_modes
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
     paths = export_modes(cfg, args.out, progress=lambda m: print(m, file=sys.stderr, flush=True))
@@ -387,7 +387,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     import warnings
 
-    from .mesh import MemoryWarning
+    from .fe.mesh import MemoryWarning
     previous = warnings.showwarning
 
     def show(message, category, *rest):

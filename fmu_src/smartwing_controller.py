@@ -9,7 +9,7 @@ field limit, and whether (and how often) they were clipped:
 
     V = clip(T P_cmd - K1 m + K2 V_held + K3 V_prev, +-V_limit)
 
-V_prev is the controller's previous output.  The builder (builder/sampled.py) sets the
+V_prev is the controller's previous output.  The builder (builder/control/sampled.py) sets the
 gains: for the "sampled" law the RSS-LQR optimal for the sampled loop of the design step
 and master ordering (the paper's cost discretised exactly over the hold; K3 != 0 for a
 Jacobi master); for the "continuous" law the paper's u = -K x', exact at the sampling
@@ -19,13 +19,13 @@ K1 = (I + K B)^-1 K, K2 = K1 B, T = (I + K B)^-1 trim_per_rate.  compensate_feed
 V = clip(trim_per_rate P_cmd).  A step outside step_range (a sampled law holds at its
 design step only; the continuous law up to its largest stable step) is refused.
 
-Sensor feedback (n_est > 0; builder/estimator.py): m are the sensor signals, and a
+Sensor feedback (n_est > 0; builder/control/estimator.py): m are the sensor signals, and a
 discrete filter of x = [dP, chi, chi'] runs on them with dV = V_held - V_trim_d:
 x^- = J (m - m_offset) on the first step, Phi x^ + Gamma dV after it;
 x^ = x^- + L (m - m_offset - C x^- - D dV) (D dV dropped with compensate_feedthrough =
 false); V = clip(T P_cmd + v0 - K_est x^ + K3 V_prev); roll_rate_estimate = x^[0] + P_d.
 
-Data: resources/controller.npz (the arrays of builder.fmu_interface.MODEL_DATA
+Data: resources/controller.npz (the arrays of builder.fmi.interface.MODEL_DATA
 ["controller"] without the value references) and resources/variables.json.  Runtime:
 standard library, numpy, pythonfmu.  The native runtime (native/smartwing_controller.c)
 implements the same equations.

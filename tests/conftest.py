@@ -1,9 +1,43 @@
+"""Fixtures shared by the whole suite.
+
+The suite is laid out like builder/ (tests/fe, tests/aero, tests/control, tests/fmi,
+tests/study; the case file, the command line and the validation cases at the top).  The
+expensive objects are built once per test process and shared: the default wing's design
+(validation.common caches it), the fresh build of the default case (``default_build``)
+and the native binaries (``binary_cache``).  Under pytest-xdist each worker process
+builds its own.
+"""
+
 import copy
+import os
+import shutil
 import tomllib
+from pathlib import Path
 
 import pytest
 
 from builder import config
+
+ROOT = Path(__file__).resolve().parents[1]
+FMUS = ROOT / "fmus"
+"""the committed FMUs of the default case (built on whichever machine committed them)"""
+
+
+def pytest_configure(config):
+    """Under pytest-xdist (the default: pyproject.toml's addopts) each worker process gets
+    one BLAS thread: on this project's 2-core machines two workers with two OpenBLAS
+    threads each ran the suite in 9.5 min against 3.9 min with one (the dense eigen-solves
+    spin on the busy cores).  Set before the workers start, so they inherit it; a value
+    the caller set is kept."""
+    if getattr(config.option, "numprocesses", None):
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
+
+
+def pytest_collection_modifyitems(items):
+    """Tests marked slow first (a stable sort): the scheduler then starts the longest
+    module while the other workers take the rest, instead of finishing on it alone."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 @pytest.fixture
@@ -15,7 +49,7 @@ def default_dict():
 
 @pytest.fixture(scope="session", autouse=True)
 def binary_cache(tmp_path_factory):
-    """The native FMUs' binary cache of this test run (builder.export._binary_cache):
+    """The native FMUs' binary cache of this test run (builder.fmi.toolchain._binary_cache):
     a fresh folder, so that the first build of a run compiles and no user's cache is used
     or written (subprocesses inherit the variable)."""
     import os
@@ -27,3 +61,23 @@ def binary_cache(tmp_path_factory):
         os.environ.pop("SMARTWING_CACHE", None)
     else:
         os.environ["SMARTWING_CACHE"] = old
+
+
+@pytest.fixture(scope="session")
+def default_build(tmp_path_factory):
+    """A fresh build of the default case on this machine (``smartwing build``'s defaults:
+    native FMI 2.0 where a C compiler is found), shared read-only by every test that needs
+    the default pair built by the code under test rather than the committed one; a test
+    that changes it works on a copy (``default_build_copy``)."""
+    from builder.fmi.build import build
+    out = tmp_path_factory.mktemp("default_build") / "fmus"
+    build(config.load_default(), out, progress=lambda *_: None)
+    return out
+
+
+@pytest.fixture
+def default_build_copy(default_build, tmp_path):
+    """A private copy of ``default_build`` (a folder named fmus) to change or rebuild over."""
+    out = tmp_path / "fmus"
+    shutil.copytree(default_build, out)
+    return out

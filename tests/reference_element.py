@@ -1,11 +1,11 @@
 """Reference implementation of the coupled brick for tests: the textbook B-matrix form
 (B^T c B, B^T e^T G, G^T eps G per Gauss point), written for clarity, not speed.  The
-production kernel (builder.element) contracts gradient pairs with the material tensors
+production kernel (builder.fe.element) contracts gradient pairs with the material tensors
 instead; the two must agree to round-off."""
 
 import numpy as np
 
-from builder.element import _DN0, _DN2, _DP2, _N2, _W2, FORMULATIONS, jacobians, strain_matrix
+from builder.fe.element import _DN0, _DN2, _DP2, _N2, _W2, FORMULATIONS, jacobians, strain_matrix
 
 
 def reference_matrices(X, c, e, eps, rho, formulation="incompatible"):

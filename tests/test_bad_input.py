@@ -182,10 +182,12 @@ def _snapshot(d: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory):
+def built(tmp_path_factory, default_build):
+    """A built set of the default case (a copy of the session's build, which these tests
+    kill, fail and rebuild over) with a user's file beside it."""
+    import shutil
     out = tmp_path_factory.mktemp("atomic") / "fmus"
-    from builder.export import build
-    build(config.load_default(), out, progress=lambda *_: None)
+    shutil.copytree(default_build, out)
     (out / "notes.txt").write_text("a user's file in the output folder")
     return out
 
@@ -193,7 +195,7 @@ def built(tmp_path_factory):
 def test_a_failed_build_leaves_the_previous_set_intact(built, monkeypatch):
     """A failure while writing the controller (the issue's case): one named error, the
     previous plant, controller and summary untouched, no staging folder left."""
-    import builder.export as ex
+    import builder.fmi.build as ex
     before = _snapshot(built)
     original = ex.build_native_fmu
 
@@ -211,14 +213,14 @@ def test_a_failed_build_leaves_the_previous_set_intact(built, monkeypatch):
 def test_a_killed_build_leaves_the_previous_set_intact(built):
     """Killed right after the SSP step (the issue's case): the set in place is the old one."""
     before = _snapshot(built)
-    code = ("import os, sys; sys.path.insert(0, %r); from builder import config; from builder.export import build; "
+    code = ("import os, sys; sys.path.insert(0, %r); from builder import config; from builder.fmi.build import build; "
             "build(config.load_default(), %r, progress=lambda m: os._exit(9) if 'stability map' in m else None)"
             % (str(ROOT), str(built)))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 9
     assert _snapshot(built) == before
     # the next build cleans the killed one's staging folder and replaces the set whole
-    from builder.export import build
+    from builder.fmi.build import build
     build(config.load_default(), built, progress=lambda *_: None)
     assert not list(built.parent.glob(".fmus.building-*"))
     assert (built / "notes.txt").read_text() == "a user's file in the output folder"
@@ -228,20 +230,33 @@ def test_a_build_killed_between_its_renames_is_recovered(built):
     before = _snapshot(built)
     aside = built.parent / ".fmus.previous-12345"
     os.rename(built, aside)                     # the state a kill between the two renames leaves
-    from builder.export import build
+    from builder.fmi.build import build
     build(config.load_default(), built, progress=lambda *_: None)
     assert _snapshot(built).keys() == before.keys()
     assert not aside.exists()
 
 
-def test_rebuilding_the_committed_case_changes_no_committed_file(tmp_path):
-    """No timings or host data in fmus/: a rebuild of the default case on this machine
-    writes the same bytes (the FMUs' binaries included)."""
+def test_rebuilding_the_committed_case_changes_no_committed_file(tmp_path, default_build):
+    """No timings, paths or host data in fmus/: the default case rebuilt over a copy of the
+    committed set, in another folder than the session's build of it, writes the same bytes
+    as that build (the FMUs' binaries included; both on this machine), and the same figures
+    as the committed set to round-off (tests/figures.py: the committed set was computed on
+    whichever machine committed it)."""
     import shutil
+
+    from matplotlib.image import imread
+
+    from figures import same_json_text, same_text
     out = tmp_path / "fmus"
     shutil.copytree(FMUS, out)
-    from builder.export import build
+    from builder.fmi.build import build
     build(config.load_default(), out, progress=lambda *_: None)
     for name in ("build_summary.json", "design_report.json", "design_summary.txt", "interface.md",
-                 "stability_map.png"):
-        assert (out / name).read_bytes() == (FMUS / name).read_bytes(), name
+                 "stability_map.png", "smartwing_plant.fmu", "smartwing_controller.fmu", "smartwing.ssp"):
+        assert (out / name).read_bytes() == (default_build / name).read_bytes(), name
+    for name in ("build_summary.json", "design_report.json"):
+        same_json_text((out / name).read_text(), (FMUS / name).read_text())
+    for name in ("design_summary.txt", "interface.md"):
+        same_text((out / name).read_text(), (FMUS / name).read_text())
+    a, b = imread(out / "stability_map.png"), imread(FMUS / "stability_map.png")
+    assert a.shape == b.shape and (abs(a - b) > 0.05).mean() < 1e-3     # a few antialiased pixels at most

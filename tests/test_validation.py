@@ -46,11 +46,11 @@ def test_cli_prints_one_json_line():
 
 
 @pytest.mark.parametrize("name", ["roll_strip_theory", "reduction_eigs", "reduction_static", "rss_poles",
-                                  "rss_cost", "roll_rate", "mode_decay", "reduction_frf", "spillover"])
+                                  "rss_cost", "roll_rate", "mode_decay", "reduction_frf"])
 def test_default_wing_cases_in_full(name):
     """These cases take about a second on the default (refined) wing (the frequency
-    response ~20 s, the dense full-order spillover solve ~1.5 min): CI runs them in full,
-    so the open-loop-unstable default, not only the paper mesh, is checked."""
+    response ~40 s): CI runs them in full, so the open-loop-unstable default, not only the
+    paper mesh, is checked (the full spillover case: tests/test_validation_spillover.py)."""
     result = run_case(name, fast=False)
     assert result.passed, result.json_line()
 

@@ -1,4 +1,4 @@
-"""Comparing co-simulation results (builder.cosim.CoSimResult) in tests."""
+"""Comparing co-simulation results (builder.fmi.cosim.CoSimResult) in tests."""
 
 import numpy as np
 

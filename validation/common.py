@@ -96,7 +96,7 @@ def wing_model(fast: bool):
     when fast, the default (refined, open-loop unstable) wing otherwise.  Built once per
     process; the model is an immutable dataclass and no case modifies it."""
     from builder import config
-    from builder.aeroelastic import build_aeroelastic
+    from builder.aero.aeroelastic import build_aeroelastic
     cfg = config.load_paper_mesh() if fast else config.load_default()
     return cfg, build_aeroelastic(cfg)
 
@@ -111,7 +111,7 @@ def wing_modes(fast: bool) -> int:
 def wing_design(fast: bool):
     """(cfg, AeroelasticModel, ControllerDesign) of wing_model(fast), with the case file's
     reduction and control settings.  Built once per process."""
-    from builder.design import design_controller
+    from builder.control.design import design_controller
     cfg, model = wing_model(fast)
     return cfg, model, design_controller(cfg, model)
 
@@ -126,8 +126,8 @@ def spillover_design():
     default wing on its former 8 x 24 mesh, whose 7,777 closed-loop states one dense
     eigen-solve handles (the converged default has 29,377)."""
     from builder import config
-    from builder.aeroelastic import build_aeroelastic
-    from builder.design import design_controller
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.control.design import design_controller
     cfg = config.load(config.shipped_case(SPILLOVER_CASE))
     model = build_aeroelastic(cfg)
     return cfg, model, design_controller(cfg, model)

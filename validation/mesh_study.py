@@ -52,8 +52,8 @@ def mesh_config(nx: int, divisions: int = 1):
 
 
 def one(nx: int, divisions: int = 1) -> dict:
-    from builder.aeroelastic import build_aeroelastic
-    from builder.flutter import flutter_analysis
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.aero.flutter import flutter_analysis
     cfg = mesh_config(nx, divisions)
     t = time.perf_counter()
     model = build_aeroelastic(cfg)
@@ -125,8 +125,8 @@ def basis_study(nx: int, ny: int) -> dict:
     """q_F and the full-order check against the modal basis size N on one mesh, and the
     full-order sweep's q_F (the reference)."""
     from builder import config
-    from builder.aeroelastic import build_aeroelastic
-    from builder.flutter import _nearest_rel, flutter_analysis, modal_basis, modal_pencil_eigenvalues, \
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.aero.flutter import _nearest_rel, flutter_analysis, modal_basis, modal_pencil_eigenvalues, \
         pencil_eigenvalues
     cfg = config.load_default()
     cfg = replace(cfg, mesh=replace(cfg.mesh, chordwise=nx, spanwise=ny))

@@ -22,10 +22,10 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from builder import config
-from builder.aero import piston_unit_matrices
-from builder.assembly import assemble
-from builder.materials import layer_tables
-from builder.mesh import build_mesh
+from builder.aero.piston import piston_unit_matrices
+from builder.fe.assembly import assemble
+from builder.fe.materials import layer_tables
+from builder.fe.mesh import build_mesh
 
 from .common import passive_material
 

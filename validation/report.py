@@ -38,7 +38,7 @@ def _cell(text) -> str:
 
 def flutter_plots(fast: bool, out: Path) -> tuple[list[Path], str]:
     """Root locus and V-g plot of the wing (the default, or the paper mesh when fast)."""
-    from builder.flutter import flutter_analysis, plot_flutter
+    from builder.aero.flutter import flutter_analysis, plot_flutter
     cfg, model = wing_model(fast)
     res = flutter_analysis(model, n=30 if fast else 60)
     paths = plot_flutter(res, out, cfg.name)

@@ -10,7 +10,7 @@
  *
  *     V = clip(T P_cmd - K1 m + K2 V_held + K3 V_prev, +-V_limit)
  *
- * with V_prev the controller's own previous output.  The builder (builder/sampled.py)
+ * with V_prev the controller's own previous output.  The builder (builder/control/sampled.py)
  * sets the gains for the law and master ordering of the case:
  *   - sampled (default): the RSS-LQR optimal for the sampled loop of step h (the paper's
  *     cost discretised exactly over the hold); K3 != 0 for a Jacobi master, whose
@@ -21,7 +21,7 @@
  * Before the first step (Initialization Mode and after it) V = clip(trim_per_rate P_cmd),
  * from the command set there.
  *
- * Sensor feedback (n_est > 0, builder/estimator.py): m are the sensor signals and the
+ * Sensor feedback (n_est > 0, builder/control/estimator.py): m are the sensor signals and the
  * controller runs a discrete filter of x = [dP, chi, chi'] (hidden state x^, saved with the
  * FMU state), dV = V_held - V_trim_d the voltage held over the last step:
  *

@@ -2,7 +2,7 @@
  * The model data file (resources/smartwing_data.bin) and the resource URI.
  *
  * Format (all integers uint32 little-endian, values float64 little-endian; written by
- * builder/fmu_interface.py, write_model_data):
+ * builder/fmi/interface.py, write_model_data):
  *     "SMWDATA1"                       8 bytes: magic and format version
  *     n_entries, 0                     2 x uint32
  *     n_entries times:

@@ -117,7 +117,7 @@ void smw_instance_free(smw_instance *c)
     a.free_fn(c);
 }
 
-/* The variable table from the data file (see builder/fmu_interface.py). */
+/* The variable table from the data file (see builder/fmi/interface.py). */
 static int load_table(smw_instance *c, int arrays, char *err, size_t errlen)
 {
     size_t one = 1, nv = 0, i, k;

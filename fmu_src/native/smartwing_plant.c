@@ -16,7 +16,7 @@
  *
  * Outputs y = C_out x + D_out dV + y0, written to the value references vr_out: roll
  * angle, rate and acceleration, chi, chi', chi'', the tip displacements and
- * accelerations and V_held (rows built by builder/export.py, fmu_data).  The initial
+ * accelerations and V_held (rows built by builder/fmi/content.py, fmu_data).  The initial
  * state is x0[i] = values[x0_vr[i]] + x0_offset[i] (the parameters roll_angle_0,
  * roll_rate_0 - P_d, chi_0[i], chi_dot_0[i]).
  *

@@ -9,7 +9,7 @@
  * below; one FMU ships the instance, one layer and exactly one model file.
  *
  * Model data: resources/smartwing_data.bin, written by the builder
- * (builder/fmu_interface.py, write_model_data, which also documents the format).  It
+ * (builder/fmi/interface.py, write_model_data, which also documents the format).  It
  * holds the variable table (names, types, causalities, variabilities, start values; value
  * reference = row), the GUID, the model kind and the model's named float64 matrices.
  */

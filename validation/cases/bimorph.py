@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from builder import config
-from builder.structure import build_structure
+from builder.fe.structure import build_structure
 
 from ..common import CaseResult, relative_errors
 

@@ -16,7 +16,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 from builder import config
-from builder.structure import build_structure
+from builder.fe.structure import build_structure
 
 from ..common import CaseResult, passive_material, relative_errors
 

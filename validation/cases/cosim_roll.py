@@ -1,8 +1,8 @@
 """The co-simulated FMUs reproduce the roll manoeuvre and the mode decay (paper Figs 13-17).
 
 The plant and controller FMUs of fmus/ (the default wing; in fast mode too: they are
-prebuilt) run under the FMI-conformant master builder.cosim at 1 ms.  Reference: the
-continuous-time closed loop of the same design (python-control, builder.design), an
+prebuilt) run under the FMI-conformant master builder.fmi.cosim at 1 ms.  Reference: the
+continuous-time closed loop of the same design (python-control, builder.control.design), an
 independent integration of the same equations without sampling.  Value: the largest
 deviation of the co-simulated roll rate from it over 0..4 s, relative to P_d; tolerance
 1 % (the issue's figure; the continuous law sampled is first order in the step: 1 ms x
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from builder.cosim import MODE_AMPLITUDE, cosimulate, plot_runs
-from builder.design import closed_loop_response, roll_start
+from builder.fmi.cosim import MODE_AMPLITUDE, cosimulate, plot_runs
+from builder.control.design import closed_loop_response, roll_start
 
 from ..common import CaseResult, wing_design
 
@@ -42,7 +42,7 @@ def fmu_dir() -> Path:
     import tempfile
 
     from builder import config
-    from builder.export import build
+    from builder.fmi.build import build
     out = Path(tempfile.mkdtemp(prefix="smartwing_cosim_roll_"))
     build(config.load_default(), out, progress=lambda *_: None)
     return out

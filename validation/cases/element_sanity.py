@@ -23,12 +23,12 @@ import numpy as np
 import scipy.linalg as la
 
 from builder import config
-from builder.assembly import assemble
-from builder.element import FORMULATIONS, element_matrices
-from builder.library import builtin
-from builder.materials import lamina, layer_tables
-from builder.mesh import Mesh, grid
-from builder.structure import build_structure
+from builder.fe.assembly import assemble
+from builder.fe.element import FORMULATIONS, element_matrices
+from builder.config.library import builtin
+from builder.fe.materials import lamina, layer_tables
+from builder.fe.mesh import Mesh, grid
+from builder.fe.structure import build_structure
 
 from ..common import CaseResult
 

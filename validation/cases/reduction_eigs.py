@@ -1,7 +1,7 @@
 """Eigenvalues of the reduced modal model vs the full aeroelastic model of the default wing.
 
 Reference: the lowest eigenvalues s of the full first-order pencil
-M q'' + (C_A + C_s) q' + (K + K_A) q = 0 (14 688 DOF, shift-invert Arnoldi, builder.flutter), an
+M q'' + (C_A + C_s) q' + (K + K_A) q = 0 (14 688 DOF, shift-invert Arnoldi, builder.aero.flutter), an
 independent computation on the unreduced matrices.  Value: the eigenvalues of the
 reduced model's modal block [0 I; -Lambda -C_chi].  Tolerance 0.5 % (relative distance
 to the nearest full eigenvalue, worst mode): truncation couples the retained modes to
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from builder.flutter import pencil_eigenvalues
+from builder.aero.flutter import pencil_eigenvalues
 
 from ..common import CaseResult, wing_design
 

@@ -3,7 +3,7 @@
 Transfer function from the right twist electrode's voltage to the vertical acceleration
 of the right tip's leading and trailing edges, full model H = -w^2 S (K + K_A + i w C_A
 - w^2 M)^-1 B_V against the reduced H_r (retained modes plus the static correction),
-builder.design.frequency_responses, of the truth plant that the plant FMU ships ([fmu]
+builder.control.design.frequency_responses, of the truth plant that the plant FMU ships ([fmu]
 plant_modes).  Check: max |H_r / H - 1| <= 1 % for f <= 2/3 of the design model's
 highest retained natural frequency, the band the controller is designed for.  The
 design model's own error over that band is reported beside it (it is larger: its modes
@@ -18,7 +18,7 @@ import functools
 
 import numpy as np
 
-from builder.design import (FRF_BAND_FRACTION as BAND_FRACTION, frequency_responses, frf_grid, plot_frequency_responses,
+from builder.control.design import (FRF_BAND_FRACTION as BAND_FRACTION, frequency_responses, frf_grid, plot_frequency_responses,
                             reduced_response)
 
 from ..common import CaseResult, wing_design

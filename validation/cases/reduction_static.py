@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from builder.reduction import modal_reduction
-from builder.roll import twist_operator
+from builder.control.reduction import modal_reduction
+from builder.aero.roll import twist_operator
 
 from ..common import CaseResult, wing_design, wing_modes
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from builder.design import closed_loop_response as simulate, mode_start, roll_start
+from builder.control.design import closed_loop_response as simulate, mode_start, roll_start
 
 from ..common import CaseResult, wing_design
 

@@ -20,8 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 from builder import config
-from builder.roll import lift_slope, moment_weights, roll_inertia, twist_operator
-from builder.structure import build_structure
+from builder.aero.roll import lift_slope, moment_weights, roll_inertia, twist_operator
+from builder.fe.structure import build_structure
 
 from ..common import CaseResult, relative_errors
 

@@ -3,7 +3,7 @@
 For each communication step h (1, 5 and 10 ms; fast: 10 ms, the hardest) and each
 master ordering (Gauss-Seidel, Jacobi) the default wing is built with [fmu] step_size =
 h and [fmu] master, and the native FMU pair is co-simulated under that ordering by
-builder.cosim.  Reference: the paper's requirement, the 1.5 rad/s roll held (value: the
+builder.fmi.cosim.  Reference: the paper's requirement, the 1.5 rad/s roll held (value: the
 largest |P/P_d - 1| after 2 s over every (h, ordering); tolerance 1 %, the issue's
 figure), with the first two modes below 10 % of their initial amplitude after 1 s.
 Details: per run the roll error, the envelopes and the peak voltages; the stability
@@ -19,8 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from builder import config
-from builder.cosim import MODE_AMPLITUDE, cosimulate
-from builder.export import build
+from builder.fmi.cosim import MODE_AMPLITUDE, cosimulate
+from builder.fmi.build import build
 
 from ..common import CaseResult
 

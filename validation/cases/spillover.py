@@ -3,11 +3,11 @@
 The gain K of rss_poles (designed on n_r modes) is applied to the full aeroelastic model
 (every mode of the mesh, 1 + 2 nf states), with the modal
 coordinates measured by the left-eigenvector projection chi = L^T M q and the algebraic
-acceleration loop solved exactly (builder.design module docstring).  All eigenvalues come
+acceleration loop solved exactly (builder.control.design module docstring).  All eigenvalues come
 from one dense eigen-solve, which bounds the mesh: the full case runs on
 builder/data/wing_8x24.toml, the default wing on its former 8 x 24 mesh (7,777 states,
 about 1.5 minutes on two cores); the converged 16 x 48 default has 29,377 states (a
-dense solve of hours and ~13 GiB, refused by builder.design.spillover).  The fast case
+dense solve of hours and ~13 GiB, refused by builder.control.design.spillover).  The fast case
 runs on the paper's mesh.  The open loop (the default's flutter pair at Re = +80.6 1/s) is checked by
 rss_poles and roll_rate.
 
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from builder.design import spillover
+from builder.control.design import spillover
 
 from ..common import CaseResult, spillover_design, wing_design
 

@@ -34,7 +34,7 @@ import math
 import numpy as np
 
 from builder import config
-from builder.structure import build_structure
+from builder.fe.structure import build_structure
 
 from ..common import CaseResult, relative_errors, twist_along_span
 

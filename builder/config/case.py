@@ -1,0 +1,346 @@
+"""The records of a wing case: one frozen dataclass per table of the case file, with
+units in the docstrings, and the allowed values of every choice field.
+
+Coordinates used everywhere in smartwing-fmu (right-handed):
+
+* x: chordwise, in the flow direction, leading edge at x = 0, trailing edge at x = chord;
+* y: spanwise, root (clamped section) at y = 0, right tip at y = +semi_span
+  (whole wing: left tip at y = -semi_span);
+* z: thickness, mid-plane of the layer stack at z = 0, upper surface at z = +h/2.
+
+Units: SI (m, Pa, kg, V, s, rad); angles in the file are in degrees (``skew_deg``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .library import Material
+
+ELEMENTS = ("incompatible", "trilinear")
+"""Brick formulations: 'incompatible' = Wilson-Taylor incompatible modes (locking-free),
+'trilinear' = the paper's plain 8-node brick with full 2x2x2 Gauss integration."""
+
+MODELS = ("whole", "half")
+SIDES = ("both", "right", "left")
+POLINGS = ("+z", "-z")
+SKEW_RANGE_DEG = (-90.0, 90.0)
+STATION_TOL = 1e-9  # relative tolerance for matching a node station, times the span
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Planform of the plate wing.
+
+    chord     : chord length c [m] (x direction)
+    semi_span : semi-span l [m] (root to one tip, y direction)
+    model     : 'whole' (y in [-l, l], root clamped at y = 0) or 'half' (y in [0, l])
+    """
+
+    chord: float
+    semi_span: float
+    model: str = "whole"
+
+
+@dataclass(frozen=True)
+class MeshSpec:
+    """Mesh divisions.  chordwise: elements along x; spanwise: elements along y per half;
+    element: one of ELEMENTS.  Divisions through the thickness are per layer."""
+
+    chordwise: int
+    spanwise: int
+    element: str = "incompatible"
+
+
+@dataclass(frozen=True)
+class Layer:
+    """One lamina of the stack, listed bottom (z = -h/2) to top.
+
+    material  : material library key
+    thickness : layer thickness [m]
+    skew_deg  : angle of the material 1-axis from x towards y [deg], in [-90, 90]
+    poling    : '+z' or '-z' (direction of the material 3-axis)
+    divisions : elements through the layer thickness (>= 1)
+    """
+
+    name: str
+    material: str
+    thickness: float
+    skew_deg: float = 0.0
+    poling: str = "+z"
+    divisions: int = 1
+
+
+@dataclass(frozen=True)
+class Electrode:
+    """A set of nodes held at one potential.
+
+    surface  : 'bottom', 'top' or 'interface:i' (the face between layer i and i+1, 1-based)
+    side     : 'both', 'right' (y > 0) or 'left' (y < 0); 'both' includes the root line
+    span     : (lo, hi) fractions of the semi-span, |y|/l in [lo, hi] (inclusive)
+    grounded : held at 0 V (True) or an actuator input (False: one voltage input)
+    """
+
+    name: str
+    surface: str
+    side: str = "both"
+    span: tuple[float, float] = (0.0, 1.0)
+    grounded: bool = False
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """Mechanical boundary conditions: all of u, v, w are fixed at the nodes whose
+    y coordinate equals one of ``clamp_y`` [m] (default: the root, y = 0)."""
+
+    clamp_y: tuple[float, ...] = (0.0,)
+
+
+PISTON_THEORY_MIN_MACH = 1.6
+"""Below this Mach number first-order piston theory is inaccurate (paper Section II.C)."""
+
+
+@dataclass(frozen=True)
+class FlightCondition:
+    """Free stream.  mach [-] > 1; density [kg/m^3]; speed_of_sound [m/s]; altitude [m]
+    (geometric, 1976 standard atmosphere) or None when density and speed of sound were
+    given explicitly."""
+
+    mach: float
+    density: float
+    speed_of_sound: float
+    altitude: float | None = None
+
+    @property
+    def velocity(self) -> float:
+        """U = M a [m/s]."""
+        return self.mach * self.speed_of_sound
+
+    @property
+    def dynamic_pressure(self) -> float:
+        """q = rho U^2 / 2 [Pa]."""
+        return 0.5 * self.density * self.velocity ** 2
+
+    @property
+    def beta(self) -> float:
+        """sqrt(M^2 - 1) [-]."""
+        return math.sqrt(self.mach ** 2 - 1.0)
+
+
+@dataclass(frozen=True)
+class AeroSpec:
+    """Piston-theory options: wetted_faces 2 (a wing: flow on both faces, ERRATA 4) or 1
+    (the paper's one-sided panel formula); damping: include the aerodynamic damping C_A."""
+
+    wetted_faces: int = 2
+    damping: bool = True
+
+
+@dataclass(frozen=True)
+class RollSpec:
+    """Steady roll.  rate: desired roll rate P_d [rad/s]; twist_stiffness: 'structural'
+    (paper Eq 66, K q = B_V V) or 'aeroelastic' (K + K_A, ERRATA 13); pattern: weight of
+    each input electrode in the roll voltage, V = u_r * pattern."""
+
+    rate: float = 1.5
+    twist_stiffness: str = "structural"
+    pattern: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class DampingSpec:
+    """Structural damping, stiffness-proportional (Rayleigh beta): C_s = beta K with
+    beta = 2 ratio / (2 pi frequency) [s], i.e. the damping ratio ``ratio`` at ``frequency``
+    [Hz], growing linearly with frequency above it.  ratio = 0 (the paper: no structural
+    damping) leaves only the aerodynamic damping."""
+
+    ratio: float = 0.0
+    frequency: float | None = None
+
+    @property
+    def beta(self) -> float:
+        """Rayleigh stiffness coefficient beta [s]."""
+        return 0.0 if self.ratio == 0.0 else self.ratio / (math.pi * self.frequency)
+
+
+@dataclass(frozen=True)
+class ReductionSpec:
+    """Modal reduction (paper Section V).  n_modes: real modal coordinates kept (a complex
+    pair cut in half is completed, so the model may keep one more); static_correction: keep
+    the truncated modes' static response to the voltages (exact static twist)."""
+
+    n_modes: int = 10
+    static_correction: bool = True
+
+
+FIELD_LIMIT_V_PER_M = 30e6
+"""Maximum operating field of PVDF film, 30 V/um (Measurement Specialties, Piezo Film
+Sensors Technical Manual, 1999, Table 1: 'maximum operating voltage' 30 V/um for
+drawn, poled PVDF); the voltage limit is this times the thinnest layer's thickness."""
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """RSS-LQR weights (paper Eqs 116-120) on x' = [dP', chi', chi''] and u = dV.
+
+    roll_weight                 : Q entry of the roll acceleration dP' [(rad/s^2)^-2]
+    modal_velocity_weight       : Q entries of chi' [s^2 per unit chi^2]
+    modal_acceleration_weight   : Q entries of chi'' [s^4 per unit chi^2]
+    voltage_weight              : R entries of each electrode voltage [V^-2]
+    field_limit                 : allowed electric field in a layer [V/m]; the peak voltage
+                                  of a manoeuvre must stay below field_limit x thinnest layer,
+                                  and the controller FMU clips its voltages to that limit
+    law                         : "sampled" (default): the RSS-LQR optimal for the sampled
+                                  loop that is actually run (the paper's cost discretised
+                                  exactly over the hold, for [fmu] step_size and master);
+                                  "continuous": the paper's continuous-time law, sampled
+    """
+
+    roll_weight: float = 1.0
+    modal_velocity_weight: float = 1.0
+    modal_acceleration_weight: float = 1.0
+    voltage_weight: float = 1e-2
+    field_limit: float = FIELD_LIMIT_V_PER_M
+    law: str = "sampled"
+    feedback: str = "sensors"
+    estimator: str = "kalman"
+    process_noise: float = 1e-4
+
+
+LAWS = ("sampled", "continuous")
+FEEDBACKS = ("sensors", "state")
+ESTIMATORS = ("kalman", "modal", "identity")
+SENSOR_KINDS = ("accelerometer", "gyro", "angular_accelerometer")
+SENSOR_UNITS = {"accelerometer": "m/s2", "gyro": "rad/s", "angular_accelerometer": "rad/s2"}
+DEFAULT_NOISE_DENSITY = {"accelerometer": 1e-3, "gyro": 1e-4, "angular_accelerometer": 1e-2}
+"""Noise densities [unit/sqrt(Hz)] of a sensor entry that gives none (docs/model.md,
+"Sensors"): 1e-3 m/s^2/sqrt(Hz) (100 ug/sqrt(Hz), a MEMS accelerometer of the
+ADXL354/355 class, 20-25 ug/sqrt(Hz), with margin for the signal chain); 1e-4 rad/s/sqrt(Hz)
+(0.0057 deg/s/sqrt(Hz), a tactical-grade MEMS gyro); 1e-2 rad/s^2/sqrt(Hz) for an
+angular accelerometer."""
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """One sensor of the wing ([[sensors]]).
+
+    name          : port name suffix (the plant output is ``sensor_<name>``)
+    kind          : "accelerometer" (vertical acceleration w'' [m/s^2] of the upper surface at
+                    (x, y), rigid roll y dP/dt included, gravity excluded), "gyro" (roll rate
+                    [rad/s]) or "angular_accelerometer" (roll acceleration [rad/s^2])
+    x, y          : position on the upper surface [m] (accelerometers only; x from the
+                    leading edge, y from the root, y < 0 on the left half)
+    noise_density : white-noise density [unit/sqrt(Hz)], one-sided; sampled at step h the
+                    noise has the variance noise_density^2 / (2 h) (band-limited to 1/(2h))
+    """
+
+    name: str
+    kind: str
+    x: float = 0.0
+    y: float = 0.0
+    noise_density: float = 0.0
+
+    @property
+    def unit(self) -> str:
+        return SENSOR_UNITS[self.kind]
+
+
+def default_sensors(geometry: "Geometry") -> tuple[SensorSpec, ...]:
+    """The layout used when a case has no [[sensors]] (docs/model.md, "Sensors"): a roll-rate
+    gyro and ten accelerometers, five per half, mirrored about the root, at the leading
+    edge and the trailing edge (10 % and 90 % of the chord: torsion is seen as their
+    difference, bending as their sum) of the stations 0.55 l and 1.0 l, and at mid-chord at
+    0.8 l: bending and torsion of the first modes grow towards the tip, and three spanwise
+    stations separate the first from the second bending and torsion shapes."""
+    c, l = geometry.chord, geometry.semi_span
+    pts = [("le_tip", 0.1, 1.0), ("te_tip", 0.9, 1.0), ("mid_080", 0.5, 0.8), ("le_055", 0.1, 0.55),
+           ("te_055", 0.9, 0.55)]
+    acc = DEFAULT_NOISE_DENSITY["accelerometer"]
+    out = [SensorSpec("roll_rate", "gyro", noise_density=DEFAULT_NOISE_DENSITY["gyro"])]
+    sides = (("r", 1.0), ("l", -1.0)) if geometry.model == "whole" else (("r", 1.0),)
+    for tag, sign in sides:
+        out += [SensorSpec(f"acc_{name}_{tag}", "accelerometer", xc * c, sign * yl * l, acc) for name, xc, yl in pts]
+    return tuple(out)
+
+
+MASTERS = ("gauss-seidel", "jacobi")
+FMI_VERSIONS = (2, 3)
+
+
+@dataclass(frozen=True)
+class FmuSpec:
+    """FMU export and co-simulation.  step_size: the communication step [s] the controller
+    is designed for (DefaultExperiment and `smartwing cosim`); stop_time: the default run
+    length [s]; master: the importer's ordering the controller is designed for,
+    "gauss-seidel" (the controller's output reaches the plant in the same step) or
+    "jacobi" (one step late: every FMU steps on the previous step's outputs, as libcosim
+    does); fmi_version: 2 (FMI 2.0, scalar variables, an SSP of the pair) or 3 (FMI 3.0,
+    array variables; docs/fmu_usage.md says when to pick which)."""
+
+    step_size: float = 1e-3
+    stop_time: float = 4.0
+    master: str = "gauss-seidel"
+    fmi_version: int = 2
+    plant_modes: int = 0
+
+
+PLANT_MODES_BELOW_HZ = 200.0
+"""[fmu] plant_modes = 0 (the default): the plant FMU (the truth plant) keeps every modal
+coordinate below this in-vacuo-like frequency |lambda|^(1/2) / 2 pi, and at least
+PLANT_MODES_FACTOR times the design model's (docs/model.md, "Truth plant and spillover")."""
+PLANT_MODES_FACTOR = 3
+
+
+@dataclass(frozen=True)
+class WingConfig:
+    """A validated wing case.  ``materials`` maps every material key used by a layer to
+    its Material."""
+
+    name: str
+    description: str
+    geometry: Geometry
+    mesh: MeshSpec
+    layers: tuple[Layer, ...]
+    electrodes: tuple[Electrode, ...]
+    boundary: Boundary
+    materials: dict[str, Material] = field(repr=False)
+    source: str = "<dict>"
+    flight: FlightCondition | None = None
+    aero: AeroSpec = AeroSpec()
+    roll: RollSpec = RollSpec()
+    warnings: tuple[str, ...] = ()
+    reduction: ReductionSpec = ReductionSpec()
+    control: ControlSpec = ControlSpec()
+    damping: DampingSpec = DampingSpec()
+    fmu: FmuSpec = FmuSpec()
+    sensors: tuple[SensorSpec, ...] = ()
+
+    @property
+    def voltage_limit(self) -> float:
+        """Peak electrode voltage allowed [V]: control.field_limit x the thinnest layer."""
+        return self.control.field_limit * min(l.thickness for l in self.layers)
+
+    @property
+    def roll_pattern(self) -> np.ndarray:
+        """(n_inputs,) weights of the input electrodes in the roll voltage, file order."""
+        weights = dict(self.roll.pattern)
+        return np.array([weights.get(e.name, 0.0) for e in self.input_electrodes])
+
+    @property
+    def thickness(self) -> float:
+        """Total stack thickness h [m]."""
+        return float(sum(l.thickness for l in self.layers))
+
+    @property
+    def input_electrodes(self) -> tuple[Electrode, ...]:
+        """The electrodes that carry an input voltage, in file order."""
+        return tuple(e for e in self.electrodes if not e.grounded)
+
+
+
+TOP_LEVEL = ("case", "geometry", "mesh", "layers", "electrodes", "boundary", "materials", "flight", "aero",
+             "roll", "damping", "reduction", "control", "fmu", "sensors")
+DEFAULT_FLIGHT = {"mach": 2.0, "altitude": 11000.0}

@@ -1,0 +1,690 @@
+"""Controller design of one wing case: reduction -> RSS-LQR -> checks -> report.
+
+Steps (paper Sections V-VI, ERRATA 10-12):
+
+1. reduce the trimmed aeroelastic model to ``cfg.reduction.n_modes`` real modal
+   coordinates, x = [dP, chi, chi'] (builder.control.reduction);
+2. weights Q = diag(q_P, q_v I, q_a I) on x' = [dP', chi', chi''] and R = r I on the
+   voltage deviations dV (cfg.control), and the RSS-LQR gain u = dV = -K x' (builder.control.rss);
+3. checks on the *full-order* model: spillover (the same K closed around every mode of
+   the finite-element model, eigenvalues by a dense solve) and frequency responses of
+   full and reduced models (electrode voltage -> tip vertical acceleration);
+4. a design report (JSON-ready dict plus a readable summary).
+
+Full-order closed loop.  The controller measures the modal coordinates of the full model
+by the left-eigenvector projection chi = L^T M q (exact for the retained modes; with the
+static correction also exact, because L^T M R_s = 0: l^T M = l^T (K + K_A) / lambda for
+a left eigenvector, so L^T M (K + K_A)^-1 B_V = Lambda^-1 F_chi).  With
+K = [k_P, K_v, K_a] split over x' = [dP', chi', chi''] and the plant
+
+    dP' = -a dP + b . dV,      M q'' + C_A q' + (K + K_A) q = B_V dV,
+
+the law dV = -k_P dP' - K_v L^T M q' - K_a L^T M q'' is algebraic in dV (it depends on the
+accelerations that dV drives):
+
+    W dV = k_P a dP + K_a L^T ((K + K_A) q + C_A q') - K_v L^T M q',
+    W = I + k_P b^T + K_a L^T B_V = I + k_P b^T + K_a F_chi,
+
+solvable when W is invertible (checked).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..aero.aeroelastic import AeroelasticModel
+from ..config import PLANT_MODES_BELOW_HZ, PLANT_MODES_FACTOR, WingConfig
+from ..errors import ModelError
+from .estimator import Estimator, make_estimator, truth_stability
+from .reduction import ReducedModel, modal_reduction
+from .rss import RSSDesign, rss_lqr
+from .sampled import SampledLoop, make_loop, simulate, stability_map
+from .sensors import SensorModel, check_observable, sensor_model
+from ..fe.solvers import factorize
+
+
+@dataclass(frozen=True)
+class ControllerDesign:
+    """A designed controller for one wing case.
+
+    reduced        : ReducedModel (x = [dP, chi, chi'], u = dV)
+    rss            : RSSDesign (A, B, G, H, Q, R, S, K); the continuous law is V = u* p - K x'  [V]
+    voltage_limit  : allowed peak electrode voltage [V] (field limit x thinnest layer)
+    loop           : SampledLoop that the FMUs run: cfg.control.law ("sampled": the RSS-LQR
+                     optimal for the sampled loop; "continuous": K sampled) at
+                     cfg.fmu.step_size [s] under cfg.fmu.master (builder.control.sampled)
+    stability      : builder.control.sampled.stability_map: spectral radius against the step for
+                     both laws and orderings, and the largest stable step of each
+    plant          : ReducedModel of the truth plant (the plant FMU): [fmu] plant_modes
+                     coordinates whose first n_r are `reduced`'s (None: the design model)
+    sensors        : SensorModel of the case's [[sensors]]
+    estimator      : Estimator of [control] feedback = "sensors" (None: state feedback)
+    truth          : builder.control.estimator.truth_stability of the loop the FMUs run, with the
+                     truth plant: spectral radius and the unstable modes by name
+    observability  : builder.control.sensors.observability of the design model (sensors mode)
+    """
+
+    reduced: ReducedModel
+    rss: RSSDesign
+    voltage_limit: float
+    loop: SampledLoop | None = None
+    stability: dict | None = None
+    plant: ReducedModel | None = None
+    sensors: SensorModel | None = None
+    estimator: Estimator | None = None
+    truth: dict | None = None
+    observability: list | None = None
+
+    @property
+    def feedback(self) -> str:
+        return "sensors" if self.estimator is not None else "state"
+
+    @property
+    def truth_plant(self) -> ReducedModel:
+        return self.plant if self.plant is not None else self.reduced
+
+    @property
+    def largest_stable_step(self) -> float:
+        """The largest stable communication step [s] of the configured law and ordering."""
+        return self.stability[self.loop.law][self.loop.master]["largest_stable_step_s"]
+
+    @property
+    def gain(self) -> np.ndarray:
+        """(ne, 1 + 2 n_r) K [V per unit of x']."""
+        return self.rss.K
+
+
+def weights(cfg: WingConfig, reduced: ReducedModel) -> tuple[np.ndarray, np.ndarray]:
+    """Q = diag(q_P, q_v I_n, q_a I_n) on x' = [dP', chi', chi''] and R = r I on dV."""
+    c, n = cfg.control, reduced.n_modes
+    q = np.concatenate([[c.roll_weight], np.full(n, c.modal_velocity_weight), np.full(n, c.modal_acceleration_weight)])
+    return np.diag(q), c.voltage_weight * np.eye(len(reduced.electrode_names))
+
+
+PLANT_PROBE_MODES = 34
+"""Modes of the first reduction that looks for every mode below PLANT_MODES_BELOW_HZ
+(doubled until one is above it, up to 200)."""
+
+
+def truth_and_design(cfg: WingConfig, model: AeroelasticModel, progress=None) -> tuple[ReducedModel, ReducedModel]:
+    """(truth plant, design model) from one reduction: the design model is the truth
+    plant's first cfg.reduction.n_modes coordinates (ReducedModel.leading), so their
+    coordinates agree.  The truth plant keeps [fmu] plant_modes coordinates, or with 0 every
+    mode below PLANT_MODES_BELOW_HZ and at least PLANT_MODES_FACTOR times the design's; a
+    complex pair is never cut (one more coordinate)."""
+    n, sc = cfg.reduction.n_modes, cfg.reduction.static_correction
+    cap = min(200, model.n_free - 2)
+    want = cfg.fmu.plant_modes
+    probe = min(cap, want if want else max(PLANT_MODES_FACTOR * n + 4, PLANT_PROBE_MODES))
+    while True:
+        red = modal_reduction(model, max(probe, n), sc, progress=progress)
+        f = red.frequencies_hz
+        if want or f.max() >= PLANT_MODES_BELOW_HZ or probe >= cap:
+            break
+        probe = min(cap, 2 * probe)
+    n_p = want if want else max(PLANT_MODES_FACTOR * n, int(np.sum(f < PLANT_MODES_BELOW_HZ)))
+    n_p = min(n_p, red.n_modes)
+    if n_p < red.n_modes and red.eigenvalues[n_p - 1].imag > 0:
+        n_p += 1
+    plant = red.leading(n_p)
+    m = n + 1 if n < n_p and plant.eigenvalues[n - 1].imag > 0 else n
+    return plant, plant.leading(m)
+
+
+def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, truth: bool = True) -> ControllerDesign:
+    """Reduce the model and design the RSS-LQR from cfg.reduction and cfg.control, the
+    estimator of [control] feedback = "sensors" from cfg.sensors, and the check of the loop
+    with the truth plant ([fmu] plant_modes).  truth = False: the design model alone (the
+    studies' designs; no estimator, no truth plant).  progress: callable(message) for the
+    reduction's factorisation of a large model.  UnobservableError (a ModelError) when the
+    sensors cannot see a design mode."""
+    if truth:
+        plant, red = truth_and_design(cfg, model, progress)
+    else:
+        red = modal_reduction(model, cfg.reduction.n_modes, cfg.reduction.static_correction, progress=progress)
+        plant = None
+    A, B = red.state_matrices()
+    Q, R = weights(cfg, red)
+    rss = rss_lqr(A, B, Q, R)
+    h = cfg.fmu.step_size
+    loop = make_loop(cfg.control.law, A, B, rss.Q, rss.R, rss.K, h, cfg.fmu.master)
+    smap = stability_map(A, B, rss.Q, rss.R, rss.K)
+    if not truth:
+        return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap)
+    sensors = sensor_model(cfg, model)
+    est = obs = None
+    if cfg.control.feedback == "sensors":
+        obs = check_observable(red, sensors, h)
+        est = make_estimator(cfg.control.estimator, plant, red, sensors, h, cfg.control.process_noise)
+    return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap, plant, sensors, est,
+                            truth_stability(plant, sensors, est, loop, red), obs)
+
+
+# ----------------------------------------------------------------------------------
+# Outputs on the finite-element model
+# ----------------------------------------------------------------------------------
+
+def tip_nodes(model: AeroelasticModel) -> np.ndarray:
+    """(2,) node indices of the right tip (y = +l) at the leading edge (x = 0) and the
+    trailing edge (x = c), on the node plane nearest z = 0 (picked on the undeformed mesh;
+    the numbering is the same on the deformed one)."""
+    nodes = model.structure_undeformed.mesh.nodes
+    y, x, z = nodes[:, 1], nodes[:, 0], nodes[:, 2]
+    zmid = np.unique(z)[np.argmin(np.abs(np.unique(z)))]
+    return np.array([np.flatnonzero(np.isclose(y, y.max()) & np.isclose(x, xe) & np.isclose(z, zmid))[0]
+                     for xe in (x.min(), x.max())])
+
+
+def tip_rows(model: AeroelasticModel) -> np.ndarray:
+    """(2, nf) selection of the vertical displacement w [m] at the tip_nodes."""
+    dofs = model.structure_undeformed.dof_index[tip_nodes(model), 2]
+    if np.any(dofs < 0):
+        raise ModelError("tip point is clamped: no free w DOF at the tip")
+    rows = np.zeros((2, model.n_free))
+    rows[[0, 1], dofs] = 1.0
+    return rows
+
+
+def frf_grid(design: ControllerDesign, n: int, reduced: ReducedModel | None = None) -> tuple[np.ndarray, float]:
+    """(frequencies [Hz], highest retained frequency f_top [Hz] of `reduced`, default the
+    design model): n points, geometric from 1 Hz to 3 f_top, wide enough to show where the
+    reduced model stops holding."""
+    f_top = float((reduced or design.reduced).frequencies_hz.max())
+    return np.geomspace(1.0, 3.0 * f_top, n), f_top
+
+
+def frequency_responses(model: AeroelasticModel, design: ControllerDesign, freq_hz: np.ndarray,
+                        electrode: int = 0, reduced: ReducedModel | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Open-loop transfer functions dV_electrode -> tip vertical acceleration
+    [m/s^2 per V], (2, n_f) complex, of the full model
+
+        H(w) = -w^2 S (K + K_A + i w C_A - w^2 M)^-1 B_V e_j
+
+    and of the reduced one, H_r(w) = -w^2 S [T (Lambda + i w C_chi - w^2)^-1 F_chi + R_s] e_j.
+    (The default wing is open-loop unstable: these are the transfer functions, not
+    measurable steady states.)  reduced: the reduced model to compare (default the design
+    model; design.truth_plant is the plant FMU's)."""
+    S = tip_rows(model)
+    KA = (model.stiffness + model.stiffness_aero).tocsc()
+    C, M = model.damping.tocsc(), model.mass.tocsc()
+    b = np.asarray(model.voltage_input)[:, electrode]
+    full = np.empty((2, freq_hz.size), complex)
+    for k, f in enumerate(freq_hz):
+        w = 2 * math.pi * f
+        lu = factorize((KA + 1j * w * C - w ** 2 * M).tocsc(), label="K + K_A + i w C - w^2 M")
+        full[:, k] = -w ** 2 * (S @ lu.solve(b))
+    return full, reduced_response(model, reduced or design.reduced, freq_hz, electrode)
+
+
+def reduced_response(model: AeroelasticModel, red: ReducedModel, freq_hz: np.ndarray, electrode: int = 0) -> np.ndarray:
+    """(2, n_f) H_r(w) = -w^2 S [T (Lambda + i w C_chi - w^2)^-1 F_chi + R_s] e_j of a reduced
+    model at the tip points (frequency_responses)."""
+    S = tip_rows(model)
+    ST, SR = S @ red.right, S @ red.static_residual[:, electrode]
+    n = red.n_modes
+    out = np.empty((2, freq_hz.size), complex)
+    for k, f in enumerate(freq_hz):
+        w = 2 * math.pi * f
+        chi = np.linalg.solve(red.stiffness + 1j * w * red.damping - w ** 2 * np.eye(n), red.input[:, electrode])
+        out[:, k] = -w ** 2 * (ST @ chi + SR)
+    return out
+
+
+FRF_BAND_FRACTION = 2.0 / 3.0
+"""The plant FMU's reduced model is checked against the full one below this fraction of
+the design model's highest retained natural frequency, the band the controller is
+designed for (validation case reduction_frf)."""
+
+
+def plot_frequency_responses(freq, f_top, H, Hr, path, title, design=None, f_band=None):
+    """Overlay |H| (full) and |H_r| (reduced) of frequency_responses on log axes, PNG;
+    design: a second reduced response (the design model's) drawn dotted; f_band: the
+    check band's limit (default FRF_BAND_FRACTION f_top)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for k, (name, c) in enumerate((("leading edge", "C0"), ("trailing edge", "C1"))):
+        ax.loglog(freq, np.abs(H[k]), c, lw=2, label=f"full FE, {name}")
+        ax.loglog(freq, np.abs(Hr[k]), c + "--", lw=1.2, label=f"reduced{' (plant FMU)' if design is not None else ''}, "
+                                                                 f"{name}")
+        if design is not None:
+            ax.loglog(freq, np.abs(design[k]), c + ":", lw=1.0, label=f"design model, {name}")
+    ax.axvline(f_band if f_band is not None else FRF_BAND_FRACTION * f_top, color="0.5", ls=":",
+               label="check band limit")
+    ax.axvline(f_top, color="0.3", ls="-.", lw=0.8, label="highest retained mode")
+    ax.set_xlabel("frequency [Hz]")
+    ax.set_ylabel("|tip acceleration / voltage| [m/s^2/V]")
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------
+# Spillover: the reduced-order controller on the full-order model
+# ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Spillover:
+    """Eigenvalues [1/s] of the full-order model, open loop (V = trim) and closed with the
+    reduced-order RSS-LQR.  n_states = 1 + 2 nf."""
+
+    open_loop: np.ndarray
+    closed_loop: np.ndarray
+
+    @property
+    def least_damped(self) -> complex:
+        return complex(self.closed_loop[np.argmax(self.closed_loop.real)])
+
+    @property
+    def stable(self) -> bool:
+        return bool(self.closed_loop.real.max() < 0)
+
+
+def full_order_matrices(model: AeroelasticModel, design: ControllerDesign) -> tuple[np.ndarray, np.ndarray]:
+    """Dense (A_open, A_closed) of z = [dP, q, q'] (n = 1 + 2 nf), module docstring."""
+    red, K = design.reduced, design.gain
+    n, nf = red.n_modes, model.n_free
+    kP, Kv, Ka = K[:, :1], K[:, 1:1 + n], K[:, 1 + n:]
+    M = model.mass.toarray()
+    KA = (model.stiffness + model.stiffness_aero).toarray()
+    C = model.damping.toarray()
+    BV = np.asarray(model.voltage_input)
+    Minv = np.linalg.solve(M, np.hstack([KA, C, BV]))          # one factorisation of M
+    Minv_K, Minv_C, Minv_B = Minv[:, :nf], Minv[:, nf:2 * nf], Minv[:, 2 * nf:]
+    nz = 1 + 2 * nf
+    A = np.zeros((nz, nz))
+    A[0, 0] = -red.roll_a
+    A[1:1 + nf, 1 + nf:] = np.eye(nf)
+    A[1 + nf:, 1:1 + nf] = -Minv_K
+    A[1 + nf:, 1 + nf:] = -Minv_C
+    Bz = np.vstack([red.roll_input[None, :], np.zeros((nf, BV.shape[1])), Minv_B])
+    L = red.left
+    W = np.eye(K.shape[0]) + kP @ red.roll_input[None, :] + Ka @ red.input
+    scale = 1.0 + np.linalg.norm(kP @ red.roll_input[None, :], 2) + np.linalg.norm(Ka @ red.input, 2)
+    smin = np.linalg.svd(W, compute_uv=False).min()
+    if smin < 1e-10 * scale:
+        raise ModelError(f"full-order closed loop: the acceleration feedback loop is singular "
+                         f"(sigma_min(W) = {smin:.2e} against a scale of {scale:.2e}): dV is not determined")
+    LT = L.T
+    Cz = np.hstack([kP * red.roll_a, Ka @ (LT @ KA), Ka @ (LT @ C) - Kv @ (LT @ M)])   # W dV = Cz z
+    return A, A + Bz @ np.linalg.solve(W, Cz)
+
+
+SPILLOVER_DENSE_LIMIT = 12000
+"""Closed-loop states up to which spillover() makes its dense eigen-solve."""
+
+
+def spillover(model: AeroelasticModel, design: ControllerDesign, open_loop: bool = False) -> Spillover:
+    """All eigenvalues of the full-order closed loop (dense; 7,777 states, wing_8x24.toml,
+    take about 1.5 minutes on two cores), and of the open loop when asked (as long again;
+    otherwise an empty array).  ModelError above SPILLOVER_DENSE_LIMIT states."""
+    n_states = 1 + 2 * model.n_free
+    if n_states > SPILLOVER_DENSE_LIMIT:
+        raise ModelError(f"full-order spillover: {n_states} states; the dense eigen-solve is limited to "
+                         f"{SPILLOVER_DENSE_LIMIT} (about {16 * n_states ** 2 / 2 ** 30:.0f} GiB and hours here); "
+                         "run it on a coarser mesh, e.g. builder/data/wing_8x24.toml (7,777 states, 1.5 min)")
+    A, Acl = full_order_matrices(model, design)
+    return Spillover(np.linalg.eigvals(A) if open_loop else np.empty(0, complex), np.linalg.eigvals(Acl))
+
+
+# ----------------------------------------------------------------------------------
+# Continuous-time closed loop of the reduced model, and robustness of the loop
+# ----------------------------------------------------------------------------------
+
+def closed_loop_response(design: ControllerDesign, t: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """States x (n, nt) of x' = (I + B K)^-1 A x from x0 at the times t [s] (ascending,
+    t[0] = 0), and the electrode voltages V = u* p - K x' [V] (ne, nt).
+
+    Exact for the autonomous linear system: x(t_k) = e^{Acl t_k} x0, stepped with
+    e^{Acl dt} on a uniform grid (what python-control's initial_response computes, without
+    importing python-control and scipy.signal into every build: 2 s here)."""
+    import scipy.linalg as sla
+    Acl = design.rss.closed_loop
+    t = np.asarray(t, dtype=float)
+    x = np.empty((Acl.shape[0], t.size))
+    x[:, 0] = x0
+    dt = np.diff(t)
+    if dt.size and np.allclose(dt, dt[0], rtol=1e-9, atol=0.0):
+        step = sla.expm(Acl * dt[0])
+        for k in range(1, t.size):
+            x[:, k] = step @ x[:, k - 1]
+    else:
+        for k in range(1, t.size):
+            x[:, k] = sla.expm(Acl * (t[k] - t[0])) @ x0
+    red = design.reduced
+    volts = red.trim_voltage * red.roll_pattern[:, None] - design.gain @ (Acl @ x)
+    return x, volts
+
+
+def roll_start(design: ControllerDesign) -> np.ndarray:
+    """x0 of the roll manoeuvre from rest: P = 0, i.e. dP = -P_d, no modal motion."""
+    x0 = np.zeros(design.rss.A.shape[0])
+    x0[0] = -design.reduced.roll_rate
+    return x0
+
+
+def mode_start(design: ControllerDesign, amplitude: float, modes=(0, 1)) -> np.ndarray:
+    """x0 of the mode-decay run: chi_i = amplitude for i in modes, at the trimmed roll."""
+    x0 = np.zeros(design.rss.A.shape[0])
+    x0[1 + np.asarray(modes)] = amplitude
+    return x0
+
+
+def return_difference(design: ControllerDesign, omega: np.ndarray) -> np.ndarray:
+    """Smallest singular value of I + L(j w) over omega [rad/s], with the loop broken at the
+    plant input: L(s) = K s (sI - A)^-1 B (u = -K x', x' = s x).  sigma_min gives the
+    guaranteed simultaneous multiloop margins: gain in [1/(1 + s), 1/(1 - s)], phase
+    +-2 asin(s/2)."""
+    A, B, K = design.rss.A, design.rss.B, design.gain
+    n, m = A.shape[0], B.shape[1]
+    out = np.empty(omega.size)
+    for k, w in enumerate(omega):
+        s = 1j * w
+        Lw = s * K @ np.linalg.solve(s * np.eye(n) - A, B)
+        out[k] = np.linalg.svd(np.eye(m) + Lw, compute_uv=False).min()
+    return out
+
+
+def multiloop_margins(sigma_min: float) -> dict:
+    """Guaranteed margins from the smallest return difference (see return_difference)."""
+    s = float(sigma_min)
+    gain_up = math.inf if s >= 1 else 1.0 / (1.0 - s)
+    phase = 180.0 if s >= 2 else math.degrees(2 * math.asin(s / 2))
+    return {"sigma_min_I_plus_L": s, "gain_margin_down": 1.0 / (1.0 + s), "gain_margin_up": gain_up,
+            "phase_margin_deg": phase}
+
+
+# ----------------------------------------------------------------------------------
+# Design report
+# ----------------------------------------------------------------------------------
+
+REPORT_MANOEUVRE_S = 4.0
+REPORT_MODE_AMPLITUDE = 1e-5
+
+
+def _cplx(z) -> list:
+    return [[float(v.real), float(v.imag)] for v in np.asarray(z).ravel()]
+
+
+def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDesign,
+                  spill: Spillover | None = None) -> dict:
+    """JSON-ready record of a design: plant, weights, gains, poles, trim, the peak
+    voltages of the default manoeuvre (roll from rest) and of the mode-decay run, the
+    multiloop margins and, when given, the full-order spillover result.  Units in keys."""
+    red, rss = design.reduced, design.rss
+    ol, cl = rss.poles()
+    t = np.linspace(0.0, REPORT_MANOEUVRE_S, int(REPORT_MANOEUVRE_S * 1000) + 1)
+    x_roll, v_roll = closed_loop_response(design, t, roll_start(design))
+    x_mode, v_mode = closed_loop_response(design, t[t <= 1.2], mode_start(design, REPORT_MODE_AMPLITUDE))
+    P = x_roll[0] + red.roll_rate
+    after = t >= 2.0
+    omega = np.geomspace(1e-2, 1e4, 400)
+    margins = multiloop_margins(return_difference(design, omega).min())
+    rep = {
+        "case": cfg.name, "source": cfg.source,
+        "flight": {"mach": cfg.flight.mach, "altitude_m": cfg.flight.altitude,
+                   "dynamic_pressure_Pa": cfg.flight.dynamic_pressure, "velocity_m_per_s": cfg.flight.velocity},
+        "model": {"free_dof": model.n_free, "retained_modes": red.n_modes,
+                  "static_correction": bool(np.any(red.static_residual)),
+                  "retained_frequencies_Hz": [float(v) for v in red.frequencies_hz]},
+        "roll": {"desired_rate_rad_per_s": red.roll_rate, "damping_a_per_s": red.roll_a,
+                 "gain_b_rad_per_s2_per_V": [float(v) for v in red.roll_input],
+                 "trim_voltage_V": red.trim_voltage, "pattern": [float(v) for v in red.roll_pattern],
+                 "electrodes": list(red.electrode_names)},
+        "weights": {"Q_diagonal": [float(v) for v in np.diag(rss.Q)], "R_diagonal_per_V2": [float(v) for v in np.diag(rss.R)]},
+        "gain": {"K_V_per_unit_xdot": rss.K.tolist(),
+                 "columns": ["dP_dot"] + [f"chi_dot[{i + 1}]" for i in range(red.n_modes)]
+                            + [f"chi_ddot[{i + 1}]" for i in range(red.n_modes)]},
+        "poles": {"open_loop_per_s": _cplx(ol), "closed_loop_per_s": _cplx(cl),
+                  "open_loop_max_real_per_s": float(ol.real.max()), "closed_loop_max_real_per_s": float(cl.real.max())},
+        "manoeuvre": {"duration_s": REPORT_MANOEUVRE_S, "roll_rate_at_1s_rad_per_s": float(P[1000]),
+                      "max_rate_deviation_after_2s": float(np.max(np.abs(P[after] / red.roll_rate - 1))),
+                      "peak_voltage_V": float(np.abs(v_roll).max())},
+        "mode_decay": {"initial_chi": REPORT_MODE_AMPLITUDE, "peak_voltage_V": float(np.abs(v_mode).max()),
+                       "envelope_after_1s": [float(np.abs(x_mode[1 + i, -201:]).max() / REPORT_MODE_AMPLITUDE)
+                                             for i in (0, 1)]},
+        "voltage_limit_V": design.voltage_limit,
+        "field_limit_V_per_m": cfg.control.field_limit,
+        "margins": margins,
+    }
+    rep["checks"] = {"open_loop_unstable": rep["poles"]["open_loop_max_real_per_s"] > 0,
+                     "closed_loop_stable": rep["poles"]["closed_loop_max_real_per_s"] < 0,
+                     "peak_voltage_within_limit": max(rep["manoeuvre"]["peak_voltage_V"],
+                                                      rep["mode_decay"]["peak_voltage_V"]) <= design.voltage_limit}
+    if design.loop is not None:
+        rep["sampled"] = sampled_report(design)
+        rep["checks"]["sampled_loop_stable"] = rep["sampled"]["spectral_radius"] < 1.0
+        rep["checks"]["peak_voltage_within_limit"] = max(
+            rep["sampled"]["manoeuvre"]["peak_voltage_V"], rep["sampled"]["mode_decay"]["peak_voltage_V"]) \
+            <= design.voltage_limit
+    if design.truth is not None:
+        rep["sensors"] = sensor_report(design)
+        rep["checks"]["truth_plant_stable"] = bool(design.truth["stable"])
+    if spill is not None:
+        ld = spill.least_damped
+        rep["spillover"] = {"full_order_states": int(spill.closed_loop.size), "stable": spill.stable,
+                            "least_damped_per_s": [ld.real, ld.imag],
+                            "open_loop_max_real_per_s": (float(spill.open_loop.real.max())
+                                                         if spill.open_loop.size else None)}
+        rep["checks"]["full_order_closed_loop_stable"] = spill.stable
+    return rep
+
+
+def sampled_report(design: ControllerDesign) -> dict:
+    """The loop that the FMUs run (design.loop), simulated exactly at its sampling
+    instants: the roll manoeuvre from rest (4 s) and the mode decay (1.2 s) as in the
+    continuous report, with peak voltages (before the FMU's clipping), the roll error
+    after 2 s and the mode envelope after 1 s; the spectral radius; the stability map's
+    largest stable steps."""
+    loop, red = design.loop, design.reduced
+    h = loop.h
+    n_roll, n_mode = int(round(REPORT_MANOEUVRE_S / h)), int(round(1.2 / h))
+    x, u = simulate(loop, roll_start(design), n_roll)
+    xm, um = simulate(loop, mode_start(design, REPORT_MODE_AMPLITUDE), n_mode)
+    V_trim = red.trim_voltage * red.roll_pattern
+    P = x[:, 0] + red.roll_rate
+    t = np.arange(n_roll + 1) * h
+    tm = np.arange(n_mode + 1) * h
+    return {
+        "law": loop.law, "master": loop.master, "step_size_s": h, "spectral_radius": loop.spectral_radius,
+        "largest_stable_step_s": design.largest_stable_step,
+        "gain_K_x": loop.K_x.tolist(), "gain_K_u": loop.K_u.tolist(),
+        "manoeuvre": {"max_rate_deviation_after_2s": float(np.max(np.abs(P[t >= 2.0] / red.roll_rate - 1))),
+                      "peak_voltage_V": float(np.abs(u + V_trim).max())},
+        "mode_decay": {"peak_voltage_V": float(np.abs(um + V_trim).max()),
+                       "envelope_after_1s": [float(np.abs(xm[tm >= 1.0, 1 + i]).max() / REPORT_MODE_AMPLITUDE)
+                                             for i in (0, 1)]},
+        "stability_map": {law: {m: {"largest_stable_step_s": r["largest_stable_step_s"],
+                                    "stable_on_grid": r["stable_on_grid"]} for m, r in per.items()}
+                          for law, per in design.stability.items()},
+    }
+
+
+def truth_summary(r: dict) -> dict:
+    """The report's entry of a builder.control.estimator.truth_stability result: spectral radius,
+    stability, the filter's modes, the unstable modes by name and the fastest growth."""
+    return {"spectral_radius": r["spectral_radius"], "stable": r["stable"], "estimator_modes": r["estimator_modes"],
+            "unstable_modes": sorted({u["mode"] for u in r["unstable"]}),
+            "largest_growth_per_s": max([u["growth_per_s"] for u in r["unstable"]], default=None)}
+
+
+def estimator_comparison(design: ControllerDesign) -> dict:
+    """The sampled closed loop's spectral radius with the truth plant for every way of
+    feeding the gain: the Kalman filter on the truth plant's modes (the default), on the
+    design modes only, the modal filter (when the layout allows one) and the paper's
+    state-derivative feedback; each with the modes that go unstable."""
+    from .estimator import kalman_filter, modal_filter
+    red, plant, sensors, loop = design.reduced, design.truth_plant, design.sensors, design.loop
+    from ..config import ControlSpec
+    h, q = loop.h, design.estimator.process_noise or ControlSpec().process_noise
+    out = {}
+    if design.estimator.kind == "kalman":        # the design's own filter and its check
+        out["kalman"] = truth_summary(design.truth)
+    for label, make in (("kalman", lambda: kalman_filter(plant, sensors, h, q)),
+                        ("kalman_design_modes_only", lambda: kalman_filter(red, sensors, h, q)),
+                        ("modal", lambda: modal_filter(red, sensors, h, q))):
+        if label in out:
+            continue
+        try:
+            out[label] = truth_summary(truth_stability(plant, sensors, make(), loop, red))
+        except ModelError as exc:
+            out[label] = {"unavailable": str(exc)}
+    out["state"] = truth_summary(truth_stability(plant, None, None, loop, red))
+    return out
+
+
+def sensor_report(design: ControllerDesign) -> dict:
+    """The sensors, the estimator and the truth plant of a design: the layout, the
+    observability of the design modes, the estimator's steady error of the roll rate, the
+    truth-plant loop (spectral radius, unstable modes), the estimator comparison and,
+    with sensors, the noise-free manoeuvre and mode decay on the truth plant."""
+    from .estimator import run_loop
+    sensors, plant, loop, est = design.sensors, design.truth_plant, design.loop, design.estimator
+    h = loop.h
+    rep = {"feedback": design.feedback,
+           "layout": [{"name": sp.name, "kind": sp.kind, "x_m": sp.x, "y_m": sp.y, "unit": sp.unit,
+                       "noise_density_per_sqrt_Hz": sp.noise_density, "noise_std_at_step": float(sd)}
+                      for sp, sd in zip(sensors.specs, sensors.noise_std(h))],
+           "truth_plant": {"modes": plant.n_modes, "highest_frequency_Hz": float(plant.frequencies_hz.max()),
+                           **truth_summary(design.truth)},
+           "comparison": estimator_comparison(design) if est is not None else {}}
+    if design.observability is not None:
+        modes = [o for o in design.observability if o["mode"] != "roll rate dP"]
+        worst = min(modes or design.observability, key=lambda o: o["seen"])
+        roll = [o["seen"] for o in design.observability if o["mode"] == "roll rate dP"]
+        rep["observability"] = {"least_seen_mode": worst["mode"], "least_seen": worst["seen"],
+                                "roll_rate_seen": roll[0] if roll else None}
+    if est is not None:
+        red = design.reduced
+        from .estimator import noise_response
+        rep["estimator"] = {"kind": est.kind, "modes": est.n_modes, "states": est.n_states,
+                            "process_noise": est.process_noise,
+                            "roll_rate_error_std_rad_per_s": float(np.sqrt(est.error_covariance[0, 0]))}
+        rep["noise_response"] = noise_response(plant, sensors, est, loop, design.reduced)
+        n_p = plant.n_modes
+        steps = int(round(REPORT_MANOEUVRE_S / h))
+        x0 = np.zeros(1 + 2 * n_p)
+        x0[0] = -red.roll_rate
+        roll = run_loop(plant, sensors, est, loop, red, x0, steps)
+        x0m = np.zeros(1 + 2 * n_p)
+        x0m[1:3] = REPORT_MODE_AMPLITUDE
+        modes = run_loop(plant, sensors, est, loop, red, x0m, int(round(1.2 / h)))
+        t = np.arange(steps + 1) * h
+        tm = np.arange(modes["x"].shape[0]) * h
+        V_trim = red.trim_voltage * red.roll_pattern
+        rep["truth_manoeuvre"] = {
+            "max_rate_deviation_after_2s": float(np.max(np.abs((roll["x"][t >= 2.0, 0] + red.roll_rate)
+                                                               / red.roll_rate - 1))),
+            "peak_voltage_V": float(np.abs(roll["u"] + V_trim).max())}
+        rep["truth_mode_decay"] = {
+            "envelope_after_1s": [float(np.abs(modes["x"][tm >= 1.0, 1 + i]).max() / REPORT_MODE_AMPLITUDE)
+                                  for i in (0, 1)],
+            "peak_voltage_V": float(np.abs(modes["u"] + V_trim).max())}
+    return rep
+
+
+def failed_checks(rep: dict) -> list[str]:
+    """The design_report checks that failed (an open loop that is stable is no failure)."""
+    return [k for k, v in rep["checks"].items() if not v and k != "open_loop_unstable"]
+
+
+def report_summary(rep: dict) -> str:
+    """Readable text of a design_report."""
+    r, p, m = rep["roll"], rep["poles"], rep["manoeuvre"]
+    mg = rep["margins"]
+    lines = [
+        f"RSS-LQR design: {rep['case']}  ({rep['source']})",
+        f"  flight        Mach {rep['flight']['mach']:g}, q = {rep['flight']['dynamic_pressure_Pa']:.1f} Pa",
+        f"  model         {rep['model']['free_dof']} free DOF -> {rep['model']['retained_modes']} modal coordinates "
+        f"({', '.join(f'{f:.2f}' for f in rep['model']['retained_frequencies_Hz'])} Hz), static correction "
+        f"{'on' if rep['model']['static_correction'] else 'off'}",
+        f"  roll          P_d = {r['desired_rate_rad_per_s']:g} rad/s, a = {r['damping_a_per_s']:.4g} 1/s, "
+        f"trim u* = {r['trim_voltage_V']:.2f} V",
+        f"  weights       Q = diag({', '.join(f'{v:g}' for v in sorted(set(rep['weights']['Q_diagonal'])))}), "
+        f"R = {rep['weights']['R_diagonal_per_V2'][0]:g} I  [V^-2]",
+        f"  poles         open-loop max Re {p['open_loop_max_real_per_s']:+.3f} 1/s -> closed-loop max Re "
+        f"{p['closed_loop_max_real_per_s']:+.3f} 1/s",
+        f"  gain          |K| max {np.abs(np.asarray(rep['gain']['K_V_per_unit_xdot'])).max():.4g} V per unit x'",
+        f"  manoeuvre     P(1 s) = {m['roll_rate_at_1s_rad_per_s']:.4f} rad/s, max |P/P_d - 1| after 2 s "
+        f"{100 * m['max_rate_deviation_after_2s']:.3f} %, peak {m['peak_voltage_V']:.1f} V",
+        f"  mode decay    chi_1,2(0) = {rep['mode_decay']['initial_chi']:g}: envelope after 1 s "
+        f"{', '.join(f'{100 * e:.2f} %' for e in rep['mode_decay']['envelope_after_1s'])}, "
+        f"peak {rep['mode_decay']['peak_voltage_V']:.1f} V",
+        f"  voltage limit {rep['voltage_limit_V']:.0f} V ({rep['field_limit_V_per_m'] / 1e6:g} V/um x thinnest layer)",
+        f"  margins       min sigma(I + L) = {mg['sigma_min_I_plus_L']:.3f}: gain x[{mg['gain_margin_down']:.3f}, "
+        f"{mg['gain_margin_up']:.3g}], phase +-{mg['phase_margin_deg']:.1f} deg (simultaneous, all loops)",
+    ]
+    if "spillover" in rep:
+        s = rep["spillover"]
+        lines.append(f"  spillover     full order ({s['full_order_states']} states): "
+                     f"{'stable' if s['stable'] else 'UNSTABLE'}, least-damped eigenvalue "
+                     f"{s['least_damped_per_s'][0]:+.3e} {s['least_damped_per_s'][1]:+.1f}j 1/s")
+    if "sampled" in rep:
+        sm = rep["sampled"]
+        lim = {f"{law}/{m}": (f">= {r['largest_stable_step_s'] * 1e3:.3g}" if r["stable_on_grid"] else
+                              f"{r['largest_stable_step_s'] * 1e3:.3g}")
+               for law, per in sm["stability_map"].items() for m, r in per.items()}
+        lines.append(f"  sampled loop  {sm['law']} law, {sm['master']} master, h = {sm['step_size_s'] * 1e3:g} ms: "
+                     f"spectral radius {sm['spectral_radius']:.6f}; max |P/P_d - 1| after 2 s "
+                     f"{100 * sm['manoeuvre']['max_rate_deviation_after_2s']:.3f} %, peak "
+                     f"{sm['manoeuvre']['peak_voltage_V']:.1f} V; modes after 1 s "
+                     f"{', '.join(f'{100 * e:.2f} %' for e in sm['mode_decay']['envelope_after_1s'])}, peak "
+                     f"{sm['mode_decay']['peak_voltage_V']:.1f} V")
+        lines.append("  stable steps  " + ", ".join(f"{k} up to {v} ms" for k, v in lim.items()))
+    if "sensors" in rep:
+        lines += sensor_summary(rep["sensors"])
+    failed = failed_checks(rep)
+    lines.append("  checks        " + ("all passed" if not failed else "FAILED: " + ", ".join(failed)))
+    return "\n".join(lines)
+
+
+def _truth_text(r: dict) -> str:
+    if "unavailable" in r:
+        return "unavailable (" + r["unavailable"].split(";")[0] + ")"
+    text = f"spectral radius {r['spectral_radius']:.6f}"
+    if not r["stable"]:
+        text += f", UNSTABLE: {', '.join(r['unstable_modes'])} (up to {r['largest_growth_per_s']:+.3g} 1/s)"
+    return text
+
+
+def sensor_summary(s: dict) -> list[str]:
+    kinds = [e["kind"] for e in s["layout"]]
+    counts = ", ".join(f"{kinds.count(k)} {k}{'s' if kinds.count(k) > 1 else ''}" for k in dict.fromkeys(kinds))
+    tp = s["truth_plant"]
+    lines = [f"  feedback      {s['feedback']}; sensors: {counts}",
+             f"  truth plant   {tp['modes']} modes (up to {tp['highest_frequency_Hz']:.1f} Hz): {_truth_text(tp)}"]
+    if "estimator" in s:
+        e = s["estimator"]
+        lines.append(f"  estimator     {e['kind']} on {e['modes']} modes ({e['states']} states); steady roll-rate "
+                     f"error std {e['roll_rate_error_std_rad_per_s']:.2e} rad/s; least-seen design mode "
+                     f"{s['observability']['least_seen_mode']} at {s['observability']['least_seen']:.2f} of the "
+                     "best-seen (PBH, noise-weighted)")
+        m, d = s["truth_manoeuvre"], s["truth_mode_decay"]
+        lines.append(f"  truth loop    max |P/P_d - 1| after 2 s {100 * m['max_rate_deviation_after_2s']:.3f} %, peak "
+                     f"{m['peak_voltage_V']:.1f} V; modes after 1 s "
+                     f"{', '.join(f'{100 * v:.2f} %' for v in d['envelope_after_1s'])} (noise-free)")
+        nr = s["noise_response"]
+        lines.append(f"  sensor noise  steady std of the roll rate {nr['roll_rate_std_rad_per_s']:.3g} rad/s, of the "
+                     f"voltages {', '.join(f'{v:.3g}' for v in nr['voltage_std_V'])} V (covariance of the truth loop)")
+        for label, r in s["comparison"].items():
+            lines.append(f"    with {label:<26s} {_truth_text(r)}")
+    return lines
+
+
+def write_report(rep: dict, out_dir) -> tuple:
+    """design_report.json and design_summary.txt in out_dir; returns the two paths."""
+    from pathlib import Path
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    pj, pt = out / "design_report.json", out / "design_summary.txt"
+    pj.write_text(json.dumps(rep, indent=1) + "\n")
+    pt.write_text(report_summary(rep) + "\n")
+    return pj, pt

@@ -1,0 +1,371 @@
+"""The controller's estimator: what the sampled RSS gain needs, reconstructed from the
+sensors (issue "Physical sensor ports"; docs/model.md, "Estimator").
+
+The sampled RSS-LQR of builder.control.sampled acts on x_k = [dP, chi, chi'] of the design model
+at the sampling instants.  With feedback = "sensors" the controller FMU sees only
+y_k = C x_k + D dV_held + offset + noise (builder.control.sensors) and the voltages V_held
+that were applied over the last step, and runs a discrete-time filter (current form):
+
+    predict   x^-_k = Phi x^_{k-1} + Gamma dV_held,k          (exact ZOH of the model at h)
+    update    x^_k  = x^-_k + L (y_k - offset - C x^-_k - D dV_held,k)
+    first step: x^-_0 = J (y_0 - offset)  (the wing at rest: the fit of the first sample, _first_prior)
+
+and the gain acts on the design coordinates of x^_k.  dV_held is the voltage the plant
+held over [t_{k-1}, t_k) under either master ordering, so the filter does not depend on
+the ordering; the gain does (builder.control.sampled).
+
+Kalman filter (estimator = "kalman"): the model carries every mode of the truth plant
+(the plant FMU), n_e = plant modes >= the design's n, so the accelerometers' view of the
+modes above the design band is modelled rather than mistaken for design-mode motion:
+with the design modes only the loop is unstable on the default wing (spectral radius
+about 3; the design report's `estimator_design_modes_only`).  Process noise: white
+modal accelerations, chi'' += w, and roll acceleration, dP' += w_P, each of two-sided
+PSD q = [control] process_noise, discretised exactly (Van Loan):
+Q_d = int_0^h e^{A s} G Q_c G^T e^{A^T s} ds.  Measurement noise: R = diag(N_i^2 / (2 h)).
+L = P C^T (C P C^T + R)^-1 with P the steady prior covariance of the discrete Riccati
+equation P = Phi (P - P C^T (C P C^T + R)^-1 C P) Phi^T + Q_d.
+
+Identity (estimator = "identity", ideal sensors): the controller reads the plant FMU's own
+roll_rate, chi[1..n] and chi_dot[1..n], which are the design coordinates (the truth
+plant's first n), noise-free: x^_k = y_k - offset (Phi = Gamma = C = D = J = 0, L = I).
+The sensor-feedback law on it equals the state-derivative law of the paper at the
+sampling instants, a check of the controller's algebra (tests/control/test_sensors.py); with a
+truth plant it is the loop with ideal observation of the design modes (control spillover
+only).
+
+Modal filter (estimator = "modal", at least as many accelerometers as design modes): the
+spatial filter E = (S_a T_n)^+ (pseudo-inverse of the accelerometers' view of the n
+design modes) turns the accelerations into modal accelerations,
+E y_a = chi'' + E y_s dP', and a Kalman filter of the design model (n modes only) runs
+on z = M y = [gyro; E y_a] with R_z = M R M^T: the classical independent-modal
+measurement (Meirovitch and Baruh 1982), whose blind spot is every mode outside the n.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as la
+
+from ..errors import ModelError
+from .reduction import ReducedModel
+from .sampled import SampledLoop, zoh
+from .sensors import SensorModel, measurement, mode_label
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """A discrete filter of the sensors (module docstring), on x = [dP, chi (n_e), chi' (n_e)].
+
+    kind        : "kalman" | "modal" | "identity" (module docstring)
+    n_modes     : n_e, modes of the filter's model
+    Phi, Gamma  : (nx, nx), (nx, ne) ZOH of the model at step h
+    C, D, offset: (ns, nx), (ns, ne), (ns,) the sensors' view of the model
+    L           : (nx, ns) update gain;  J : (nx, ns) first prior from the first measurement
+    error_covariance : (nx, nx) steady posterior covariance (I - L C) P of the Kalman model
+    """
+
+    kind: str
+    n_modes: int
+    h: float
+    Phi: np.ndarray
+    Gamma: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    offset: np.ndarray
+    L: np.ndarray
+    J: np.ndarray
+    error_covariance: np.ndarray
+    process_noise: float = 0.0
+    measures: str = "sensors"
+
+    @property
+    def ideal(self) -> bool:
+        """True for the identity estimator: it reads the plant's [P, chi, chi'] ports."""
+        return self.measures == "state"
+
+    @property
+    def n_states(self) -> int:
+        return self.Phi.shape[0]
+
+    def recursion(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A_e, L_y, B_h) of x^_k = A_e x^_{k-1} + L_y (y_k - offset) + B_h dV_held,k."""
+        I = np.eye(self.n_states)
+        ILC = I - self.L @ self.C
+        return ILC @ self.Phi, self.L, ILC @ self.Gamma - self.L @ self.D
+
+
+def _process_noise(A: np.ndarray, n: int, q: float, h: float) -> np.ndarray:
+    """Q_d of white roll and modal accelerations of PSD q (module docstring)."""
+    nx = A.shape[0]
+    G = np.zeros((nx, 1 + n))
+    G[0, 0] = 1.0
+    G[1 + n:, 1:] = np.eye(n)
+    Qc = q * (G @ G.T)
+    Z = np.zeros((2 * nx, 2 * nx))
+    Z[:nx, :nx], Z[:nx, nx:], Z[nx:, nx:] = -A * h, Qc * h, A.T * h
+    E = la.expm(Z)
+    Qd = E[nx:, nx:].T @ E[:nx, nx:]
+    return 0.5 * (Qd + Qd.T)
+
+
+def _kalman_gain(Phi, C, Qd, R) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        P = la.solve_discrete_are(Phi.T, C.T, Qd, R)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ModelError(f"the Kalman filter's Riccati equation has no stabilising solution ({exc}); the "
+                         "sensors may not see an unstable mode") from None
+    P = 0.5 * (P + P.T)
+    L = np.linalg.solve(C @ P @ C.T + R, C @ P).T
+    return L, (np.eye(P.shape[0]) - L @ C) @ P
+
+
+PRIOR_ROLL_RATE = 1.5
+"""Standard deviation of dP in the first prior [rad/s] (a start anywhere between rest and
+the design rate)."""
+PRIOR_MODAL_VELOCITY = 1e-3
+"""sigma_i omega_i of the first prior's chi_i [kg^0.5 m/s]: equal modal velocity amplitude
+in every mode (J does not depend on the value, only on this shape, while the sensors are
+far more accurate than the prior)."""
+
+
+def _first_prior(model: ReducedModel, C: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """J of the first step's prior x^-_0 = J (y_0 - offset): the wing at rest (chi' = 0, as
+    the plant FMU starts unless chi_dot_0 is set), its roll rate and deflection the
+    minimum-variance fit of the first sample, J = P_0 C^T (C P_0 C^T + R)^-1,
+    P_0 = diag(PRIOR_ROLL_RATE^2, (PRIOR_MODAL_VELOCITY / omega_i)^2, 0).  Measured on the
+    default wing: with this prior the first two modes of the mode-decay run (chi_1 = chi_2 =
+    1e-5 at rest, unknown to the filter) are below 10 % after 1 s at 10 ms (2.9 % and 7.2 %
+    for Gauss-Seidel and Jacobi); with a zero-deflection prior 31 % and 84 %, the flutter
+    pair growing for the steps the filter needs to find it."""
+    n = model.n_modes
+    omega = 2 * np.pi * np.maximum(model.frequencies_hz, 1e-6)
+    P0 = np.diag(np.concatenate([[PRIOR_ROLL_RATE ** 2], (PRIOR_MODAL_VELOCITY / omega) ** 2, np.zeros(n)]))
+    S = C @ P0 @ C.T + R
+    return np.linalg.solve(S, C @ P0).T
+
+
+def _noise_cov(sensors: SensorModel, h: float) -> np.ndarray:
+    var = sensors.noise_std(h) ** 2
+    floor = 1e-12 * max(float(var.max()), 1e-30)   # ideal sensors: a definite R all the same
+    return np.diag(np.maximum(var, floor))
+
+
+def kalman_filter(model: ReducedModel, sensors: SensorModel, h: float, process_noise: float) -> Estimator:
+    """The steady-state Kalman filter on every mode of `model` (module docstring)."""
+    A, B = model.state_matrices()
+    Phi, Gam = zoh(A, B, h)
+    C, D, off = measurement(model, sensors)
+    R = _noise_cov(sensors, h)
+    L, Pf = _kalman_gain(Phi, C, _process_noise(A, model.n_modes, process_noise, h), R)
+    return Estimator("kalman", model.n_modes, h, Phi, Gam, C, D, off, L, _first_prior(model, C, R), Pf,
+                     process_noise)
+
+
+def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_noise: float) -> Estimator:
+    """Spatial modal filter + Kalman filter of the design modes (module docstring)."""
+    n = design.n_modes
+    acc = np.flatnonzero(sensors.accelerometers)
+    gyro = [k for k, s in enumerate(sensors.specs) if s.kind == "gyro"]
+    if acc.size < n or not gyro:
+        raise ModelError(f"estimator = \"modal\" needs a gyro and at least as many accelerometers as design modes "
+                         f"({n}); the sensors have {acc.size} accelerometers and {len(gyro)} gyros")
+    A, B = design.state_matrices()
+    Phi, Gam = zoh(A, B, h)
+    C, D, off = measurement(design, sensors)
+    shapes = sensors.surface_rows[acc] @ design.right                  # (n_acc, n)
+    E = np.linalg.pinv(shapes)
+    # z = M (y - offset) = [P - P_d; E y_a]: the measured roll rate and the modal
+    # accelerations (E y_a = chi'' + E y_s dP' on the design modes: the rigid part stays in
+    # the model, M C); the filter's innovation z - M C x - M D dV = M (y - offset - C x - D dV),
+    # so on the raw sensors its gain is L_z M
+    M = np.zeros((1 + n, len(sensors.specs)))
+    M[0, gyro[0]] = 1.0
+    M[1:, acc] = E
+    R = _noise_cov(sensors, h)
+    Rz = M @ R @ M.T
+    Lz, Pf = _kalman_gain(Phi, M @ C, _process_noise(A, n, process_noise, h), 0.5 * (Rz + Rz.T))
+    return Estimator("modal", n, h, Phi, Gam, C, D, off, Lz @ M, _first_prior(design, C, R), Pf, process_noise)
+
+
+def state_measurement(model: ReducedModel, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C, D, offset) of the plant ports roll_rate, chi[1..n], chi_dot[1..n] on
+    x = [dP, chi, chi'] of `model` (n <= its modes)."""
+    n_p = model.n_modes
+    C = np.zeros((1 + 2 * n, 1 + 2 * n_p))
+    C[0, 0] = 1.0
+    C[1:1 + n, 1:1 + n] = np.eye(n)
+    C[1 + n:, 1 + n_p:1 + n_p + n] = np.eye(n)
+    off = np.zeros(1 + 2 * n)
+    off[0] = model.roll_rate
+    return C, np.zeros((1 + 2 * n, len(model.electrode_names))), off
+
+
+def identity_estimator(design: ReducedModel, h: float) -> Estimator:
+    """Ideal sensors of the design coordinates (module docstring)."""
+    nx, ne = 1 + 2 * design.n_modes, len(design.electrode_names)
+    _, _, off = state_measurement(design, design.n_modes)
+    Z = np.zeros((nx, nx))
+    return Estimator("identity", design.n_modes, h, Z, np.zeros((nx, ne)), Z.copy(), np.zeros((nx, ne)), off,
+                     np.eye(nx), Z.copy(), Z.copy(), 0.0, "state")
+
+
+def plant_measurement(plant: ReducedModel, sensors: SensorModel | None, est: Estimator):
+    """(C_p, D_p, offset) of what the estimator reads on the plant."""
+    return state_measurement(plant, est.n_modes) if est.ideal else measurement(plant, sensors)
+
+
+def make_estimator(kind: str, plant: ReducedModel, design: ReducedModel, sensors: SensorModel, h: float,
+                   process_noise: float) -> Estimator:
+    if kind == "identity":
+        return identity_estimator(design, h)
+    if kind == "kalman":
+        return kalman_filter(plant, sensors, h, process_noise)
+    if kind == "modal":
+        return modal_filter(design, sensors, h, process_noise)
+    raise ValueError(f"estimator: {kind!r}; one of 'kalman', 'modal', 'identity'")
+
+
+def estimator_gain(loop: SampledLoop, n_design: int, n_est: int) -> np.ndarray:
+    """(ne, 1 + 2 n_e): the sampled gain K_x of the design coordinates, placed in the
+    estimator's [dP, chi (n_e), chi' (n_e)] (zeros on the modes beyond the design)."""
+    ne = loop.K_x.shape[0]
+    K = np.zeros((ne, 1 + 2 * n_est))
+    K[:, 0] = loop.K_x[:, 0]
+    K[:, 1:1 + n_design] = loop.K_x[:, 1:1 + n_design]
+    K[:, 1 + n_est:1 + n_est + n_design] = loop.K_x[:, 1 + n_design:]
+    return K
+
+
+def truth_closed_loop(plant: ReducedModel, sensors: SensorModel | None, est: Estimator | None,
+                      loop: SampledLoop, design: ReducedModel) -> np.ndarray:
+    """The sampled closed loop of the truth plant (x_p = [dP, chi (n_p), chi' (n_p)]) and the
+    controller as the FMUs run it, one step of h.
+
+    The controller is x^_k = A_e x^_{k-1} + L_y y_k + B_h u_{k-1}, c_k = -K x^_k - K_u c_{k-1}
+    (u_{k-1}: the voltage held over the last step).  Sensors: the filter's recursion
+    (Estimator.recursion), y_k = C_p x_k + D_p u_{k-1}.  State feedback (est None): the
+    reconstruction x^_k = G (m_k - B u_{k-1}) of the state derivative of the design
+    coordinates, m_k = S (A_p x_k + B_p u_{k-1}), S the plant's first n coordinates.
+    Gauss-Seidel: u_k = c_k, state [x_k, x^_{k-1}, u_{k-1}]; Jacobi: u_{k+1} = c_k, state
+    [x_k, x^_{k-1}, u_{k-1}, u_k]."""
+    Ap, Bp = plant.state_matrices()
+    n = design.n_modes
+    Phip, Gamp = zoh(Ap, Bp, loop.h)
+    m = Bp.shape[1]
+    if est is not None:
+        Cp, Dp, _ = plant_measurement(plant, sensors, est)
+        Ae, Ly, Bh = est.recursion()
+        Kc = estimator_gain(loop, n, est.n_modes)
+        Xi_x, Xi_u = Ly @ Cp, Ly @ Dp + Bh
+    else:
+        S = state_measurement(plant, n)[0]                           # the plant's first n coordinates
+        A, B = design.state_matrices()
+        G = np.linalg.inv(A)
+        Ae = np.zeros((A.shape[0], A.shape[0]))
+        Xi_x, Xi_u = G @ S @ Ap, G @ (S @ Bp - B)
+        Kc = loop.K_x
+    nx, ne_x = Ap.shape[0], Ae.shape[0]
+    Z = np.zeros
+    if loop.master == "gauss-seidel":
+        Xi = np.hstack([Xi_x, Ae, Xi_u])                              # x^_k on [x_k, x^_{k-1}, u_{k-1}]
+        U = -Kc @ Xi - np.hstack([Z((m, nx + ne_x)), loop.K_u])
+        top = np.hstack([Phip, Z((nx, ne_x + m))]) + Gamp @ U
+        return np.vstack([top, Xi, U])
+    Xi = np.hstack([Xi_x, Ae, Xi_u, Z((ne_x, m))])                    # on [x_k, x^_{k-1}, u_{k-1}, u_k]
+    U = -Kc @ Xi - np.hstack([Z((m, nx + ne_x + m)), loop.K_u])
+    return np.vstack([np.hstack([Phip, Z((nx, ne_x + m)), Gamp]), Xi,
+                      np.hstack([Z((m, nx + ne_x + m)), np.eye(m)]), U])
+
+
+def truth_stability(plant: ReducedModel, sensors: SensorModel | None, est: Estimator | None, loop: SampledLoop,
+                    design: ReducedModel) -> dict:
+    """Spectral radius of truth_closed_loop and its unstable eigenvalues [multiplier |z|,
+    growth ln|z| / h 1/s, frequency arg(z) / (2 pi h) Hz], each named by the truth plant's
+    mode that dominates its eigenvector (largest |chi_i| omega_i + |chi_i'|)."""
+    M = truth_closed_loop(plant, sensors, est, loop, design)
+    z, V = np.linalg.eig(M)
+    rho = float(np.abs(z).max())
+    h, n_p = loop.h, plant.n_modes
+    omega = 2 * np.pi * plant.frequencies_hz
+    unstable = []
+    for k in sorted(np.flatnonzero(np.abs(z) >= 1.0), key=lambda k: -abs(z[k])):
+        if z[k].imag < 0:
+            continue
+        v = V[:, k]
+        i = int(np.argmax(np.abs(v[1:1 + n_p]) * omega + np.abs(v[1 + n_p:1 + 2 * n_p])))
+        unstable.append({"multiplier": float(abs(z[k])), "growth_per_s": float(np.log(abs(z[k])) / h),
+                         "frequency_Hz": float(abs(np.angle(z[k])) / (2 * np.pi * h)), "mode": mode_label(plant, i)})
+    return {"spectral_radius": rho, "stable": rho < 1.0, "unstable": unstable,
+            "plant_modes": plant.n_modes, "estimator": est.kind if est is not None else "state",
+            "estimator_modes": est.n_modes if est is not None else design.n_modes}
+
+
+def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: SampledLoop, design: ReducedModel,
+             x0: np.ndarray, steps: int, noise: np.ndarray | None = None) -> dict:
+    """The sampled loop of the truth plant and the sensor-feedback controller, step by
+    step as the FMUs compute it (the first step's prior J y_0 included), at the design
+    command: x (steps + 1, 1 + 2 n_p) [dP, chi, chi'] at the instants, u (steps, ne) the
+    voltage deviations held over each step, estimate (steps, 1 + 2 n_e) x^_k, y (steps, ns)
+    the sensor signals read.  noise: (steps, ns) added to the signals (None: ideal)."""
+    Ap, Bp = plant.state_matrices()
+    Phip, Gamp = zoh(Ap, Bp, loop.h)
+    Cp, Dp, off = plant_measurement(plant, sensors, est)
+    Kc = estimator_gain(loop, design.n_modes, est.n_modes)
+    m = Bp.shape[1]
+    x = np.empty((steps + 1, Ap.shape[0]))
+    u = np.empty((steps, m))
+    xe = np.empty((steps, est.n_states))
+    ys = np.empty((steps, Cp.shape[0]))
+    x[0] = x0
+    held = prev = np.zeros(m)
+    xi = None
+    for k in range(steps):
+        y = Cp @ x[k] + Dp @ held + off + (noise[k] if noise is not None else 0.0)
+        xp = est.J @ (y - off) if xi is None else est.Phi @ xi + est.Gamma @ held
+        xi = xp + est.L @ (y - off - est.C @ xp - est.D @ held)
+        c = -Kc @ xi - loop.K_u @ prev
+        u[k] = c if loop.master == "gauss-seidel" else prev
+        xe[k], ys[k] = xi, y
+        x[k + 1] = Phip @ x[k] + Gamp @ u[k]
+        held, prev = u[k], c
+    return {"x": x, "u": u, "estimate": xe, "y": ys}
+
+
+def noise_response(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: SampledLoop,
+                   design: ReducedModel) -> dict:
+    """Steady-state standard deviations of the roll rate [rad/s] and of the voltages [V]
+    that the sensor noise alone drives in the truth-plant loop (truth_closed_loop with
+    the noise v_k ~ N(0, diag(N_i^2 / (2h))) added to y_k): the covariance X of the loop
+    state solves X = M X M^T + E R E^T (discrete Lyapunov), E the noise's entry into
+    [x_k, x^_{k-1}, u_{k-1}(, u_k)] (Smith's doubling).  inf when the loop is unstable."""
+    M = truth_closed_loop(plant, sensors, est, loop, design)
+    ne = loop.K_x.shape[0]
+    if est.ideal:
+        return {"roll_rate_std_rad_per_s": 0.0, "voltage_std_V": [0.0] * ne}   # noise-free by definition
+    if np.abs(np.linalg.eigvals(M)).max() >= 1.0:
+        return {"roll_rate_std_rad_per_s": np.inf, "voltage_std_V": [np.inf] * ne}
+    Ap, Bp = plant.state_matrices()
+    _, Gamp = zoh(Ap, Bp, loop.h)
+    Kc = estimator_gain(loop, design.n_modes, est.n_modes)
+    nx, nxe = Ap.shape[0], est.n_states
+    Lv = est.L                                                  # x^_k += L v_k
+    cv = -Kc @ Lv                                               # c_k += -K L v_k
+    if loop.master == "gauss-seidel":
+        E = np.vstack([Gamp @ cv, Lv, cv])
+        iu = slice(nx + nxe, nx + nxe + ne)                     # u_{k-1} in the state
+    else:
+        E = np.vstack([np.zeros((nx, Lv.shape[1])), Lv, np.zeros((ne, Lv.shape[1])), cv])
+        iu = slice(nx + nxe + ne, nx + nxe + 2 * ne)            # u_k
+    R = np.diag(sensors.noise_std(loop.h) ** 2)
+    # Smith's doubling X <- X + A X A^T, A <- A^2 (every term positive semidefinite;
+    # scipy's solve_discrete_lyapunov loses the small entries of this badly scaled loop)
+    X, Ak = E @ R @ E.T, M
+    for _ in range(60):
+        X = X + Ak @ X @ Ak.T
+        Ak = Ak @ Ak
+        if np.abs(Ak).max() < 1e-20:
+            break
+    return {"roll_rate_std_rad_per_s": float(np.sqrt(max(X[0, 0], 0.0))),
+            "voltage_std_V": [float(np.sqrt(max(v, 0.0))) for v in np.diag(X)[iu]]}

@@ -1,0 +1,193 @@
+"""Reduction to real nonorthogonal modal coordinates (paper Section V, ERRATA 12).
+
+The undamped aeroelastic operator M^-1 (K + K_A) (Eq 97) is not symmetric: its
+eigenvectors are not orthogonal and, past the flutter coalescence, come in complex
+pairs.  The n_r lowest right eigenvectors T ((K + K_A) t = lambda M t) and left ones L
+((K + K_A)^T l = lambda M l) come from shift-invert Arnoldi about 0; a complex pair
+lambda = alpha +- i beta, t = t_r +- i t_i is replaced by the real pair (t_r, t_i), which
+spans the same invariant subspace and gives a 2 x 2 block [[alpha, beta], [-beta, alpha]]
+in Lambda.  The left basis is then normalised so that L^T M T = I (biorthogonal pair,
+which also sorts out degenerate eigenvalues, such as the identical modes of the two
+halves of a root-clamped whole wing), and with q = T chi (Eq 93) the projected model is
+
+    chi'' + C_chi chi' + Lambda chi = F_chi V,
+    Lambda = L^T (K + K_A) T  (real block-diagonal),  C_chi = L^T (C_A + C_s) T,  F_chi = L^T B_V   (Eqs 94-98)
+
+Optional static correction: the truncated modes' static response to the voltages,
+R_s = (K + K_A)^-1 B_V - T Lambda^-1 F_chi, is kept as a feedthrough of the physical
+displacements, q = T chi + R_s V, so that the static twist under voltage is exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from ..aero.aeroelastic import AeroelasticModel
+from ..config import ReductionSpec
+from ..errors import ModelError
+from ..fe.solvers import factorize
+
+DEFAULT_MODES = ReductionSpec().n_modes
+"""Real modal coordinates kept by default: the four lowest mode shapes of each half of
+the whole wing (the flutter pair bending 1 + torsion 1 of both halves, and the next
+pair), up to about 40 Hz in vacuo; see docs/model.md."""
+
+
+@dataclass(frozen=True)
+class ReducedModel:
+    """The aeroelastic wing in n_r real modal coordinates chi (q = T chi [+ R_s V]).
+
+    eigenvalues       : (n_r,) complex eigenvalues lambda of M^-1 (K + K_A) [rad^2/s^2],
+                        one per real coordinate (a complex pair gives lambda, conj(lambda))
+    stiffness         : (n_r, n_r) Lambda, real block-diagonal [1/s^2]
+    damping           : (n_r, n_r) C_chi [1/s]
+    input             : (n_r, ne) F_chi [1/(s^2 V)] (modal acceleration per volt)
+    right, left       : (nf, n_r) T [m per unit chi], L with L^T M T = I
+    static_residual   : (nf, ne) R_s [m/V] (zeros when the static correction is off)
+    roll_a            : roll damping a [1/s]; roll_input : (ne,) b per electrode [rad/s^2/V]
+    trim_voltage      : u* [V]; roll_pattern : (ne,); roll_rate : P_d [rad/s]
+    electrode_names   : input electrodes
+    """
+
+    eigenvalues: np.ndarray
+    stiffness: np.ndarray
+    damping: np.ndarray
+    input: np.ndarray
+    right: np.ndarray
+    left: np.ndarray
+    static_residual: np.ndarray
+    roll_a: float
+    roll_input: np.ndarray
+    trim_voltage: float
+    roll_pattern: np.ndarray
+    roll_rate: float
+    electrode_names: tuple[str, ...]
+
+    @property
+    def n_modes(self) -> int:
+        return self.stiffness.shape[0]
+
+    def pair_start(self, i: int) -> int:
+        """The first coordinate of the mode that coordinate i belongs to (i - 1 for the
+        second coordinate of a complex pair, whose eigenvalues are lambda, conj(lambda))."""
+        return i - 1 if i > 0 and self.eigenvalues[i].imag < 0 else i
+
+    def leading(self, n: int) -> "ReducedModel":
+        """The model of the first n coordinates, as modal_reduction(model, n) gives it: the
+        design model inside a truth plant of more modes (same coordinates, so the truth
+        plant's chi[1..n] are the design's).  Lambda is block-diagonal, so the modes
+        left out add their static response T_o Lambda_o^-1 F_o to the static residual
+        (when there is one).  ValueError if n cuts a complex pair."""
+        N = self.n_modes
+        if not 1 <= n <= N:
+            raise ValueError(f"n: {n} given, an integer in [1, {N}] allowed")
+        if n < N and self.eigenvalues[n - 1].imag > 0:
+            raise ValueError(f"n: {n} cuts the complex pair of coordinates {n} and {n + 1} "
+                             f"({self.frequencies_hz[n - 1]:.2f} Hz); use {n + 1}")
+        resid = self.static_residual
+        if n < N and np.any(resid):
+            resid = resid + self.right[:, n:] @ np.linalg.solve(self.stiffness[n:, n:], self.input[n:])
+        return replace(self, eigenvalues=self.eigenvalues[:n], stiffness=self.stiffness[:n, :n].copy(),
+                       damping=self.damping[:n, :n].copy(), input=self.input[:n].copy(),
+                       right=self.right[:, :n], left=self.left[:, :n], static_residual=resid)
+
+    @property
+    def frequencies_hz(self) -> np.ndarray:
+        """(n_r,) |lambda|^(1/2) / (2 pi) [Hz] of each coordinate (a pair shares its value)."""
+        return np.sqrt(np.abs(self.eigenvalues)) / (2 * np.pi)
+
+    def state_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B) of x = [dP, chi, chi'], dP = P - P_d, input = voltage deviation dV [V]:
+        dP' = -a dP + b . dV;  chi'' = -Lambda chi - C_chi chi' + F_chi dV."""
+        n = self.n_modes
+        A = np.zeros((1 + 2 * n, 1 + 2 * n))
+        A[0, 0] = -self.roll_a
+        A[1:1 + n, 1 + n:] = np.eye(n)
+        A[1 + n:, 1:1 + n] = -self.stiffness
+        A[1 + n:, 1 + n:] = -self.damping
+        B = np.zeros((1 + 2 * n, len(self.electrode_names)))
+        B[0] = self.roll_input
+        B[1 + n:] = self.input
+        return A, B
+
+    def state_names(self) -> list[str]:
+        n = self.n_modes
+        return ["dP"] + [f"chi[{i + 1}]" for i in range(n)] + [f"chi_dot[{i + 1}]" for i in range(n)]
+
+    def statespace(self):
+        """python-control StateSpace with named inputs (electrode voltage deviations),
+        states and outputs (all states)."""
+        import control
+        A, B = self.state_matrices()
+        names = self.state_names()
+        return control.ss(A, B, np.eye(A.shape[0]), np.zeros((A.shape[0], B.shape[1])),
+                          inputs=[f"dV_{e}" for e in self.electrode_names], states=names, outputs=names,
+                          name="smartwing_reduced")
+
+
+def _real_basis(lam: np.ndarray, vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Real eigen-coordinates: real eigenvalues keep their vector; each complex pair
+    (only the Im > 0 member is used) gives (Re t, Im t)."""
+    lam_out, cols = [], []
+    for k in np.argsort(np.abs(lam)):
+        l, v = lam[k], vec[:, k]
+        # Fix the arbitrary phase (and sign) of the eigenvector: largest entry real positive,
+        # so that the modal coordinates are reproducible from run to run.
+        big = v[np.argmax(np.abs(v))]
+        v = v * (abs(big) / big)
+        if abs(l.imag) <= 1e-9 * abs(l):
+            lam_out.append(complex(l.real))
+            cols.append(v.real if np.linalg.norm(v.real) >= np.linalg.norm(v.imag) else v.imag)
+        elif l.imag > 0:
+            lam_out += [l, l.conjugate()]
+            cols += [v.real, v.imag]
+    return np.asarray(lam_out), np.column_stack(cols)
+
+
+def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
+                    static_correction: bool = True, progress=None) -> ReducedModel:
+    """Reduce an AeroelasticModel to n_modes real modal coordinates (see module docstring).
+    progress: callable(message) for the factorisation of a large model (solvers.factorize)."""
+    nf = model.n_free
+    if not (1 <= n_modes <= min(200, nf - 2)):
+        raise ValueError(f"n_modes: {n_modes} given, an integer in [1, {min(200, nf - 2)}] allowed")
+    KA = (model.stiffness + model.stiffness_aero).tocsc()
+    M = model.mass.tocsc()
+    k = min(nf - 2, n_modes + 4)                     # a margin so that pairs are not cut
+    v0 = np.ones(nf)                                  # fixed Arnoldi start: reproducible bases
+    # One LU of K + K_A serves the right run (OPinv = (K + K_A)^-1), the left run
+    # (transposed solves with the same factors) and the static correction.
+    lu = factorize(KA, label="K + K_A", progress=progress)
+    lam_r, vr = spla.eigs(KA, k=k, M=M, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator())
+    lam_l, vl = spla.eigs(KA.T.tocsc(), k=k, M=M, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator(transpose=True))
+    lr, T = _real_basis(lam_r, vr)
+    ll, L = _real_basis(lam_l, vl)
+    if lr.size < n_modes or ll.size < n_modes:
+        raise ModelError(f"modal reduction: only {min(lr.size, ll.size)} modes converged, {n_modes} requested")
+    m = n_modes if not (n_modes < lr.size and abs(lr[n_modes - 1].imag) > 0
+                        and np.isclose(lr[n_modes], np.conj(lr[n_modes - 1]))) else n_modes + 1
+    T, L, lam = T[:, :m], L[:, :m], lr[:m]
+    # Scale right vectors to unit modal mass-like size, then make the pair biorthonormal.
+    T = T / np.sqrt(np.einsum("ij,ij->j", T, M @ T))
+    N = L.T @ (M @ T)
+    L = L @ np.linalg.inv(N).T
+    Lam = L.T @ (KA @ T)
+    Cchi = L.T @ (model.damping @ T)
+    F = L.T @ model.voltage_input
+    Lam[np.abs(Lam) < 1e-12 * np.abs(Lam).max()] = 0.0
+    if static_correction:
+        full = lu.solve(np.asarray(model.voltage_input))
+        resid = full - T @ np.linalg.solve(Lam, F)
+    else:
+        resid = np.zeros_like(model.voltage_input)
+    lu.release()
+    r = model.roll
+    # Roll moment per electrode volt: b_j = qcC_La R K_tw^-1 B_V e_j / I, the same static
+    # twist model as the trim (K or K + K_A, cfg.roll.twist_stiffness), solved once in roll_model.
+    qcc = r.gain * r.inertia / float(r.moment_operator @ r.twist_per_volt_dofs)     # q c C_La
+    b_vec = qcc * (r.moment_operator @ r.displacement_per_volt) / r.inertia
+    return ReducedModel(lam, Lam, Cchi, F, T, L, resid, r.damping_coefficient, b_vec, r.trim_voltage,
+                        r.pattern, r.rate, model.electrode_names)

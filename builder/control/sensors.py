@@ -1,0 +1,168 @@
+"""Sensors of the wing: what the plant FMU outputs and the controller's estimator measures
+(issue "Physical sensor ports"; docs/model.md, "Sensors").
+
+A sensor reads the reduced model of builder.control.reduction at a point, in deviation
+coordinates x = [dP, chi (n), chi' (n)] about the trimmed roll (dP = P - P_d,
+dV = V - V_trim):
+
+* gyro (roll rate, rad/s):                 y = P = dP + P_d
+* angular accelerometer (rad/s^2):         y = dP' = -a dP + b . dV
+* accelerometer at (x_s, y_s) (m/s^2):     y = y_s dP' + s^T T chi''
+                                             = y_s (-a dP + b . dV)
+                                               + s^T T (-Lambda chi - C_chi chi' + F_chi dV)
+
+s (nf,) interpolates the vertical displacement w of the upper surface bilinearly between
+the four nodes of the face that holds (x_s, y_s) (positions on the undeformed wing; the
+numbering is the same on the deformed one), so s^T T are the full-order mode shapes at
+the point.  The accelerometer is fixed to the rolling wing: its vertical (body z) axis
+sees the rigid roll, y_s dP/dt (a point at span y_s moves up at y_s P), besides the
+elastic w''.  Gravity is not in the model (the paper neglects it); a real installation
+removes g cos(phi) with the roll angle.  The static correction q = T chi + R_s dV of the
+reduction adds R_s dV'' to w'', which is zero while the voltage is held (ZOH): the
+accelerations carry the voltage's direct feedthrough through F_chi and b (declared in
+the plant FMU's Dependencies); the displacement outputs carry R_s dV.
+
+Noise: white, one-sided density N [unit/sqrt(Hz)], sampled at step h with the variance
+N^2 / (2 h) (band-limited to the Nyquist frequency 1/(2 h)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..aero.aeroelastic import AeroelasticModel
+from ..config import SensorSpec, WingConfig
+from ..errors import ModelError
+from .reduction import ReducedModel
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """The sensors of a case, in [[sensors]] order.
+
+    specs          : (ns,) SensorSpec (name, kind, x, y [m], noise_density [unit/sqrt(Hz)])
+    surface_rows   : (ns, nf) s^T of each accelerometer (zero rows for the other kinds):
+                     the upper-surface w [m] at the sensor per unit of each free DOF
+    """
+
+    specs: tuple[SensorSpec, ...]
+    surface_rows: np.ndarray
+
+    @property
+    def names(self) -> list[str]:
+        return [s.name for s in self.specs]
+
+    @property
+    def kinds(self) -> list[str]:
+        return [s.kind for s in self.specs]
+
+    @property
+    def noise_density(self) -> np.ndarray:
+        return np.array([s.noise_density for s in self.specs])
+
+    def noise_std(self, h: float) -> np.ndarray:
+        """(ns,) standard deviation of each sensor's noise sampled at step h [s]."""
+        return self.noise_density / np.sqrt(2.0 * h)
+
+    @property
+    def accelerometers(self) -> np.ndarray:
+        return np.array([k == "accelerometer" for k in self.kinds])
+
+
+def surface_row(model: AeroelasticModel, x: float, y: float) -> np.ndarray:
+    """(nf,) bilinear interpolation of the upper surface's w at (x, y) [m]."""
+    st = model.structure_undeformed
+    nodes = st.mesh.nodes
+    top = st.mesh.node_sets["upper_surface"]
+    X, Y = np.unique(nodes[top, 0]), np.unique(nodes[top, 1])
+    i = int(np.clip(np.searchsorted(X, x) - 1, 0, X.size - 2))
+    j = int(np.clip(np.searchsorted(Y, y) - 1, 0, Y.size - 2))
+    xi, eta = (x - X[i]) / (X[i + 1] - X[i]), (y - Y[j]) / (Y[j + 1] - Y[j])
+    lookup = {(round(float(a), 12), round(float(b), 12)): n for n, a, b in zip(top, nodes[top, 0], nodes[top, 1])}
+    row = np.zeros(model.n_free)
+    for a, b, w in ((i, j, (1 - xi) * (1 - eta)), (i + 1, j, xi * (1 - eta)), (i, j + 1, (1 - xi) * eta),
+                    (i + 1, j + 1, xi * eta)):
+        dof = st.dof_index[lookup[(round(float(X[a]), 12), round(float(Y[b]), 12))], 2]
+        if dof >= 0:                      # a clamped node has w = 0
+            row[dof] += w
+    return row
+
+
+def sensor_model(cfg: WingConfig, model: AeroelasticModel) -> SensorModel:
+    rows = np.zeros((len(cfg.sensors), model.n_free))
+    for k, s in enumerate(cfg.sensors):
+        if s.kind == "accelerometer":
+            rows[k] = surface_row(model, s.x, s.y)
+    return SensorModel(tuple(cfg.sensors), rows)
+
+
+def measurement(red: ReducedModel, sensors: SensorModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(C (ns, 1 + 2n), D (ns, ne), offset (ns,)) of y = C x + D dV + offset on
+    x = [dP, chi, chi'] of red (module docstring)."""
+    n, ne = red.n_modes, len(red.electrode_names)
+    ns = len(sensors.specs)
+    C, D, off = np.zeros((ns, 1 + 2 * n)), np.zeros((ns, ne)), np.zeros(ns)
+    shapes = sensors.surface_rows @ red.right                     # (ns, n) s^T T
+    for k, s in enumerate(sensors.specs):
+        if s.kind == "gyro":
+            C[k, 0], off[k] = 1.0, red.roll_rate
+        elif s.kind == "angular_accelerometer":
+            C[k, 0], D[k] = -red.roll_a, red.roll_input
+        else:
+            C[k, 0], D[k] = -red.roll_a * s.y, s.y * red.roll_input + shapes[k] @ red.input
+            C[k, 1:1 + n] = -shapes[k] @ red.stiffness
+            C[k, 1 + n:] = -shapes[k] @ red.damping
+    return C, D, off
+
+
+class UnobservableError(ModelError):
+    """The sensors cannot see a mode of the design model."""
+
+
+OBSERVABILITY_TOL = 1e-8
+"""A mode is unobservable when the noise-weighted size of C v (v its unit eigenvector) is
+below this fraction of the best-seen mode's (PBH test, scaled by the sensor noise)."""
+
+
+def mode_label(red: ReducedModel, index: int) -> str:
+    """'chi[i]' or 'chi[i..i+1]' (a complex pair) with its frequency [Hz]."""
+    first = red.pair_start(index)
+    if red.eigenvalues[first].imag > 0:
+        return f"chi[{first + 1}..{first + 2}] ({red.frequencies_hz[first]:.2f} Hz)"
+    return f"chi[{index + 1}] ({red.frequencies_hz[index]:.2f} Hz)"
+
+
+def observability(red: ReducedModel, sensors: SensorModel, h: float) -> list[dict]:
+    """The PBH test of x' = A x, y = C x for every eigenvalue of the design model:
+    {eigenvalue [1/s], mode (label), seen (noise-weighted |C v|, relative to the best)}."""
+    A, _ = red.state_matrices()
+    C, _, _ = measurement(red, sensors)
+    sigma = sensors.noise_std(h)
+    W = 1.0 / np.where(sigma > 0, sigma, sigma[sigma > 0].min() if np.any(sigma > 0) else 1.0)
+    lam, V = np.linalg.eig(A)
+    seen = np.linalg.norm((W[:, None] * C) @ V, axis=0) / np.linalg.norm(V, axis=0)
+    best = seen.max() if seen.size else 1.0
+    n = red.n_modes
+    out = []
+    for k in np.argsort(np.abs(lam)):
+        v = V[:, k]
+        if np.abs(v[0]) >= np.abs(v[1:]).max():
+            label = "roll rate dP"
+        else:
+            label = mode_label(red, int(np.argmax(np.abs(v[1:1 + n]))))
+        out.append({"eigenvalue_per_s": complex(lam[k]), "mode": label, "seen": float(seen[k] / best)})
+    return out
+
+
+def check_observable(red: ReducedModel, sensors: SensorModel, h: float) -> list[dict]:
+    """observability(), or UnobservableError naming the modes the layout cannot see."""
+    obs = observability(red, sensors, h)
+    blind = sorted({o["mode"] for o in obs if o["seen"] < OBSERVABILITY_TOL})
+    if blind:
+        raise UnobservableError(
+            f"the sensors {sensors.names} cannot see {', '.join(blind)} of the design model (PBH test: noise-weighted "
+            f"|C v| below {OBSERVABILITY_TOL:g} of the best-seen mode): move or add accelerometers, e.g. off the "
+            "nodal lines of that mode and on both halves of the wing")
+    return obs

@@ -1,0 +1,234 @@
+"""The whole build of one case: config -> aeroelastic model -> design (builder.control) ->
+FMU data (builder.fmi.content) -> compile (native) or pythonfmu build (python) ->
+modelDescription and zip (builder.fmi.package) -> SSP, design report, build summary and
+stability map -> atomic publish (builder.fmi.publish).
+
+Two backends, built from the same variable table (builder.fmi.interface) and the same
+matrices: native (the default; a C99 runtime, nothing but the FMU in the host) and python
+(``--backend python``, pythonfmu slaves that need Python with numpy in the host).
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+from .. import __version__
+from ..aero.aeroelastic import build_aeroelastic
+from ..config import WingConfig
+from ..control.design import ControllerDesign, design_controller, design_report, failed_checks, report_summary
+from ..control.sampled import plot_stability_map
+from ..errors import SmartwingError
+from .content import content_guid, fmu_data, loop_condition
+from .interface import CONTROLLER_FILE, CONTROLLER_NAME, PLANT_FILE, PLANT_NAME, SSP_FILE, sensor_port
+from .package import build_fmu, build_native_fmu, interface_markdown, write_ssp
+from .publish import OutputError, _publish, _stage_dir
+from .toolchain import choose_backend
+
+class DesignCheckError(SmartwingError, ValueError):
+    """The controller design fails a check of the loop that the FMUs would run."""
+
+
+def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross: bool = False,
+          allow_failed_checks: bool = False) -> dict:
+    """Run the offline chain for one case and write the FMUs, the SSP, the stability map
+    and the build summary (build_summary.json, design_report.json, design_summary.txt,
+    stability_map.png) into out_dir.
+
+    backend: "native" (C runtime; a C compiler is required), "python" (pythonfmu), or
+    "auto" (native when a compiler is found, else python with one warning line through
+    progress); cross: also build win64 and darwin64 binaries with zig ([cross] extra).
+    Refused before any FMU is written (DesignCheckError): a sampled closed loop that is
+    unstable at [fmu] step_size under [fmu] master with [control] law (the message names
+    the largest stable step), and, unless allow_failed_checks, any failed design check
+    (peak voltages within the limit, closed loops stable)."""
+    backend, compiler = choose_backend(backend, cross, warn=progress, fmi=cfg.fmu.fmi_version)
+    final = Path(out_dir)
+    out = _stage_dir(final)                # everything is written here, then moved into place
+    try:
+        summary = _build_into(cfg, out, progress, backend, compiler, cross, allow_failed_checks)
+        _publish(out, final)
+    except OSError as exc:
+        if isinstance(exc, SmartwingError):
+            raise
+        raise OutputError(f"--out {final}: the build failed while writing ({exc.strerror or exc}); the previous "
+                          f"set in {final} is unchanged") from None
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    return summary
+
+
+def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cross: bool,
+                allow_failed_checks: bool) -> dict:
+    t0 = time.perf_counter()
+    timings = {}
+
+    def step(label, fn):
+        progress(f"[{time.perf_counter() - t0:6.1f} s] {label} ...")
+        t = time.perf_counter()
+        r = fn()
+        timings[label] = round(time.perf_counter() - t, 3)
+        return r
+    model = step("finite elements, aerodynamics, trim, deformed structure", lambda: build_aeroelastic(cfg))
+    des = step("modal reduction and RSS-LQR design",
+               lambda: design_controller(cfg, model, progress=lambda msg: progress(f"           {msg}")))
+    rep = step("design report", lambda: design_report(cfg, model, des))
+    _refuse_failed_design(cfg, des, rep, allow_failed_checks)
+    data = fmu_data(cfg, model, des)
+    loop = loop_condition(des, cfg.fmu.step_size)
+    guid = {kind: content_guid(cfg, kind, backend) for kind in ("plant", "controller")}
+    descriptions = {"plant": _plant_description(cfg, des),
+                    "controller": f"RSS-LQR controller of the smart wing '{cfg.name}'"}
+    def stability_plot():
+        return plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
+                                  f"{cfg.name}: sampled closed loop against the step")
+    if backend == "native":
+        make = lambda kind, ident, arrays, table, file: build_native_fmu(
+            kind, ident, arrays, table, guid[kind], descriptions[kind], cfg, out / file, compiler, cross)
+        # the two FMUs compile in separate temporary folders, one thread each (the
+        # compiler runs as a subprocess), and the stability map is drawn meanwhile (the
+        # only pyplot user at that time): the build's last second overlaps
+        from concurrent.futures import ThreadPoolExecutor
+
+        def both():
+            with ThreadPoolExecutor(3) as pool:
+                p = pool.submit(make, "plant", PLANT_NAME, data.plant_native, data.plant_vars, PLANT_FILE)
+                c = pool.submit(make, "controller", CONTROLLER_NAME, data.controller_native, data.controller_vars,
+                                CONTROLLER_FILE)
+                m = pool.submit(stability_plot)
+                m.result()
+                return p.result(), c.result()
+        plant, ctrl = step("plant and controller FMUs (native, compiled in parallel) and the stability map", both)
+    else:
+        plant = step("plant FMU (pythonfmu)", lambda: build_fmu(
+            "smartwing_plant.py", "plant.npz", data.plant, data.plant_vars, guid["plant"], descriptions["plant"], cfg,
+            out / PLANT_FILE))
+        ctrl = step("controller FMU (pythonfmu)", lambda: build_fmu(
+            "smartwing_controller.py", "controller.npz", data.controller, data.controller_vars, guid["controller"],
+            descriptions["controller"], cfg, out / CONTROLLER_FILE))
+    fmi = cfg.fmu.fmi_version
+    # SSP 1.0 has neither array connectors nor FMI 3.0 components (fmi3 module docstring)
+    ssp = step("SSP", lambda: write_ssp(out / SSP_FILE, plant, ctrl, data, cfg)) if fmi == 2 else None
+    if backend != "native":
+        step("stability map", stability_plot)
+    rep["source"] = Path(cfg.source).name          # no machine-specific paths in fmus/
+    (out / "design_report.json").write_text(json.dumps(rep, indent=1) + "\n")
+    (out / "design_summary.txt").write_text(report_summary(rep) + "\n")
+    summary = {"case": cfg.name, "source": Path(cfg.source).name, "version": __version__, "backend": backend,
+               "fmi_version": fmi,
+               "fmus": {"plant": plant.name, "controller": ctrl.name, "ssp": ssp.name if ssp else None},
+               "guid": guid,
+               "free_dof": model.n_free, "retained_modes": des.reduced.n_modes,
+               "inputs": list(des.reduced.electrode_names), "trim_voltage_V": des.reduced.trim_voltage,
+               "roll_rate_design_rad_per_s": des.reduced.roll_rate,
+               "step_size_s": cfg.fmu.step_size, "stop_time_s": cfg.fmu.stop_time,
+               "master": des.loop.master, "law": des.loop.law,
+               "sampled_loop": {"spectral_radius": des.loop.spectral_radius,
+                                "largest_stable_step_s": des.largest_stable_step,
+                                "accepted_step_range_s": [float(v) for v in data.controller["step_range"]],
+                                "peak_voltage_V": max(rep["sampled"]["manoeuvre"]["peak_voltage_V"],
+                                                      rep["sampled"]["mode_decay"]["peak_voltage_V"]),
+                                "max_rate_deviation_after_2s": rep["sampled"]["manoeuvre"][
+                                    "max_rate_deviation_after_2s"]},
+               "other_ordering": _other_ordering(des.loop),
+               "feedback": des.feedback,
+               "plant_modes": des.truth_plant.n_modes,
+               "truth_plant": ({"spectral_radius": des.truth["spectral_radius"], "stable": des.truth["stable"],
+                                "estimator": des.truth["estimator"], "estimator_modes": des.truth["estimator_modes"]}
+                               if des.truth is not None else None),
+               "sensors": ([{"name": sp.name, "kind": sp.kind, "unit": sp.unit, "port": sensor_port(sp.name),
+                             "noise_input": f"noise_{sp.name}", "noise_density_per_sqrt_Hz": sp.noise_density,
+                             "noise_std_at_step": float(sd)}
+                            for sp, sd in zip(des.sensors.specs, des.sensors.noise_std(cfg.fmu.step_size))]
+                           if des.sensors is not None else []),
+               "stability_map": des.stability,
+               "acceleration_loop": loop,
+               "closed_loop_max_real_per_s": rep["poles"]["closed_loop_max_real_per_s"],
+               "peak_voltage_V": rep["manoeuvre"]["peak_voltage_V"], "voltage_limit_V": rep["voltage_limit_V"],
+               "failed_checks": failed_checks(rep)}
+    # Run-specific figures (timings) stay out of build_summary.json, which is committed
+    # with fmus/: a rebuild of the same case leaves it unchanged.
+    (out / "build_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    (out / "interface.md").write_text(interface_markdown(data, cfg))
+    return {**summary, "timings_s": timings, "total_s": round(time.perf_counter() - t0, 3)}
+
+
+def _other_ordering(loop) -> dict:
+    """This controller run by a master of the other ordering than it is designed for."""
+    other = "jacobi" if loop.master == "gauss-seidel" else "gauss-seidel"
+    rho = loop.spectral_radius_under(other)
+    return {"master": other, "spectral_radius": rho, "stable": rho < 1.0}
+
+
+def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, allow_failed_checks: bool) -> None:
+    loop = des.loop
+    if loop.spectral_radius >= 1.0:
+        lim = des.largest_stable_step
+        raise DesignCheckError(
+            f"the {loop.law} law is unstable at [fmu] step_size = {loop.h:g} s under a {loop.master} master "
+            f"(spectral radius {loop.spectral_radius:.4f}); the largest stable step is {lim:.4g} s: set "
+            f"[fmu] step_size <= {lim:.4g}" + ("" if loop.law == "sampled" else ' or [control] law = "sampled"'))
+    tr = des.truth
+    if tr is not None and not tr["stable"]:
+        modes = sorted({u["mode"] for u in tr["unstable"]})
+        worst = tr["unstable"][0]
+        hint = ('[control] feedback = "sensors"' if des.estimator is None else
+                '[control] estimator = "kalman"' if des.estimator.kind != "kalman" else
+                "more sensors, a larger [control] process_noise or a smaller [fmu] step_size")
+        raise DesignCheckError(
+            f"the truth plant ({tr['plant_modes']} modes, [fmu] plant_modes) makes the {loop.law} law with "
+            f"{des.feedback} feedback ({tr['estimator']} on {tr['estimator_modes']} modes) unstable at "
+            f"[fmu] step_size = {loop.h:g} s under a {loop.master} master: spectral radius "
+            f"{tr['spectral_radius']:.6f}; unstable: {', '.join(modes)} (fastest {worst['growth_per_s']:+.4g} 1/s "
+            f"at {worst['frequency_Hz']:.4g} Hz). No FMU written; try {hint}, or [fmu] plant_modes = "
+            f"{des.reduced.n_modes} to build the design model itself as the plant (no spillover shown)")
+    failed = [k for k in failed_checks(rep) if k != "truth_plant_stable"]
+    if failed and not allow_failed_checks:
+        peak = max(rep["sampled"]["manoeuvre"]["peak_voltage_V"], rep["sampled"]["mode_decay"]["peak_voltage_V"])
+        detail = {"peak_voltage_within_limit": f"peak {peak:.1f} V > limit {des.voltage_limit:.1f} V"}
+        raise DesignCheckError("design check(s) failed: " + ", ".join(
+            f"{k}" + (f" ({detail[k]})" if k in detail else "") for k in failed) +
+            "; no FMU written (smartwing build --allow-failed-checks writes them anyway)")
+
+
+def _plant_description(cfg: WingConfig, des: ControllerDesign) -> str:
+    return (f"Reduced aeroelastic smart wing '{cfg.name}': roll + {des.reduced.n_modes} nonorthogonal modal "
+            f"coordinates, Mach {cfg.flight.mach:g}, q = {cfg.flight.dynamic_pressure:.1f} Pa")
+
+
+def summary_text(s: dict) -> str:
+    lp, sl = s["acceleration_loop"], s["sampled_loop"]
+    smap = s["stability_map"]
+
+    def lim(law, m):
+        r = smap[law][m]
+        return (">= " if r["stable_on_grid"] else "") + f"{r['largest_stable_step_s'] * 1e3:.3g} ms"
+    files = ", ".join(f for f in s["fmus"].values() if f)
+    lines = [f"built {files} for '{s['case']}' (FMI {s['fmi_version']}.0, {s['backend']} backend) in "
+             f"{s['total_s']:.1f} s",
+             f"  plant        {s['free_dof']} free DOF -> {s['plant_modes']} modes (truth plant; the design model "
+             f"{s['retained_modes']}); inputs {', '.join(s['inputs'])}; trim {s['trim_voltage_V']:.2f} V",
+             f"  controller   {s['law']} RSS-LQR for h = {s['step_size_s'] * 1e3:g} ms, {s['master']} master: "
+             f"spectral radius {sl['spectral_radius']:.6f}; roll within {100 * sl['max_rate_deviation_after_2s']:.3f} % "
+             f"after 2 s; peak {sl['peak_voltage_V']:.1f} V (clipped at {s['voltage_limit_V']:.0f} V)",
+             f"  stable steps sampled law: gauss-seidel {lim('sampled', 'gauss-seidel')}, jacobi "
+             f"{lim('sampled', 'jacobi')}; continuous law: gauss-seidel {lim('continuous', 'gauss-seidel')}, "
+             f"jacobi {lim('continuous', 'jacobi')} (stability_map.png)",
+             f"  continuous   max Re {s['closed_loop_max_real_per_s']:+.3f} 1/s; at h = {lp['step_size_s'] * 1e3:g} ms "
+             f"naive one-step-delay master: rho(K B) = {lp['rho_KB']:.4g}, spectral radius "
+             f"{lp['naive_spectral_radius']:.4g} ({'stable' if lp['naive_stable'] else 'UNSTABLE'})"]
+    tp = s.get("truth_plant")
+    if tp is not None:
+        lines.append(f"  feedback     {s['feedback']} ({len(s['sensors'])} sensors, {tp['estimator']} on "
+                     f"{tp['estimator_modes']} modes): with the truth plant spectral radius {tp['spectral_radius']:.6f}")
+    oo = s["other_ordering"]
+    if not oo["stable"]:
+        lines.append(f"  WARNING      this controller is unstable under a {oo['master']} master at this step (spectral "
+                     f"radius {oo['spectral_radius']:.4g}): import it only in a {s['master']} master, or rebuild with "
+                     f"[fmu] master = \"{oo['master']}\"")
+    if s["failed_checks"]:
+        lines.append(f"  WARNING      failed design checks (written with --allow-failed-checks): "
+                     f"{', '.join(s['failed_checks'])}")
+    return "\n".join(lines)

@@ -1,0 +1,283 @@
+"""What goes into the two FMUs: the plant's state-space matrices and output rows, the
+controller's gains and estimator, their variable tables with the real dependencies, the
+loop condition of the acceleration feedback, and the content GUIDs.
+
+Input: the case (builder.config), the aeroelastic model (builder.aero) and the controller
+design (builder.control.design).  Output: FmuData, the arrays both backends ship
+(builder.fmi.package writes them).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import uuid
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from .. import __version__
+from ..aero.aeroelastic import AeroelasticModel
+from ..config import WingConfig
+from ..control.design import ControllerDesign, tip_nodes, tip_rows
+from ..control.estimator import estimator_gain
+from ..control.sampled import continuous_law
+from ..control.sensors import measurement
+from .interface import (Variable, controller_variables, plant_variables, sensor_port, value_references)
+
+_GUID_NAMESPACE = uuid.UUID("6c1f3a52-4f7e-4b8e-9a43-2f0d3c5e8b11")
+
+
+@dataclass(frozen=True)
+class FmuData:
+    """Everything the two FMUs ship, in SI units.
+
+    plant      : A (N, N), B (N, ne), c (N,), V_trim (ne,) [V], C_out (ny, N), D_out (ny, ne),
+                 y0 (ny,), roll_rate_design [rad/s]; x = [phi, dP, chi, chi'], N = 2 + 2 n
+    controller : the law V = T P_cmd - K1 m + K2 V_held + K3 V_prev (controller_law):
+                 T (ne,) [V s/rad], K1 (ne, 1 + 2n), K2, K3 (ne, ne), their *_naive
+                 versions, trim_per_rate (ne,) [V s/rad], V_limit [V], step_range [s],
+                 law, master
+    plant_native, controller_native : the arrays of the native runtime's data file
+                 (fmu_interface.MODEL_DATA: the above plus the value references)
+    plant_vars, controller_vars : the variable tables, with the real dependencies
+    """
+
+    plant: dict
+    controller: dict
+    plant_vars: list
+    controller_vars: list
+    plant_native: dict
+    controller_native: dict
+
+
+def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
+             measured_basis: np.ndarray | None = None) -> FmuData:
+    """The plant is the design's truth plant (des.truth_plant: [fmu] plant_modes
+    coordinates, the design model's first), with the sensor signals of des.sensors as
+    outputs (and a noise input per sensor); the controller is the design's sampled law on
+    the sensors (des.estimator) or on the measured state derivative.
+
+    measured_basis: (n_p, n_p) W; the plant's chi, chi_dot and chi_ddot outputs become W chi,
+    W chi', W chi'' (the coordinates of another design's modal filter, for a perturbed
+    plant run with a nominal controller: builder.study); None: W = I."""
+    red, plant_red = des.reduced, des.truth_plant
+    n, ne = plant_red.n_modes, len(red.electrode_names)
+    sensors = des.sensors.specs if des.sensors is not None else ()
+    ns = len(sensors)
+    W = np.eye(n) if measured_basis is None else np.asarray(measured_basis, dtype=float)
+    if W.shape != (n, n):
+        raise ValueError(f"measured_basis: shape {W.shape} given, ({n}, {n}) required")
+    N = 2 + 2 * n
+    Ar, Br = plant_red.state_matrices()                  # x_r = [dP, chi, chi']
+    A = np.zeros((N, N))
+    A[0, 1] = 1.0                                        # phi' = dP + P_d
+    A[1:, 1:] = Ar
+    # inputs [V (ne); noise (ns)]: the noise enters the sensor outputs only
+    B = np.zeros((N, ne + ns))
+    B[1:, :ne] = Br
+    c = np.zeros(N)
+    c[0] = red.roll_rate
+    V_trim = red.trim_voltage * red.roll_pattern
+    S = tip_rows(model)
+    ST, SR = S @ plant_red.right, S @ plant_red.static_residual
+    tip_trim = np.asarray(model.twist_displacement)[tip_nodes(model), 2]
+    acc_x = np.zeros((n, N))                              # chi'' = acc_x x + F dV
+    acc_x[:, 2:2 + n] = -plant_red.stiffness
+    acc_x[:, 2 + n:] = -plant_red.damping
+    rows_C, rows_D, y0 = [], [], []
+    no_noise = np.zeros(ns)
+
+    def add(C, D, y=0.0, noise=no_noise):
+        rows_C.append(C), rows_D.append(np.concatenate([D, noise])), y0.append(y)
+    e = np.eye(N)
+    add(e[0], np.zeros(ne))                               # roll_angle
+    add(e[1], np.zeros(ne), red.roll_rate)                # roll_rate
+    add(-red.roll_a * e[1], red.roll_input)               # roll_acceleration
+    for i in range(n):
+        add(W[i] @ e[2:2 + n], np.zeros(ne))              # chi
+    for i in range(n):
+        add(W[i] @ e[2 + n:], np.zeros(ne))               # chi'
+    for i in range(n):
+        add(W[i] @ acc_x, W[i] @ plant_red.input)         # chi''
+    for k in range(2):                                    # tip w: trim + T chi + R_s dV
+        row = np.zeros(N)
+        row[2:2 + n] = ST[k]
+        add(row, SR[k], tip_trim[k])
+    for k in range(2):                                    # tip a: T chi''
+        add(ST[k] @ acc_x, ST[k] @ plant_red.input)
+    for j in range(ne):                                   # V_held = V = V_trim + dV
+        add(np.zeros(N), np.eye(ne)[j], V_trim[j])
+    if ns:                                                # sensors (builder.control.sensors) + noise
+        Cs, Ds, off = measurement(plant_red, des.sensors)
+        for k in range(ns):
+            add(np.concatenate([[0.0], Cs[k]]), Ds[k], off[k], np.eye(ns)[k])
+    plant = {"A": A, "B": B, "c": c, "V_trim": np.concatenate([V_trim, np.zeros(ns)]), "C_out": np.array(rows_C),
+             "D_out": np.array(rows_D), "y0": np.array(y0), "roll_rate_design": np.array(red.roll_rate)}
+    ctrl_sensors = sensors if des.estimator is not None else None
+    ideal = des.estimator is not None and des.estimator.ideal
+    ctrl = controller_law(des, red.state_matrices()[1], V_trim / red.roll_rate)
+    pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate, sensors)
+    cv = controller_variables(red.n_modes, red.electrode_names, V_trim, red.roll_rate, ctrl_sensors, ideal)
+    outputs = [v.name for v in pv if v.causality == "output"]
+    assert plant["C_out"].shape == (len(outputs), N), "plant output matrix out of step with the variable table"
+    V_names = [v.name for v in pv if v.causality == "input"]
+    x0_names = ["roll_angle_0", "roll_rate_0"] + [f"chi_0[{i + 1}]" for i in range(n)] + \
+        [f"chi_dot_0[{i + 1}]" for i in range(n)]
+    x0_offset = np.zeros(N)
+    x0_offset[1] = -red.roll_rate                         # dP(0) = roll_rate_0 - P_d
+    plant_native = {**{k: plant[k] for k in ("A", "B", "c", "V_trim", "C_out", "D_out", "y0")},
+                    "vr_V": value_references(pv, V_names), "vr_out": value_references(pv, outputs),
+                    "x0_vr": value_references(pv, x0_names), "x0_offset": x0_offset}
+    pv = _with_dependencies(pv, outputs, plant["C_out"], plant["D_out"], x0_names, V_names)
+    if ctrl_sensors is None:
+        nr = red.n_modes
+        m_names = ["roll_acceleration"] + [f"chi_dot[{i + 1}]" for i in range(nr)] + \
+            [f"chi_ddot[{i + 1}]" for i in range(nr)]
+    elif ideal:
+        nr = red.n_modes
+        m_names = ["roll_rate"] + [f"chi[{i + 1}]" for i in range(nr)] + [f"chi_dot[{i + 1}]" for i in range(nr)]
+    else:
+        m_names = [sensor_port(sp.name) for sp in ctrl_sensors]
+    ctrl_native = {**ctrl, "vr_cmd": value_references(cv, ["roll_rate_command"]),
+                   "vr_m": value_references(cv, m_names),
+                   "vr_held": value_references(cv, [f"V_held[{j + 1}]" for j in range(ne)]),
+                   "vr_V": value_references(cv, [f"V[{j + 1}]" for j in range(ne)]),
+                   "vr_compensate": value_references(cv, ["compensate_feedthrough"]),
+                   "vr_saturated": value_references(cv, ["saturated"]),
+                   "vr_saturated_steps": value_references(cv, ["saturated_steps"]),
+                   "vr_estimate": (value_references(cv, ["roll_rate_estimate"]) if ctrl_sensors is not None
+                                   else np.zeros(1))}
+    # The controller's outputs are sampled: no direct feedthrough at the FMI level; before
+    # the first step V is the trim of the command, clipped (saturated with it), and the
+    # count of saturated steps is 0.
+    cv = [replace(v, init_depends=("roll_rate_command",) if v.causality == "output" and (
+        v.name == "saturated" or (v.name.startswith("V[") and ctrl["trim_per_rate"][int(v.name[2:-1]) - 1] != 0))
+        else ()) for v in cv]
+    return FmuData(plant, ctrl, pv, cv, plant_native, ctrl_native)
+
+
+def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarray) -> dict:
+    """The controller FMU's data (fmu_interface.MODEL_DATA["controller"] without the value
+    references): the gains of V = T P_cmd - K1 m + K2 V_held + K3 V_prev from the loop
+    that runs (builder.control.sampled), for compensate_feedthrough = true and false, the voltage
+    limit and the accepted steps: the design step to a relative 1e-9 for the sampled law,
+    up to the largest stable step for the continuous one."""
+    loop = des.loop
+    A = des.rss.A
+    g = loop.port_gains(trim_per_rate, A, B)
+    ne = B.shape[1]
+    if loop.law == "continuous":
+        # naive: the law on the measured accelerations as they are, V = V_trim - K m
+        naive = {"T": trim_per_rate, "K1": des.gain, "K2": np.zeros((ne, ne)), "K3": np.zeros((ne, ne))}
+        steps = [0.0, des.largest_stable_step]
+    else:
+        naive = {"T": trim_per_rate, "K1": g["K1"], "K2": np.zeros((ne, ne)), "K3": g["K3"]}
+        steps = [loop.h * (1 - STEP_RTOL), loop.h * (1 + STEP_RTOL)]
+    out = {**g, **{f"{k}_naive": v for k, v in naive.items()}, "trim_per_rate": trim_per_rate,
+           "V_limit": np.array([des.voltage_limit]), "step_range": np.array(steps), "law": loop.law,
+           "master": loop.master}
+    return {**out, **estimator_law(des, trim_per_rate, len(g["K1"][0]) if des.estimator is None else None)}
+
+
+def estimator_law(des: ControllerDesign, trim_per_rate: np.ndarray, n_measured: int | None) -> dict:
+    """The estimator entries of the controller data (fmu_interface.MODEL_DATA).  With
+    sensors: V = T P_cmd + v0 - K_est x^ + K3 V_prev with the deviations taken from the
+    commanded trim, x^ - x_eq(P_cmd), x_eq(P) = g (P - P_d), g = -A^-1 B trim_per_rate (the
+    trimmed roll at P of the design model), so
+    T = (I + K_u) trim_per_rate + K_x g, v0 = -K_x g P_d, K3 = -K_u; T, K1 = K2 = 0 replace
+    the state-feedback gains (and their naive versions: the naive estimator only drops
+    D dV).  n_measured: the number of measured signals of a state-feedback law (the
+    est_* entries are then placeholders)."""
+    red, loop, est = des.reduced, des.loop, des.estimator
+    ne = len(red.electrode_names)
+    V_trim_d = red.trim_voltage * red.roll_pattern
+    if est is None:
+        z = np.zeros((1, 1))
+        return {"n_est": np.array([0.0]), "est_Phi": z, "est_Gamma": np.zeros((1, ne)),
+                "est_C": np.zeros((n_measured, 1)), "est_D": np.zeros((n_measured, ne)),
+                "est_L": np.zeros((1, n_measured)), "est_J": np.zeros((1, n_measured)),
+                "m_offset": np.zeros(n_measured), "K_est": np.zeros((ne, 1)), "v0": np.zeros(ne),
+                "V_trim_d": V_trim_d, "P_design": np.array([red.roll_rate])}
+    A, B = red.state_matrices()
+    g = -np.linalg.solve(A, B @ trim_per_rate)
+    T = (np.eye(ne) + loop.K_u) @ trim_per_rate + loop.K_x @ g
+    ns = est.C.shape[0]
+    zeros = {"K1": np.zeros((ne, ns)), "K2": np.zeros((ne, ne)), "K3": -loop.K_u, "T": T}
+    return {**zeros, **{f"{k}_naive": v for k, v in zeros.items()},
+            "n_est": np.array([float(est.n_states)]), "est_Phi": est.Phi, "est_Gamma": est.Gamma, "est_C": est.C,
+            "est_D": est.D, "est_L": est.L, "est_J": est.J, "m_offset": est.offset,
+            "K_est": estimator_gain(loop, red.n_modes, est.n_modes), "v0": -loop.K_x @ g * red.roll_rate,
+            "V_trim_d": V_trim_d, "P_design": np.array([red.roll_rate]),
+            # the estimator's model is the ZOH at the design step: it holds at that step only
+            "step_range": np.array([loop.h * (1 - STEP_RTOL), loop.h * (1 + STEP_RTOL)])}
+
+
+STEP_RTOL = 1e-9
+"""A sampled controller accepts its design step to this relative tolerance."""
+
+
+def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.ndarray, D_out: np.ndarray,
+                       x0_names: list[str], V_names: list[str]) -> list[Variable]:
+    """The plant's real dependencies, from the sparsity of y = C_out x + D_out dV + y0:
+    Outputs (during stepping) on the inputs V with D_out[i, j] != 0; InitialUnknowns on
+    those and on the parameters that start the states with C_out[i, k] != 0.  The table's
+    declared `depends` is an upper bound: a computed dependency outside it is a bug."""
+    row = {name: i for i, name in enumerate(outputs)}
+    position = {w.name: k for k, w in enumerate(variables)}     # FMI lists dependencies in table order
+    out = []
+    for v in variables:
+        if v.causality != "output":
+            out.append(v)
+            continue
+        i = row[v.name]
+        dep = tuple(V_names[j] for j in np.flatnonzero(D_out[i]))
+        assert set(dep) <= set(v.depends), f"{v.name} depends on {dep}, declared {v.depends}"
+        init = set(dep) | {x0_names[k] for k in np.flatnonzero(C_out[i])}
+        out.append(replace(v, depends=dep, init_depends=tuple(sorted(init, key=position.get))))
+    return out
+
+
+def loop_condition(des: ControllerDesign, h: float) -> dict:
+    """Stability of the continuous-time RSS law K sampled at step h [s], every way.
+
+    Compensated (the controller removes the plant's feedthrough with V_held): the sampled
+    loop of builder.control.sampled.continuous_law, u_k = -(I + K B)^-1 K A x_k, under a
+    Gauss-Seidel master and under a Jacobi one (the law one step late).  Naive (the
+    controller uses the accelerations of the previous voltages as they are): state
+    [x_k, dV_{k-1}] with dV_k = -K (A x_k + B dV_{k-1}); its spectral radius must be < 1,
+    and as h -> 0 it tends to max(rho(Phi), rho(K B)), so rho(K B) < 1 is the condition
+    for small steps."""
+    rss = des.rss
+    A, B, K = rss.A, rss.B, rss.K
+    loop = continuous_law(A, B, rss.Q, rss.R, K, h, "gauss-seidel")
+    Phi, Gam = loop.Phi, loop.Gamma
+    KB = K @ B
+    naive = np.block([[Phi - Gam @ K @ A, -Gam @ KB], [-K @ A, -KB]])
+    rho = lambda M: float(np.abs(np.linalg.eigvals(M)).max())
+    comp, jacobi = loop.spectral_radius_under("gauss-seidel"), loop.spectral_radius_under("jacobi")
+    return {"step_size_s": h, "rho_KB": rho(KB), "naive_spectral_radius": rho(naive),
+            "naive_stable": rho(naive) < 1.0, "compensated_spectral_radius": comp,
+            "compensated_stable": comp < 1.0, "jacobi_spectral_radius": jacobi, "jacobi_stable": jacobi < 1.0,
+            "closed_loop_fastest_pole_per_s": float(np.abs(np.linalg.eigvals(rss.closed_loop)).max())}
+
+
+def content_guid(cfg: WingConfig, kind: str, backend: str = "native") -> str:
+    """uuid5 of the canonical configuration (every parsed setting), the package version,
+    the FMU kind and the backend: the same configuration gives the same GUID."""
+    canon = {"config": canonical_config(cfg), "version": __version__, "kind": kind}
+    if backend != "python":                  # the python backend keeps the GUIDs it always had
+        canon["backend"] = backend
+    digest = hashlib.sha256(json.dumps(canon, sort_keys=True, default=str).encode()).hexdigest()
+    return "{" + str(uuid.uuid5(_GUID_NAMESPACE, digest)) + "}"
+
+
+def canonical_config(cfg: WingConfig) -> dict:
+    """Every parsed setting of a case as JSON-ready data (the materials as used)."""
+    d = {}
+    for k in ("geometry", "mesh", "layers", "electrodes", "boundary", "flight", "aero", "roll", "damping",
+              "reduction", "control", "fmu", "sensors"):
+        v = getattr(cfg, k)
+        d[k] = [asdict(x) for x in v] if isinstance(v, tuple) else asdict(v)
+    d["materials"] = {k: asdict(m) if hasattr(m, "__dataclass_fields__") else str(m) for k, m in cfg.materials.items()}
+    return d

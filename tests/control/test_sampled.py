@@ -1,0 +1,357 @@
+"""Sampled-data RSS-LQR (builder.control.sampled) and the FMUs that run it.
+
+References: the closed form of the sampled cost of a scalar plant (Van Loan's integral
+done by hand); the continuous-time RSS gain (the limit h -> 0); the cost of the loop by
+brute-force summation along its trajectory; the issue's own observations of the
+continuous law (stable at 1-5 ms and diverging at 10 ms in a Gauss-Seidel master,
+diverging at 5 ms and fine at 1-2 ms in libcosim's Jacobi master); the paper's manoeuvre
+(1.5 rad/s held, modes decaying) co-simulated in our master and in libcosim.
+
+The co-simulated pairs are the default's: the controller reads the default sensors
+through its Kalman filter and the plant is the 30-mode truth plant (issue "Physical
+sensor ports": 1 ms and 10 ms, both orderings, fmpy and libcosim; libcosim is a Jacobi
+master, so it runs the Jacobi builds).
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from builder import config
+from builder.fmi.cosim import CoSimulationDiverged, cosimulate, cosimulate_libcosim
+from builder.fmi.build import DesignCheckError, build
+from builder.fmi.interface import CONTROLLER_FILE, SSP_FILE
+from builder.control.sampled import continuous_law, discretise, sampled_design
+
+P_D = 1.5
+
+
+@pytest.fixture(scope="module")
+def plant():
+    from validation.common import wing_design
+    _, _, des = wing_design(False)
+    r = des.rss
+    return r.A, r.B, r.Q, r.R, r.K
+
+
+def _cfg(**over):
+    return config.load_default(over)
+
+
+PAPER_LOOP = {"control.feedback": "state", "fmu.plant_modes": 10}
+"""The paper's state-derivative loop on the design model itself (the continuous law's
+step limits are properties of that loop; on the truth plant it is unstable at 1 ms)."""
+
+
+# ----------------------------------------------------------------------------------
+# The discretisation and the design
+# ----------------------------------------------------------------------------------
+
+def test_sampled_cost_weight_matches_the_scalar_closed_form():
+    """x' = a x + b u, u held: x'(s) = e^(a s) (a x0 + b u), so the cost over one step is
+    q (e^(2 a h) - 1) / (2 a) (a x0 + b u)^2 + r h u^2."""
+    a, b, q, r, h = 3.0, -2.0, 0.7, 0.05, 0.04
+    Phi, Gam, W = discretise(np.array([[a]]), np.array([[b]]), np.array([[q]]), np.array([[r]]), h)
+    c = q * (math.exp(2 * a * h) - 1) / (2 * a)
+    ref = c * np.outer([a, b], [a, b]) + np.diag([0.0, r * h])
+    assert np.allclose(W, ref, rtol=1e-12, atol=0)
+    assert Phi[0, 0] == pytest.approx(math.exp(a * h), rel=1e-14)
+    assert Gam[0, 0] == pytest.approx(b * (math.exp(a * h) - 1) / a, rel=1e-13)
+
+
+@pytest.mark.parametrize("master", ["gauss-seidel", "jacobi"])
+def test_sampled_gains_tend_to_the_continuous_rss_gain(plant, master):
+    """As h -> 0 the sampled design's state gain tends to the continuous law's exact
+    sampled form (I + K B)^-1 K A, at first order in h: the error is O(h |lambda|max)
+    with the fastest closed-loop pole at 155 1/s, so 2e-3 at h = 10 us (measured 1.3e-3
+    Gauss-Seidel, 5.9e-4 Jacobi), and it drops tenfold per decade of h."""
+    A, B, Q, R, K = plant
+    ref = continuous_law(A, B, Q, R, K, 1e-5, master).K_x
+    err = {}
+    for h in (1e-4, 1e-5):
+        s = sampled_design(A, B, Q, R, h, master)
+        err[h] = np.linalg.norm(s.K_x - ref) / np.linalg.norm(ref)
+        # Jacobi: the gain on the already-decided voltage vanishes with h (one step of delay)
+        assert np.linalg.norm(s.K_u) <= 5e3 * h
+    assert err[1e-5] < 2e-3
+    assert 8 < err[1e-4] / err[1e-5] < 12
+
+
+@pytest.mark.parametrize("master,steps", [("gauss-seidel", (1e-3, 2e-3, 5e-3)), ("jacobi", (1e-3, 2e-3))])
+def test_sampled_design_costs_no_more_than_the_continuous_law_on_the_sampled_loop(plant, master, steps):
+    """The paper's cost J, exactly on the loop that runs (both laws where the continuous
+    one is stable): the sampled design is optimal for it, so J_sampled <= J_continuous
+    from the roll start and from the mode-decay start.  This can fail (it did, through an
+    inaccurate Lyapunov solver, before the cost used Smith's doubling)."""
+    A, B, Q, R, K = plant
+    n, m = B.shape
+    starts = []
+    x = np.zeros(n)
+    x[0] = -P_D
+    starts.append(x)
+    x = np.zeros(n)
+    x[1] = x[2] = 1e-5
+    starts.append(x)
+    for h in steps:
+        s, c = sampled_design(A, B, Q, R, h, master), continuous_law(A, B, Q, R, K, h, master)
+        Ps, Pc = s.cost_matrix(), c.cost_matrix()
+        for x0 in starts:
+            z0 = x0 if master == "gauss-seidel" else np.r_[x0, np.zeros(m)]
+            Js, Jc = z0 @ Ps @ z0, z0 @ Pc @ z0
+            assert np.isfinite(Jc) and Js <= Jc * (1 + 1e-9), (h, Js, Jc)
+
+
+def test_loop_cost_equals_brute_force_summation(plant):
+    """cost_matrix (Smith's doubling) against the sum of z_k^T W_d z_k along the loop's
+    trajectory (40,000 steps: the slowest pole 0.99722^40000 = 1e-48)."""
+    A, B, Q, R, K = plant
+    s = sampled_design(A, B, Q, R, 1e-3, "jacobi")
+    M, W = s.closed_loop, s.W_d
+    z = np.zeros(M.shape[0])
+    z[0] = -P_D
+    z0, J = z.copy(), 0.0
+    for _ in range(40000):
+        J += z @ W @ z
+        z = M @ z
+    assert z0 @ s.cost_matrix() @ z0 == pytest.approx(J, rel=1e-9)
+
+
+def test_stability_map_reproduces_the_reported_limits_of_the_continuous_law(plant):
+    """The issue observed the continuous law stable at 1-5 ms and diverging at 10 ms in a
+    Gauss-Seidel master, and diverging at 5 ms, fine at 1-2 ms, in libcosim (Jacobi)."""
+    from builder.control.sampled import largest_stable_step
+    A, B, Q, R, K = plant
+    gs = largest_stable_step("continuous", A, B, Q, R, K, "gauss-seidel")["largest_stable_step_s"]
+    ja = largest_stable_step("continuous", A, B, Q, R, K, "jacobi")["largest_stable_step_s"]
+    assert 5e-3 < gs < 10e-3
+    assert 2e-3 < ja < 5e-3
+    for master in ("gauss-seidel", "jacobi"):
+        r = largest_stable_step("sampled", A, B, Q, R, K, master)
+        assert r["stable_on_grid"] and max(r["spectral_radius"]) < 1.0
+
+
+# ----------------------------------------------------------------------------------
+# Builds: refused loops, failed checks, clipping, the committed summary
+# ----------------------------------------------------------------------------------
+
+def test_build_refuses_an_unstable_law_and_names_the_largest_stable_step(tmp_path):
+    cfg = _cfg(**{"control.law": "continuous", "fmu.step_size": 0.01})
+    with pytest.raises(DesignCheckError, match=r"unstable at \[fmu\] step_size = 0.01 s under a gauss-seidel "
+                                               r"master .*largest stable step is 0.006\d* s"):
+        build(cfg, tmp_path, progress=lambda *_: None)
+    assert not list(tmp_path.glob("*.fmu"))
+
+
+def test_failed_voltage_check_stops_the_build_unless_allowed_and_the_fmu_clips(tmp_path):
+    # 1.02e5 V/m on the 0.5 mm layers: a 51 V limit, below the manoeuvre's 54.1 V peak but
+    # above the 47.38 V trim (at 47.4 V the open-loop unstable wing, +80.6 1/s, would have
+    # no authority left and is lost: physics, not a fault of the clipping)
+    cfg = _cfg(**{"control.field_limit": 1.02e5})
+    with pytest.raises(DesignCheckError, match="peak_voltage_within_limit .*> limit 51.0 V"):
+        build(cfg, tmp_path / "refused", progress=lambda *_: None)
+    assert not (tmp_path / "refused").exists() or not list((tmp_path / "refused").glob("*.fmu"))
+    s = build(cfg, tmp_path / "allowed", progress=lambda *_: None, allow_failed_checks=True)
+    assert s["failed_checks"] == ["peak_voltage_within_limit"]
+    r = cosimulate(tmp_path / "allowed", 4.0, 1e-3)
+    V = np.abs(r.values[:-1, [r.names.index("V[1]"), r.names.index("V[2]")]])
+    assert V.max() == pytest.approx(51.0, rel=1e-12)              # clipped at the limit
+    assert r.saturated_steps > 0
+    late = r.time >= 2.0
+    assert np.max(np.abs(r["roll_rate"][late] / P_D - 1)) < 0.01     # and still holds the roll
+
+
+def test_committed_summary_has_the_stability_map():
+    from pathlib import Path
+    s = json.loads((Path(__file__).resolve().parents[2] / "fmus" / "build_summary.json").read_text())
+    assert s["law"] == "sampled" and s["master"] == "gauss-seidel"
+    for law in ("sampled", "continuous"):
+        for master in ("gauss-seidel", "jacobi"):
+            r = s["stability_map"][law][master]
+            assert len(r["grid_s"]) == len(r["spectral_radius"]) and r["grid_s"][0] == pytest.approx(1e-4)
+            assert r["grid_s"][-1] == pytest.approx(5e-2)
+    assert s["sampled_loop"]["spectral_radius"] < 1
+    assert "timings_s" not in s                                       # nothing run-specific is committed
+
+
+# ----------------------------------------------------------------------------------
+# The paper's manoeuvre at 1, 5 and 10 ms, both orderings, our master and libcosim
+# ----------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def builds(tmp_path_factory, default_build):
+    root = tmp_path_factory.mktemp("sampled_builds")
+    default = config.load_default()
+    out = {}
+    for h in (1e-3, 5e-3, 1e-2):
+        for master in ("gauss-seidel", "jacobi"):
+            if (h, master) == (default.fmu.step_size, default.fmu.master):
+                out[(h, master)] = default_build    # the default case itself: the session's build
+                continue
+            d = root / f"{master}_{h:g}"
+            build(_cfg(**{"fmu.step_size": h, "fmu.master": master}), d, progress=lambda *_: None)
+            out[(h, master)] = d
+    assert default_build in out.values(), "the default case is one of the steps and masters built here"
+    return out
+
+
+CASES = [(h, m) for h in (1e-3, 5e-3, 1e-2) for m in ("gauss-seidel", "jacobi")]
+
+
+def _holds_the_roll(time, P):
+    late = time >= 2.0
+    return float(np.max(np.abs(P[late] / P_D - 1)))
+
+
+@pytest.mark.parametrize("h,master", CASES)
+def test_sampled_pair_holds_the_roll_and_damps_the_modes_in_our_master(builds, h, master):
+    d = builds[(h, master)]
+    r = cosimulate(d, 4.0, h, master=master, record=("roll_rate",))
+    assert _holds_the_roll(r.time, r["roll_rate"]) < 0.01                 # issue: within 1 % after 2 s
+    m = cosimulate(d, 1.5, h, master=master, record=("chi[1]", "chi[2]"),
+                   plant_parameters={"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5})
+    for i in (1, 2):
+        assert np.max(np.abs(m[f"chi[{i}]"][m.time >= 1.0])) < 0.1 * 1e-5  # issue: below 10 % after 1 s
+
+
+@pytest.mark.parametrize("h", [1e-3, 5e-3, 1e-2])
+def test_jacobi_designed_pair_holds_the_roll_and_damps_the_modes_in_libcosim(builds, h):
+    """libcosim's master is Jacobi: the pair built for [fmu] master = "jacobi"."""
+    d = builds[(h, "jacobi")]
+    r = cosimulate_libcosim(d / SSP_FILE, 4.0, h, record=("roll_rate",))
+    assert _holds_the_roll(r.time, r["roll_rate"]) < 0.01
+    m = cosimulate_libcosim(d / SSP_FILE, 1.5, h, record=("chi[1]", "chi[2]"),
+                            plant_parameters={"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5})
+    for i in (1, 2):
+        assert np.max(np.abs(m[f"chi[{i}]"][m.time >= 1.0])) < 0.1 * 1e-5
+
+
+def test_libcosim_and_our_jacobi_master_give_the_same_run(builds):
+    """Two Jacobi masters, one in C++: the same trajectory to round-off (our rows start
+    at t = 0, libcosim's at t = h)."""
+    d = builds[(5e-3, "jacobi")]
+    ours = cosimulate(d, 2.0, 5e-3, master="jacobi", record=("roll_rate",))
+    lc = cosimulate_libcosim(d / SSP_FILE, 2.0, 5e-3, record=("roll_rate",))
+    assert np.max(np.abs(ours["roll_rate"][1:] - lc["roll_rate"])) < 1e-10 * P_D
+
+
+def test_ordering_mismatch_is_reported(builds):
+    s = json.loads((builds[(1e-2, "gauss-seidel")] / "build_summary.json").read_text())
+    assert s["other_ordering"]["master"] == "jacobi" and not s["other_ordering"]["stable"]
+
+
+# ----------------------------------------------------------------------------------
+# The controller FMU refuses a step it is not designed for; a diverging run is an error
+# ----------------------------------------------------------------------------------
+
+def _controller(d):
+    md = read_model_description(str(d / CONTROLLER_FILE))
+    unzip = extract(str(d / CONTROLLER_FILE))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="c")
+    f.instantiate(loggingOn=True)
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    return f
+
+
+def test_sampled_controller_refuses_another_step(builds, capfd):
+    f = _controller(builds[(5e-3, "gauss-seidel")])
+    try:
+        with pytest.raises(FMICallException) as exc:
+            f.doStep(0.0, 5.1e-3)
+        assert exc.value.status == 3
+        out = capfd.readouterr().out
+        assert "0.0051" in out and "designed for h = 0.005" in out
+        f.doStep(0.0, 5e-3 * (1 + 5e-10))                  # within the 1e-9 relative tolerance
+    finally:
+        f.terminate()
+        f.freeInstance()
+
+
+def test_continuous_controller_refuses_steps_beyond_its_stable_limit(tmp_path, capfd):
+    d = tmp_path / "cont"
+    build(_cfg(**PAPER_LOOP, **{"control.law": "continuous"}), d, progress=lambda *_: None)
+    limit = json.loads((d / "build_summary.json").read_text())["sampled_loop"]["largest_stable_step_s"]
+    f = _controller(d)
+    try:
+        f.doStep(0.0, 2e-3)                                # any stable step is fine
+        with pytest.raises(FMICallException):
+            f.doStep(2e-3, 1.01 * limit)
+        assert "the largest step at which this controller (continuous law, gauss-seidel master) is stable" \
+               in capfd.readouterr().out
+    finally:
+        f.terminate()
+        f.freeInstance()
+
+
+def test_a_diverging_run_stops_with_the_time_and_step(builds):
+    # a Jacobi design run by a Gauss-Seidel master at 5 ms: spectral radius 3.26
+    with pytest.raises(CoSimulationDiverged, match=r"diverged at t = [0-9.]+ s with a step of 0.005 s") as exc:
+        cosimulate(builds[(5e-3, "jacobi")], 4.0, 5e-3, master="gauss-seidel")
+    assert 0 < exc.value.time < 4.0
+
+
+def test_a_saturated_limit_cycle_is_bounded_and_reported(tmp_path):
+    """The naive continuous law (no feedthrough compensation; spectral radius 1.26 at
+    1 ms) no longer runs away: the clipped voltages chatter at the limit and the roll
+    misses its command, which the run's saturation count shows."""
+    d = tmp_path / "cont"
+    build(_cfg(**PAPER_LOOP, **{"control.law": "continuous"}), d, progress=lambda *_: None)
+    r = cosimulate(d, 2.0, 1e-3, compensate_feedthrough=False)
+    assert r.saturated_steps > 0.5 * r.steps
+    assert np.max(np.abs(r.values[:-1, r.names.index("V[1]")])) == pytest.approx(15000.0, rel=1e-12)
+    assert _holds_the_roll(r.time, r["roll_rate"]) > 0.01
+
+
+def test_cli_cosim_names_the_largest_stable_step_when_a_run_diverges(builds, capsys):
+    from builder.cli import main
+    d = builds[(5e-3, "jacobi")]                            # a Jacobi design run Gauss-Seidel: unstable
+    assert main(["cosim", str(d), "--master", "gauss-seidel", "--out", str(d / "out")]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    assert "diverged at t =" in err and "step of 0.005 s" in err and "largest stable step" in err
+
+
+def test_cli_cosim_refuses_a_step_the_sampled_build_is_not_designed_for(builds, capsys):
+    from builder.cli import main
+    assert main(["cosim", str(builds[(1e-3, "gauss-seidel")]), "--step", "0.01"]) == 2
+    assert "designed for h = 0.001 s; rebuild with [fmu] step_size = 0.01" in capsys.readouterr().err
+
+
+def test_cli_cosim_reports_whether_the_command_was_met(builds, capsys, tmp_path):
+    from builder.cli import main
+    assert main(["cosim", str(builds[(1e-3, "gauss-seidel")]), "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "command met (1 % after 2 s)" in out and "envelope after 1 s" in out
+    assert main(["cosim", str(builds[(1e-3, "gauss-seidel")]), "--stop-time", "0.8", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "command not assessed" in out and "no envelope after 1 s" in out
+
+
+@pytest.mark.parametrize("over,words", [({"control.law": "discrete"}, "control.law"),
+                                        ({"fmu.master": "parallel"}, "fmu.master")])
+def test_config_refuses_an_unknown_law_or_master(over, words):
+    from builder.errors import ConfigError
+    with pytest.raises(ConfigError, match=words):
+        _cfg(**over)
+
+
+def test_zoh_is_the_hold_of_the_cost_discretisation(plant):
+    """builder.control.sampled.zoh (the hold alone) against discretise's Phi and Gamma (the same
+    hold out of Van Loan's doubled exponential): one matrix exponential each, so equal to
+    round-off."""
+    from builder.control.sampled import zoh
+    A, B, Q, R, _ = plant
+    for h in (1e-3, 1e-2):
+        Phi, Gam = zoh(A, B, h)
+        Phi2, Gam2, _ = discretise(A, B, Q, R, h)
+        np.testing.assert_allclose(Phi, Phi2, rtol=0, atol=1e-12 * np.abs(Phi2).max())
+        np.testing.assert_allclose(Gam, Gam2, rtol=0, atol=1e-12 * np.abs(Gam2).max())
+    with pytest.raises(ValueError, match="h: 0.0 s given"):
+        zoh(A, B, 0.0)
