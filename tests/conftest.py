@@ -24,14 +24,17 @@ FMUS = ROOT / "fmus"
 
 
 def pytest_configure(config):
-    """Under pytest-xdist (the default: pyproject.toml's addopts) each worker process gets
-    one BLAS thread: on this project's 2-core machines two workers with two OpenBLAS
-    threads each ran the suite in 9.5 min against 3.9 min with one (the dense eigen-solves
-    spin on the busy cores).  Set before the workers start, so they inherit it; a value
-    the caller set is kept."""
-    if getattr(config.option, "numprocesses", None):
-        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-            os.environ.setdefault(var, "1")
+    """One BLAS thread for the whole suite, in this process (threadpoolctl) and in every
+    process it starts (the pytest-xdist workers, the CLI subprocesses, Dask workers, which
+    inherit the variables; a value the caller set is kept).  Two reasons: on this
+    project's 2-core machines two xdist workers with two OpenBLAS threads each ran the
+    suite in 9.5 min against 3.9 min with one (the dense eigen-solves spin on the busy
+    cores); and a build's rounding depends on the thread count, which the comparisons with
+    the committed fmus/ (built with one thread, fmus/README.md) must not."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    from threadpoolctl import threadpool_limits
+    config._smartwing_blas_limit = threadpool_limits(int(os.environ["OPENBLAS_NUM_THREADS"]))
 
 
 def pytest_collection_modifyitems(items):
