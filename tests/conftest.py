@@ -10,7 +10,6 @@ builds its own.
 
 import copy
 import os
-import shutil
 import tomllib
 from pathlib import Path
 
@@ -71,16 +70,8 @@ def default_build(tmp_path_factory):
     """A fresh build of the default case on this machine (``smartwing build``'s defaults:
     native FMI 2.0 where a C compiler is found), shared read-only by every test that needs
     the default pair built by the code under test rather than the committed one; a test
-    that changes it works on a copy (``default_build_copy``)."""
+    that changes it works on a copy of it."""
     from builder.fmi.build import build
     out = tmp_path_factory.mktemp("default_build") / "fmus"
     build(config.load_default(), out, progress=lambda *_: None)
-    return out
-
-
-@pytest.fixture
-def default_build_copy(default_build, tmp_path):
-    """A private copy of ``default_build`` (a folder named fmus) to change or rebuild over."""
-    out = tmp_path / "fmus"
-    shutil.copytree(default_build, out)
     return out

@@ -68,7 +68,7 @@ def test_no_module_imports_a_later_stage(path):
         f"{t} (stage {STAGES[_stage(t)]}, line {line})" for line, t in late)
 
 
-def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
+def test_the_check_sees_an_upward_import(monkeypatch):
     """The check itself: a lazy relative import of a later stage inside a function is found."""
     bad = ROOT / "builder" / "fe" / "_upward_probe.py"
     src = "def f():\n    from ..fmi.build import build\n    return build\n"
