@@ -311,7 +311,7 @@ def _cmd_modes(args) -> int:
 
 def main(argv=None) -> int:
     from . import __version__
-    from .config import MASTERS
+    from .config import ORDERINGS
     parser = argparse.ArgumentParser(prog="smartwing", description="Smart piezo-actuated wing to FMUs.")
     parser.add_argument("--version", action="version", version=f"smartwing-fmu {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -365,8 +365,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="cosim_results", help="folder for CSV and PNG (default: ./cosim_results)")
     p.add_argument("--stop-time", type=float, help="run length [s] (default: the build's, 4 s)")
     p.add_argument("--step", type=float, help="communication step [s] (default: the build's, 1 ms)")
-    p.add_argument("--master", choices=MASTERS,
-                   help="ordering of the master (default: the one the build's controller is designed for)")
+    p.add_argument("--master", choices=ORDERINGS,
+                   help="ordering of the master: gauss-seidel (controller first, the default), "
+                        "gauss-seidel-plant-first, jacobi (libcosim, fmpy's SSP runner) or omsimulator (step both, "
+                        "then connection by connection); the controller finds the timing class by itself")
     p.add_argument("--noise-seed", type=int, metavar="N",
                    help="drive the plant's sensor-noise inputs with the configured densities, seeded with N "
                         "(default: ideal sensors)")

@@ -12,10 +12,14 @@ hold), so the step is exact for any step size h:
 
     x(t + h) = Phi(h) x(t) + Gamma(h) [dV; 1],   [[Phi, Gamma], [0, I]] = expm([[A, [B c]], [0, 0]] h)
 
-(Phi, Gamma cached per h).  Outputs y = C_out x + D_out dV + y0 (table order of
-variables.json): roll angle, rate and acceleration, chi, chi', chi'' and the right tip's
-vertical displacement (trim twist + T chi + R_s dV) and acceleration (T chi'') at the
-leading and trailing edges.  The accelerations depend directly on V (feedthrough).
+(Phi, Gamma cached per h).  Outputs y = C_out x + D_out u + y0 (u = [dV; noise], table
+order of variables.json): roll angle, rate and acceleration, chi, chi', chi'', the right
+tip's vertical displacement (trim twist + T chi + R_s dV) and acceleration (T chi'') at the
+leading and trailing edges, V_held and the sensor signals.  They are latched
+(docs/model.md, "Ports that do not depend on the master's ordering"): computed at the end
+of initialisation and then only at the end of each doStep, from the new state and the
+inputs held over that step (the left limit at t_k+1); setting V between steps does not
+change them.
 
 Data: resources/plant.npz (A, B, c, V_trim, C_out, D_out, y0, roll_rate_design) and
 resources/variables.json.  Runtime: standard library, numpy, pythonfmu.
@@ -77,6 +81,11 @@ class SmartwingPlant(_common.TableSlave):
         x[2:2 + self.n] = self.values[self.p_chi0]
         x[2 + self.n:] = self.values[self.p_chid0]
         self.x = x
+        self._latch()
+
+    def _latch(self):
+        dV = self.values[self.in_ix] - self.V_trim
+        self.values[self.output_ix] = self.C_out @ self.x + self.D_out @ dV + self.y0
 
     def _matrices(self, h):
         m = self._cache.get(h)
@@ -92,7 +101,7 @@ class SmartwingPlant(_common.TableSlave):
         np.dot(Phi, self.x, out=self._xn)
         self._xn += Gamma @ self._u
         self.x, self._xn = self._xn, self.x
+        self._latch()                # t_k+1 minus: the new state with the inputs held over the step
 
     def update_outputs(self):
-        dV = self.values[self.in_ix] - self.V_trim
-        self.values[self.output_ix] = self.C_out @ self.x + self.D_out @ dV + self.y0
+        pass                         # latched in advance() and at the end of initialisation

@@ -20,7 +20,7 @@ The names below are the public interface (``builder.config.load`` and friends).
 from ..errors import ConfigError, Problem
 from .case import (
     DEFAULT_FLIGHT, DEFAULT_NOISE_DENSITY, ELEMENTS, ESTIMATORS, FEEDBACKS, FIELD_LIMIT_V_PER_M, FMI_VERSIONS, LAWS,
-    MASTERS, MODELS, PISTON_THEORY_MIN_MACH, PLANT_MODES_BELOW_HZ, PLANT_MODES_FACTOR, POLINGS, SENSOR_KINDS,
+    MASTERS, MODELS, ORDERINGS, TIMING_CLASS, PISTON_THEORY_MIN_MACH, PLANT_MODES_BELOW_HZ, PLANT_MODES_FACTOR, POLINGS, SENSOR_KINDS,
     SENSOR_UNITS, SIDES, SKEW_RANGE_DEG, STATION_TOL, TOP_LEVEL, AeroSpec, Boundary, ControlSpec, DampingSpec,
     Electrode, FlightCondition, FmuSpec, Geometry, Layer, MeshSpec, ReductionSpec, RollSpec, SensorSpec, WingConfig,
     default_sensors)

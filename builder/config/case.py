@@ -267,6 +267,12 @@ def default_sensors(geometry: "Geometry") -> tuple[SensorSpec, ...]:
 
 
 MASTERS = ("gauss-seidel", "jacobi")
+"""The two timing classes a controller is designed for: the voltage computed from the
+samples at t_k is held from t_k ("gauss-seidel") or from t_k+1 ("jacobi")."""
+TIMING_CLASS = {"gauss-seidel": "gauss-seidel", "gauss-seidel-plant-first": "gauss-seidel",
+                "jacobi": "jacobi", "omsimulator": "jacobi"}
+"""The fixed-step master orderings of real hosts (builder.fmi.cosim) and their timing class."""
+ORDERINGS = tuple(TIMING_CLASS)
 FMI_VERSIONS = (2, 3)
 
 

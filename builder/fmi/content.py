@@ -85,33 +85,42 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     acc_x = np.zeros((n, N))                              # chi'' = acc_x x + F dV
     acc_x[:, 2:2 + n] = -plant_red.stiffness
     acc_x[:, 2 + n:] = -plant_red.damping
-    rows_C, rows_D, y0 = [], [], []
+    rows_C, rows_D, y0, structure = [], [], [], []
     no_noise = np.zeros(ns)
+    # The structure of each output's equation (the states and inputs it is built from),
+    # declared from the equations rather than from the numbers: the modal matrices
+    # (stiffness, damping, input, mode shapes at a point) are full, the basis W couples
+    # the coordinates its nonzero pattern says.
+    phi, dP, volt = {0}, {1}, set(range(ne))
+    chi, chid = set(range(2, 2 + n)), set(range(2 + n, N))
 
-    def add(C, D, y=0.0, noise=no_noise):
+    def add(C, D, y=0.0, noise=no_noise, states=frozenset(), inputs=frozenset()):
         rows_C.append(C), rows_D.append(np.concatenate([D, noise])), y0.append(y)
+        structure.append((set(states), set(inputs)))
     e = np.eye(N)
-    add(e[0], np.zeros(ne))                               # roll_angle
-    add(e[1], np.zeros(ne), red.roll_rate)                # roll_rate
-    add(-red.roll_a * e[1], red.roll_input)               # roll_acceleration
+    add(e[0], np.zeros(ne), states=phi)                   # roll_angle
+    add(e[1], np.zeros(ne), red.roll_rate, states=dP)     # roll_rate
+    add(-red.roll_a * e[1], red.roll_input, states=dP, inputs=volt)   # roll_acceleration
     for i in range(n):
-        add(W[i] @ e[2:2 + n], np.zeros(ne))              # chi
+        add(W[i] @ e[2:2 + n], np.zeros(ne), states={2 + j for j in np.flatnonzero(W[i])})          # chi
     for i in range(n):
-        add(W[i] @ e[2 + n:], np.zeros(ne))               # chi'
+        add(W[i] @ e[2 + n:], np.zeros(ne), states={2 + n + j for j in np.flatnonzero(W[i])})      # chi'
     for i in range(n):
-        add(W[i] @ acc_x, W[i] @ plant_red.input)         # chi''
+        add(W[i] @ acc_x, W[i] @ plant_red.input, states=chi | chid, inputs=volt)                  # chi''
     for k in range(2):                                    # tip w: trim + T chi + R_s dV
         row = np.zeros(N)
         row[2:2 + n] = ST[k]
-        add(row, SR[k], tip_trim[k])
+        add(row, SR[k], tip_trim[k], states=chi, inputs=volt)
     for k in range(2):                                    # tip a: T chi''
-        add(ST[k] @ acc_x, ST[k] @ plant_red.input)
+        add(ST[k] @ acc_x, ST[k] @ plant_red.input, states=chi | chid, inputs=volt)
     for j in range(ne):                                   # V_held = V = V_trim + dV
-        add(np.zeros(N), np.eye(ne)[j], V_trim[j])
+        add(np.zeros(N), np.eye(ne)[j], V_trim[j], inputs={j})
     if ns:                                                # sensors (builder.control.sensors) + noise
         Cs, Ds, off = measurement(plant_red, des.sensors)
         for k in range(ns):
-            add(np.concatenate([[0.0], Cs[k]]), Ds[k], off[k], np.eye(ns)[k])
+            gyro = sensors[k].kind == "gyro"
+            add(np.concatenate([[0.0], Cs[k]]), Ds[k], off[k], np.eye(ns)[k],
+                states=dP if gyro else dP | chi | chid, inputs={ne + k} if gyro else volt | {ne + k})
     plant = {"A": A, "B": B, "c": c, "V_trim": np.concatenate([V_trim, np.zeros(ns)]), "C_out": np.array(rows_C),
              "D_out": np.array(rows_D), "y0": np.array(y0), "roll_rate_design": np.array(red.roll_rate)}
     ctrl_sensors = sensors if des.estimator is not None else None
@@ -129,7 +138,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     plant_native = {**{k: plant[k] for k in ("A", "B", "c", "V_trim", "C_out", "D_out", "y0")},
                     "vr_V": value_references(pv, V_names), "vr_out": value_references(pv, outputs),
                     "x0_vr": value_references(pv, x0_names), "x0_offset": x0_offset}
-    pv = _with_dependencies(pv, outputs, plant["C_out"], plant["D_out"], x0_names, V_names)
+    pv = _with_dependencies(pv, outputs, plant["C_out"], plant["D_out"], structure, x0_names, V_names)
     if ctrl_sensors is None:
         nr = red.n_modes
         m_names = ["roll_acceleration"] + [f"chi_dot[{i + 1}]" for i in range(nr)] + \
@@ -218,23 +227,27 @@ STEP_RTOL = 1e-9
 
 
 def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.ndarray, D_out: np.ndarray,
-                       x0_names: list[str], V_names: list[str]) -> list[Variable]:
-    """The plant's real dependencies, from the sparsity of y = C_out x + D_out dV + y0:
-    Outputs (during stepping) on the inputs V with D_out[i, j] != 0; InitialUnknowns on
-    those and on the parameters that start the states with C_out[i, k] != 0.  The table's
-    declared `depends` is an upper bound: a computed dependency outside it is a bug."""
-    row = {name: i for i, name in enumerate(outputs)}
+                       structure: list, x0_names: list[str], V_names: list[str]) -> list[Variable]:
+    """The plant's dependencies from the structure of y = C_out x + D_out u + y0 (fmu_data:
+    per output row, the states and inputs its equation is built from), so that every
+    machine writes the same modelDescription: Outputs (while stepping) depend on no input,
+    the outputs being latched at the end of each step; InitialUnknowns (in Initialization
+    Mode the outputs follow the inputs) on the inputs of the row's structure and on the
+    parameters that start its states.  The numbers must fit the structure: a nonzero
+    outside it is a bug (asserted), a structural zero is never declared."""
     position = {w.name: k for k, w in enumerate(variables)}     # FMI lists dependencies in table order
+    row = {name: i for i, name in enumerate(outputs)}
     out = []
     for v in variables:
         if v.causality != "output":
             out.append(v)
             continue
         i = row[v.name]
-        dep = tuple(V_names[j] for j in np.flatnonzero(D_out[i]))
-        assert set(dep) <= set(v.depends), f"{v.name} depends on {dep}, declared {v.depends}"
-        init = set(dep) | {x0_names[k] for k in np.flatnonzero(C_out[i])}
-        out.append(replace(v, depends=dep, init_depends=tuple(sorted(init, key=position.get))))
+        states, inputs = structure[i]
+        assert set(np.flatnonzero(C_out[i])) <= states and set(np.flatnonzero(D_out[i])) <= inputs, \
+            f"{v.name}: its numbers couple a state or input its structure does not"
+        init = {V_names[j] for j in inputs} | {x0_names[k] for k in states}
+        out.append(replace(v, depends=(), init_depends=tuple(sorted(init, key=position.get))))
     return out
 
 

@@ -1,7 +1,8 @@
 """Co-simulation master for the plant and controller FMUs (fmpy FMU2Slave or FMU3Slave),
 FMI 2.0 and 3.0 conformant, fixed communication step.
 
-One macro step from t_k to t_k + h, Gauss-Seidel (controller first, the default):
+The orderings of real hosts (ORDERINGS; docs/fmu_usage.md, "Hosts and orderings"), one
+macro step from t_k to t_k + h.  Gauss-Seidel (controller first, the default):
 
     y  = plant.getReal(outputs)            plant outputs at t_k (computed with V_held)
     controller.setReal(inputs, y)          the connected subset, zero-copy (shared buffer)
@@ -16,6 +17,24 @@ the outputs at t_k, so the voltages computed at t_k reach the plant one step lat
     y = plant.getReal(outputs); V = controller.getReal(V)
     controller.setReal(inputs, y); plant.setReal(V, V)
     controller.doStep(t_k, h); plant.doStep(t_k, h)
+
+Gauss-Seidel plant first (master="gauss-seidel-plant-first"): the plant steps on the
+voltages it holds, then the controller's doStep(t_k) reads the plant at t_k+1 and its
+voltages are set before the plant's next step:
+
+    plant.doStep(t_k, h); y = plant.getReal(outputs)
+    controller.setReal(inputs, y); controller.doStep(t_k, h)
+    plant.setReal(V, controller.getReal(V))
+
+OMSimulator's (master="omsimulator"): both FMUs step, then the connections are propagated
+one by one, the plant's V set from the controller before the plant's outputs are read:
+
+    controller.doStep(t_k, h); plant.doStep(t_k, h)
+    plant.setReal(V, controller.getReal(V)); controller.setReal(inputs, plant.getReal(outputs))
+
+The first two hold a voltage computed from the samples at t_k from t_k on, the other two
+from t_k+1 on: the two timing classes of builder.config.TIMING_CLASS, which the
+controller tells apart by itself from the V_held the plant reports.
 
 A diverging run is an error: the master stops at the first roll rate that is not finite
 or exceeds DIVERGENCE_FACTOR times the command, or the first tip deflection beyond
@@ -40,7 +59,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import MASTERS
+from ..config import ORDERINGS
 from ..errors import SmartwingError
 from .interface import CONTROLLER_FILE, PLANT_FILE
 
@@ -245,8 +264,8 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
     (build_summary.json "sensors"), standard deviation N / sqrt(2 h), one per step and
     sensor from numpy's default_rng(noise_seed) (the samples of t_k are on the plant's
     outputs at t_k); None: ideal sensors."""
-    if master not in MASTERS:
-        raise ValueError(f"master: {master!r}; one of {list(MASTERS)}")
+    if master not in ORDERINGS:
+        raise ValueError(f"master: {master!r}; one of {list(ORDERINGS)}")
     _check_run(stop_time, step_size)
     fmu_dir = Path(fmu_dir)
     steps = int(round(stop_time / step_size))
@@ -310,7 +329,7 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
         t0 = _time.perf_counter()
         try:
             _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip,
-                  master == "jacobi", noise_ops)
+                  master, noise_ops)
         except CoSimulationError:
             raise
         except Exception as exc:
@@ -356,40 +375,71 @@ def _noise_levels(fmu_dir: Path, plant: _Instance, h: float) -> tuple[list[str],
     return names, std
 
 
-def _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip, jacobi,
+def _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip, ordering,
           noise_ops=None):
-    """The stepping loop (module docstring), Gauss-Seidel or Jacobi; ops: the raw calls
-    (get_y, set_cin, get_v, set_v, ctrl_step, plant_step) of _Instance.reals/stepper;
-    noise_ops: (set_noise, its buffer, samples (steps + 1, ns)) or None: the samples of
-    t_k+1 go to the plant with the voltages, before its step, so that its outputs at t_k+1
-    carry them; locals only, nothing allocated per step."""
+    """The stepping loop of one ordering (module docstring); ops: the raw calls (get_y,
+    set_cin, get_v, set_v, ctrl_step, plant_step) of _Instance.reals/stepper; noise_ops:
+    (set_noise, its buffer, samples (steps + 1, ns)) or None: the samples of t_k+1 go to
+    the plant before its step k, so that its outputs at t_k+1 carry them.  data[k]: the
+    plant's outputs at t_k, then the voltages the plant held over step k.  Locals only,
+    nothing allocated per step."""
     get_y, set_cin, get_v, set_v, ctrl_step, plant_step = ops
     n_get, n_set, n_step = (plant.call_name(w) for w in ("get", "set", "step"))
-    for k in range(steps + 1):
-        t = k * step_size
-        plant.t = ctrl.t = t
+
+    def record(k, t):
         _check(get_y(), plant, n_get)
         _watch(y_buf, ip, itip, t, step_size, bound)
-        if k == steps:                       # last point: record only
-            np.take(y_np, rec_ix, out=data[k, :n_rec])
-            data[k, n_rec:] = np.nan
-            break
-        if jacobi:                           # every output first, then every input, then the steps
-            _check(get_v(), ctrl, n_get)
-            _check(set_cin(), ctrl, n_set)
-            _check(set_v(), plant, n_set)
-            _check(ctrl_step(t), ctrl, n_step)
-        else:                                # the controller's new voltages reach the plant now
-            _check(set_cin(), ctrl, n_set)
-            _check(ctrl_step(t), ctrl, n_step)
-            _check(get_v(), ctrl, n_get)
-            _check(set_v(), plant, n_set)
+        np.take(y_np, rec_ix, out=data[k, :n_rec])
+
+    def step_plant(k, t):
         if noise_ops is not None:
             noise_ops[1][:] = noise_ops[2][k + 1]
             _check(noise_ops[0](), plant, n_set)
+        data[k, n_rec:] = v_np                 # the voltages set on the plant: held over step k
         _check(plant_step(t), plant, n_step)
-        np.take(y_np, rec_ix, out=data[k, :n_rec])
-        data[k, n_rec:] = v_np
+
+    if ordering in ("gauss-seidel-plant-first", "omsimulator"):
+        record(0, 0.0)                         # initialisation propagates every connection once
+        _check(get_v(), ctrl, n_get)
+        _check(set_v(), plant, n_set)
+        _check(set_cin(), ctrl, n_set)
+    for k in range(steps):
+        t = k * step_size
+        plant.t = ctrl.t = t
+        if ordering == "gauss-seidel":         # controller first: its new voltages reach the plant now
+            record(k, t)
+            _check(set_cin(), ctrl, n_set)
+            _check(ctrl_step(t), ctrl, n_step)
+            _check(get_v(), ctrl, n_get)
+            _check(set_v(), plant, n_set)
+            step_plant(k, t)
+        elif ordering == "jacobi":             # every output first, then every input, then the steps
+            record(k, t)
+            _check(get_v(), ctrl, n_get)
+            _check(set_cin(), ctrl, n_set)
+            _check(set_v(), plant, n_set)
+            _check(ctrl_step(t), ctrl, n_step)
+            step_plant(k, t)
+        elif ordering == "gauss-seidel-plant-first":   # the plant steps on the voltages it has
+            step_plant(k, t)
+            plant.t = ctrl.t = t + step_size
+            record(k + 1, t + step_size)
+            _check(set_cin(), ctrl, n_set)     # the controller's doStep(t_k) sees the plant at t_k+1
+            _check(ctrl_step(t), ctrl, n_step)
+            _check(get_v(), ctrl, n_get)
+            _check(set_v(), plant, n_set)
+        else:                                  # OMSimulator: step both, then connection by connection
+            _check(ctrl_step(t), ctrl, n_step)
+            step_plant(k, t)
+            plant.t = ctrl.t = t + step_size
+            _check(get_v(), ctrl, n_get)       # controller -> plant first: V set before the outputs are read
+            _check(set_v(), plant, n_set)
+            record(k + 1, t + step_size)
+            _check(set_cin(), ctrl, n_set)
+    if ordering in ("gauss-seidel", "jacobi"):
+        plant.t = ctrl.t = steps * step_size
+        record(steps, steps * step_size)
+    data[steps, n_rec:] = np.nan
 
 
 def check_pair(fmu_dir: Path, guids: dict) -> None:

@@ -87,6 +87,10 @@ def sensor_port(name: str) -> str:
     return f"sensor_{name}"
 
 
+LATCHED = "discrete"
+"""Variability of the plant's outputs: latched at the end of each step (docs/model.md)."""
+
+
 def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, roll_rate: float,
                     sensors=()) -> list[Variable]:
     """The plant FMU's table.  trim_voltages: (ne,) start of the inputs [V] (the trim);
@@ -103,36 +107,36 @@ def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, ro
                             f"noise added to {sensor_port(sp.name)} (held over the step; the configured density "
                             f"{sp.noise_density:g} {sp.unit}/sqrt(Hz) is a standard deviation of "
                             f"noise_density / sqrt(2 h) per step)", 0.0))
+    # Every output is latched at the end of a step (t_k+1 minus, from the new state and the
+    # inputs held over the step; docs/model.md): discrete, and no direct dependence on an
+    # input while stepping, whatever the master does between the steps.
     out += [
-        Variable("roll_angle", "output", "continuous", "rad", "roll angle phi, right tip up positive"),
-        Variable("roll_rate", "output", "continuous", "rad/s", "roll rate P = dphi/dt"),
-        Variable("roll_acceleration", "output", "continuous", "rad/s2",
-                 "roll acceleration dP/dt = -a (P - P_d) + b . (V - V_trim)", depends=tuple(V)),
+        Variable("roll_angle", "output", LATCHED, "rad", "roll angle phi, right tip up positive"),
+        Variable("roll_rate", "output", LATCHED, "rad/s", "roll rate P = dphi/dt"),
+        Variable("roll_acceleration", "output", LATCHED, "rad/s2",
+                 "roll acceleration dP/dt = -a (P - P_d) + b . (V_held - V_trim)"),
     ]
     for i, nm in enumerate(_arr("chi", n_modes)):
-        out.append(Variable(nm, "output", "continuous", "kg0.5.m", f"modal coordinate {i + 1}"))
+        out.append(Variable(nm, "output", LATCHED, "kg0.5.m", f"modal coordinate {i + 1}"))
     for i, nm in enumerate(_arr("chi_dot", n_modes)):
-        out.append(Variable(nm, "output", "continuous", "kg0.5.m/s", f"modal velocity {i + 1}"))
+        out.append(Variable(nm, "output", LATCHED, "kg0.5.m/s", f"modal velocity {i + 1}"))
     for i, nm in enumerate(_arr("chi_ddot", n_modes)):
-        out.append(Variable(nm, "output", "continuous", "kg0.5.m/s2",
-                            f"modal acceleration {i + 1} = -(Lambda chi + C chi' - F (V - V_trim))_{i + 1}",
-                            depends=tuple(V)))
+        out.append(Variable(nm, "output", LATCHED, "kg0.5.m/s2",
+                            f"modal acceleration {i + 1} = -(Lambda chi + C chi' - F (V_held - V_trim))_{i + 1}"))
     for edge, tag in (("leading", "le"), ("trailing", "te")):
-        out.append(Variable(f"tip_w_{tag}", "output", "continuous", "m",
+        out.append(Variable(f"tip_w_{tag}", "output", LATCHED, "m",
                             f"vertical displacement of the right tip, {edge} edge (trim twist + modes + "
-                            "static correction)", depends=tuple(V)))
+                            "static correction)"))
     for edge, tag in (("leading", "le"), ("trailing", "te")):
-        out.append(Variable(f"tip_a_{tag}", "output", "continuous", "m/s2",
-                            f"vertical acceleration of the right tip, {edge} edge (retained modes)",
-                            depends=tuple(V)))
+        out.append(Variable(f"tip_a_{tag}", "output", LATCHED, "m/s2",
+                            f"vertical acceleration of the right tip, {edge} edge (retained modes)"))
     for name, e in zip(_arr("V_held", ne), electrodes):
-        out.append(Variable(name, "output", "continuous", "V",
-                            f"voltage of electrode {e} that the outputs were computed with (the input held over "
-                            "the last step)", depends=(name.replace("V_held", "V"),)))
+        out.append(Variable(name, "output", LATCHED, "V",
+                            f"voltage of electrode {e} held over the last step, that the outputs were computed "
+                            "with"))
     for sp in sensors:
-        out.append(Variable(sensor_port(sp.name), "output", "continuous", sp.unit,
-                            SENSOR_TEXT[sp.kind].format(x=sp.x, y=sp.y) + f" + noise_{sp.name}",
-                            depends=tuple(V) + (f"noise_{sp.name}",)))
+        out.append(Variable(sensor_port(sp.name), "output", LATCHED, sp.unit,
+                            SENSOR_TEXT[sp.kind].format(x=sp.x, y=sp.y) + f" + noise_{sp.name}"))
     out.append(Variable("roll_angle_0", "parameter", "fixed", "rad", "initial roll angle", 0.0))
     out.append(Variable("roll_rate_0", "parameter", "fixed", "rad/s",
                         f"initial roll rate (0: from rest; {roll_rate:g}: trimmed roll)", 0.0))

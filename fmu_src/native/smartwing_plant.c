@@ -14,9 +14,14 @@
  *     x(t + h) = Phi(h) x(t) + Gamma(h) [dV; 1],
  *     [[Phi, Gamma], [0, I]] = expm([[A, [B c]], [0, 0]] h)          (cached per h)
  *
- * Outputs y = C_out x + D_out dV + y0, written to the value references vr_out: roll
- * angle, rate and acceleration, chi, chi', chi'', the tip displacements and
- * accelerations and V_held (rows built by builder/fmi/content.py, fmu_data).  The initial
+ * Outputs y = C_out x + D_out u + y0 (u = [dV; noise], the inputs), written to the value
+ * references vr_out: roll angle, rate and acceleration, chi, chi', chi'', the tip
+ * displacements and accelerations, V_held and the sensor signals (rows built by
+ * builder/fmi/content.py, fmu_data).  They are latched (docs/model.md, "Ports that do not
+ * depend on the master's ordering"): in Initialization Mode they follow the inputs; from
+ * fmi2ExitInitializationMode on they are computed only at the end of each doStep, from the
+ * new state and the inputs held over that step (the left limit at t_k+1), so a master that
+ * sets V before it reads the outputs reads the same numbers as one that reads first.  The initial
  * state is x0[i] = values[x0_vr[i]] + x0_offset[i] (the parameters roll_angle_0,
  * roll_rate_0 - P_d, chi_0[i], chi_dot_0[i]).
  *
@@ -126,16 +131,10 @@ fail:
     return 1;
 }
 
-void smw_model_start(smw_model *m, double *values)
-{
-    size_t i;
-    for (i = 0; i < m->N; i++) m->x[i] = values[m->x0_vr[i]] + m->x0_offset[i];
-}
-
-void smw_model_outputs(smw_model *m, double *values, int phase)
+/* y = C_out x + D_out u + y0 from the state and the inputs now in values, into values */
+static void latch(smw_model *m, double *values)
 {
     size_t i, j;
-    (void)phase;                 /* the same equations in Initialization Mode and after */
     for (j = 0; j < m->ne; j++) m->u[j] = values[m->vr_V[j]] - m->V_trim[j];
     for (i = 0; i < m->ny; i++) {
         const double *C = m->C_out + i * m->N, *D = m->D_out + i * m->ne;
@@ -144,6 +143,19 @@ void smw_model_outputs(smw_model *m, double *values, int phase)
         for (j = 0; j < m->ne; j++) y += D[j] * m->u[j];
         values[m->vr_out[i]] = y;
     }
+}
+
+void smw_model_start(smw_model *m, double *values)
+{
+    size_t i;
+    for (i = 0; i < m->N; i++) m->x[i] = values[m->x0_vr[i]] + m->x0_offset[i];
+    latch(m, values);            /* the outputs at t0 with the inputs at the end of initialisation */
+}
+
+void smw_model_outputs(smw_model *m, double *values, int phase)
+{
+    /* Initialization Mode: the outputs follow the inputs; after it they are latched */
+    if (phase == SMW_PHASE_INIT) latch(m, values);
 }
 
 /* (Phi, Gamma) for step h: from the cache, or expm of the augmented matrix. */
@@ -204,6 +216,7 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
     swap = m->x;
     m->x = m->x_new;
     m->x_new = swap;
+    latch(m, values);            /* t_k+1 minus: the new state with the inputs held over the step */
     return 0;
 }
 
