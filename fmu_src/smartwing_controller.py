@@ -25,6 +25,21 @@ x^- = J (m - m_offset) on the first step, Phi x^ + Gamma dV after it;
 x^ = x^- + L (m - m_offset - C x^- - D dV) (D dV dropped with compensate_feedthrough =
 false); V = clip(T P_cmd + v0 - K_est x^ + K3 V_prev); roll_rate_estimate = x^[0] + P_d.
 
+Any step, either ordering (docs/model.md): at the first doStep the controller designs its
+law for the host's step h (refused outside step_range, and a step that changes later is
+refused): the sampled LQR for both timing classes (sampled_lqr) and the steady Kalman
+filter (kalman_design), then the port gains (law_gains).  It finds the timing class from
+V_held: the voltage it output one step ago (a Gauss-Seidel master: held from t_k) or two
+steps ago (Jacobi, OMSimulator: held from t_k+1), logs it once and uses that class's gains
+(the data's `timing` until it knows).  A first sample of all zeros (a host that has not
+propagated the plant yet, such as fmpy's SSP runner) is not filtered: the output stays.
+
+Health (output `health`, docs/model.md "Health"): the mean normalised innovation squared
+over a window of health_window s against nis_limits, the share of saturated steps, a
+sensor with configured noise that repeats its value exactly, V_held that matches none of
+the controller's outputs; one warning names the likely causes.  An estimate outside
+estimate_bound returns fmi2Error (the loop has failed; going on would integrate to 1e188).
+
 Data: resources/controller.npz (the arrays of builder.fmi.interface.MODEL_DATA
 ["controller"] without the value references) and resources/variables.json.  Runtime:
 standard library, numpy, pythonfmu.  The native runtime (native/smartwing_controller.c)
@@ -37,6 +52,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from pythonfmu.enums import Fmi2Status
 
 
 def _load_common():
@@ -59,23 +75,26 @@ class SmartwingController(_common.TableSlave):
 
     description = "smartwing-fmu: reciprocal state-space LQR (state-derivative feedback) of the smart wing"
     author = "smartwing-fmu"
-    hidden_state = ("xhat", "first")
+    hidden_state = ("xhat", "first", "run_state")
+    TIMINGS = ("gauss-seidel", "jacobi")
+    TIMING_TEXT = {"gauss-seidel": "voltages held from the sample's instant t_k (a Gauss-Seidel master, "
+                                   "controller first or plant first)",
+                   "jacobi": "voltages held from t_k+1, one step after the samples they were computed from (a "
+                             "Jacobi master such as libcosim or fmpy's SSP runner, or OMSimulator's)"}
+    FROZEN_S = 0.02                # a noisy sensor repeating its value this long is frozen [s]
+    SATURATED_SHARE = 0.5          # more of a window's steps clipped: suspect
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        d = _common.load_data(self.resources, "controller.npz")
-        # V = T P_cmd + G [m; V_held; V_prev] with G = [-K1, K2, K3]: one product per step
-        self.gains = {flag: (d["T" + sfx], np.hstack([-d["K1" + sfx], d["K2" + sfx], d["K3" + sfx]]))
-                      for flag, sfx in ((True, ""), (False, "_naive"))}
+        d = self.data = _common.load_data(self.resources, "controller.npz")
         self.trim_per_rate, self.V_limit = d["trim_per_rate"], float(d["V_limit"][0])
         self.h_min, self.h_max = (float(v) for v in d["step_range"])
-        self.law, self.master = str(d["law"]), str(d["master"])
+        self.law, self.est_kind = str(d["law"]), str(d["est_kind"])
+        self.default_timing = str(d["timing"])
         names = [v["name"] for v in self.table]
         ne = self.trim_per_rate.size
         self.nx = int(d["n_est"][0])
         if self.nx:
-            self.est = {k: d[k] for k in ("est_Phi", "est_Gamma", "est_C", "est_D", "est_L", "est_J", "m_offset",
-                                          "K_est", "v0", "V_trim_d")}
             self.P_design = float(d["P_design"][0])
             ins = [v["name"] for v in self.table if v["causality"] == "input"]
             if "roll_rate" in ins:            # the identity estimator: the plant's P, chi, chi'
@@ -84,16 +103,53 @@ class SmartwingController(_common.TableSlave):
                 m = [n for n in ins if n.startswith("sensor_")]
             self.m_ix = np.array([names.index(n) for n in m], dtype=int)
             self.est_ix = names.index("roll_rate_estimate")
+            self.sensor_names = m
         else:
             self.m_ix = np.array([names.index(n) for n in ["roll_acceleration"] +
                                   [n for n in names if n.startswith("chi_dot[")] +
                                   [n for n in names if n.startswith("chi_ddot[")]], dtype=int)
+            self.sensor_names = [names[i] for i in self.m_ix]
         self.held_ix = np.array([names.index(f"V_held[{i + 1}]") for i in range(ne)], dtype=int)
         self.V_ix = np.array([names.index(f"V[{i + 1}]") for i in range(ne)], dtype=int)
         self.cmd_ix = names.index("roll_rate_command")
         self.in_ix = np.concatenate([self.m_ix, self.held_ix, self.V_ix])
         self.sat_ix, self.nsat_ix = names.index("saturated"), names.index("saturated_steps")
+        self.health_ix = names.index("health")
+        self.noisy = d["noise_density"] > 0 if self.est_kind in ("kalman", "modal") else np.zeros(self.m_ix.size, bool)
+        self.designs = {}              # h -> {timing: gains}, the estimator (first doStep)
         self.reset_state()
+
+    # -- design for the host's step ------------------------------------------------------
+    def _design(self, h):
+        """Both timing classes' gains and the estimator at step h (module docstring)."""
+        d, c = self.data, _common
+        out = {}
+        for timing in self.TIMINGS:
+            if self.law == "sampled":
+                K = c.sampled_lqr(d["design_A"], d["design_B"], d["design_Q"], d["design_R"], h, timing)
+                if K is None:
+                    return None
+            else:
+                K = (d["K_x_fixed"], np.zeros((self.trim_per_rate.size,) * 2))
+            if self.law == "continuous" and not self.nx:
+                g = {k: d[k] for k in ("T", "K1", "K2", "K3", "T_naive", "K1_naive", "K2_naive", "K3_naive")}
+            else:
+                g = c.law_gains(d, *K)
+            out[timing] = {flag: (g["T" + sfx], np.hstack([-g["K1" + sfx], g["K2" + sfx], g["K3" + sfx]]))
+                           for flag, sfx in ((True, ""), (False, "_naive"))}
+            out[timing]["K_est"], out[timing]["v0"] = g.get("K_est"), g.get("v0")
+        if self.est_kind in ("kalman", "modal"):
+            est = c.kalman_design(d, h)
+            if est is None:
+                return None
+        else:
+            est = {k: d[k] for k in ("est_Phi", "est_Gamma", "est_L", "est_J")}
+            est["innovation_cov"] = None
+        est.update({k: d[k] for k in ("est_C", "est_D", "m_offset", "V_trim_d")})
+        S = est["innovation_cov"]
+        out["est"] = est
+        out["S_inv"] = np.linalg.inv(S) if S is not None else None
+        return out
 
     def reset_state(self):
         # Before the first step the output is the trim of the commanded rate, clipped.
@@ -101,47 +157,172 @@ class SmartwingController(_common.TableSlave):
         self.values[self.V_ix] = np.clip(V, -self.V_limit, self.V_limit)
         self.values[self.sat_ix] = float(np.any(np.abs(V) > self.V_limit))
         self.values[self.nsat_ix] = 0.0
+        self.values[self.health_ix] = 0.0
         self.xhat = np.zeros(self.nx)
         self.first = np.array(1.0)
+        self.h_run = 0.0
+        self.timing = self.default_timing
+        self.timing_found = False
+        self.prev = [self.values[self.V_ix].copy(), self.values[self.V_ix].copy()]   # c_k-1, c_k-2
+        self.votes = {t: 0 for t in self.TIMINGS}
+        self.unmatched = 0
+        self.window = [0.0, 0, 0]      # NIS sum, steps, saturated steps
+        self.last_m = np.full(self.m_ix.size, np.nan)
+        self.repeats = np.zeros(self.m_ix.size, dtype=int)
+        self.warned = set()
+        self.nis_last = 0.0
         if self.nx:
             self.values[self.est_ix] = self.P_design
 
-    def _estimate(self, compensate: bool):
-        e, v = self.est, self.values
-        du = v[self.held_ix] - e["V_trim_d"]
-        y = v[self.m_ix] - e["m_offset"]
-        xp = e["est_J"] @ y if float(self.first) else e["est_Phi"] @ self.xhat + e["est_Gamma"] @ du
-        innov = y - e["est_C"] @ xp - (e["est_D"] @ du if compensate else 0.0)
-        return xp + e["est_L"] @ innov
+    def _warn(self, key, msg):
+        if key not in self.warned:
+            self.warned.add(key)
+            self.log(f"{self.instance_name}: {msg}", Fmi2Status.warning)
+
+    def _flag(self, level, key, msg):
+        self.values[self.health_ix] = max(self.values[self.health_ix], float(level))
+        self._warn(key, msg + "; likely causes: the sensor or voltage connections are wired wrong, the master "
+                   "ordering is not a fixed-step one this controller knows, the plant is not the truth plant "
+                   "this controller was built with, or a sensor has failed")
+
+    def _find_timing(self, held):
+        """Vote for the timing class whose output V_held repeats (module docstring)."""
+        tol = 1e-9 * max(1.0, float(np.abs(held).max()))
+        a = np.abs(held - self.prev[0]).max() <= tol
+        b = np.abs(held - self.prev[1]).max() <= tol
+        if a != b:
+            t = "gauss-seidel" if a else "jacobi"
+            self.votes[t] += 1
+            other = "jacobi" if a else "gauss-seidel"
+            self.votes[other] = 0
+            if self.votes[t] >= 3 and (not self.timing_found or t != self.timing):
+                if self.timing_found:
+                    self._flag(1, "timing-changed", f"the timing class changed during the run to {t}")
+                self.timing, self.timing_found = t, True
+                self.log(f"{self.instance_name}: timing class found at t = {self.time:g} s: {self.TIMING_TEXT[t]}; "
+                         f"using the {t} design for h = {self.h_run:g} s", Fmi2Status.ok)
+        elif not a and not b:
+            self.unmatched += 1
+            if self.unmatched * self.h_run >= 0.2:
+                self._flag(1, "unmatched", "V_held has matched none of the voltages this controller output for "
+                           f"{self.unmatched} steps (an actuator model in between, or V_held not connected); the "
+                           f"{self.timing} timing is assumed")
+
+    def _estimate(self, est, compensate: bool):
+        v = self.values
+        du = v[self.held_ix] - est["V_trim_d"]
+        y = v[self.m_ix] - est["m_offset"]
+        xp = est["est_J"] @ y if float(self.first) else est["est_Phi"] @ self.xhat + est["est_Gamma"] @ du
+        innov = y - est["est_C"] @ xp - (est["est_D"] @ du if compensate else 0.0)
+        return xp + est["est_L"] @ innov, innov
 
     def advance(self, t, h):
-        if not (self.h_min <= h <= self.h_max):
-            if self.law == "sampled":
-                return (f"communicationStepSize = {h!r} s, but this sampled controller is designed for h = "
-                        f"{0.5 * (self.h_min + self.h_max)!r} s (relative tolerance 1e-9); rebuild it with "
-                        f"[fmu] step_size = {h:g}")
-            return (f"communicationStepSize = {h!r} s exceeds {self.h_max!r} s, the largest step at which this "
-                    f"controller ({self.law} law, {self.master} master) is stable")
-        T, G = self.gains[self.flags["compensate_feedthrough"]]
+        if self.h_run == 0.0:
+            if not (self.h_min * (1 - 1e-9) <= h <= self.h_max * (1 + 1e-9)):
+                return (f"communicationStepSize = {h!r} s is outside the steps this controller serves, "
+                        f"[{self.h_min:g}, {self.h_max:g}] s ({self.law} law)")
+            if h not in self.designs:
+                des = self._design(h)
+                if des is None:
+                    return f"no stabilising design exists for h = {h!r} s (a Riccati equation did not converge)"
+                self.designs = {h: des}
+            self.h_run = h
+        elif abs(h - self.h_run) > 1e-9 * self.h_run:
+            return (f"communicationStepSize = {h!r} s, but this run started with {self.h_run!r} s: the controller "
+                    f"serves any fixed step in [{self.h_min:g}, {self.h_max:g}] s, not a step that changes")
+        des = self.designs[self.h_run]
         v = self.values
+        held = v[self.held_ix]
+        if float(self.first) and not held.any() and not v[self.m_ix].any() and self.prev[0].any():
+            # a host that feeds zeros before it has propagated the plant: not a sample
+            self._warn("zeros", f"fmi2DoStep at t = {t:g} s: every input is 0 (the plant's outputs not yet "
+                       "propagated); the step keeps the trim voltages and the estimator waits for a sample")
+            self.prev = [v[self.V_ix].copy(), self.prev[0]]
+            return ""
+        self._find_timing(held)
+        compensate = self.flags["compensate_feedthrough"]
+        T, G = des[self.timing][compensate]
         V = T * v[self.cmd_ix] + G @ v[self.in_ix]
-        xi = None
+        xi = innov = None
         if self.nx:
-            xi = self._estimate(self.flags["compensate_feedthrough"])
+            xi, innov = self._estimate(des["est"], compensate)
             if not np.all(np.isfinite(xi)):
                 return "the estimate is not finite (a sensor signal or V_held is not finite)"
-            V = V + self.est["v0"] - self.est["K_est"] @ xi
+            bound = self.data["estimate_bound"]
+            out = np.flatnonzero(np.abs(xi) > bound)
+            if out.size:
+                i = int(out[0])
+                self.values[self.health_ix] = 2.0
+                return (f"the estimate has left the physical range: |x^[{i}]| = {abs(xi[i]):.4g} > {bound[i]:.4g} "
+                        f"({'roll rate - P_d [rad/s]' if i == 0 else 'modal state'}); the loop has failed (health = 2); "
+                        "likely causes: sensor or voltage connections wired wrong, a master ordering this "
+                        "controller does not know, a plant that is not its truth plant, a failed sensor")
+            V = V + des[self.timing]["v0"] - des[self.timing]["K_est"] @ xi
         peak = float(np.abs(V).max())
         if not math.isfinite(peak):
             return "the voltage is not finite"
         sat = peak > self.V_limit
-        v[self.V_ix] = np.clip(V, -self.V_limit, self.V_limit) if sat else V
+        self.prev = [np.clip(V, -self.V_limit, self.V_limit) if sat else V, self.prev[0]]
+        v[self.V_ix] = self.prev[0]
         v[self.sat_ix] = float(sat)
         v[self.nsat_ix] += float(sat)
         if xi is not None:
             self.xhat, self.first = xi, np.array(0.0)
             v[self.est_ix] = xi[0] + self.P_design
+        self._monitor(innov, des["S_inv"], sat)
         return ""
+
+    def _monitor(self, innov, S_inv, sat):
+        """The windowed checks of the module docstring."""
+        w = self.window
+        if innov is not None and S_inv is not None:
+            w[0] += float(innov @ S_inv @ innov)
+        w[1] += 1
+        w[2] += int(sat)
+        m = self.values[self.m_ix]
+        same = (m == self.last_m) & self.noisy
+        self.repeats = np.where(same, self.repeats + 1, 0)
+        self.last_m = m.copy()
+        frozen = np.flatnonzero(self.repeats * self.h_run >= self.FROZEN_S)
+        if frozen.size:
+            self._flag(1, "frozen", f"sensor input {self.sensor_names[int(frozen[0])]} has repeated the same value for "
+                       f"{int(self.repeats[frozen[0]])} steps although its noise density is "
+                       f"{float(self.data['noise_density'][frozen[0]]):g} (a frozen sensor)")
+        n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
+        if w[1] >= n_win:
+            nis = w[0] / (w[1] * max(1, self.m_ix.size))
+            lim = self.data["nis_limits"]
+            if S_inv is not None and nis > lim[1]:
+                self._flag(2, "nis2", f"t = {self.time:g} s: the innovations are {nis:.3g} times their predicted "
+                           f"variance over the last {w[1]} steps (limit {lim[1]:g}): the loop has failed")
+            elif S_inv is not None and nis > lim[0]:
+                self._flag(1, "nis1", f"t = {self.time:g} s: the innovations are {nis:.3g} times their predicted "
+                           f"variance over the last {w[1]} steps (limit {lim[0]:g})")
+            if w[2] > self.SATURATED_SHARE * w[1]:
+                self._flag(1, "sat", f"t = {self.time:g} s: the voltage was clipped in {w[2]} of the last {w[1]} steps")
+            self.nis_last = nis
+            self.window = [0.0, 0, 0]
 
     def update_outputs(self):
         pass            # the outputs change only in fmi2DoStep (sampled law)
+
+    # the run's state beyond the estimate as one vector, saved with the FMU state
+    @property
+    def run_state(self):
+        return np.concatenate([[self.h_run, self.TIMINGS.index(self.timing), float(self.timing_found),
+                                self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
+                                self.nis_last], self.prev[0], self.prev[1], self.last_m, self.repeats])
+
+    @run_state.setter
+    def run_state(self, x):
+        x = np.asarray(x, dtype=float)
+        ne, nm = self.V_ix.size, self.m_ix.size
+        self.h_run, self.timing = float(x[0]), self.TIMINGS[int(x[1])]
+        self.timing_found = bool(x[2])
+        self.votes = {"gauss-seidel": int(x[3]), "jacobi": int(x[4])}
+        self.unmatched = int(x[5])
+        self.window = [float(x[6]), int(x[7]), int(x[8])]
+        self.nis_last = float(x[9])
+        self.prev = [x[10:10 + ne].copy(), x[10 + ne:10 + 2 * ne].copy()]
+        self.last_m = x[10 + 2 * ne:10 + 2 * ne + nm].copy()
+        self.repeats = x[10 + 2 * ne + nm:].astype(int)

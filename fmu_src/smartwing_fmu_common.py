@@ -18,6 +18,9 @@ What lives here (the FMI state machine and data handling, no physics):
 * expm / zoh: the matrix exponential (scaling and squaring with the [13/13] Pade
   approximant, Higham 2005) and the exact zero-order-hold discretisation of
   x' = A x + B u:  [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] h).
+* dare, sampled_lqr, kalman_design, law_gains: the controller's design for the step the
+  host uses, computed at its first doStep (the same algorithms as the native
+  smartwing_design.c; the builder's scipy design is the reference they are tested against).
 """
 
 from __future__ import annotations
@@ -70,6 +73,135 @@ def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]
     Z[:n, n:] = B * h
     E = expm(Z)
     return E[:n, :n].copy(), E[:n, n:].copy()
+
+
+# ----------------------------------------------------------------------------------
+# The controller's design for the host's step (native: smartwing_design.c, the same
+# algorithms): the exact sampled LQR and the steady Kalman filter at any h
+# ----------------------------------------------------------------------------------
+
+def dare(A, B, Q, R, S=None, max_iter=60):
+    """X of the discrete Riccati equation X = A'XA - (A'XB + S)(R + B'XB)^-1(B'XA + S') + Q
+    by the structure-preserving doubling algorithm (Chu, Fan, Lin 2005) on the equivalent
+    equation without cross term (A - B R^-1 S', Q - S R^-1 S'):
+        W = I + G_k H_k,  A_k+1 = A_k W^-1 A_k,  G_k+1 = G_k + A_k W^-1 G_k A_k',
+        H_k+1 = H_k + A_k' H_k W^-1 A_k,   G_0 = B R^-1 B',  H_k -> X
+    (quadratic convergence, the error shrinks as rho(closed loop)^(2^k)).  None if it does
+    not converge to a finite X."""
+    A, B, Q, R = (np.asarray(M, dtype=float) for M in (A, B, Q, R))
+    Rinv_Bt = np.linalg.solve(R, B.T)
+    if S is not None:
+        A = A - B @ np.linalg.solve(R, S.T)
+        Q = Q - S @ np.linalg.solve(R, S.T)
+    G = B @ Rinv_Bt
+    H = 0.5 * (Q + Q.T)
+    G = 0.5 * (G + G.T)
+    I = np.eye(A.shape[0])
+    for _ in range(max_iter):
+        W = I + G @ H
+        WA, WG = np.linalg.solve(W, A), np.linalg.solve(W, G)
+        H_new = H + A.T @ H @ WA
+        G = G + A @ WG @ A.T
+        A = A @ WA
+        H_new, G = 0.5 * (H_new + H_new.T), 0.5 * (G + G.T)
+        if not np.all(np.isfinite(H_new)):
+            return None
+        done = np.abs(H_new - H).max() <= 1e-15 * max(np.abs(H_new).max(), 1e-300)
+        H = H_new
+        if done:
+            return H
+    return None
+
+
+def sampled_cost(A, B, Q, R, h):
+    """(Phi, Gamma, W_d) of the paper's cost on x' = A x + B u integrated exactly over a
+    hold of h (Van Loan 1978; builder.control.sampled.discretise)."""
+    n, m = B.shape
+    k = n + m
+    F = np.zeros((k, k))
+    F[:n, :n], F[:n, n:] = A, B
+    C = np.zeros((k, k))
+    C[:n, :n], C[:n, n:], C[n:, n:] = A, B, np.eye(m)
+    QR = np.zeros((k, k))
+    QR[:n, :n], QR[n:, n:] = Q, R
+    Z = np.zeros((2 * k, 2 * k))
+    Z[:k, :k], Z[:k, k:], Z[k:, k:] = -F.T * h, C.T @ QR @ C * h, F * h
+    E = expm(Z)
+    E12, E22 = E[:k, k:], E[k:, k:]
+    W = E22.T @ E12
+    return E22[:n, :n], E22[:n, n:], 0.5 * (W + W.T)
+
+
+def sampled_lqr(A, B, Q, R, h, timing):
+    """(K_x, K_u) of the sampled RSS-LQR for step h and the timing class ("gauss-seidel":
+    held from t_k; "jacobi": from t_k+1, the augmented state [x_k; u_k]), as
+    builder.control.sampled.sampled_design; None if the Riccati equation fails."""
+    Phi, Gam, W = sampled_cost(A, B, Q, R, h)
+    n, m = B.shape
+    if timing == "gauss-seidel":
+        a, b, q, r, s = Phi, Gam, W[:n, :n], W[n:, n:], W[:n, n:]
+    else:
+        a = np.zeros((n + m, n + m))
+        a[:n, :n], a[:n, n:] = Phi, Gam
+        b = np.zeros((n + m, m))
+        b[n:] = np.eye(m)
+        q, r, s = a.T @ W @ a, b.T @ W @ b, a.T @ W @ b
+    X = dare(a, b, q, r, s)
+    if X is None:
+        return None
+    K = np.linalg.solve(r + b.T @ X @ b, b.T @ X @ a + s.T)
+    return (K, np.zeros((m, m))) if timing == "gauss-seidel" else (K[:, :n], K[:, n:])
+
+
+def process_noise(A, Qc, h):
+    """Q_d = int_0^h e^{A s} Qc e^{A' s} ds (Van Loan)."""
+    n = A.shape[0]
+    Z = np.zeros((2 * n, 2 * n))
+    Z[:n, :n], Z[:n, n:], Z[n:, n:] = -A * h, Qc * h, A.T * h
+    E = expm(Z)
+    Qd = E[n:, n:].T @ E[:n, n:]
+    return 0.5 * (Qd + Qd.T)
+
+
+def kalman_design(d, h):
+    """The estimator at step h from the controller data d (builder.control.estimator):
+    Phi, Gamma (exact ZOH), L (steady Kalman gain, on the sensors through M), J (first
+    prior) and S (the innovations' predicted covariance C P C' + R); None if the Riccati
+    equation fails."""
+    A, B, C, M = d["est_A"], d["est_B"], d["est_C"], d["est_M"]
+    Phi, Gam = zoh(A, B, h)
+    var = d["noise_density"] ** 2 / (2.0 * h)
+    R = np.diag(np.maximum(var, 1e-12 * max(float(var.max()), 1e-30)))
+    Cz, Rz = M @ C, M @ R @ M.T
+    P = dare(Phi.T, Cz.T, process_noise(A, d["est_Qc"], h), 0.5 * (Rz + Rz.T))
+    if P is None:
+        return None
+    Lz = np.linalg.solve(Cz @ P @ Cz.T + Rz, Cz @ P).T
+    P0 = np.diag(d["est_P0"])
+    J = np.linalg.solve(C @ P0 @ C.T + R, C @ P0).T
+    S = C @ P @ C.T + R
+    return {"est_Phi": Phi, "est_Gamma": Gam, "est_L": Lz @ M, "est_J": J, "innovation_cov": 0.5 * (S + S.T)}
+
+
+def law_gains(d, K_x, K_u):
+    """The port gains of V = T P_cmd - K1 m + K2 V_held + K3 V_prev (+ v0 - K_est x^ with
+    an estimator) from the sampled gain (builder.fmi.content.controller_law, estimator_law)."""
+    trim = d["trim_per_rate"]
+    ne = trim.size
+    I = np.eye(ne)
+    if int(d["n_est"][0]) > 0:
+        g = d["g_trim"]
+        K = np.zeros((ne, int(d["n_est"][0])))
+        K[:, d["est_place"].astype(int)] = K_x
+        T = (I + K_u) @ trim + K_x @ g
+        ns = d["K1"].shape[1]
+        law = {"T": T, "K1": np.zeros((ne, ns)), "K2": np.zeros((ne, ne)), "K3": -K_u}
+        return {**law, **{f"{k}_naive": v for k, v in law.items()}, "K_est": K,
+                "v0": -K_x @ g * float(d["P_design"][0])}
+    K1 = K_x @ d["design_A_inv"]
+    K2 = K1 @ d["design_B"]
+    return {"T": (I - K2 + K_u) @ trim, "K1": K1, "K2": K2, "K3": -K_u, "T_naive": trim, "K1_naive": K1,
+            "K2_naive": np.zeros((ne, ne)), "K3_naive": -K_u}
 
 
 # ----------------------------------------------------------------------------------

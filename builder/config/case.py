@@ -284,13 +284,17 @@ class FmuSpec:
     "gauss-seidel" (the controller's output reaches the plant in the same step) or
     "jacobi" (one step late: every FMU steps on the previous step's outputs, as libcosim
     does); fmi_version: 2 (FMI 2.0, scalar variables, an SSP of the pair) or 3 (FMI 3.0,
-    array variables; docs/fmu_usage.md says when to pick which)."""
+    array variables; docs/fmu_usage.md says when to pick which); step_range: [h_min, h_max]
+    [s], the fixed communication steps the controller FMU serves (it designs its law for the
+    host's step at the first doStep; the build checks the loop over the whole range under
+    both timing classes), step_size inside it."""
 
     step_size: float = 1e-3
     stop_time: float = 4.0
     master: str = "gauss-seidel"
     fmi_version: int = 2
     plant_modes: int = 0
+    step_range: tuple = (5e-4, 2e-2)
 
 
 PLANT_MODES_BELOW_HZ = 200.0

@@ -284,9 +284,14 @@ def _parse_sensors(data: dict, geometry, control: ControlSpec, problems: list[Pr
     return tuple(out)
 
 
+STEP_RANGE_S = (1e-5, 0.1)
+"""The limits of [fmu] step_range [s]."""
+
+
 def _parse_fmu(f: dict, problems: list[Problem]) -> FmuSpec:
     d = FmuSpec()
-    _unknown_keys(f, "fmu", ("step_size", "stop_time", "master", "fmi_version", "plant_modes"), problems)
+    _unknown_keys(f, "fmu", ("step_size", "stop_time", "master", "fmi_version", "plant_modes", "step_range"),
+                  problems)
     plant_modes = _int(f, "plant_modes", "fmu", problems, default=d.plant_modes, lo=0, hi=400)
     h = _num(f, "step_size", "fmu", problems, default=d.step_size, lo=1e-6, hi=0.1, unit="s")
     T = _num(f, "stop_time", "fmu", problems, default=d.stop_time, lo=0.0, lo_open=True, hi=3600.0, unit="s")
@@ -297,8 +302,19 @@ def _parse_fmu(f: dict, problems: list[Problem]) -> FmuSpec:
     if isinstance(fmi, bool) or fmi not in FMI_VERSIONS:
         problems.append(Problem("fmu.fmi_version", fmi, f"one of {list(FMI_VERSIONS)} (FMI 2.0 or 3.0)"))
         fmi = d.fmi_version
+    rng = f.get("step_range", list(d.step_range))
+    if not (isinstance(rng, (list, tuple)) and len(rng) == 2 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in rng)
+            and STEP_RANGE_S[0] <= rng[0] < rng[1] <= STEP_RANGE_S[1]):
+        problems.append(Problem("fmu.step_range", rng, f"two steps [h_min, h_max] in s with {STEP_RANGE_S[0]:g} <= "
+                                f"h_min < h_max <= {STEP_RANGE_S[1]:g}"))
+        rng = d.step_range
+    elif h is not None and not rng[0] <= h <= rng[1]:
+        problems.append(Problem("fmu.step_size", h, f"must lie in fmu.step_range = [{rng[0]:g}, {rng[1]:g}] s (the "
+                                "steps the controller serves)"))
     return FmuSpec(h if h is not None else d.step_size, T if T is not None else d.stop_time, master or d.master,
-                   int(fmi), plant_modes if plant_modes is not None else d.plant_modes)
+                   int(fmi), plant_modes if plant_modes is not None else d.plant_modes,
+                   (float(rng[0]), float(rng[1])))
 
 
 def _parse_damping(d: dict, problems: list[Problem]) -> DampingSpec:

@@ -20,7 +20,8 @@ from .. import __version__
 from ..aero.aeroelastic import AeroelasticModel
 from ..config import WingConfig
 from ..control.design import ControllerDesign, tip_nodes, tip_rows
-from ..control.estimator import estimator_gain
+from ..config import MASTERS
+from ..control.estimator import PRIOR_MODAL_VELOCITY, PRIOR_ROLL_RATE, estimator_gain
 from ..control.sampled import continuous_law
 from ..control.sensors import measurement
 from .interface import (Variable, controller_variables, plant_variables, sensor_port, value_references)
@@ -125,7 +126,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
              "D_out": np.array(rows_D), "y0": np.array(y0), "roll_rate_design": np.array(red.roll_rate)}
     ctrl_sensors = sensors if des.estimator is not None else None
     ideal = des.estimator is not None and des.estimator.ideal
-    ctrl = controller_law(des, red.state_matrices()[1], V_trim / red.roll_rate)
+    ctrl = controller_law(des, red.state_matrices()[1], V_trim / red.roll_rate, cfg.fmu.step_range)
     pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate, sensors)
     cv = controller_variables(red.n_modes, red.electrode_names, V_trim, red.roll_rate, ctrl_sensors, ideal)
     outputs = [v.name for v in pv if v.causality == "output"]
@@ -155,6 +156,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
                    "vr_compensate": value_references(cv, ["compensate_feedthrough"]),
                    "vr_saturated": value_references(cv, ["saturated"]),
                    "vr_saturated_steps": value_references(cv, ["saturated_steps"]),
+                   "vr_health": value_references(cv, ["health"]),
                    "vr_estimate": (value_references(cv, ["roll_rate_estimate"]) if ctrl_sensors is not None
                                    else np.zeros(1))}
     # The controller's outputs are sampled: no direct feedthrough at the FMI level; before
@@ -166,7 +168,8 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     return FmuData(plant, ctrl, pv, cv, plant_native, ctrl_native)
 
 
-def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarray) -> dict:
+def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarray,
+                   step_range=(5e-4, 2e-2)) -> dict:
     """The controller FMU's data (fmu_interface.MODEL_DATA["controller"] without the value
     references): the gains of V = T P_cmd - K1 m + K2 V_held + K3 V_prev from the loop
     that runs (builder.control.sampled), for compensate_feedthrough = true and false, the voltage
@@ -186,7 +189,95 @@ def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarr
     out = {**g, **{f"{k}_naive": v for k, v in naive.items()}, "trim_per_rate": trim_per_rate,
            "V_limit": np.array([des.voltage_limit]), "step_range": np.array(steps), "law": loop.law,
            "master": loop.master}
-    return {**out, **estimator_law(des, trim_per_rate, len(g["K1"][0]) if des.estimator is None else None)}
+    out = {**out, **estimator_law(des, trim_per_rate, len(g["K1"][0]) if des.estimator is None else None)}
+    return {**out, **design_inputs(des, served_steps(des, step_range))}
+
+
+def served_steps(des: ControllerDesign, step_range=(5e-4, 2e-2)) -> tuple[float, float]:
+    """[h_min, h_max] [s]: the fixed communication steps the controller FMU serves, designing
+    its law for the host's step at the first doStep: [fmu] step_range for the sampled law
+    (its design exists at every step); the continuous law's fixed gain only up to its largest
+    stable step under either timing class."""
+    lo, hi = step_range
+    if des.loop.law == "continuous":
+        hi = min(hi, *(des.stability["continuous"][m]["largest_stable_step_s"] for m in MASTERS))
+    return lo, hi
+
+
+def design_inputs(des: ControllerDesign, steps: tuple[float, float]) -> dict:
+    """What the controller FMU designs its law from at the host's step h (the runtimes'
+    sampled_lqr, kalman_design and law_gains; docs/model.md, "Any step, either ordering"):
+    the design model (A, B), the paper's weights (Q, R) and, for the Kalman or modal filter,
+    its continuous model, process-noise intensity, sensors and their noise densities, and
+    the first prior; with the placement of the design coordinates among the estimator's
+    and the bounds of the physical range."""
+    red, est = des.reduced, des.estimator
+    A, B = red.state_matrices()
+    nd, ne = A.shape[0], B.shape[1]
+    trim = red.trim_voltage * red.roll_pattern / red.roll_rate
+    out = {"design_A": A, "design_B": B, "design_Q": des.rss.Q, "design_R": des.rss.R,
+           "design_A_inv": np.linalg.inv(A), "step_range": np.array(steps, dtype=float),
+           "K_x_fixed": des.loop.K_x if des.loop.law == "continuous" else np.zeros((ne, nd)),
+           "g_trim": -np.linalg.solve(A, B @ trim), "timing": des.loop.master,
+           "health_window": np.array([HEALTH_WINDOW_S]), "nis_limits": np.array(NIS_LIMITS)}
+    none = {"est_A": np.zeros((1, 1)), "est_B": np.zeros((1, ne)), "est_Qc": np.zeros((1, 1)),
+            "est_M": np.zeros((1, 1)), "noise_density": np.zeros(1), "est_P0": np.zeros(1)}
+    if est is None:
+        return {**out, **none, "est_kind": "none", "est_place": np.arange(nd, dtype=float),
+                "estimate_bound": np.full(1, 1e300)}
+    model = des.truth_plant if est.kind == "kalman" else red          # the filter's model
+    n_e, n = est.n_modes, red.n_modes
+    place = np.concatenate([[0], 1 + np.arange(n), 1 + n_e + np.arange(n)]).astype(float)
+    out = {**out, "est_kind": est.kind, "est_place": place, "estimate_bound": estimate_bound(des, model)}
+    if est.kind == "identity":
+        return {**out, **none}
+    Ae, Be = model.state_matrices()
+    G = np.zeros((Ae.shape[0], 1 + n_e))
+    G[0, 0] = 1.0
+    G[1 + n_e:, 1:] = np.eye(n_e)
+    omega = 2 * np.pi * np.maximum(model.frequencies_hz, 1e-6)
+    P0 = np.concatenate([[PRIOR_ROLL_RATE ** 2], (PRIOR_MODAL_VELOCITY / omega) ** 2, np.zeros(n_e)])
+    # the filter's innovations are M (y - ...): M = I for the Kalman filter; the modal filter's
+    # [gyro; spatial filter] (builder.control.estimator.modal_filter) recovered from L = L_z M
+    M = np.eye(est.C.shape[0]) if est.kind == "kalman" else modal_measurement(des)
+    return {**out, "est_A": Ae, "est_B": Be, "est_Qc": est.process_noise * (G @ G.T), "est_M": M,
+            "noise_density": des.sensors.noise_density, "est_P0": P0}
+
+
+HEALTH_WINDOW_S = 0.1
+"""Window of the controller's normalised-innovation test [s] (docs/model.md, "Health")."""
+NIS_LIMITS = (4.0, 25.0)
+"""Mean normalised innovation squared over a window (1 for a filter whose model is the
+plant, with the configured noise): above the first the loop is suspect (health = 1), above
+the second failed (health = 2)."""
+
+
+def estimate_bound(des: ControllerDesign, model) -> np.ndarray:
+    """(nx,) the physical range of the estimate x^ = [dP, chi, chi']: |dP| <= 10 P_d (the
+    co-simulation's divergence bound), |chi_i| <= the amplitude that alone deflects a tip
+    point by 1 m (a linear plate model has long left its range there), |chi'_i| <= omega_i
+    times that.  Outside it the controller returns fmi2Error (docs/model.md, "Health")."""
+    from .cosim import DIVERGENCE_FACTOR, DIVERGENCE_TIP_M
+    red = des.reduced
+    shapes = np.abs(des.sensors.surface_rows @ model.right) if des.sensors is not None else None
+    n_e = model.n_modes
+    if shapes is None or not shapes.size:
+        chi = np.full(n_e, np.inf)
+    else:
+        chi = DIVERGENCE_TIP_M / np.maximum(shapes.max(axis=0), 1e-300)
+    omega = 2 * np.pi * np.maximum(model.frequencies_hz, 1e-6)
+    return np.concatenate([[DIVERGENCE_FACTOR * abs(red.roll_rate)], chi, chi * omega])
+
+
+def modal_measurement(des: ControllerDesign) -> np.ndarray:
+    """M of the modal filter: z = M (y - offset) = [gyro; E y_a] (builder.control.estimator)."""
+    sensors, n = des.sensors, des.reduced.n_modes
+    acc = np.flatnonzero(sensors.accelerometers)
+    gyro = [k for k, s in enumerate(sensors.specs) if s.kind == "gyro"]
+    M = np.zeros((1 + n, len(sensors.specs)))
+    M[0, gyro[0]] = 1.0
+    M[1:, acc] = np.linalg.pinv(sensors.surface_rows[acc] @ des.reduced.right)
+    return M
 
 
 def estimator_law(des: ControllerDesign, trim_per_rate: np.ndarray, n_measured: int | None) -> dict:

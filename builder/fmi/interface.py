@@ -191,6 +191,10 @@ def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltage
                         "true when the last computed voltage was clipped to the field limit", type="Boolean"))
     out.append(Variable("saturated_steps", "output", "discrete", "1",
                         "number of steps since initialisation whose voltage was clipped", type="Integer"))
+    out.append(Variable("health", "output", "discrete", "1",
+                        "0 ok, 1 suspect, 2 failed: the loop's self-check (innovations against their predicted "
+                        "covariance, saturation, frozen sensors, the ordering found; docs/model.md, \"Health\")",
+                        type="Integer"))
     out.append(Variable("compensate_feedthrough", "parameter", "fixed", "1",
                         "remove the plant's direct feedthrough of V_held from the measured accelerations "
                         "(exact state reconstruction at the sampling instants); false = naive: the law on the "
@@ -357,6 +361,28 @@ MODEL_DATA = {
         "V_trim_d": ("ne", "trim voltages of the design rate [V]: dV = V_held - V_trim_d"),
         "P_design": ("1", "design roll rate P_d [rad/s]: roll_rate_estimate = x^[0] + P_d"),
         "vr_estimate": ("1", "value reference of roll_rate_estimate"),
+        # the design for the host's step h, computed at the first doStep (docs/model.md, "Any
+        # step, either ordering"; the runtimes' sampled_lqr, kalman_design, law_gains)
+        "design_A": ("nd, nd", "design model x' = A x + B u, x = [dP, chi, chi'] (nd = 1 + 2n)"),
+        "design_B": ("nd, ne", "design model input matrix"),
+        "design_Q": ("nd, nd", "the paper's weight on x'"),
+        "design_R": ("ne, ne", "the paper's weight on u [V^-2]"),
+        "design_A_inv": ("nd, nd", "A^-1 (the RSS form: x = A^-1 (x' - B u))"),
+        "K_x_fixed": ("ne, nd", "the continuous law's K_x = (I + K B)^-1 K A (zeros for the sampled law)"),
+        "g_trim": ("nd", "x_eq per rad/s of command: -A^-1 B trim_per_rate"),
+        "timing": ("text", "gauss-seidel | jacobi: the timing class assumed until the controller finds it"),
+        "est_kind": ("text", "kalman | modal | identity | none"),
+        "est_A": ("nx, nx", "the filter's continuous model (kalman, modal; else 1 x 1)"),
+        "est_B": ("nx, ne", "its input matrix"),
+        "est_Qc": ("nx, nx", "process-noise intensity q G G^T"),
+        "est_M": ("nz, nm", "the filter's measurement combination (I; the modal filter's [gyro; E])"),
+        "noise_density": ("nm", "sensor noise densities N_i: R = diag(N_i^2 / (2 h))"),
+        "est_P0": ("nx", "diagonal of the first prior's covariance"),
+        "est_place": ("nd", "index in x^ of each design coordinate"),
+        "estimate_bound": ("nx", "physical range |x^_i| <= bound_i (beyond it: fmi2Error)"),
+        "health_window": ("1", "window of the innovation test [s]"),
+        "nis_limits": ("2", "mean NIS over a window above which health = 1, 2"),
+        "vr_health": ("1", "value reference of health"),
     },
 }
 
