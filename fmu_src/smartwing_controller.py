@@ -81,8 +81,10 @@ class SmartwingController(_common.TableSlave):
                                    "controller first or plant first)",
                    "jacobi": "voltages held from t_k+1, one step after the samples they were computed from (a "
                              "Jacobi master such as libcosim or fmpy's SSP runner, or OMSimulator's)"}
-    FROZEN_S = 0.02                # a noisy sensor repeating its value this long is frozen [s]
+    FROZEN_S = 0.05                # a noisy sensor repeating its value this long is frozen [s],
+    FROZEN_STEPS = 10              # and at least this many steps
     SATURATED_SHARE = 0.5          # more of a window's steps clipped: suspect
+    VOTES = 1                      # steps whose V_held matches one candidate and not the other
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -195,7 +197,7 @@ class SmartwingController(_common.TableSlave):
             self.votes[t] += 1
             other = "jacobi" if a else "gauss-seidel"
             self.votes[other] = 0
-            if self.votes[t] >= 3 and (not self.timing_found or t != self.timing):
+            if self.votes[t] >= self.VOTES and (not self.timing_found or t != self.timing):
                 if self.timing_found:
                     self._flag(1, "timing-changed", f"the timing class changed during the run to {t}")
                 self.timing, self.timing_found = t, True
@@ -283,7 +285,7 @@ class SmartwingController(_common.TableSlave):
         same = (m == self.last_m) & self.noisy
         self.repeats = np.where(same, self.repeats + 1, 0)
         self.last_m = m.copy()
-        frozen = np.flatnonzero(self.repeats * self.h_run >= self.FROZEN_S)
+        frozen = np.flatnonzero((self.repeats >= self.FROZEN_STEPS) & (self.repeats * self.h_run >= self.FROZEN_S))
         if frozen.size:
             self._flag(1, "frozen", f"sensor input {self.sensor_names[int(frozen[0])]} has repeated the same value for "
                        f"{int(self.repeats[frozen[0]])} steps although its noise density is "

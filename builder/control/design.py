@@ -164,6 +164,29 @@ def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, t
                             truth_stability(plant, sensors, est, loop, red), obs)
 
 
+SERVED_MAP_POINTS = 16
+"""Log-spaced steps of served_steps_map over [fmu] step_range (both ends included)."""
+
+
+def served_steps_map(cfg: WingConfig, des: ControllerDesign, steps: tuple[float, float],
+                     points: int = SERVED_MAP_POINTS) -> dict:
+    """The truth-plant loop as the controller FMU designs it for each step h of the served
+    range (the sampled LQR and the estimator at h) under both timing classes: its spectral
+    radius on a log grid (docs/model.md, "Any step, either ordering").  'stable': every
+    point < 1, which the build requires."""
+    A, B = des.reduced.state_matrices()
+    grid = [float(h) for h in np.geomspace(steps[0], steps[1], points)]
+    rho = {m: [] for m in ("gauss-seidel", "jacobi")}
+    for h in grid:
+        est = (make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
+                              cfg.control.process_noise) if des.estimator is not None else None)
+        for m in rho:
+            loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, m)
+            rho[m].append(truth_stability(des.truth_plant, des.sensors, est, loop, des.reduced)["spectral_radius"])
+    worst = max(max(r) for r in rho.values())
+    return {"grid_s": grid, "spectral_radius": rho, "worst": worst, "stable": worst < 1.0}
+
+
 # ----------------------------------------------------------------------------------
 # Outputs on the finite-element model
 # ----------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ from pathlib import Path
 from .. import __version__
 from ..aero.aeroelastic import build_aeroelastic
 from ..config import WingConfig
-from ..control.design import ControllerDesign, design_controller, design_report, failed_checks, report_summary
+from ..control.design import ControllerDesign, design_controller, design_report, failed_checks, report_summary, served_steps_map
 from ..control.sampled import plot_stability_map
 from ..errors import SmartwingError
 from .content import content_guid, fmu_data, loop_condition
@@ -77,6 +77,16 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     rep = step("design report", lambda: design_report(cfg, model, des))
     _refuse_failed_design(cfg, des, rep, allow_failed_checks)
     data = fmu_data(cfg, model, des)
+    served = step("the loop over the served steps, both timing classes",
+                  lambda: served_steps_map(cfg, des, tuple(float(v) for v in data.controller["step_range"])))
+    if not served["stable"] and not allow_failed_checks:
+        bad = [(m, h, r) for m, rs in served["spectral_radius"].items() for h, r in zip(served["grid_s"], rs)
+               if r >= 1.0]
+        m, h, r = bad[0]
+        raise DesignCheckError(
+            f"the controller would be unstable at h = {h:.4g} s under the {m} timing class (spectral radius "
+            f"{r:.6f} with the truth plant), inside the served steps [fmu] step_range = "
+            f"[{served['grid_s'][0]:g}, {served['grid_s'][-1]:g}] s; no FMU written: narrow [fmu] step_range")
     loop = loop_condition(des, cfg.fmu.step_size)
     guid = {kind: content_guid(cfg, kind, backend) for kind in ("plant", "controller")}
     descriptions = {"plant": _plant_description(cfg, des),
@@ -133,6 +143,7 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                                 "max_rate_deviation_after_2s": rep["sampled"]["manoeuvre"][
                                     "max_rate_deviation_after_2s"]},
                "other_ordering": _other_ordering(des.loop),
+               "served_steps": {"step_range_s": [float(v) for v in data.controller["step_range"]], **served},
                "feedback": des.feedback,
                "plant_modes": des.truth_plant.n_modes,
                "truth_plant": ({"spectral_radius": des.truth["spectral_radius"], "stable": des.truth["stable"],
@@ -219,15 +230,14 @@ def summary_text(s: dict) -> str:
              f"  continuous   max Re {s['closed_loop_max_real_per_s']:+.3f} 1/s; at h = {lp['step_size_s'] * 1e3:g} ms "
              f"naive one-step-delay master: rho(K B) = {lp['rho_KB']:.4g}, spectral radius "
              f"{lp['naive_spectral_radius']:.4g} ({'stable' if lp['naive_stable'] else 'UNSTABLE'})"]
+    sv = s["served_steps"]
+    lines.append(f"  any step     the controller designs itself for the host's step in [{sv['step_range_s'][0] * 1e3:g}, "
+                 f"{sv['step_range_s'][1] * 1e3:g}] ms and finds the timing class itself; truth loop over "
+                 f"{len(sv['grid_s'])} steps x 2 classes: worst spectral radius {sv['worst']:.6f}")
     tp = s.get("truth_plant")
     if tp is not None:
         lines.append(f"  feedback     {s['feedback']} ({len(s['sensors'])} sensors, {tp['estimator']} on "
                      f"{tp['estimator_modes']} modes): with the truth plant spectral radius {tp['spectral_radius']:.6f}")
-    oo = s["other_ordering"]
-    if not oo["stable"]:
-        lines.append(f"  WARNING      this controller is unstable under a {oo['master']} master at this step (spectral "
-                     f"radius {oo['spectral_radius']:.4g}): import it only in a {s['master']} master, or rebuild with "
-                     f"[fmu] master = \"{oo['master']}\"")
     if s["failed_checks"]:
         lines.append(f"  WARNING      failed design checks (written with --allow-failed-checks): "
                      f"{', '.join(s['failed_checks'])}")

@@ -32,9 +32,20 @@
  *
  * and roll_rate_estimate = x^[0] + P_design.
  *
- * The step: a sampled law holds only at its design step, so an h outside step_range is
- * refused (fmi2Error, message with both values), as is, for the continuous law, an h
- * beyond the largest stable step found at build.
+ * Any step, either ordering (docs/model.md): at the first doStep the law is designed for
+ * the host's step h (an h outside step_range is refused, and so is a step that changes
+ * later): the sampled LQR of both timing classes (exact ZOH and sampled cost, Riccati
+ * equation by doubling: smw_dare), the steady Kalman filter at h, and the port gains; the
+ * same algorithms as the pythonfmu runtime (smartwing_fmu_common.py).  The timing class is
+ * found from V_held: the controller's output of one step ago (Gauss-Seidel, held from t_k)
+ * or of two steps ago (Jacobi, OMSimulator: from t_k+1); `timing` is assumed until then,
+ * and the finding is logged once.  A first sample of all zeros (a host that has not yet
+ * propagated the plant) is not filtered: the voltages stay.
+ *
+ * Health (output health, docs/model.md "Health"): the mean normalised innovation squared
+ * over health_window against nis_limits, the share of clipped steps, a noisy sensor that
+ * repeats its value exactly, a V_held matching none of the outputs: health 1 or 2 and one
+ * warning naming the likely causes.  An estimate outside estimate_bound is fmi2Error.
  *
  * Data (resources/smartwing_data.bin): T (ne), K1 (ne x nm), K2, K3 (ne x ne), the same
  * with _naive, trim_per_rate (ne) [V s/rad], V_limit (1) [V], step_range (2) [s],
@@ -52,35 +63,73 @@
 const char SMW_MODEL_KIND[] = "controller";
 
 typedef struct {
-    const double *T, *K1, *K2, *K3;
+    double *T, *K1, *K2, *K3;    /* (ne), (ne x nm), (ne x ne), (ne x ne) */
 } Law;
 
 typedef struct {
-    size_t nx;                   /* estimator states; 0: state-derivative feedback */
-    const double *Phi, *Gamma, *C, *D, *L, *J, *offset, *K, *v0, *V_trim, *P_design;
-} Estimator;
+    Law law[2];                  /* [0]: compensated, [1]: naive */
+    double *K_est, *v0;          /* (ne x nx), (ne) */
+} Timed;
+
+enum { GS = 0, JAC = 1 };
+static const char *const TIMING[2] = {"gauss-seidel", "jacobi"};
+
+/* the run's state saved with the FMU state: a header, then c_k-1, c_k-2 (ne each), the
+   last sensor values and their repeat counts (nm each), x^ (nx) */
+enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_NWIN, R_NSAT, R_WARNED, R_HEAD };
+
+#define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
+#define FROZEN_STEPS 10.0        /* and at least this many steps */
+#define SATURATED_SHARE 0.5      /* more of a window's steps clipped: suspect */
+#define VOTES 1.0                /* steps whose V_held matches one candidate and not the other */
 
 struct smw_model {
-    size_t ne, nm;
-    Law law[2];                  /* [0]: compensated, [1]: naive */
-    Estimator est;
-    const double *trim;
+    size_t ne, nm, nx, nd, nz;
+    smw_alloc a;
+    const char *law_name, *est_kind, *timing0;
+    int kalman, sampled;
+    const double *trim, *dA, *dB, *dQ, *dR, *dAinv, *Kfix, *g_trim, *place, *fixed[8];
+    const double *eA, *eB, *eQc, *eM, *noise, *P0, *C, *D, *offset, *V_trim, *P_design, *bound;
+    const double *fPhi, *fGamma, *fL, *fJ, *health_window, *nis_lim;
     double V_limit, h_min, h_max;
-    const char *law_name, *master;
-    double *V_new;
-    double *state;               /* [first step pending (1/0), x^ (nx)] */
-    double *xp, *xi, *innov, *du;  /* scratch: prior, new estimate (nx), innovation (nm), dV (ne) */
-    size_t vr_cmd, vr_comp, vr_sat, vr_nsat, vr_est, *vr_m, *vr_held, *vr_V;
+    Timed timed[2];
+    double *Phi, *Gamma, *L, *J, *S_inv;
+    double designed_h;
+    double *V_new, *xp, *xi, *innov, *du, *sv;
+    double *state;               /* R_HEAD + 2 ne + 2 nm + nx */
+    size_t vr_cmd, vr_comp, vr_sat, vr_nsat, vr_est, vr_health, *vr_m, *vr_held, *vr_V;
 };
+
+static void free_timed(smw_model *m)
+{
+    int t, f;
+    for (t = 0; t < 2; t++) {
+        for (f = 0; f < 2; f++) {
+            m->a.free_fn(m->timed[t].law[f].T);
+            m->a.free_fn(m->timed[t].law[f].K1);
+            m->a.free_fn(m->timed[t].law[f].K2);
+            m->a.free_fn(m->timed[t].law[f].K3);
+        }
+        m->a.free_fn(m->timed[t].K_est);
+        m->a.free_fn(m->timed[t].v0);
+    }
+}
 
 void smw_model_free(smw_model *m, const smw_alloc *a)
 {
     if (!m) return;
+    free_timed(m);
+    a->free_fn(m->Phi);
+    a->free_fn(m->Gamma);
+    a->free_fn(m->L);
+    a->free_fn(m->J);
+    a->free_fn(m->S_inv);
     a->free_fn(m->state);
     a->free_fn(m->xp);
     a->free_fn(m->xi);
     a->free_fn(m->innov);
     a->free_fn(m->du);
+    a->free_fn(m->sv);
     a->free_fn(m->V_new);
     a->free_fn(m->vr_m);
     a->free_fn(m->vr_held);
@@ -88,118 +137,464 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
     a->free_fn(m);
 }
 
-static int read_law(const smw_data *d, const char *suffix, size_t ne, size_t nm, Law *law, char *err, size_t len)
-{
-    char name[32];
-    size_t one = 1, r, c;
-    snprintf(name, sizeof name, "T%s", suffix);
-    if (!(law->T = smw_data_matrix(d, name, &ne, &one, err, len))) return 1;
-    snprintf(name, sizeof name, "K1%s", suffix);
-    r = ne, c = nm;
-    if (!(law->K1 = smw_data_matrix(d, name, &r, &c, err, len))) return 1;
-    snprintf(name, sizeof name, "K2%s", suffix);
-    r = ne, c = ne;
-    if (!(law->K2 = smw_data_matrix(d, name, &r, &c, err, len))) return 1;
-    snprintf(name, sizeof name, "K3%s", suffix);
-    if (!(law->K3 = smw_data_matrix(d, name, &r, &c, err, len))) return 1;
-    return 0;
-}
+static double *zeros(smw_model *m, size_t n) { return (double *)m->a.calloc_fn(n ? n : 1, sizeof(double)); }
 
-static int read_estimator(const smw_data *d, size_t ne, size_t nm, Estimator *e, char *err, size_t len)
-{
-    size_t one = 1, nx, r, c;
-    const double *n = smw_data_matrix(d, "n_est", &one, &one, err, len);
-    if (!n) return 1;
-    if (!(n[0] >= 0.0 && n[0] <= 100000.0 && n[0] == floor(n[0]))) {
-        snprintf(err, len, "model data: n_est = %g is not a count", n[0]);
-        return 1;
-    }
-    e->nx = nx = (size_t)n[0];
-    if (nx == 0) return 0;
-    r = nx, c = nx;
-    if (!(e->Phi = smw_data_matrix(d, "est_Phi", &r, &c, err, len))) return 1;
-    c = ne;
-    if (!(e->Gamma = smw_data_matrix(d, "est_Gamma", &r, &c, err, len))) return 1;
-    r = nm, c = nx;
-    if (!(e->C = smw_data_matrix(d, "est_C", &r, &c, err, len))) return 1;
-    c = ne;
-    if (!(e->D = smw_data_matrix(d, "est_D", &r, &c, err, len))) return 1;
-    r = nx, c = nm;
-    if (!(e->L = smw_data_matrix(d, "est_L", &r, &c, err, len))) return 1;
-    if (!(e->J = smw_data_matrix(d, "est_J", &r, &c, err, len))) return 1;
-    if (!(e->offset = smw_data_matrix(d, "m_offset", &nm, &one, err, len))) return 1;
-    r = ne, c = nx;
-    if (!(e->K = smw_data_matrix(d, "K_est", &r, &c, err, len))) return 1;
-    if (!(e->v0 = smw_data_matrix(d, "v0", &ne, &one, err, len))) return 1;
-    if (!(e->V_trim = smw_data_matrix(d, "V_trim_d", &ne, &one, err, len))) return 1;
-    if (!(e->P_design = smw_data_matrix(d, "P_design", &one, &one, err, len))) return 1;
-    return 0;
-}
+#define MAT(dst, name, r, c)                                                          \
+    do {                                                                              \
+        size_t r_ = (r), c_ = (c);                                                    \
+        if (!((dst) = smw_data_matrix(d, name, &r_, &c_, err, len))) goto fail;       \
+    } while (0)
 
 int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc *a, char *err, size_t len)
 {
+    static const char *const fixed_names[8] = {"T", "K1", "K2", "K3", "T_naive", "K1_naive", "K2_naive", "K3_naive"};
     smw_model *m = (smw_model *)a->calloc_fn(1, sizeof(smw_model));
-    size_t ne = 0, nm = 0, one = 1, two = 2;
-    const double *lim, *range;
+    size_t ne = 0, nm = 0, nd = 0, nx, nz = 0, ex = 0, k;
+    const double *lim, *range, *n_est;
+    int t, f;
     *out = NULL;
     if (!m) {
         snprintf(err, len, "out of memory");
         return 1;
     }
+    m->a = *a;
     if (!smw_data_matrix(d, "K1", &ne, &nm, err, len)) goto fail;
-    if (ne == 0 || nm == 0) {
-        snprintf(err, len, "model data: K1 is %lu x %lu", (unsigned long)ne, (unsigned long)nm);
+    if (!smw_data_matrix(d, "design_A", &nd, &nd, err, len)) goto fail;
+    if (ne == 0 || nm == 0 || nd == 0) {
+        snprintf(err, len, "model data: K1 is %lu x %lu, design_A %lu x %lu", (unsigned long)ne, (unsigned long)nm,
+                 (unsigned long)nd, (unsigned long)nd);
         goto fail;
     }
-    m->ne = ne;
-    m->nm = nm;
-    if (read_law(d, "", ne, nm, &m->law[0], err, len) || read_law(d, "_naive", ne, nm, &m->law[1], err, len))
-        goto fail;
-    if (!(m->trim = smw_data_matrix(d, "trim_per_rate", &ne, &one, err, len))) goto fail;
-    if (!(lim = smw_data_matrix(d, "V_limit", &one, &one, err, len))) goto fail;
-    if (!(range = smw_data_matrix(d, "step_range", &two, &one, err, len))) goto fail;
-    m->V_limit = lim[0];
-    m->h_min = range[0];
-    m->h_max = range[1];
-    if (!(m->V_limit > 0.0) || !(m->h_min >= 0.0 && m->h_max > m->h_min)) {
+    m->ne = ne, m->nm = nm, m->nd = nd;
+    for (k = 0; k < 8; k++) MAT(m->fixed[k], fixed_names[k], k % 4 == 0 ? ne : ne, k % 4 == 0 ? 1 : k % 4 == 1 ? nm : ne);
+    MAT(m->trim, "trim_per_rate", ne, 1);
+    MAT(lim, "V_limit", 1, 1);
+    MAT(range, "step_range", 2, 1);
+    m->V_limit = lim[0], m->h_min = range[0], m->h_max = range[1];
+    if (!(m->V_limit > 0.0) || !(m->h_min > 0.0 && m->h_max > m->h_min)) {
         snprintf(err, len, "model data: V_limit = %g V or step_range [%g, %g] s is invalid", m->V_limit, m->h_min,
                  m->h_max);
         goto fail;
     }
     m->law_name = smw_data_text(d, "law");
-    m->master = smw_data_text(d, "master");
-    if (!m->law_name || !m->master) {
-        snprintf(err, len, "model data: no text law or master");
+    m->est_kind = smw_data_text(d, "est_kind");
+    m->timing0 = smw_data_text(d, "timing");
+    if (!m->law_name || !m->est_kind || !m->timing0) {
+        snprintf(err, len, "model data: no text law, est_kind or timing");
         goto fail;
     }
-    if (read_estimator(d, ne, nm, &m->est, err, len)) goto fail;
-    m->V_new = (double *)a->calloc_fn(ne, sizeof(double));
+    m->sampled = strcmp(m->law_name, "sampled") == 0;
+    m->kalman = strcmp(m->est_kind, "kalman") == 0 || strcmp(m->est_kind, "modal") == 0;
+    MAT(m->dA, "design_A", nd, nd);
+    MAT(m->dB, "design_B", nd, ne);
+    MAT(m->dQ, "design_Q", nd, nd);
+    MAT(m->dR, "design_R", ne, ne);
+    MAT(m->dAinv, "design_A_inv", nd, nd);
+    MAT(m->Kfix, "K_x_fixed", ne, nd);
+    MAT(m->g_trim, "g_trim", nd, 1);
+    MAT(m->place, "est_place", nd, 1);
+    MAT(m->health_window, "health_window", 1, 1);
+    MAT(m->nis_lim, "nis_limits", 2, 1);
+    MAT(n_est, "n_est", 1, 1);
+    if (!(n_est[0] >= 0.0 && n_est[0] <= 100000.0 && n_est[0] == floor(n_est[0]))) {
+        snprintf(err, len, "model data: n_est = %g is not a count", n_est[0]);
+        goto fail;
+    }
+    m->nx = nx = (size_t)n_est[0];
+    if (nx > 0) {
+        MAT(m->C, "est_C", nm, nx);
+        MAT(m->D, "est_D", nm, ne);
+        MAT(m->offset, "m_offset", nm, 1);
+        MAT(m->V_trim, "V_trim_d", ne, 1);
+        MAT(m->P_design, "P_design", 1, 1);
+        MAT(m->bound, "estimate_bound", nx, 1);
+        for (k = 0; k < nd; k++)
+            if (!(m->place[k] >= 0.0 && m->place[k] < (double)nx)) {
+                snprintf(err, len, "model data: est_place[%lu] = %g is outside 0..%lu", (unsigned long)k, m->place[k],
+                         (unsigned long)nx - 1);
+                goto fail;
+            }
+        if (m->kalman) {
+            MAT(m->eA, "est_A", nx, nx);
+            MAT(m->eB, "est_B", nx, ne);
+            MAT(m->eQc, "est_Qc", nx, nx);
+            if (!smw_data_matrix(d, "est_M", &nz, &ex, err, len)) goto fail;
+            MAT(m->eM, "est_M", nz, nm);
+            MAT(m->noise, "noise_density", nm, 1);
+            MAT(m->P0, "est_P0", nx, 1);
+            m->nz = nz;
+        } else {
+            MAT(m->fPhi, "est_Phi", nx, nx);
+            MAT(m->fGamma, "est_Gamma", nx, ne);
+            MAT(m->fL, "est_L", nx, nm);
+            MAT(m->fJ, "est_J", nx, nm);
+        }
+    }
+    for (t = 0; t < 2; t++) {
+        for (f = 0; f < 2; f++) {
+            Law *L = &m->timed[t].law[f];
+            L->T = zeros(m, ne), L->K1 = zeros(m, ne * nm), L->K2 = zeros(m, ne * ne), L->K3 = zeros(m, ne * ne);
+            if (!L->T || !L->K1 || !L->K2 || !L->K3) goto oom;
+        }
+        if (!(m->timed[t].K_est = zeros(m, ne * nx)) || !(m->timed[t].v0 = zeros(m, ne))) goto oom;
+    }
+    m->Phi = zeros(m, nx * nx), m->Gamma = zeros(m, nx * ne), m->L = zeros(m, nx * nm), m->J = zeros(m, nx * nm);
+    m->S_inv = zeros(m, nm * nm);
+    m->V_new = zeros(m, ne), m->xp = zeros(m, nx), m->xi = zeros(m, nx), m->innov = zeros(m, nm);
+    m->du = zeros(m, ne), m->sv = zeros(m, nm);
+    m->state = zeros(m, R_HEAD + 2 * ne + 2 * nm + nx);
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
     m->vr_held = (size_t *)a->calloc_fn(ne, sizeof(size_t));
     m->vr_V = (size_t *)a->calloc_fn(ne, sizeof(size_t));
-    m->state = (double *)a->calloc_fn(m->est.nx + 1, sizeof(double));
-    m->xp = (double *)a->calloc_fn(m->est.nx + 1, sizeof(double));
-    m->xi = (double *)a->calloc_fn(m->est.nx + 1, sizeof(double));
-    m->innov = (double *)a->calloc_fn(nm, sizeof(double));
-    m->du = (double *)a->calloc_fn(ne, sizeof(double));
-    if (!m->V_new || !m->vr_m || !m->vr_held || !m->vr_V || !m->state || !m->xp || !m->xi || !m->innov || !m->du) {
-        snprintf(err, len, "out of memory");
-        goto fail;
-    }
-    if (m->est.nx > 0 && smw_data_vrs(d, "vr_estimate", 1, nv, &m->vr_est, err, len)) goto fail;
+    if (!m->Phi || !m->Gamma || !m->L || !m->J || !m->S_inv || !m->V_new || !m->xp || !m->xi || !m->innov || !m->du ||
+        !m->sv || !m->state || !m->vr_m || !m->vr_held || !m->vr_V)
+        goto oom;
+    if (nx > 0 && smw_data_vrs(d, "vr_estimate", 1, nv, &m->vr_est, err, len)) goto fail;
     if (smw_data_vrs(d, "vr_cmd", 1, nv, &m->vr_cmd, err, len) ||
         smw_data_vrs(d, "vr_compensate", 1, nv, &m->vr_comp, err, len) ||
         smw_data_vrs(d, "vr_saturated", 1, nv, &m->vr_sat, err, len) ||
         smw_data_vrs(d, "vr_saturated_steps", 1, nv, &m->vr_nsat, err, len) ||
+        smw_data_vrs(d, "vr_health", 1, nv, &m->vr_health, err, len) ||
         smw_data_vrs(d, "vr_m", nm, nv, m->vr_m, err, len) || smw_data_vrs(d, "vr_held", ne, nv, m->vr_held, err, len) ||
         smw_data_vrs(d, "vr_V", ne, nv, m->vr_V, err, len))
         goto fail;
     *out = m;
     return 0;
+oom:
+    snprintf(err, len, "out of memory");
 fail:
     smw_model_free(m, a);
     return 1;
 }
+
+/* ---------------------------------------------------------------------------------- */
+/* the design for the host's step                                                      */
+/* ---------------------------------------------------------------------------------- */
+
+/* (Phi, Gamma, W) of the paper's cost over a hold of h (Van Loan; sampled_cost in
+   smartwing_fmu_common.py).  Phi (n x n), Gam (n x q), W (k x k), k = n + q. */
+static int sampled_cost(smw_model *m, size_t n, size_t q, const double *A, const double *B, const double *Q,
+                        const double *R, double h, double *Phi, double *Gam, double *W)
+{
+    const size_t k = n + q, z = 2 * k;
+    double *Z = zeros(m, z * z), *E = zeros(m, z * z), *work = zeros(m, 6 * z * z), *Cm = zeros(m, k * k),
+           *QC = zeros(m, k * k), *Mc = zeros(m, k * k);
+    size_t *piv = (size_t *)m->a.calloc_fn(z, sizeof(size_t));
+    size_t i, j;
+    int rc = 1;
+    if (!Z || !E || !work || !Cm || !QC || !Mc || !piv) goto done;
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) Cm[i * k + j] = A[i * n + j];
+        for (j = 0; j < q; j++) Cm[i * k + n + j] = B[i * q + j];
+    }
+    for (i = 0; i < q; i++) Cm[(n + i) * k + n + i] = 1.0;
+    for (i = 0; i < k; i++)                                  /* QC = diag(Q, R) Cm */
+        for (j = 0; j < k; j++) {
+            double s = 0.0;
+            size_t l;
+            if (i < n)
+                for (l = 0; l < n; l++) s += Q[i * n + l] * Cm[l * k + j];
+            else
+                for (l = 0; l < q; l++) s += R[(i - n) * q + l] * Cm[(n + l) * k + j];
+            QC[i * k + j] = s;
+        }
+    smw_matmul_tn(k, k, k, Cm, QC, Mc);                      /* Mc = Cm' diag(Q, R) Cm */
+    /* Z = [[-F' h, Mc h], [0, F h]], F = [[A, B], [0, 0]] */
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) {
+            Z[j * z + i] = -A[i * n + j] * h;
+            Z[(k + i) * z + k + j] = A[i * n + j] * h;
+        }
+        for (j = 0; j < q; j++) {
+            Z[(n + j) * z + i] = -B[i * q + j] * h;
+            Z[(k + i) * z + k + n + j] = B[i * q + j] * h;
+        }
+    }
+    for (i = 0; i < k; i++)
+        for (j = 0; j < k; j++) Z[i * z + k + j] = Mc[i * k + j] * h;
+    if (smw_expm(z, Z, E, work, piv)) goto done;
+    /* E22 = E[k:, k:], E12 = E[:k, k:], W = E22' E12 */
+    for (i = 0; i < k; i++)
+        for (j = 0; j < k; j++) {
+            Cm[i * k + j] = E[(k + i) * z + k + j];
+            QC[i * k + j] = E[i * z + k + j];
+        }
+    smw_matmul_tn(k, k, k, Cm, QC, W);
+    for (i = 0; i < k; i++)
+        for (j = i + 1; j < k; j++) W[i * k + j] = W[j * k + i] = 0.5 * (W[i * k + j] + W[j * k + i]);
+    for (i = 0; i < n; i++) {
+        for (j = 0; j < n; j++) Phi[i * n + j] = Cm[i * k + j];
+        for (j = 0; j < q; j++) Gam[i * q + j] = Cm[i * k + n + j];
+    }
+    rc = 0;
+done:
+    m->a.free_fn(Z), m->a.free_fn(E), m->a.free_fn(work), m->a.free_fn(Cm), m->a.free_fn(QC), m->a.free_fn(Mc);
+    m->a.free_fn(piv);
+    return rc;
+}
+
+/* K = (r + b'Xb)^-1 (b'Xa + s') of the LQR (na states, q inputs) into K (q x na). */
+static int lqr_gain(smw_model *m, size_t na, size_t q, const double *A, const double *B, const double *Qa,
+                    const double *R, const double *S, double *K)
+{
+    double *X = zeros(m, na * na), *XB = zeros(m, na * q), *M = zeros(m, q * q), *XA = zeros(m, na * na);
+    size_t *piv = (size_t *)m->a.calloc_fn(q, sizeof(size_t));
+    size_t i, j;
+    int rc = 1;
+    if (!X || !XB || !M || !XA || !piv) goto done;
+    if (smw_dare(na, q, A, B, Qa, R, S, X, &m->a)) goto done;
+    smw_matmul(na, na, q, X, B, XB);
+    smw_matmul_tn(q, na, q, B, XB, M);                       /* r + b'Xb */
+    for (i = 0; i < q * q; i++) M[i] += R[i];
+    smw_matmul(na, na, na, X, A, XA);
+    smw_matmul_tn(q, na, na, B, XA, K);                      /* b'Xa + s' */
+    for (i = 0; i < q; i++)
+        for (j = 0; j < na; j++) K[i * na + j] += S[j * q + i];
+    rc = smw_solve(q, na, M, K, piv);
+done:
+    m->a.free_fn(X), m->a.free_fn(XB), m->a.free_fn(M), m->a.free_fn(XA), m->a.free_fn(piv);
+    return rc;
+}
+
+/* (K_x, K_u) of the sampled RSS-LQR for the timing class (sampled_lqr in Python). */
+static int sampled_lqr(smw_model *m, double h, int timing, double *Kx, double *Ku)
+{
+    const size_t n = m->nd, q = m->ne, k = n + q;
+    const size_t na = timing == GS ? n : k;
+    double *Phi = zeros(m, n * n), *Gam = zeros(m, n * q), *W = zeros(m, k * k), *a = zeros(m, na * na),
+           *b = zeros(m, na * q), *Qa = zeros(m, na * na), *R = zeros(m, q * q), *S = zeros(m, na * q),
+           *K = zeros(m, q * na), *T = zeros(m, k * k);
+    size_t i, j;
+    int rc = 1;
+    if (!Phi || !Gam || !W || !a || !b || !Qa || !R || !S || !K || !T) goto done;
+    if (sampled_cost(m, n, q, m->dA, m->dB, m->dQ, m->dR, h, Phi, Gam, W)) goto done;
+    for (i = 0; i < q; i++)
+        for (j = 0; j < q; j++) R[i * q + j] = W[(n + i) * k + n + j];
+    if (timing == GS) {
+        memcpy(a, Phi, n * n * sizeof(double));
+        memcpy(b, Gam, n * q * sizeof(double));
+        for (i = 0; i < n; i++) {
+            for (j = 0; j < n; j++) Qa[i * n + j] = W[i * k + j];
+            for (j = 0; j < q; j++) S[i * q + j] = W[i * k + n + j];
+        }
+    } else {                                                 /* a = [[Phi, Gam], [0, 0]], b = [0; I] */
+        for (i = 0; i < n; i++) {
+            for (j = 0; j < n; j++) a[i * k + j] = Phi[i * n + j];
+            for (j = 0; j < q; j++) a[i * k + n + j] = Gam[i * q + j];
+        }
+        for (i = 0; i < q; i++) b[(n + i) * q + i] = 1.0;
+        smw_matmul(k, k, k, W, a, T);                        /* Qa = a' W a, S = a' W b = a' W[:, n:] */
+        smw_matmul_tn(k, k, k, a, T, Qa);
+        for (i = 0; i < k; i++)
+            for (j = 0; j < q; j++) {
+                double s = 0.0;
+                size_t l;
+                for (l = 0; l < k; l++) s += a[l * k + i] * W[l * k + n + j];
+                S[i * q + j] = s;
+            }
+    }
+    if (lqr_gain(m, na, q, a, b, Qa, R, S, K)) goto done;
+    for (i = 0; i < q; i++) {
+        for (j = 0; j < n; j++) Kx[i * n + j] = K[i * na + j];
+        for (j = 0; j < q; j++) Ku[i * q + j] = timing == GS ? 0.0 : K[i * na + n + j];
+    }
+    rc = 0;
+done:
+    m->a.free_fn(Phi), m->a.free_fn(Gam), m->a.free_fn(W), m->a.free_fn(a), m->a.free_fn(b), m->a.free_fn(Qa);
+    m->a.free_fn(R), m->a.free_fn(S), m->a.free_fn(K), m->a.free_fn(T);
+    return rc;
+}
+
+/* The port gains of one timing class from (K_x, K_u) (law_gains in Python). */
+static void law_gains(smw_model *m, const double *Kx, const double *Ku, Timed *td)
+{
+    const size_t ne = m->ne, nd = m->nd, nm = m->nm, nx = m->nx;
+    size_t i, j, l;
+    int f;
+    if (nx > 0) {
+        for (i = 0; i < ne; i++) {
+            double xg = 0.0;
+            for (j = 0; j < nd; j++) xg += Kx[i * nd + j] * m->g_trim[j];
+            for (f = 0; f < 2; f++) {
+                Law *L = &td->law[f];
+                double s = m->trim[i] + xg;
+                for (j = 0; j < ne; j++) s += Ku[i * ne + j] * m->trim[j];
+                L->T[i] = s;
+                for (j = 0; j < nm; j++) L->K1[i * nm + j] = 0.0;
+                for (j = 0; j < ne; j++) L->K2[i * ne + j] = 0.0, L->K3[i * ne + j] = -Ku[i * ne + j];
+            }
+            td->v0[i] = -xg * m->P_design[0];
+            for (j = 0; j < nx; j++) td->K_est[i * nx + j] = 0.0;
+            for (j = 0; j < nd; j++) td->K_est[i * nx + (size_t)m->place[j]] = Kx[i * nd + j];
+        }
+        return;
+    }
+    /* state-derivative feedback: K1 = K_x A^-1, K2 = K1 B, T = (I - K2 + K_u) trim, K3 = -K_u */
+    smw_matmul(ne, nd, nd, Kx, m->dAinv, td->law[0].K1);
+    smw_matmul(ne, nd, ne, td->law[0].K1, m->dB, td->law[0].K2);
+    for (i = 0; i < ne; i++) {
+        double s = m->trim[i];
+        for (j = 0; j < ne; j++) s += (Ku[i * ne + j] - td->law[0].K2[i * ne + j]) * m->trim[j];
+        td->law[0].T[i] = s;
+        td->law[1].T[i] = m->trim[i];
+        for (j = 0; j < ne; j++) {
+            td->law[0].K3[i * ne + j] = td->law[1].K3[i * ne + j] = -Ku[i * ne + j];
+            td->law[1].K2[i * ne + j] = 0.0;
+        }
+        for (l = 0; l < nm; l++) td->law[1].K1[i * nm + l] = td->law[0].K1[i * nm + l];
+    }
+}
+
+/* The steady Kalman filter at h (kalman_design in Python): Phi, Gamma, L, J, S^-1. */
+static int kalman_design(smw_model *m, double h)
+{
+    const size_t nx = m->nx, ne = m->ne, nm = m->nm, nz = m->nz, k = nx + ne, z = 2 * nx;
+    double *Z = zeros(m, (k > z ? k : z) * (k > z ? k : z)), *E = zeros(m, z * z > k * k ? z * z : k * k),
+           *work = zeros(m, 6 * (z * z > k * k ? z * z : k * k)), *Qd = zeros(m, nx * nx), *R = zeros(m, nm * nm),
+           *Cz = zeros(m, nz * nx), *Rz = zeros(m, nz * nz), *MR = zeros(m, nz * nm), *P = zeros(m, nx * nx),
+           *PhiT = zeros(m, nx * nx), *CzT = zeros(m, nx * nz), *PCt = zeros(m, nx * (nz > nm ? nz : nm)),
+           *Sz = zeros(m, (nz > nm ? nz : nm) * (nz > nm ? nz : nm)), *Lz = zeros(m, nx * nz),
+           *CP = zeros(m, (nz > nm ? nz : nm) * nx);
+    size_t *piv = (size_t *)m->a.calloc_fn(z > k ? z : k, sizeof(size_t));
+    size_t i, j;
+    double vmax = 0.0;
+    int rc = 1;
+    if (!Z || !E || !work || !Qd || !R || !Cz || !Rz || !MR || !P || !PhiT || !CzT || !PCt || !Sz || !Lz || !CP || !piv)
+        goto done;
+    /* Phi, Gamma: expm([[A, B], [0, 0]] h) */
+    for (i = 0; i < nx; i++) {
+        for (j = 0; j < nx; j++) Z[i * k + j] = m->eA[i * nx + j] * h;
+        for (j = 0; j < ne; j++) Z[i * k + nx + j] = m->eB[i * ne + j] * h;
+    }
+    if (smw_expm(k, Z, E, work, piv)) goto done;
+    for (i = 0; i < nx; i++) {
+        for (j = 0; j < nx; j++) m->Phi[i * nx + j] = E[i * k + j];
+        for (j = 0; j < ne; j++) m->Gamma[i * ne + j] = E[i * k + nx + j];
+    }
+    /* Qd: expm([[-A h, Qc h], [0, A' h]]) = [[., E12], [0, E22]], Qd = E22' E12 */
+    memset(Z, 0, z * z * sizeof(double));
+    for (i = 0; i < nx; i++)
+        for (j = 0; j < nx; j++) {
+            Z[i * z + j] = -m->eA[i * nx + j] * h;
+            Z[i * z + nx + j] = m->eQc[i * nx + j] * h;
+            Z[(nx + i) * z + nx + j] = m->eA[j * nx + i] * h;
+        }
+    if (smw_expm(z, Z, E, work, piv)) goto done;
+    for (i = 0; i < nx; i++)
+        for (j = 0; j < nx; j++) {
+            PhiT[i * nx + j] = E[(nx + i) * z + nx + j];     /* E22 (scratch) */
+            P[i * nx + j] = E[i * z + nx + j];               /* E12 (scratch) */
+        }
+    smw_matmul_tn(nx, nx, nx, PhiT, P, Qd);
+    for (i = 0; i < nx; i++)
+        for (j = i + 1; j < nx; j++) Qd[i * nx + j] = Qd[j * nx + i] = 0.5 * (Qd[i * nx + j] + Qd[j * nx + i]);
+    /* R = diag(max(N^2 / 2h, floor)), Cz = M C, Rz = M R M' */
+    for (i = 0; i < nm; i++) {
+        const double v = m->noise[i] * m->noise[i] / (2.0 * h);
+        if (v > vmax) vmax = v;
+    }
+    for (i = 0; i < nm; i++) {
+        const double v = m->noise[i] * m->noise[i] / (2.0 * h), fl = 1e-12 * (vmax > 1e-30 ? vmax : 1e-30);
+        R[i * nm + i] = v > fl ? v : fl;
+    }
+    smw_matmul(nz, nm, nx, m->eM, m->C, Cz);
+    smw_matmul(nz, nm, nm, m->eM, R, MR);
+    smw_matmul_nt(nz, nm, nz, MR, m->eM, Rz);
+    for (i = 0; i < nz; i++)
+        for (j = i + 1; j < nz; j++) Rz[i * nz + j] = Rz[j * nz + i] = 0.5 * (Rz[i * nz + j] + Rz[j * nz + i]);
+    /* P = dare(Phi', Cz', Qd, Rz) */
+    for (i = 0; i < nx; i++)
+        for (j = 0; j < nx; j++) PhiT[i * nx + j] = m->Phi[j * nx + i];
+    for (i = 0; i < nx; i++)
+        for (j = 0; j < nz; j++) CzT[i * nz + j] = Cz[j * nx + i];
+    if (smw_dare(nx, nz, PhiT, CzT, Qd, Rz, NULL, P, &m->a)) goto done;
+    /* Lz = (Cz P Cz' + Rz)^-1 (Cz P) transposed; L = Lz M */
+    smw_matmul(nz, nx, nx, Cz, P, CP);
+    smw_matmul_nt(nz, nx, nz, CP, Cz, Sz);
+    for (i = 0; i < nz * nz; i++) Sz[i] += Rz[i];
+    if (smw_solve(nz, nx, Sz, CP, piv)) goto done;
+    for (i = 0; i < nx; i++)
+        for (j = 0; j < nz; j++) Lz[i * nz + j] = CP[j * nx + i];
+    smw_matmul(nx, nz, nm, Lz, m->eM, m->L);
+    /* J = (C P0 C' + R)^-1 (C P0) transposed, P0 diagonal */
+    for (i = 0; i < nm; i++)
+        for (j = 0; j < nx; j++) CP[i * nx + j] = m->C[i * nx + j] * m->P0[j];
+    smw_matmul_nt(nm, nx, nm, CP, m->C, Sz);
+    for (i = 0; i < nm; i++) Sz[i * nm + i] += R[i * nm + i];
+    if (smw_solve(nm, nx, Sz, CP, piv)) goto done;
+    for (i = 0; i < nx; i++)
+        for (j = 0; j < nm; j++) m->J[i * nm + j] = CP[j * nx + i];
+    /* S^-1, S = C P C' + R: the innovations' predicted covariance */
+    smw_matmul(nm, nx, nx, m->C, P, CP);
+    smw_matmul_nt(nm, nx, nm, CP, m->C, Sz);
+    for (i = 0; i < nm * nm; i++) Sz[i] += R[i];
+    memset(m->S_inv, 0, nm * nm * sizeof(double));
+    for (i = 0; i < nm; i++) m->S_inv[i * nm + i] = 1.0;
+    if (smw_solve(nm, nm, Sz, m->S_inv, piv)) goto done;
+    rc = 0;
+done:
+    m->a.free_fn(Z), m->a.free_fn(E), m->a.free_fn(work), m->a.free_fn(Qd), m->a.free_fn(R), m->a.free_fn(Cz);
+    m->a.free_fn(Rz), m->a.free_fn(MR), m->a.free_fn(P), m->a.free_fn(PhiT), m->a.free_fn(CzT), m->a.free_fn(PCt);
+    m->a.free_fn(Sz), m->a.free_fn(Lz), m->a.free_fn(CP), m->a.free_fn(piv);
+    return rc;
+}
+
+/* Both timing classes and the estimator for step h; nonzero (message) if a design fails. */
+static int design(smw_model *m, double h, char *err, size_t len)
+{
+    const size_t ne = m->ne, nd = m->nd;
+    double *Kx = zeros(m, ne * nd), *Ku = zeros(m, ne * ne);
+    int t, f, rc = 1;
+    size_t i;
+    if (!Kx || !Ku) {
+        snprintf(err, len, "out of memory");
+        goto done;
+    }
+    for (t = 0; t < 2; t++) {
+        if (m->sampled) {
+            if (sampled_lqr(m, h, t, Kx, Ku)) {
+                snprintf(err, len, "no stabilising %s design for h = %.17g s (the Riccati equation did not converge)",
+                         TIMING[t], h);
+                goto done;
+            }
+        } else {
+            memcpy(Kx, m->Kfix, ne * nd * sizeof(double));
+            memset(Ku, 0, ne * ne * sizeof(double));
+        }
+        if (!m->sampled && m->nx == 0) {                     /* the continuous law's fixed gains */
+            for (f = 0; f < 2; f++) {
+                Law *L = &m->timed[t].law[f];
+                memcpy(L->T, m->fixed[4 * f], ne * sizeof(double));
+                memcpy(L->K1, m->fixed[4 * f + 1], ne * m->nm * sizeof(double));
+                memcpy(L->K2, m->fixed[4 * f + 2], ne * ne * sizeof(double));
+                memcpy(L->K3, m->fixed[4 * f + 3], ne * ne * sizeof(double));
+            }
+        } else {
+            law_gains(m, Kx, Ku, &m->timed[t]);
+        }
+    }
+    if (m->nx > 0 && m->kalman) {
+        if (kalman_design(m, h)) {
+            snprintf(err, len, "no steady Kalman filter for h = %.17g s (the Riccati equation did not converge)", h);
+            goto done;
+        }
+    } else if (m->nx > 0) {
+        memcpy(m->Phi, m->fPhi, m->nx * m->nx * sizeof(double));
+        memcpy(m->Gamma, m->fGamma, m->nx * ne * sizeof(double));
+        memcpy(m->L, m->fL, m->nx * m->nm * sizeof(double));
+        memcpy(m->J, m->fJ, m->nx * m->nm * sizeof(double));
+        for (i = 0; i < m->nm * m->nm; i++) m->S_inv[i] = 0.0;
+    }
+    m->designed_h = h;
+    rc = 0;
+done:
+    m->a.free_fn(Kx), m->a.free_fn(Ku);
+    return rc;
+}
+
+/* ---------------------------------------------------------------------------------- */
+/* the run                                                                             */
+/* ---------------------------------------------------------------------------------- */
 
 /* clip to +-V_limit; returns 1 if it clipped */
 static int clip(double *v, double limit)
@@ -215,6 +610,12 @@ static int clip(double *v, double limit)
     return 0;
 }
 
+#define PREV1(m) ((m)->state + R_HEAD)
+#define PREV2(m) ((m)->state + R_HEAD + (m)->ne)
+#define LAST_M(m) ((m)->state + R_HEAD + 2 * (m)->ne)
+#define REPEATS(m) ((m)->state + R_HEAD + 2 * (m)->ne + (m)->nm)
+#define XHAT(m) ((m)->state + R_HEAD + 2 * (m)->ne + 2 * (m)->nm)
+
 void smw_model_start(smw_model *m, double *values)
 {
     size_t j;
@@ -226,11 +627,13 @@ void smw_model_start(smw_model *m, double *values)
     }
     values[m->vr_sat] = sat ? 1.0 : 0.0;
     values[m->vr_nsat] = 0.0;
-    if (m->est.nx > 0) {
-        memset(m->state, 0, (m->est.nx + 1) * sizeof(double));
-        m->state[0] = 1.0;                           /* the first step takes its prior from J */
-        values[m->vr_est] = m->est.P_design[0];
-    }
+    values[m->vr_health] = 0.0;
+    memset(m->state, 0, (R_HEAD + 2 * m->ne + 2 * m->nm + m->nx) * sizeof(double));
+    m->state[R_FIRST] = 1.0;                     /* the first step takes its prior from J */
+    m->state[R_TIMING] = strcmp(m->timing0, "jacobi") == 0 ? JAC : GS;
+    for (j = 0; j < m->ne; j++) PREV1(m)[j] = PREV2(m)[j] = values[m->vr_V[j]];
+    for (j = 0; j < m->nm; j++) LAST_M(m)[j] = NAN;
+    if (m->nx > 0) values[m->vr_est] = m->P_design[0];
 }
 
 void smw_model_outputs(smw_model *m, double *values, int phase)
@@ -240,37 +643,119 @@ void smw_model_outputs(smw_model *m, double *values, int phase)
     if (phase == SMW_PHASE_INIT) smw_model_start(m, values);
 }
 
+/* warn once per kind (bit in R_WARNED); the note goes out with the step */
+static void note(smw_model *m, double *values, int level, unsigned bit, char *err, size_t len, const char *msg)
+{
+    unsigned warned = (unsigned)m->state[R_WARNED];
+    if (level > values[m->vr_health]) values[m->vr_health] = level;
+    if (warned & bit) return;
+    m->state[R_WARNED] = (double)(warned | bit);
+    snprintf(err, len, "W:%s; likely causes: the sensor or voltage connections are wired wrong, the master ordering "
+             "is not a fixed-step one this controller knows, the plant is not the truth plant this controller was "
+             "built with, or a sensor has failed (health = %d)", msg, (int)values[m->vr_health]);
+}
+
 static int estimate(smw_model *m, const double *values, int compensate);
 
 int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t len)
 {
-    const size_t ne = m->ne, nm = m->nm;
-    const Law *L = &m->law[values[m->vr_comp] != 0.0 ? 0 : 1];
+    const size_t ne = m->ne, nm = m->nm, nx = m->nx;
+    const int comp = values[m->vr_comp] != 0.0;
     const double cmd = values[m->vr_cmd];
+    char msg[SMW_MSG_LEN];
+    double tol = 1.0, nis = 0.0;
     size_t i, j;
-    int sat = 0;
-    (void)t;
-    if (h < m->h_min || h > m->h_max) {
-        if (m->h_min > 0.0)
-            snprintf(err, len, "communicationStepSize = %.17g s, but this %s controller is designed for h = "
-                     "%.17g s (relative tolerance 1e-9); rebuild it with [fmu] step_size = %g", h,
-                     m->est.nx > 0 ? "estimator's" : "sampled", 0.5 * (m->h_min + m->h_max), h);
-        else
-            snprintf(err, len, "communicationStepSize = %.17g s exceeds %.17g s, the largest step at which this "
-                     "controller (%s law, %s master) is stable", h, m->h_max, m->law_name, m->master);
+    int sat = 0, match1 = 1, match2 = 1, timing;
+    const Law *L;
+    if (m->state[R_H] == 0.0) {
+        if (!(h >= m->h_min * (1 - 1e-9) && h <= m->h_max * (1 + 1e-9))) {
+            snprintf(err, len, "communicationStepSize = %.17g s is outside the steps this controller serves, "
+                     "[%g, %g] s (%s law)", h, m->h_min, m->h_max, m->law_name);
+            return 1;
+        }
+        if (m->designed_h != h && design(m, h, err, len)) return 1;
+    } else if (fabs(h - m->state[R_H]) > 1e-9 * m->state[R_H]) {
+        snprintf(err, len, "communicationStepSize = %.17g s, but this run started with %.17g s: the controller serves "
+                 "any fixed step in [%g, %g] s, not a step that changes", h, m->state[R_H], m->h_min, m->h_max);
+        return 1;
+    } else if (m->designed_h != h && design(m, h, err, len)) {  /* after fmi2SetFMUstate */
         return 1;
     }
-    if (m->est.nx > 0 && estimate(m, values, values[m->vr_comp] != 0.0)) {
-        snprintf(err, len, "the estimate is not finite (a sensor signal or V_held is not finite)");
-        return 1;
+    /* a host that feeds zeros before it has propagated the plant: not a sample */
+    if (m->state[R_FIRST] != 0.0) {
+        int all_zero = 1, prev_nonzero = 0;
+        for (j = 0; j < nm; j++) all_zero &= values[m->vr_m[j]] == 0.0;
+        for (j = 0; j < ne; j++) all_zero &= values[m->vr_held[j]] == 0.0, prev_nonzero |= PREV1(m)[j] != 0.0;
+        if (all_zero && prev_nonzero) {
+            m->state[R_H] = h;
+            memcpy(PREV2(m), PREV1(m), ne * sizeof(double));
+            snprintf(err, len, "I:every input is 0 (the plant's outputs not yet propagated): the trim voltages stay "
+                     "and the estimator waits for a sample");
+            return 0;
+        }
+    }
+    /* the timing class from V_held: the output of one step ago (held from t_k) or of two */
+    for (j = 0; j < ne; j++) tol = fmax(tol, fabs(values[m->vr_held[j]]));
+    tol *= 1e-9;
+    for (j = 0; j < ne; j++) {
+        match1 &= fabs(values[m->vr_held[j]] - PREV1(m)[j]) <= tol;
+        match2 &= fabs(values[m->vr_held[j]] - PREV2(m)[j]) <= tol;
+    }
+    err[0] = '\0';
+    if (match1 != match2) {
+        const int found = match1 ? GS : JAC;
+        m->state[R_VOTE0 + found] += 1.0;
+        m->state[R_VOTE0 + 1 - found] = 0.0;
+        if (m->state[R_VOTE0 + found] >= VOTES && (m->state[R_FOUND] == 0.0 || (int)m->state[R_TIMING] != found)) {
+            if (m->state[R_FOUND] != 0.0) {
+                snprintf(msg, sizeof msg, "the timing class changed during the run to %s", TIMING[found]);
+                m->state[R_TIMING] = found;
+                note(m, values, 1, 1u, err, len, msg);
+            } else {
+                m->state[R_TIMING] = found;
+                m->state[R_FOUND] = 1.0;
+                snprintf(err, len, "I:timing class found: %s; using the %s design for h = %g s",
+                         found == GS ? "voltages held from the sample's instant t_k (a Gauss-Seidel master, controller "
+                                       "first or plant first)"
+                                     : "voltages held from t_k+1, one step after their samples (a Jacobi master such "
+                                       "as libcosim or fmpy's SSP runner, or OMSimulator's)",
+                         TIMING[found], h);
+            }
+        }
+    } else if (!match1) {
+        m->state[R_UNMATCHED] += 1.0;
+        if (m->state[R_UNMATCHED] * h >= 0.2) {
+            snprintf(msg, sizeof msg, "V_held has matched none of the voltages this controller output for %g steps (an "
+                     "actuator model in between, or V_held not connected); the %s timing is assumed",
+                     m->state[R_UNMATCHED], TIMING[(int)m->state[R_TIMING]]);
+            note(m, values, 1, 2u, err, len, msg);
+        }
+    }
+    timing = (int)m->state[R_TIMING];
+    L = &m->timed[timing].law[comp ? 0 : 1];
+    if (nx > 0) {
+        if (estimate(m, values, comp)) {
+            snprintf(err, len, "the estimate is not finite (a sensor signal or V_held is not finite)");
+            return 1;
+        }
+        for (i = 0; i < nx; i++)
+            if (fabs(m->xi[i]) > m->bound[i]) {
+                values[m->vr_health] = 2.0;
+                snprintf(err, len, "the estimate has left the physical range: |x^[%lu]| = %.4g > %.4g (%s); the loop "
+                         "has failed (health = 2); likely causes: sensor or voltage connections wired wrong, a master "
+                         "ordering this controller does not know, a plant that is not its truth plant, a failed "
+                         "sensor", (unsigned long)i, fabs(m->xi[i]), m->bound[i],
+                         i == 0 ? "roll rate - P_d [rad/s]" : "modal state");
+                return 1;
+            }
     }
     for (i = 0; i < ne; i++) {
         double s = L->T[i] * cmd;
         for (j = 0; j < nm; j++) s -= L->K1[i * nm + j] * values[m->vr_m[j]];
-        for (j = 0; j < ne; j++) s += L->K2[i * ne + j] * values[m->vr_held[j]] + L->K3[i * ne + j] * values[m->vr_V[j]];
-        if (m->est.nx > 0) {
-            s += m->est.v0[i];
-            for (j = 0; j < m->est.nx; j++) s -= m->est.K[i * m->est.nx + j] * m->xi[j];
+        for (j = 0; j < ne; j++) s += L->K2[i * ne + j] * values[m->vr_held[j]] + L->K3[i * ne + j] * PREV1(m)[j];
+        if (nx > 0) {
+            s += m->timed[timing].v0[i];
+            for (j = 0; j < nx; j++) s -= m->timed[timing].K_est[i * nx + j] * m->xi[j];
         }
         if (!isfinite(s)) {
             snprintf(err, len, "the voltage V[%lu] is not finite", (unsigned long)i + 1);
@@ -279,59 +764,94 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
         sat |= clip(&s, m->V_limit);
         m->V_new[i] = s;
     }
+    /* commit */
+    m->state[R_H] = h;
+    memcpy(PREV2(m), PREV1(m), ne * sizeof(double));
+    memcpy(PREV1(m), m->V_new, ne * sizeof(double));
     for (i = 0; i < ne; i++) values[m->vr_V[i]] = m->V_new[i];
     values[m->vr_sat] = sat ? 1.0 : 0.0;
     values[m->vr_nsat] += sat ? 1.0 : 0.0;
-    if (m->est.nx > 0) {                             /* commit the estimate */
-        m->state[0] = 0.0;
-        memcpy(m->state + 1, m->xi, m->est.nx * sizeof(double));
-        values[m->vr_est] = m->xi[0] + m->est.P_design[0];
+    if (nx > 0) {
+        m->state[R_FIRST] = 0.0;
+        memcpy(XHAT(m), m->xi, nx * sizeof(double));
+        values[m->vr_est] = m->xi[0] + m->P_design[0];
+        if (m->kalman)                                       /* nu' S^-1 nu */
+            for (i = 0; i < nm; i++) {
+                double s = 0.0;
+                for (j = 0; j < nm; j++) s += m->S_inv[i * nm + j] * m->innov[j];
+                nis += m->innov[i] * s;
+            }
+    }
+    /* health: frozen sensors, then the window's innovations and saturation */
+    for (j = 0; j < nm; j++) {
+        const double y = values[m->vr_m[j]];
+        REPEATS(m)[j] = (m->kalman && m->noise[j] > 0.0 && y == LAST_M(m)[j]) ? REPEATS(m)[j] + 1.0 : 0.0;
+        LAST_M(m)[j] = y;
+        if (REPEATS(m)[j] >= FROZEN_STEPS && REPEATS(m)[j] * h >= FROZEN_S) {
+            snprintf(msg, sizeof msg, "sensor input %lu has repeated the same value for %g steps although its noise "
+                     "density is %g (a frozen sensor)", (unsigned long)j + 1, REPEATS(m)[j], m->noise[j]);
+            note(m, values, 1, 4u, err, len, msg);
+        }
+    }
+    m->state[R_NIS] += nis;
+    m->state[R_NWIN] += 1.0;
+    m->state[R_NSAT] += sat ? 1.0 : 0.0;
+    if (m->state[R_NWIN] >= fmax(1.0, floor(m->health_window[0] / h + 0.5))) {
+        const double mean = m->state[R_NIS] / (m->state[R_NWIN] * (double)nm);
+        if (m->kalman && mean > m->nis_lim[1]) {
+            snprintf(msg, sizeof msg, "t = %g s: the innovations are %.3g times their predicted variance over the last "
+                     "%g steps (limit %g): the loop has failed", t + h, mean, m->state[R_NWIN], m->nis_lim[1]);
+            note(m, values, 2, 8u, err, len, msg);
+        } else if (m->kalman && mean > m->nis_lim[0]) {
+            snprintf(msg, sizeof msg, "t = %g s: the innovations are %.3g times their predicted variance over the last "
+                     "%g steps (limit %g)", t + h, mean, m->state[R_NWIN], m->nis_lim[0]);
+            note(m, values, 1, 16u, err, len, msg);
+        }
+        if (m->state[R_NSAT] > SATURATED_SHARE * m->state[R_NWIN]) {
+            snprintf(msg, sizeof msg, "t = %g s: the voltage was clipped in %g of the last %g steps", t + h,
+                     m->state[R_NSAT], m->state[R_NWIN]);
+            note(m, values, 1, 32u, err, len, msg);
+        }
+        m->state[R_NIS] = m->state[R_NWIN] = m->state[R_NSAT] = 0.0;
     }
     return 0;
 }
 
-/* The filter's new estimate into m->xi from the sensors and V_held in values (nothing
- * committed); nonzero if it is not finite. */
+/* The filter's new estimate into m->xi and its innovation into m->innov from the sensors
+ * and V_held in values (nothing committed); nonzero if it is not finite. */
 static int estimate(smw_model *m, const double *values, int compensate)
 {
-    const Estimator *e = &m->est;
-    const size_t nx = e->nx, nm = m->nm, ne = m->ne;
-    const double *xi = m->state + 1;
+    const size_t nx = m->nx, nm = m->nm, ne = m->ne;
+    const double *xi = XHAT(m);
     size_t i, j;
-    for (j = 0; j < ne; j++) m->du[j] = values[m->vr_held[j]] - e->V_trim[j];
-    for (j = 0; j < nm; j++) m->innov[j] = values[m->vr_m[j]] - e->offset[j];
+    for (j = 0; j < ne; j++) m->du[j] = values[m->vr_held[j]] - m->V_trim[j];
+    for (j = 0; j < nm; j++) m->sv[j] = values[m->vr_m[j]] - m->offset[j];
     for (i = 0; i < nx; i++) {
         double s = 0.0;
-        if (m->state[0] != 0.0) {
-            for (j = 0; j < nm; j++) s += e->J[i * nm + j] * m->innov[j];
+        if (m->state[R_FIRST] != 0.0) {
+            for (j = 0; j < nm; j++) s += m->J[i * nm + j] * m->sv[j];
         } else {
-            for (j = 0; j < nx; j++) s += e->Phi[i * nx + j] * xi[j];
-            for (j = 0; j < ne; j++) s += e->Gamma[i * ne + j] * m->du[j];
+            for (j = 0; j < nx; j++) s += m->Phi[i * nx + j] * xi[j];
+            for (j = 0; j < ne; j++) s += m->Gamma[i * ne + j] * m->du[j];
         }
         m->xp[i] = s;
     }
     for (i = 0; i < nm; i++) {
-        double s = m->innov[i];
-        for (j = 0; j < nx; j++) s -= e->C[i * nx + j] * m->xp[j];
+        double s = m->sv[i];
+        for (j = 0; j < nx; j++) s -= m->C[i * nx + j] * m->xp[j];
         if (compensate)
-            for (j = 0; j < ne; j++) s -= e->D[i * ne + j] * m->du[j];
+            for (j = 0; j < ne; j++) s -= m->D[i * ne + j] * m->du[j];
         m->innov[i] = s;
     }
     for (i = 0; i < nx; i++) {
         double s = m->xp[i];
-        for (j = 0; j < nm; j++) s += e->L[i * nm + j] * m->innov[j];
+        for (j = 0; j < nm; j++) s += m->L[i * nm + j] * m->innov[j];
         if (!isfinite(s)) return 1;
         m->xi[i] = s;
     }
     return 0;
 }
 
-size_t smw_model_state_size(const smw_model *m)
-{
-    return m->est.nx > 0 ? m->est.nx + 1 : 0;   /* V, saturated and the count live among the values */
-}
+size_t smw_model_state_size(const smw_model *m) { return R_HEAD + 2 * m->ne + 2 * m->nm + m->nx; }
 
-double *smw_model_state(smw_model *m)
-{
-    return m->est.nx > 0 ? m->state : NULL;
-}
+double *smw_model_state(smw_model *m) { return m->state; }

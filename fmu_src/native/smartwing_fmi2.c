@@ -32,7 +32,7 @@ static void emit(const smw_instance *c, int is_error, const char *category, cons
         msg[o++] = message[i];
     }
     msg[o] = '\0';
-    ((fmi2CallbackLogger)c->logger)((fmi2ComponentEnvironment)c->env, c->name, is_error ? fmi2Error : fmi2OK,
+    ((fmi2CallbackLogger)c->logger)((fmi2ComponentEnvironment)c->env, c->name, is_error == 1 ? fmi2Error : is_error == 2 ? fmi2Warning : fmi2OK,
                                     category, msg);
 }
 

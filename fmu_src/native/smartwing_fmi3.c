@@ -27,7 +27,7 @@ static const char *const STATE_NAME[] = {"Instantiated", "Initialization Mode", 
 
 static void emit(const smw_instance *c, int is_error, const char *category, const char *message)
 {
-    ((fmi3LogMessageCallback)c->logger)((fmi3InstanceEnvironment)c->env, is_error ? fmi3Error : fmi3OK, category,
+    ((fmi3LogMessageCallback)c->logger)((fmi3InstanceEnvironment)c->env, is_error == 1 ? fmi3Error : is_error == 2 ? fmi3Warning : fmi3OK, category,
                                         message);
 }
 

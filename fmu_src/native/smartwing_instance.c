@@ -41,7 +41,7 @@ static void vlog(const smw_instance *c, int is_error, const char *fmt, va_list a
     char msg[SMW_MSG_LEN];
     if (!c->emit || !c->logger) return;
     vsnprintf(msg, sizeof msg, fmt, ap);
-    c->emit(c, is_error, is_error ? "logStatusError" : "logAll", msg);
+    c->emit(c, is_error, is_error == 1 ? "logStatusError" : is_error == 2 ? "logStatusWarning" : "logAll", msg);
 }
 
 void smw_log_error(const smw_instance *c, const char *fmt, ...)
@@ -49,6 +49,14 @@ void smw_log_error(const smw_instance *c, const char *fmt, ...)
     va_list ap;
     va_start(ap, fmt);
     vlog(c, 1, fmt, ap);
+    va_end(ap);
+}
+
+void smw_log_warning(const smw_instance *c, const char *fmt, ...)
+{
+    va_list ap;
+    va_start(ap, fmt);
+    vlog(c, 2, fmt, ap);
     va_end(ap);
 }
 
@@ -506,6 +514,10 @@ int smw_do_step(smw_instance *c, const char *call, double t, double h)
     }
     c->time = t + h;
     c->outputs_valid = 0;
+    if (err[0] == 'W' && err[1] == ':')                     /* the model's note of the step */
+        smw_log_warning(c, "%s at t = %.17g s: %s", call, t, err + 2);
+    else if (err[0] == 'I' && err[1] == ':')
+        smw_log_info(c, "%s at t = %.17g s: %s", call, t, err + 2);
     return 0;
 }
 

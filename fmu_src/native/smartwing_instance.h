@@ -76,6 +76,7 @@ void smw_instance_free(smw_instance *c);
 /* Logging: errors always, info only with logging on. */
 void smw_log_error(const smw_instance *c, const char *fmt, ...);
 void smw_log_info(const smw_instance *c, const char *fmt, ...);
+void smw_log_warning(const smw_instance *c, const char *fmt, ...);     /* always emitted, like errors */
 /* A message without an instance (before one exists). */
 void smw_log_error_args(const smw_instance_args *args, const char *fmt, ...);
 int smw_refuse_state(const smw_instance *c, const char *call);

@@ -122,3 +122,127 @@ int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
         if (!isfinite(E[i])) return 1;
     return 0;
 }
+
+/* C = A^T B, A (k x n), B (k x m). */
+void smw_matmul_tn(size_t n, size_t k, size_t m, const double *A, const double *B, double *C)
+{
+    size_t i, j, l;
+    for (i = 0; i < n * m; i++) C[i] = 0.0;
+    for (l = 0; l < k; l++) {
+        const double *a = A + l * n, *b = B + l * m;
+        for (i = 0; i < n; i++) {
+            const double ai = a[i];
+            double *c = C + i * m;
+            if (ai == 0.0) continue;
+            for (j = 0; j < m; j++) c[j] += ai * b[j];
+        }
+    }
+}
+
+/* C = A B^T, A (n x k), B (m x k). */
+void smw_matmul_nt(size_t n, size_t k, size_t m, const double *A, const double *B, double *C)
+{
+    size_t i, j, l;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < m; j++) {
+            double s = 0.0;
+            for (l = 0; l < k; l++) s += A[i * k + l] * B[j * k + l];
+            C[i * m + j] = s;
+        }
+}
+
+static void symmetrise(size_t n, double *X)
+{
+    size_t i, j;
+    for (i = 0; i < n; i++)
+        for (j = i + 1; j < n; j++) {
+            const double s = 0.5 * (X[i * n + j] + X[j * n + i]);
+            X[i * n + j] = X[j * n + i] = s;
+        }
+}
+
+/*
+ * The discrete Riccati equation X = A'XA - (A'XB + S)(R + B'XB)^-1 (B'XA + S') + Q by the
+ * structure-preserving doubling algorithm (Chu, Fan and Lin 2005), on the equivalent
+ * equation without cross term (A - B R^-1 S', Q - S R^-1 S'):
+ *     W = I + G_k H_k,  A_k+1 = A_k W^-1 A_k,  G_k+1 = G_k + A_k W^-1 G_k A_k',
+ *     H_k+1 = H_k + A_k' H_k W^-1 A_k,   G_0 = B R^-1 B',  H_0 = Q,  H_k -> X.
+ * The same algorithm as the pythonfmu runtime's dare (smartwing_fmu_common.py).  S may be
+ * NULL.  Returns 0 and X (n x n), or nonzero if a solve is singular, a number is not finite
+ * or it does not converge in 60 doublings.
+ */
+int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double *Q0, const double *R,
+             const double *S, double *X, const smw_alloc *a)
+{
+    const size_t nn = n * n;
+    double *blk = (double *)a->calloc_fn(9 * nn + 3 * n * m + 2 * m * m + 2 * n * n, sizeof(double));
+    size_t *piv = (size_t *)a->calloc_fn(2 * n + m + 1, sizeof(size_t));
+    double *A, *G, *H, *W, *WAG, *T1, *T2, *Hn, *At, *RB, *Rc, *RS, *T3;
+    size_t i, j, it;
+    int rc = 1;
+    if (!blk || !piv) goto done;
+    A = blk; G = A + nn; H = G + nn; W = H + nn; WAG = W + nn; /* n x 2n */
+    T1 = WAG + 2 * nn; T2 = T1 + nn; Hn = T2 + nn; At = Hn + nn;
+    RB = At + nn; RS = RB + n * m; T3 = RS + n * m; Rc = T3 + n * m;
+    memcpy(A, A0, nn * sizeof(double));
+    memcpy(H, Q0, nn * sizeof(double));
+    /* RB = R^-1 B' (m x n), RS = R^-1 S' */
+    for (i = 0; i < m; i++)
+        for (j = 0; j < n; j++) RB[i * n + j] = B[j * m + i];
+    memcpy(Rc, R, m * m * sizeof(double));
+    if (smw_solve(m, n, Rc, RB, piv)) goto done;
+    if (S) {
+        for (i = 0; i < m; i++)
+            for (j = 0; j < n; j++) RS[i * n + j] = S[j * m + i];
+        memcpy(Rc, R, m * m * sizeof(double));
+        if (smw_solve(m, n, Rc, RS, piv)) goto done;
+        smw_matmul(n, m, n, B, RS, T1);                      /* A -= B R^-1 S' */
+        for (i = 0; i < nn; i++) A[i] -= T1[i];
+        smw_matmul(n, m, n, S, RS, T1);                      /* Q -= S R^-1 S' */
+        for (i = 0; i < nn; i++) H[i] -= T1[i];
+    }
+    smw_matmul(n, m, n, B, RB, G);
+    symmetrise(n, G);
+    symmetrise(n, H);
+    for (it = 0; it < 60; it++) {
+        double diff = 0.0, big = 0.0;
+        smw_matmul(n, n, n, G, H, W);                        /* W = I + G H */
+        for (i = 0; i < n; i++) W[i * n + i] += 1.0;
+        for (i = 0; i < n; i++)                              /* WAG = W^-1 [A G] */
+            for (j = 0; j < n; j++) {
+                WAG[i * 2 * n + j] = A[i * n + j];
+                WAG[i * 2 * n + n + j] = G[i * n + j];
+            }
+        if (smw_solve(n, 2 * n, W, WAG, piv)) goto done;
+        for (i = 0; i < n; i++)                              /* T1 = W^-1 A, T2 = W^-1 G */
+            for (j = 0; j < n; j++) {
+                T1[i * n + j] = WAG[i * 2 * n + j];
+                T2[i * n + j] = WAG[i * 2 * n + n + j];
+            }
+        smw_matmul(n, n, n, H, T1, W);                       /* Hn = H + A' (H W^-1 A) */
+        smw_matmul_tn(n, n, n, A, W, Hn);
+        for (i = 0; i < nn; i++) Hn[i] += H[i];
+        smw_matmul(n, n, n, A, T2, W);                       /* G += (A W^-1 G) A' */
+        smw_matmul_nt(n, n, n, W, A, At);
+        for (i = 0; i < nn; i++) G[i] += At[i];
+        smw_matmul(n, n, n, A, T1, W);                       /* A = A W^-1 A */
+        memcpy(A, W, nn * sizeof(double));
+        symmetrise(n, Hn);
+        symmetrise(n, G);
+        for (i = 0; i < nn; i++) {
+            if (!isfinite(Hn[i])) goto done;
+            if (fabs(Hn[i] - H[i]) > diff) diff = fabs(Hn[i] - H[i]);
+            if (fabs(Hn[i]) > big) big = fabs(Hn[i]);
+        }
+        memcpy(H, Hn, nn * sizeof(double));
+        if (diff <= 1e-15 * (big > 1e-300 ? big : 1e-300)) {
+            memcpy(X, H, nn * sizeof(double));
+            rc = 0;
+            goto done;
+        }
+    }
+done:
+    a->free_fn(blk);
+    a->free_fn(piv);
+    return rc;
+}

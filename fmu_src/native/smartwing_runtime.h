@@ -76,7 +76,8 @@ void smw_model_start(smw_model *m, double *values);
 void smw_model_outputs(smw_model *m, double *values, int phase);
 /* One communication step [t, t + h] on the inputs in values: the new hidden state (and
  * the discrete outputs of a sampled law) go to scratch copies first; 0 on success and
- * then the step is committed, nonzero (message in err) leaves everything unchanged. */
+ * then the step is committed, nonzero (message in err) leaves everything unchanged.  On
+ * success err may carry a note of the step to log: "W:..." a warning, "I:..." info. */
 int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t errlen);
 /* The hidden state (saved with the FMU state). */
 size_t smw_model_state_size(const smw_model *m);
@@ -90,5 +91,12 @@ int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv);
 /* E = e^A (n x n) by scaling and squaring with the [13/13] Pade approximant; work: 6 n^2
  * doubles, piv: n.  Nonzero if a solve is singular or the result is not finite. */
 int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv);
+/* C = A^T B (A k x n, B k x m) and C = A B^T (A n x k, B m x k); C must not alias. */
+void smw_matmul_tn(size_t n, size_t k, size_t m, const double *A, const double *B, double *C);
+void smw_matmul_nt(size_t n, size_t k, size_t m, const double *A, const double *B, double *C);
+/* X (n x n) of the discrete Riccati equation with cross term S (n x m, or NULL) by the
+ * doubling algorithm; scratch from a; nonzero if it fails. */
+int smw_dare(size_t n, size_t m, const double *A, const double *B, const double *Q, const double *R,
+             const double *S, double *X, const smw_alloc *a);
 
 #endif
