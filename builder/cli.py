@@ -222,22 +222,17 @@ def _cmd_cosim(args) -> int:
             return 2
     sampled = defaults.get("sampled_loop", {})
     lo_hi = sampled.get("accepted_step_range_s")
-    largest = sampled.get("largest_stable_step_s")
-    if lo_hi and not (lo_hi[0] <= step <= lo_hi[1]):
-        if lo_hi[0] > 0:             # a sampled law, or any law on an estimator: one step only
-            why = (f"this build's controller is designed for h = {defaults['step_size_s']:g} s; rebuild with "
-                   f"[fmu] step_size = {step:g}")
-        else:
-            why = f"beyond {largest:.4g} s, the largest stable step of this build's {defaults.get('law')} law"
-        print(f"smartwing cosim: --step {step:g} s: {why}", file=sys.stderr)
+    if lo_hi and not (lo_hi[0] * (1 - 1e-9) <= step <= lo_hi[1] * (1 + 1e-9)):
+        print(f"smartwing cosim: --step {step:g} s: outside [{lo_hi[0]:g}, {lo_hi[1]:g}] s, the steps this build's "
+              f"controller serves ({defaults.get('law')} law; [fmu] step_range)", file=sys.stderr)
         return 2
     try:
         runs = default_runs(fmu_dir, stop, step, defaults.get("roll_rate_design_rad_per_s"), master,
                             noise_seed=args.noise_seed)
     except CoSimulationDiverged as exc:
-        extra = f"; the largest stable step of this build ({defaults.get('law')} law, {defaults.get('master')} " \
-                f"master) is {largest:.4g} s" if largest else ""
-        print(f"smartwing cosim: {exc}{extra}", file=sys.stderr)
+        print(f"smartwing cosim: {exc}; this build's controller serves [{lo_hi[0]:g}, {lo_hi[1]:g}] s under every "
+              "ordering; a diverging run there is a wiring, plant or controller fault (the controller's health "
+              "output and log say which it suspects)" if lo_hi else f"smartwing cosim: {exc}", file=sys.stderr)
         return 1
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

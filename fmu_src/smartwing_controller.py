@@ -21,7 +21,7 @@ design step only; the continuous law up to its largest stable step) is refused.
 
 Sensor feedback (n_est > 0; builder/control/estimator.py): m are the sensor signals, and a
 discrete filter of x = [dP, chi, chi'] runs on them with dV = V_held - V_trim_d:
-x^- = J (m - m_offset) on the first step, Phi x^ + Gamma dV after it;
+x^- = J (m - m_offset - D dV) on the first step, Phi x^ + Gamma dV after it;
 x^ = x^- + L (m - m_offset - C x^- - D dV) (D dV dropped with compensate_feedthrough =
 false); V = clip(T P_cmd + v0 - K_est x^ + K3 V_prev); roll_rate_estimate = x^[0] + P_d.
 
@@ -84,6 +84,7 @@ class SmartwingController(_common.TableSlave):
     FROZEN_S = 0.05                # a noisy sensor repeating its value this long is frozen [s],
     FROZEN_STEPS = 10              # and at least this many steps
     SATURATED_SHARE = 0.5          # more of a window's steps clipped: suspect
+    ROUNDOFF_STEP = 1e-6           # a step below this fraction of the run's: round-off, no sample
     VOTES = 1                      # steps whose V_held matches one candidate and not the other
 
     def __init__(self, **kwargs):
@@ -105,6 +106,7 @@ class SmartwingController(_common.TableSlave):
                 m = [n for n in ins if n.startswith("sensor_")]
             self.m_ix = np.array([names.index(n) for n in m], dtype=int)
             self.est_ix = names.index("roll_rate_estimate")
+            self.nis_ix = names.index("innovation_ratio")
             self.sensor_names = m
         else:
             self.m_ix = np.array([names.index(n) for n in ["roll_acceleration"] +
@@ -175,6 +177,7 @@ class SmartwingController(_common.TableSlave):
         self.nis_last = 0.0
         if self.nx:
             self.values[self.est_ix] = self.P_design
+            self.values[self.nis_ix] = 0.0
 
     def _warn(self, key, msg):
         if key not in self.warned:
@@ -214,7 +217,10 @@ class SmartwingController(_common.TableSlave):
         v = self.values
         du = v[self.held_ix] - est["V_trim_d"]
         y = v[self.m_ix] - est["m_offset"]
-        xp = est["est_J"] @ y if float(self.first) else est["est_Phi"] @ self.xhat + est["est_Gamma"] @ du
+        if float(self.first):          # the first prior fits the signals without the voltage's feedthrough
+            xp = est["est_J"] @ (y - (est["est_D"] @ du if compensate else 0.0))
+        else:
+            xp = est["est_Phi"] @ self.xhat + est["est_Gamma"] @ du
         innov = y - est["est_C"] @ xp - (est["est_D"] @ du if compensate else 0.0)
         return xp + est["est_L"] @ innov, innov
 
@@ -229,6 +235,10 @@ class SmartwingController(_common.TableSlave):
                     return f"no stabilising design exists for h = {h!r} s (a Riccati equation did not converge)"
                 self.designs = {h: des}
             self.h_run = h
+        elif h < self.ROUNDOFF_STEP * self.h_run:
+            # a host's remainder step to land on its stop time (OMSimulator: 3.3e-13 s after
+            # 4000 steps of 1 ms): no sample, the voltages stay
+            return ""
         elif abs(h - self.h_run) > 1e-9 * self.h_run:
             return (f"communicationStepSize = {h!r} s, but this run started with {self.h_run!r} s: the controller "
                     f"serves any fixed step in [{self.h_min:g}, {self.h_max:g}] s, not a step that changes")
@@ -293,6 +303,8 @@ class SmartwingController(_common.TableSlave):
         n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
         if w[1] >= n_win:
             nis = w[0] / (w[1] * max(1, self.m_ix.size))
+            if self.nx:
+                self.values[self.nis_ix] = nis
             lim = self.data["nis_limits"]
             if S_inv is not None and nis > lim[1]:
                 self._flag(2, "nis2", f"t = {self.time:g} s: the innovations are {nis:.3g} times their predicted "

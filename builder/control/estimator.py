@@ -8,7 +8,8 @@ that were applied over the last step, and runs a discrete-time filter (current f
 
     predict   x^-_k = Phi x^_{k-1} + Gamma dV_held,k          (exact ZOH of the model at h)
     update    x^_k  = x^-_k + L (y_k - offset - C x^-_k - D dV_held,k)
-    first step: x^-_0 = J (y_0 - offset)  (the wing at rest: the fit of the first sample, _first_prior)
+    first step: x^-_0 = J (y_0 - offset - D dV_held,0)  (the wing at rest: the fit of the first
+                sample without the voltage's feedthrough, _first_prior)
 
 and the gain acts on the design coordinates of x^_k.  dV_held is the voltage the plant
 held over [t_{k-1}, t_k) under either master ordering, so the filter does not depend on
@@ -323,7 +324,7 @@ def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: Sa
     xi = None
     for k in range(steps):
         y = Cp @ x[k] + Dp @ held + off + (noise[k] if noise is not None else 0.0)
-        xp = est.J @ (y - off) if xi is None else est.Phi @ xi + est.Gamma @ held
+        xp = est.J @ (y - off - est.D @ held) if xi is None else est.Phi @ xi + est.Gamma @ held
         xi = xp + est.L @ (y - off - est.C @ xp - est.D @ held)
         c = -Kc @ xi - loop.K_u @ prev
         u[k] = c if loop.master == "gauss-seidel" else prev

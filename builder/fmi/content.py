@@ -157,6 +157,8 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
                    "vr_saturated": value_references(cv, ["saturated"]),
                    "vr_saturated_steps": value_references(cv, ["saturated_steps"]),
                    "vr_health": value_references(cv, ["health"]),
+                   "vr_nis": (value_references(cv, ["innovation_ratio"]) if ctrl_sensors is not None
+                              else np.zeros(1)),
                    "vr_estimate": (value_references(cv, ["roll_rate_estimate"]) if ctrl_sensors is not None
                                    else np.zeros(1))}
     # The controller's outputs are sampled: no direct feedthrough at the FMI level; before
@@ -200,8 +202,14 @@ def served_steps(des: ControllerDesign, step_range=(5e-4, 2e-2)) -> tuple[float,
     stable step under either timing class."""
     lo, hi = step_range
     if des.loop.law == "continuous":
+        lo = min(lo, CONTINUOUS_MIN_STEP_S)
         hi = min(hi, *(des.stability["continuous"][m]["largest_stable_step_s"] for m in MASTERS))
     return lo, hi
+
+
+CONTINUOUS_MIN_STEP_S = 1e-5
+"""The continuous law's gain does not depend on the step: it serves steps down to this [s]
+(its convergence to the continuous loop is tested at 0.25 ms)."""
 
 
 def design_inputs(des: ControllerDesign, steps: tuple[float, float]) -> dict:

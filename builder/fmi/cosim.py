@@ -88,7 +88,9 @@ class CoSimResult:
     """time (nt,) [s]; names (nv,) recorded signals; values (nt, nv) in the FMUs' units
     (plant outputs at t_k, then the voltages V[i] applied over [t_k, t_k + h));
     wall_s: wall-clock time of the stepping loop [s]; steps: macro steps;
-    saturated_steps: steps whose voltage the controller clipped (-1: not reported)."""
+    saturated_steps: steps whose voltage the controller clipped (-1: not reported);
+    health: the controller's health output at the end (0 ok, 1 suspect, 2 failed; -1: not
+    reported); controller_log: the controller's warnings and errors, one string each."""
 
     time: np.ndarray
     names: tuple[str, ...]
@@ -96,6 +98,8 @@ class CoSimResult:
     wall_s: float
     steps: int
     saturated_steps: int = -1
+    health: int = -1
+    controller_log: tuple = ()
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.values[:, self.names.index(name)]
@@ -146,6 +150,7 @@ class _Instance:
                        modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self.instantiated = False
         self.t = 0.0
+        self.messages: list[str] = []
 
     def call(self, name: str, *args):
         try:
@@ -177,9 +182,34 @@ class _Instance:
             raise CoSimulationError(f"{self.label} FMU ({self.path.name}) has no variable(s) {missing}")
         return (ctypes.c_uint * len(names))(*[self.vars[n].valueReference for n in names])
 
+    def _log(self, status: int, category: bytes, message: bytes) -> None:
+        # warnings and errors are kept (CoSimResult.controller_log) and printed as fmpy does
+        if status >= 1:
+            text = message.decode("utf-8", "replace") if message else ""
+            self.messages.append(text)
+            print(f"[{'WARNING' if status == 1 else 'ERROR'}] {text}")
+
     def start(self):
-        """Instantiate and enter Initialization Mode at t = 0."""
-        self.call("instantiate")
+        """Instantiate (with a logger that keeps the warnings and errors) and enter
+        Initialization Mode at t = 0."""
+        self.messages = []
+        if self.fmi == 3:
+            self.call("instantiate", False, False, False, False,
+                      lambda env, status, category, message: self._log(status, category, message))
+        else:
+            from fmpy.fmi2 import (calloc, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                                   fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, free)
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(lambda comp, name, status, category, message:
+                                               self._log(status, category, message))
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            # not fmpy.logging.addLoggerProxy: it keeps one process-wide pointer to the last
+            # logger, which dangles once this instance is gone (a segfault in the next FMU
+            # that logs through fmpy's default callbacks); the fixed arguments are read as
+            # they are (our FMUs log preformatted messages)
+            self._callbacks = cb                 # kept alive with the instance
+            self.call("instantiate", False, cb)
         self.instantiated = True
         if self.fmi == 3:
             self.call("enterInitializationMode", None, 0.0)
@@ -336,8 +366,9 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
             raise CoSimulationError(f"co-simulation failed at t = {plant.t:.9g} s: {exc}") from None
         wall = _time.perf_counter() - t0
         nsat = ctrl.get_integer("saturated_steps") if "saturated_steps" in ctrl.vars else -1
+        health = ctrl.get_integer("health") if "health" in ctrl.vars else -1
         return CoSimResult(np.arange(steps + 1) * step_size, tuple(rec) + tuple(volt_scalars), data, wall, steps,
-                           nsat)
+                           nsat, health, tuple(ctrl.messages))
     finally:
         for inst in (ctrl, plant):
             if inst is not None:

@@ -195,6 +195,11 @@ def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltage
                         "0 ok, 1 suspect, 2 failed: the loop's self-check (innovations against their predicted "
                         "covariance, saturation, frozen sensors, the ordering found; docs/model.md, \"Health\")",
                         type="Integer"))
+    if sensors is not None:
+        out.append(Variable("innovation_ratio", "output", "discrete", "1",
+                            "mean normalised innovation squared of the estimator over the last health window (about "
+                            "1 when the plant is the truth plant and the sensors carry their configured noise; 0 "
+                            "before the first window ends)"))
     out.append(Variable("compensate_feedthrough", "parameter", "fixed", "1",
                         "remove the plant's direct feedthrough of V_held from the measured accelerations "
                         "(exact state reconstruction at the sampling instants); false = naive: the law on the "
@@ -383,6 +388,7 @@ MODEL_DATA = {
         "health_window": ("1", "window of the innovation test [s]"),
         "nis_limits": ("2", "mean NIS over a window above which health = 1, 2"),
         "vr_health": ("1", "value reference of health"),
+        "vr_nis": ("1", "value reference of innovation_ratio (0: none, state feedback)"),
     },
 }
 

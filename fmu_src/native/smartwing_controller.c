@@ -25,7 +25,7 @@
  * controller runs a discrete filter of x = [dP, chi, chi'] (hidden state x^, saved with the
  * FMU state), dV = V_held - V_trim_d the voltage held over the last step:
  *
- *     x^- = J (m - m_offset)                           first step
+ *     x^- = J (m - m_offset - D dV)                    first step
  *     x^- = Phi x^ + Gamma dV                          after it
  *     x^  = x^- + L (m - m_offset - C x^- - D dV)      (D dV dropped with compensate_feedthrough = false)
  *     V   = clip(T P_cmd + v0 - K_est x^ + K3 V_prev, +-V_limit)
@@ -81,6 +81,7 @@ enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_
 #define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
 #define FROZEN_STEPS 10.0        /* and at least this many steps */
 #define SATURATED_SHARE 0.5      /* more of a window's steps clipped: suspect */
+#define ROUNDOFF_STEP 1e-6       /* a step below this fraction of the run's: round-off, no sample */
 #define VOTES 1.0                /* steps whose V_held matches one candidate and not the other */
 
 struct smw_model {
@@ -97,7 +98,7 @@ struct smw_model {
     double designed_h;
     double *V_new, *xp, *xi, *innov, *du, *sv;
     double *state;               /* R_HEAD + 2 ne + 2 nm + nx */
-    size_t vr_cmd, vr_comp, vr_sat, vr_nsat, vr_est, vr_health, *vr_m, *vr_held, *vr_V;
+    size_t vr_cmd, vr_comp, vr_sat, vr_nsat, vr_est, vr_health, vr_nis, *vr_m, *vr_held, *vr_V;
 };
 
 static void free_timed(smw_model *m)
@@ -249,7 +250,9 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     if (!m->Phi || !m->Gamma || !m->L || !m->J || !m->S_inv || !m->V_new || !m->xp || !m->xi || !m->innov || !m->du ||
         !m->sv || !m->state || !m->vr_m || !m->vr_held || !m->vr_V)
         goto oom;
-    if (nx > 0 && smw_data_vrs(d, "vr_estimate", 1, nv, &m->vr_est, err, len)) goto fail;
+    if (nx > 0 && (smw_data_vrs(d, "vr_estimate", 1, nv, &m->vr_est, err, len) ||
+                   smw_data_vrs(d, "vr_nis", 1, nv, &m->vr_nis, err, len)))
+        goto fail;
     if (smw_data_vrs(d, "vr_cmd", 1, nv, &m->vr_cmd, err, len) ||
         smw_data_vrs(d, "vr_compensate", 1, nv, &m->vr_comp, err, len) ||
         smw_data_vrs(d, "vr_saturated", 1, nv, &m->vr_sat, err, len) ||
@@ -633,7 +636,7 @@ void smw_model_start(smw_model *m, double *values)
     m->state[R_TIMING] = strcmp(m->timing0, "jacobi") == 0 ? JAC : GS;
     for (j = 0; j < m->ne; j++) PREV1(m)[j] = PREV2(m)[j] = values[m->vr_V[j]];
     for (j = 0; j < m->nm; j++) LAST_M(m)[j] = NAN;
-    if (m->nx > 0) values[m->vr_est] = m->P_design[0];
+    if (m->nx > 0) values[m->vr_est] = m->P_design[0], values[m->vr_nis] = 0.0;
 }
 
 void smw_model_outputs(smw_model *m, double *values, int phase)
@@ -674,6 +677,11 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
             return 1;
         }
         if (m->designed_h != h && design(m, h, err, len)) return 1;
+    } else if (h < ROUNDOFF_STEP * m->state[R_H]) {
+        /* a host's remainder step to land on its stop time (OMSimulator: 3.3e-13 s after
+           4000 steps of 1 ms): no sample, the voltages stay */
+        snprintf(err, len, "I:a step of %.3g s (round-off of the host's time grid): the voltages are held", h);
+        return 0;
     } else if (fabs(h - m->state[R_H]) > 1e-9 * m->state[R_H]) {
         snprintf(err, len, "communicationStepSize = %.17g s, but this run started with %.17g s: the controller serves "
                  "any fixed step in [%g, %g] s, not a step that changes", h, m->state[R_H], m->h_min, m->h_max);
@@ -798,6 +806,7 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
     m->state[R_NSAT] += sat ? 1.0 : 0.0;
     if (m->state[R_NWIN] >= fmax(1.0, floor(m->health_window[0] / h + 0.5))) {
         const double mean = m->state[R_NIS] / (m->state[R_NWIN] * (double)nm);
+        if (nx > 0) values[m->vr_nis] = mean;
         if (m->kalman && mean > m->nis_lim[1]) {
             snprintf(msg, sizeof msg, "t = %g s: the innovations are %.3g times their predicted variance over the last "
                      "%g steps (limit %g): the loop has failed", t + h, mean, m->state[R_NWIN], m->nis_lim[1]);
@@ -825,17 +834,23 @@ static int estimate(smw_model *m, const double *values, int compensate)
     const double *xi = XHAT(m);
     size_t i, j;
     for (j = 0; j < ne; j++) m->du[j] = values[m->vr_held[j]] - m->V_trim[j];
-    for (j = 0; j < nm; j++) m->sv[j] = values[m->vr_m[j]] - m->offset[j];
+    for (j = 0; j < nm; j++) {
+        double s = values[m->vr_m[j]] - m->offset[j];
+        if (m->state[R_FIRST] != 0.0 && compensate)          /* the first prior fits y - D dV */
+            for (i = 0; i < ne; i++) s -= m->D[j * ne + i] * m->du[i];
+        m->innov[j] = s;
+    }
     for (i = 0; i < nx; i++) {
         double s = 0.0;
         if (m->state[R_FIRST] != 0.0) {
-            for (j = 0; j < nm; j++) s += m->J[i * nm + j] * m->sv[j];
+            for (j = 0; j < nm; j++) s += m->J[i * nm + j] * m->innov[j];
         } else {
             for (j = 0; j < nx; j++) s += m->Phi[i * nx + j] * xi[j];
             for (j = 0; j < ne; j++) s += m->Gamma[i * ne + j] * m->du[j];
         }
         m->xp[i] = s;
     }
+    for (j = 0; j < nm; j++) m->sv[j] = values[m->vr_m[j]] - m->offset[j];
     for (i = 0; i < nm; i++) {
         double s = m->sv[i];
         for (j = 0; j < nx; j++) s -= m->C[i * nx + j] * m->xp[j];

@@ -232,11 +232,15 @@ def test_jacobi_designed_pair_holds_the_roll_and_damps_the_modes_in_libcosim(bui
 
 def test_libcosim_and_our_jacobi_master_give_the_same_run(builds):
     """Two Jacobi masters, one in C++: the same trajectory to round-off (our rows start
-    at t = 0, libcosim's at t = h)."""
+    at t = 0, libcosim's at t = h).  Both controllers design their law at the first step
+    for the step they are given (libcosim's in integer nanoseconds, converted back), so
+    the round-off now includes that design's: measured 7.2e-10 rad/s (1.5e-10 before the
+    in-FMU design); asserted 1e-8 of the command, where a wrong ordering or gain differs
+    by 1e-3 and more."""
     d = builds[(5e-3, "jacobi")]
     ours = cosimulate(d, 2.0, 5e-3, master="jacobi", record=("roll_rate",))
     lc = cosimulate_libcosim(d / SSP_FILE, 2.0, 5e-3, record=("roll_rate",))
-    assert np.max(np.abs(ours["roll_rate"][1:] - lc["roll_rate"])) < 1e-10 * P_D
+    assert np.max(np.abs(ours["roll_rate"][1:] - lc["roll_rate"])) < 1e-8 * P_D
 
 
 def test_ordering_mismatch_is_reported(builds):
@@ -260,41 +264,47 @@ def _controller(d):
     return f
 
 
-def test_sampled_controller_refuses_another_step(builds, capfd):
+def test_sampled_controller_serves_another_step(builds, capfd):
+    """A build for 5 ms runs at 5.1 ms: the FMU designs its law for the host's step (the
+    refusals are in tests/control/test_any_step.py)."""
     f = _controller(builds[(5e-3, "gauss-seidel")])
     try:
-        with pytest.raises(FMICallException) as exc:
-            f.doStep(0.0, 5.1e-3)
-        assert exc.value.status == 3
-        out = capfd.readouterr().out
-        assert "0.0051" in out and "designed for h = 0.005" in out
-        f.doStep(0.0, 5e-3 * (1 + 5e-10))                  # within the 1e-9 relative tolerance
+        f.doStep(0.0, 5.1e-3)
+        f.doStep(5.1e-3, 5.1e-3)
     finally:
         f.terminate()
         f.freeInstance()
 
 
 def test_continuous_controller_refuses_steps_beyond_its_stable_limit(tmp_path, capfd):
+    """The continuous law serves steps up to its largest stable one under either timing
+    class (the smaller: the Jacobi class's)."""
     d = tmp_path / "cont"
     build(_cfg(**PAPER_LOOP, **{"control.law": "continuous"}), d, progress=lambda *_: None)
-    limit = json.loads((d / "build_summary.json").read_text())["sampled_loop"]["largest_stable_step_s"]
+    s = json.loads((d / "build_summary.json").read_text())
+    lo, hi = s["sampled_loop"]["accepted_step_range_s"]
+    assert hi == pytest.approx(min(s["stability_map"]["continuous"][m]["largest_stable_step_s"]
+                                   for m in ("gauss-seidel", "jacobi")))
     f = _controller(d)
     try:
-        f.doStep(0.0, 2e-3)                                # any stable step is fine
         with pytest.raises(FMICallException):
-            f.doStep(2e-3, 1.01 * limit)
-        assert "the largest step at which this controller (continuous law, gauss-seidel master) is stable" \
-               in capfd.readouterr().out
+            f.doStep(0.0, 1.01 * hi)
+        out = capfd.readouterr().out
+        assert "outside the steps this controller serves" in out and "(continuous law)" in out, out[-600:]
+        f.doStep(0.0, 0.9 * hi)                            # any stable step is fine
     finally:
         f.terminate()
         f.freeInstance()
 
 
 def test_a_diverging_run_stops_with_the_time_and_step(builds):
-    # a Jacobi design run by a Gauss-Seidel master at 5 ms: spectral radius 3.26
-    with pytest.raises(CoSimulationDiverged, match=r"diverged at t = [0-9.]+ s with a step of 0.005 s") as exc:
-        cosimulate(builds[(5e-3, "jacobi")], 4.0, 5e-3, master="gauss-seidel")
-    assert 0 < exc.value.time < 4.0
+    # a modal start ten times the mode-decay run's (about 0.8 mm of tip deflection) at
+    # 10 ms, one step late: the clipped voltages cannot hold the flutter pair (the
+    # controller adapts to any ordering now, so a mismatched build no longer diverges)
+    with pytest.raises(CoSimulationDiverged, match=r"diverged at t = [0-9.]+ s with a step of 0.01 s") as exc:
+        cosimulate(builds[(1e-3, "gauss-seidel")], 2.0, 1e-2, master="jacobi",
+                   plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": 1e-4, "chi_0[2]": 1e-4})
+    assert 0 < exc.value.time < 2.0
 
 
 def test_a_saturated_limit_cycle_is_bounded_and_reported(tmp_path):
@@ -309,19 +319,11 @@ def test_a_saturated_limit_cycle_is_bounded_and_reported(tmp_path):
     assert _holds_the_roll(r.time, r["roll_rate"]) > 0.01
 
 
-def test_cli_cosim_names_the_largest_stable_step_when_a_run_diverges(builds, capsys):
+def test_cli_cosim_refuses_a_step_outside_the_served_range(builds, capsys):
     from builder.cli import main
-    d = builds[(5e-3, "jacobi")]                            # a Jacobi design run Gauss-Seidel: unstable
-    assert main(["cosim", str(d), "--master", "gauss-seidel", "--out", str(d / "out")]) == 1
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1
-    assert "diverged at t =" in err and "step of 0.005 s" in err and "largest stable step" in err
-
-
-def test_cli_cosim_refuses_a_step_the_sampled_build_is_not_designed_for(builds, capsys):
-    from builder.cli import main
-    assert main(["cosim", str(builds[(1e-3, "gauss-seidel")]), "--step", "0.01"]) == 2
-    assert "designed for h = 0.001 s; rebuild with [fmu] step_size = 0.01" in capsys.readouterr().err
+    assert main(["cosim", str(builds[(1e-3, "gauss-seidel")]), "--step", "0.025"]) == 2
+    assert "--step 0.025 s: outside [0.0005, 0.02] s, the steps this build's controller serves" in \
+        capsys.readouterr().err
 
 
 def test_cli_cosim_reports_whether_the_command_was_met(builds, capsys, tmp_path):

@@ -178,7 +178,11 @@ def test_declared_initial_dependencies_are_the_true_ones(fmi3_dir, name):
                         seen[v.name].add(k.name)
                     o += size(v)
                 fmu.setFloat64([k.valueReference], list(start))
-        assert seen == declared
+        # FMI: the declared dependencies must include every real one; they are declared from
+        # the equations' structure (builder.fmi.content._with_dependencies), so a coupling whose
+        # number happens to vanish may be declared and not seen
+        for v in outs:
+            assert seen[v.name] <= declared[v.name], v.name
 
 
 # ----------------------------------------------------------------------------------

@@ -96,13 +96,16 @@ def test_ssp_runs_in_fmpy_and_agrees(roll_run):
     late = r["time"] >= 2.0
     assert np.max(np.abs(P[late] / P_D - 1)) < 0.01
     # fmpy's runner labels each row with the step's start time but records the values at
-    # its end, is a Jacobi master and starts every connector at 0 in its first step: the
-    # controller's estimator then reads a wing at rest with 0 V held (a 47 V jump of
-    # V_held against the trim) and its first voltages kick the roll (measured: up to
-    # 1.9 rad/s in the first 0.1 s; the difference to our run decays with the loop's slow
-    # poles, about 4 1/s: measured 0.66 rad/s after 0.1 s, 4.4e-4 after 2 s, 1.0e-5
-    # after 3 s). A master that initialises the connections (ours, libcosim) starts from
-    # the trim.  Once settled, the runs agree.
+    # its end, is a Jacobi master and starts every connector at 0: its controller's first
+    # step sees only zeros (it keeps the trim voltages and waits for a sample) and the plant
+    # holds 0 V over the first step.  Before the controller skipped that step and fitted its
+    # first sample without the voltage's feedthrough, the estimator read the missing 47 V as
+    # modal motion: a 5.8 kV kick and 1.9 rad/s in the first 0.1 s.  Now the roll never
+    # passes the command (measured peak 1.4999995 rad/s, voltages below 177 V) and lags our
+    # run while the disturbance of the 0 V step decays (0.40 rad/s at 0.1 s, 3.6e-4 after
+    # 2 s, 7.0e-6 after 3 s).
+    assert np.max(P) <= P_D * (1 + 1e-4)
+    assert np.max(np.abs(r["controller.V[1]"])) < 1000.0
     t = r["time"] + 1e-3
     diff = np.abs(P - np.interp(t, roll_run.time, roll_run["roll_rate"]))
     assert np.max(diff[t >= 2.0]) < 1e-3 * P_D

@@ -191,12 +191,13 @@ def test_native_and_pythonfmu_pairs_give_the_same_trajectories(both_backends):
     # The state-feedback pair measured 6.7e-11; the sensor-feedback pair (Kalman filter on
     # the 30-mode truth plant, gains up to 1e6 V per unit) amplifies the expm's round-off
     # (numpy's BLAS against the C loops) more: measured 1.0e-9 in chi_ddot[21] and the tip
-    # accelerations, the worst signals, relative to their own peaks.  A wrong matrix or
-    # index gives differences of order 1.
-    assert relative_difference(*roll) <= 1e-8
+    # accelerations, the worst signals, relative to their own peaks.  Each controller now
+    # designs its law at the first step (the doubling Riccati solver in C loops and in
+    # numpy/LAPACK): measured 1.2e-8.  A wrong matrix or index gives differences of order 1.
+    assert relative_difference(*roll) <= 1e-7
     params = {"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5}
     modes = [cosimulate(d, 1.5, 1e-3, plant_parameters=params) for d in (native, python)]
-    assert relative_difference(*modes) <= 1e-8
+    assert relative_difference(*modes) <= 1e-7
 
 
 def test_backends_agree_on_a_jacobi_design_at_5ms(tmp_path):
@@ -229,22 +230,28 @@ def test_backends_share_the_variable_table(both_backends):
 # libcosim (C++ co-simulation engine) from our SSP
 # ----------------------------------------------------------------------------------
 
-def test_libcosim_holds_the_roll_from_the_ssp():
-    r = cosimulate_libcosim(FMUS / SSP_FILE, 4.0, 1e-3, record=("roll_rate", "roll_angle"))
+@pytest.mark.parametrize("h", [1e-3, 5e-3, 10e-3])
+def test_libcosim_holds_the_roll_from_the_ssp(h):
+    """The committed SSP at libcosim's own step, no rebuild: the controller designs itself
+    for h and finds libcosim's timing (voltages held from t_k+1)."""
+    r = cosimulate_libcosim(FMUS / SSP_FILE, 4.0, h, record=("roll_rate", "roll_angle"))
     P = r["roll_rate"]
-    assert 0.0 < P[0] < 0.05                                    # from rest (first row at t = h)
+    assert 0.0 < P[0] < 20.0 * h                                # from rest (first row at t = h; 10.8 rad/s2)
     late = r.time >= 2.0
     assert np.max(np.abs(P[late] / P_D - 1)) < 0.005          # issue: within 0.5 % after 2 s
 
 
-def test_libcosim_damps_the_modes():
-    r = cosimulate_libcosim(FMUS / SSP_FILE, 1.5, 1e-3, record=("chi[1]", "chi[2]"),
+@pytest.mark.parametrize("h", [1e-3, 5e-3, 10e-3])
+def test_libcosim_damps_the_modes(h):
+    r = cosimulate_libcosim(FMUS / SSP_FILE, 1.5, h, record=("chi[1]", "chi[2]"),
                             plant_parameters={"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5})
     late = r.time >= 1.0
     for i in (1, 2):
-        assert abs(r[f"chi[{i}]"][0] / 1e-5 - 1) < 0.05           # started at 1e-5 (first row at t = h)
-        # mode_decay's criterion: below half the initial amplitude after 1 s (open loop grows e^(74.5 t))
-        assert np.max(np.abs(r[f"chi[{i}]"][late])) < 0.5e-5
+        if h == 1e-3:                                             # started at 1e-5 (first row at t = h)
+            assert abs(r[f"chi[{i}]"][0] / 1e-5 - 1) < 0.05
+        # the issue's target: below 10 % of the initial amplitude after 1 s (measured 1.7, 3.2
+        # and 8.6 % at 1, 5 and 10 ms)
+        assert np.max(np.abs(r[f"chi[{i}]"][late])) < 0.1e-5
 
 
 def test_libcosim_and_our_master_agree_after_the_transient():
@@ -302,17 +309,20 @@ def test_declared_initial_dependencies_are_the_true_ones(name):
                 if a != b:
                     seen[v.name].add(k.name)
             fmu.setReal([k.valueReference], [start])
-        assert seen == declared
+        # FMI: the declared dependencies must include every real one; they are declared from
+        # the equations' structure (builder.fmi.content._with_dependencies), so a coupling whose
+        # number happens to vanish may be declared and not seen
+        for v in outs:
+            assert seen[v.name] <= declared[v.name], v.name
 
 
-def test_outputs_list_only_the_direct_feedthrough():
+def test_no_output_depends_on_an_input_while_stepping():
     for name in (PLANT_FILE, CONTROLLER_FILE):
         md = read_model_description(str(FMUS / name))
         for u in md.outputs:
             assert u.dependencies is not None                    # never "depends on everything"
             assert all(k.causality == "input" for k in u.dependencies)
-            if name == CONTROLLER_FILE:
-                assert u.dependencies == []                      # sampled law: no feedthrough
+            assert u.dependencies == []      # the controller: a sampled law; the plant: latched outputs
 
 
 # ----------------------------------------------------------------------------------
@@ -483,3 +493,42 @@ def test_the_data_reader_survives_damaged_files(tmp_path, cc):
     assert proc.returncode == 0 and "Sanitizer" not in out and "runtime error" not in out, out[-3000:]
     accepted, refused = (int(w) for w in proc.stdout.split()[::2][:2])
     assert accepted + refused == 20000 and accepted > 0 and refused > 0       # both paths exercised
+
+
+def test_plant_outputs_are_latched_whatever_the_master_sets_between_steps():
+    """Setting V after a step changes no plant output (docs/model.md, "Ports that do not
+    depend on the master's ordering"): OMSimulator's propagation reads the same numbers
+    as a master that reads first.  The next step then holds the new V."""
+    with InitMode(PLANT_FILE, "latch") as im:
+        md, fmu = im.md, im.fmu
+        outs = [v.valueReference for v in md.modelVariables if v.causality == "output" and v.type == "Real"]
+        vV = [v.valueReference for v in md.modelVariables if v.name.startswith("V[")]
+        fmu.exitInitializationMode()
+        fmu.doStep(0.0, 1e-3)
+        before = fmu.getReal(outs)
+        fmu.setReal(vV, [1000.0] * len(vV))
+        assert fmu.getReal(outs) == before
+        fmu.doStep(1e-3, 1e-3)
+        assert fmu.getReal(outs) != before
+
+
+def test_dependencies_come_from_the_structure_not_the_numbers():
+    """A machine whose round-off zeroes a coupling, or makes a tiny one, writes the same
+    dependencies: the numbers are perturbed by 1e-300 where the structure has a coupling
+    and set to 0 there, and _with_dependencies gives the same lists."""
+    import dataclasses
+
+    from builder.fmi.content import _with_dependencies
+    from builder.fmi.interface import plant_variables
+    pv = plant_variables(2, ("e1", "e2"), [1.0, 1.0], 1.5)
+    outs = [v.name for v in pv if v.causality == "output"]
+    N, nu = 6, 2
+    structure = [({1}, set()) if n == "roll_rate" else ({2, 3, 4, 5}, {0, 1}) for n in outs]
+    x0 = ["roll_angle_0", "roll_rate_0", "chi_0[1]", "chi_0[2]", "chi_dot_0[1]", "chi_dot_0[2]"]
+    V = ["V[1]", "V[2]"]
+    a = _with_dependencies(pv, outs, np.zeros((len(outs), N)), np.zeros((len(outs), nu)), structure, x0, V)
+    C = np.zeros((len(outs), N))
+    C[[i for i, n in enumerate(outs) if n != "roll_rate"], 2] = 1e-300
+    b = _with_dependencies(pv, outs, C, np.zeros((len(outs), nu)), structure, x0, V)
+    assert [dataclasses.astuple(v) for v in a] == [dataclasses.astuple(v) for v in b]
+    assert all(v.depends == () for v in a if v.causality == "output")

@@ -363,7 +363,7 @@ static void misuse_controller(Api *k)
     EXPECT(k->exit_init(a) == fmi3OK && k->exit_init(b) == fmi3OK, "exit init");
     EXPECT(k->set_boolean(b, &vr_flag, 1, &flag, 1) == fmi3Error, "fixed Boolean set after init");
     EXPECT(k->set_f64(a, &vr_cV, 1, y, n_V) == fmi3Error, "controller output set");
-    EXPECT(step(k, a, 0.0, 5e-3) == fmi3Error, "a step other than the design step accepted");
+    EXPECT(step(k, a, 0.0, 25e-3) == fmi3Error, "a step outside the served range [0.5, 20] ms accepted");
     /* two instances are independent */
     EXPECT(k->get_f64(a, &vr_cV, 1, y, n_V) == fmi3OK && memcmp(x, y, n_V * sizeof(double)) == 0,
            "instance a changed by b");

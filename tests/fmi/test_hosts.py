@@ -1,0 +1,99 @@
+"""The pair in every host ordering and at every served step, from one build (issue "The
+pair holds in every host").
+
+The targets (issue, item 5): the roll manoeuvre from rest holds the 1.5 rad/s command
+within 1 % after 2 s, and the mode-decay run (chi_1 = chi_2 = 1e-5 at the trimmed roll,
+unknown to the controller) keeps chi_1, chi_2 below 10 % of that after 1 s, for the four
+orderings of builder.config.ORDERINGS and h in {0.5, 1, 2, 5, 10, 20} ms, FMI 2.0 and 3.0,
+native and pythonfmu.  The references are the command and the initial amplitude (not an
+earlier run).  Where the target is not met the case is an xfail(strict) naming the
+measured figure: it fails the suite as soon as it starts passing, so the list stays true.
+
+The controller designs its law at the first doStep for the step the host uses and finds
+the timing class from V_held, so nothing here rebuilds between steps or orderings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from builder.config import ORDERINGS, TIMING_CLASS, load_default
+from builder.fmi.cosim import MODE_AMPLITUDE, cosimulate
+
+P_D = 1.5
+STEPS_MS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
+
+# (ordering, step in ms): what the mode-decay run measured instead of < 10 % (native and
+# pythonfmu alike; docs/fmu_usage.md, "Hosts and orderings").  Plant first, the
+# controller's first sample comes one open-loop step late, after the deflection it does not
+# know has set the wing moving: its first-sample prior (a wing at rest) is then wrong by more
+# than the state, and the transient grows with the step.  At 20 ms one step late, the
+# sampled RSS-LQR itself (the paper's weights) leaves 28 % even with the exact state.
+MODES_NOT_MET = {("gauss-seidel-plant-first", 5.0): "17 %",
+                 ("gauss-seidel-plant-first", 10.0): "diverges (roll rate beyond 10 x the command at 0.08 s)",
+                 ("gauss-seidel-plant-first", 20.0): "diverges",
+                 ("jacobi", 20.0): "diverges (roll rate beyond 10 x the command at 0.08 s)",
+                 ("omsimulator", 20.0): "diverges"}
+
+
+@pytest.fixture(scope="module")
+def python_build(tmp_path_factory):
+    from builder.fmi.build import build
+    out = tmp_path_factory.mktemp("python_build") / "fmus"
+    build(load_default(), out, progress=lambda *_: None, backend="python")
+    return out
+
+
+@pytest.fixture(scope="module")
+def fmi3_build(tmp_path_factory):
+    from builder.fmi.build import build
+    out = tmp_path_factory.mktemp("fmi3_build") / "fmus"
+    build(load_default({"fmu.fmi_version": 3}), out, progress=lambda *_: None, backend="native")
+    return out
+
+
+def _builds(request, which):
+    return {"native": "default_build", "python": "python_build", "native-fmi3": "fmi3_build"}[which]
+
+
+def _cases():
+    out = []
+    for backend in ("native", "python", "native-fmi3"):
+        for ordering in ORDERINGS:
+            for h in STEPS_MS:
+                marks = [pytest.mark.xfail(strict=True, reason=f"issue 23 target not met: modes after 1 s "
+                                           f"{MODES_NOT_MET[(ordering, h)]}")] if (ordering, h) in MODES_NOT_MET else []
+                out.append(pytest.param(backend, ordering, h, id=f"{backend}-{ordering}-{h:g}ms", marks=marks))
+    return out
+
+
+@pytest.mark.parametrize("backend, ordering, h_ms", _cases())
+def test_every_ordering_and_step_holds_the_roll_and_damps_the_modes(request, backend, ordering, h_ms):
+    fmus = request.getfixturevalue(_builds(request, backend))
+    h = h_ms * 1e-3
+    roll = cosimulate(fmus, 3.0, h, master=ordering, record=("roll_rate",))
+    late = roll.time >= 2.0
+    dev = float(np.max(np.abs(roll["roll_rate"][late] / P_D - 1)))
+    assert dev < 0.01, f"roll rate {dev:.2%} off the command after 2 s"
+    modes = cosimulate(fmus, 1.5, h, master=ordering, record=("chi[1]", "chi[2]"),
+                       plant_parameters={"roll_rate_0": P_D, "chi_0[1]": MODE_AMPLITUDE, "chi_0[2]": MODE_AMPLITUDE})
+    after = modes.time >= 1.0
+    env = [float(np.max(np.abs(modes[c][after]))) / MODE_AMPLITUDE for c in ("chi[1]", "chi[2]")]
+    assert max(env) < 0.10, f"modes after 1 s at {env[0]:.1%} and {env[1]:.1%} of their start"
+    assert roll.health == 0 and modes.health == 0, (roll.controller_log, modes.controller_log)
+
+
+@pytest.mark.parametrize("backend", ["native", "python"])
+@pytest.mark.parametrize("ordering", ORDERINGS)
+def test_the_controller_finds_the_timing_class_and_logs_it_once(request, backend, ordering):
+    """With debug logging on, one message names the class found, the class of the ordering."""
+    import hosts
+    fmus = request.getfixturevalue(_builds(request, backend))
+    r = hosts.run(fmus / "smartwing_plant.fmu", fmus / "smartwing_controller.fmu", ordering, 5e-3, 0.3,
+                  logging_on=True)
+    found = [m for _, m in r["log"] if "timing class found" in m]
+    assert len(found) == 1, r["log"][:5]
+    expect = "held from the sample's instant t_k" if TIMING_CLASS[ordering] == "gauss-seidel" else "held from t_k+1"
+    assert expect in found[0] and f"the {TIMING_CLASS[ordering]} design" in found[0]
+    assert not r["error"]
