@@ -251,6 +251,12 @@ class SmartwingController(_common.TableSlave):
                        "propagated); the step keeps the trim voltages and the estimator waits for a sample")
             self.prev = [v[self.V_ix].copy(), self.prev[0]]
             return ""
+        saved = (self.run_state, set(self.warned), float(v[self.health_ix]))   # a refused step changes nothing
+
+        def refuse(msg, health=None):
+            self.run_state, self.warned = saved[0], saved[1]
+            v[self.health_ix] = saved[2] if health is None else health
+            return msg
         self._find_timing(held)
         compensate = self.flags["compensate_feedthrough"]
         T, G = des[self.timing][compensate]
@@ -259,20 +265,19 @@ class SmartwingController(_common.TableSlave):
         if self.nx:
             xi, innov = self._estimate(des["est"], compensate)
             if not np.all(np.isfinite(xi)):
-                return "the estimate is not finite (a sensor signal or V_held is not finite)"
+                return refuse("the estimate is not finite (a sensor signal or V_held is not finite)")
             bound = self.data["estimate_bound"]
             out = np.flatnonzero(np.abs(xi) > bound)
             if out.size:
                 i = int(out[0])
-                self.values[self.health_ix] = 2.0
-                return (f"the estimate has left the physical range: |x^[{i}]| = {abs(xi[i]):.4g} > {bound[i]:.4g} "
+                return refuse(f"the estimate has left the physical range: |x^[{i}]| = {abs(xi[i]):.4g} > {bound[i]:.4g} "
                         f"({'roll rate - P_d [rad/s]' if i == 0 else 'modal state'}); the loop has failed (health = 2); "
                         "likely causes: sensor or voltage connections wired wrong, a master ordering this "
-                        "controller does not know, a plant that is not its truth plant, a failed sensor")
+                        "controller does not know, a plant that is not its truth plant, a failed sensor", 2.0)
             V = V + des[self.timing]["v0"] - des[self.timing]["K_est"] @ xi
         peak = float(np.abs(V).max())
         if not math.isfinite(peak):
-            return "the voltage is not finite"
+            return refuse("the voltage is not finite")
         sat = peak > self.V_limit
         self.prev = [np.clip(V, -self.V_limit, self.V_limit) if sat else V, self.prev[0]]
         v[self.V_ix] = self.prev[0]

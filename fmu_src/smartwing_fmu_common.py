@@ -97,9 +97,17 @@ def dare(A, B, Q, R, S=None, max_iter=60):
     H = 0.5 * (Q + Q.T)
     G = 0.5 * (G + G.T)
     I = np.eye(A.shape[0])
+    with np.errstate(over="ignore", invalid="ignore"):      # a diverging iterate ends in None below
+        return _doubling(A, G, H, I, max_iter)
+
+
+def _doubling(A, G, H, I, max_iter):
     for _ in range(max_iter):
         W = I + G @ H
-        WA, WG = np.linalg.solve(W, A), np.linalg.solve(W, G)
+        try:
+            WA, WG = np.linalg.solve(W, A), np.linalg.solve(W, G)
+        except np.linalg.LinAlgError:                       # singular: no stabilising solution
+            return None
         H_new = H + A.T @ H @ WA
         G = G + A @ WG @ A.T
         A = A @ WA

@@ -173,6 +173,11 @@ def test_reduction_control_and_damping_defaults():
     ("fmu", "fmi_version", 4, "[2, 3]"),
     ("fmu", "fmi_version", "3.0", "[2, 3]"),
     ("fmu", "fmi_version", True, "[2, 3]"),
+    ("fmu", "step_range", [2e-2, 5e-4], "h_min < h_max"),
+    ("fmu", "step_range", [5e-4], "two steps"),
+    ("fmu", "step_range", [1e-6, 1e-2], "1e-05 <= h_min"),
+    ("fmu", "step_range", [5e-4, 0.5], "h_max <= 0.1"),
+    ("fmu", "step_range", [5e-4, float("nan")], "two steps"),
 ])
 def test_bad_reduction_control_damping(default_dict, table, key, value, words):
     default_dict.setdefault(table, {})[key] = value
@@ -180,6 +185,12 @@ def test_bad_reduction_control_damping(default_dict, table, key, value, words):
         default_dict["damping"]["ratio"] = 0.01
     (p,) = only_field(problems_of(default_dict), f"{table}.{key}")
     assert words in p.allowed
+
+
+def test_step_size_must_lie_in_the_served_steps(default_dict):
+    default_dict.setdefault("fmu", {}).update({"step_size": 1e-3, "step_range": [2e-3, 1e-2]})
+    (p,) = only_field(problems_of(default_dict), "fmu.step_size")
+    assert "fmu.step_range = [0.002, 0.01] s" in p.allowed
 
 
 def test_damping_ratio_needs_a_frequency(default_dict):

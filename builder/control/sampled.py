@@ -248,8 +248,10 @@ def simulate(loop: SampledLoop, x0: np.ndarray, steps: int) -> tuple[np.ndarray,
     return x, u
 
 
-def plot_stability_map(smap: dict, design_step: float, path, title: str = "") -> None:
-    """Spectral radius against the communication step, both laws, both orderings, PNG."""
+def plot_stability_map(smap: dict, design_step: float, path, title: str = "", served: dict | None = None) -> None:
+    """Spectral radius against the communication step, both laws, both orderings, PNG;
+    served (builder.control.design.served_steps_map): the truth-plant loop as the
+    controller FMU designs it at each served step, both timing classes, drawn over it."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -262,6 +264,11 @@ def plot_stability_map(smap: dict, design_step: float, path, title: str = "") ->
             tag = f">= {lim * 1e3:.3g}" if r["stable_on_grid"] else f"{lim * 1e3:.3g}"
             ax.semilogx(np.asarray(r["grid_s"]) * 1e3, r["spectral_radius"], styles[(law, master)],
                         label=f"{law}, {master} (stable up to {tag} ms)")
+    if served is not None:
+        for master, r in served["spectral_radius"].items():
+            ax.semilogx(np.asarray(served["grid_s"]) * 1e3, r, "k-" if master == "gauss-seidel" else "k--", lw=2,
+                        label=f"served steps, truth plant + estimator, {master} class (max {max(r):.4f})")
+        ax.axvspan(served["grid_s"][0] * 1e3, served["grid_s"][-1] * 1e3, color="0.9", zorder=0)
     ax.axhline(1.0, color="k", lw=0.8)
     ax.axvline(design_step * 1e3, color="0.5", ls=":", label=f"design step {design_step * 1e3:g} ms")
     ax.set_xlabel("communication step h [ms]")

@@ -93,7 +93,7 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                     "controller": f"RSS-LQR controller of the smart wing '{cfg.name}'"}
     def stability_plot():
         return plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
-                                  f"{cfg.name}: sampled closed loop against the step")
+                                  f"{cfg.name}: sampled closed loop against the step", served)
     if backend == "native":
         make = lambda kind, ident, arrays, table, file: build_native_fmu(
             kind, ident, arrays, table, guid[kind], descriptions[kind], cfg, out / file, compiler, cross)
@@ -167,7 +167,9 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
 
 
 def _other_ordering(loop) -> dict:
-    """This controller run by a master of the other ordering than it is designed for."""
+    """The design-step gain run under the other timing class than it is designed for: what
+    a controller that did not find its class would do (it does: the controller FMU uses the
+    class it finds from V_held; kept as the figure of why that matters)."""
     other = "jacobi" if loop.master == "gauss-seidel" else "gauss-seidel"
     rho = loop.spectral_radius_under(other)
     return {"master": other, "spectral_radius": rho, "stable": rho < 1.0}

@@ -666,7 +666,7 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
     const int comp = values[m->vr_comp] != 0.0;
     const double cmd = values[m->vr_cmd];
     char msg[SMW_MSG_LEN];
-    double tol = 1.0, nis = 0.0;
+    double tol = 1.0, nis = 0.0, saved[R_HEAD], saved_health;
     size_t i, j;
     int sat = 0, match1 = 1, match2 = 1, timing;
     const Law *L;
@@ -702,6 +702,10 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
             return 0;
         }
     }
+    /* a refused step changes nothing (health excepted, when the estimate leaves its range):
+       the run's header is restored on every failure below */
+    memcpy(saved, m->state, sizeof saved);
+    saved_health = values[m->vr_health];
     /* the timing class from V_held: the output of one step ago (held from t_k) or of two */
     for (j = 0; j < ne; j++) tol = fmax(tol, fabs(values[m->vr_held[j]]));
     tol *= 1e-9;
@@ -743,12 +747,15 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
     L = &m->timed[timing].law[comp ? 0 : 1];
     if (nx > 0) {
         if (estimate(m, values, comp)) {
+            memcpy(m->state, saved, sizeof saved);
+            values[m->vr_health] = saved_health;
             snprintf(err, len, "the estimate is not finite (a sensor signal or V_held is not finite)");
             return 1;
         }
         for (i = 0; i < nx; i++)
             if (fabs(m->xi[i]) > m->bound[i]) {
-                values[m->vr_health] = 2.0;
+                memcpy(m->state, saved, sizeof saved);
+                values[m->vr_health] = 2.0;          /* the one change: a host that goes on sees it */
                 snprintf(err, len, "the estimate has left the physical range: |x^[%lu]| = %.4g > %.4g (%s); the loop "
                          "has failed (health = 2); likely causes: sensor or voltage connections wired wrong, a master "
                          "ordering this controller does not know, a plant that is not its truth plant, a failed "
@@ -766,6 +773,8 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
             for (j = 0; j < nx; j++) s -= m->timed[timing].K_est[i * nx + j] * m->xi[j];
         }
         if (!isfinite(s)) {
+            memcpy(m->state, saved, sizeof saved);
+            values[m->vr_health] = saved_health;
             snprintf(err, len, "the voltage V[%lu] is not finite", (unsigned long)i + 1);
             return 1;
         }

@@ -9,7 +9,7 @@ the builder's sampled-loop simulation (run_loop) of the default pair, against th
 designing themselves at a step they were not built for.  Tolerances: the two Riccati
 solvers agree to their conditioning (measured 4e-8 on the gains, 1.2e-9 on the Kalman
 gain; asserted 1e-6); the co-simulation repeats the same arithmetic in another order
-(asserted 1e-6 of the initial modal amplitude over 1 s).
+(asserted 1e-6 of the run's peak over 1 s).
 """
 
 from __future__ import annotations
@@ -108,7 +108,9 @@ def test_the_fmu_designs_itself_for_a_step_it_was_not_built_for(request, design,
                    plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": MODE_AMPLITUDE, "chi_0[2]": MODE_AMPLITUDE})
     for i in (1, 2):
         err = np.max(np.abs(r[f"chi[{i}]"] - ref[:, i]))
-        assert err <= 1e-6 * MODE_AMPLITUDE, (i, err)
+        # relative to the run's peak (at 20 ms the flutter pair grows to several times the
+        # start before the loop catches it, and the round-off with it: measured 5.7e-11)
+        assert err <= 1e-6 * np.max(np.abs(ref[:, i])), (i, err)
 
 
 @pytest.fixture(scope="module")

@@ -148,12 +148,18 @@ def test_an_accelerometer_reads_the_second_derivative_of_its_points_displacement
     assert np.max(np.abs(a_num - a_fmu)) < 1e-5 * np.max(np.abs(a_fmu))
 
 
-def test_sensor_outputs_declare_their_direct_dependence_on_voltages_and_noise():
+def test_sensor_outputs_declare_their_dependence_on_voltages_and_noise():
+    """Latched outputs: no dependence while stepping; in Initialization Mode an
+    accelerometer follows the voltages, its noise input and the modal start values, the
+    gyro only its noise and roll_rate_0 (the roll rate has no feedthrough)."""
     md = read_model_description(str(FMUS / PLANT_FILE))
     index = {v.name: i + 1 for i, v in enumerate(md.modelVariables)}
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
-    assert deps["sensor_acc_le_tip_r"] == {"V[1]", "V[2]", "noise_acc_le_tip_r"}
-    assert deps["sensor_roll_rate"] == {"noise_roll_rate"}      # the roll rate has no feedthrough
+    assert deps["sensor_acc_le_tip_r"] == set() and deps["sensor_roll_rate"] == set()
+    init = {u.variable.name: {d.name for d in u.dependencies} for u in md.initialUnknowns}
+    assert {"V[1]", "V[2]", "noise_acc_le_tip_r", "chi_0[1]", "chi_dot_0[30]"} <= init["sensor_acc_le_tip_r"]
+    assert not any(n.startswith("noise_") and n != "noise_acc_le_tip_r" for n in init["sensor_acc_le_tip_r"])
+    assert init["sensor_roll_rate"] == {"noise_roll_rate", "roll_rate_0"}
     assert index["noise_roll_rate"] < index["sensor_roll_rate"]
 
 
@@ -325,11 +331,11 @@ def test_cli_cosim_runs_with_seeded_sensor_noise(tmp_path, capsys):
 
 
 def test_a_sensor_signal_that_overflows_the_law_is_refused_and_changes_nothing(capfd):
-    """Hostile input on the new path: a finite but huge sensor signal (1e308) passes the
-    estimate (the filter's gains are small) and overflows the voltage (the RSS gains reach
-    1e6 V per unit); fmi2DoStep returns fmi2Error naming it, and a retry with sane signals
-    gives exactly the voltages of an instance that never saw the bad one: the estimate was
-    not committed."""
+    """Hostile input on the new path: a finite but huge sensor signal (1e308) gives an
+    estimate far outside the physical range (docs/model.md, "Health"); fmi2DoStep returns
+    fmi2Error naming it, and a retry with sane signals gives exactly the voltages of an
+    instance that never saw the bad one: the estimate and the run's state were not
+    committed."""
     from fmpy.fmi1 import FMICallException
     md = read_model_description(str(FMUS / CONTROLLER_FILE))
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -348,7 +354,8 @@ def test_a_sensor_signal_that_overflows_the_law_is_refused_and_changes_nothing(c
         a.setReal([vr[sensors[1]]], [1e308])
         with pytest.raises(FMICallException):
             a.doStep(0.0, 1e-3)
-        assert "the voltage V[1] is not finite; the state is unchanged" in capfd.readouterr().out
+        out = capfd.readouterr().out
+        assert "the estimate has left the physical range" in out and "the state is unchanged" in out
         sane = [vr[s] for s in sensors], [0.0 if s != "sensor_roll_rate" else P_D for s in sensors]
         for f in (a, b):
             f.setReal(*sane)
