@@ -170,6 +170,20 @@ def run(plant_fmu, ctrl_fmu, ordering: str, h: float, stop: float, plant_paramet
             shutil.rmtree(d, ignore_errors=True)
 
 
+def initialised_controller(build_dir, name: str = "c") -> FMU2Slave:
+    """The controller FMU of a build, instantiated (debug logging on), initialised and
+    ready for its first doStep at t = 0 (the caller terminates and frees it)."""
+    path = Path(build_dir) / "smartwing_controller.fmu"
+    md = read_model_description(str(path))
+    f = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(path)), modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=name)
+    f.instantiate(loggingOn=True)
+    f.setupExperiment(startTime=0.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    return f
+
+
 def noise_densities(build_dir) -> dict:
     """{sensor name: noise density} from a build's build_summary.json."""
     s = json.loads((Path(build_dir) / "build_summary.json").read_text())

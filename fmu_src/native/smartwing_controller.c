@@ -686,7 +686,7 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
         snprintf(err, len, "communicationStepSize = %.17g s, but this run started with %.17g s: the controller serves "
                  "any fixed step in [%g, %g] s, not a step that changes", h, m->state[R_H], m->h_min, m->h_max);
         return 1;
-    } else if (m->designed_h != h && design(m, h, err, len)) {  /* after fmi2SetFMUstate */
+    } else if (fabs(m->designed_h - h) > 1e-9 * h && design(m, h, err, len)) {  /* after fmi2SetFMUstate */
         return 1;
     }
     /* a host that feeds zeros before it has propagated the plant: not a sample */

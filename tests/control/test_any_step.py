@@ -19,9 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
+from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
 
 from builder.control.estimator import (PRIOR_MODAL_VELOCITY, PRIOR_ROLL_RATE, kalman_filter, make_estimator, run_loop)
 from builder.control.sampled import sampled_design
@@ -123,15 +122,8 @@ def python_build(tmp_path_factory):
 
 
 def _controller(d):
-    md = read_model_description(str(d / CONTROLLER_FILE))
-    unzip = extract(str(d / CONTROLLER_FILE))
-    f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="c")
-    f.instantiate(loggingOn=True)
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    f.exitInitializationMode()
-    return f
+    from hosts import initialised_controller
+    return initialised_controller(d)
 
 
 @pytest.mark.parametrize("backend", ["native", "python"])

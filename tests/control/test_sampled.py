@@ -18,14 +18,12 @@ import math
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import FMU2Slave
 
 from builder import config
 from builder.fmi.cosim import CoSimulationDiverged, cosimulate, cosimulate_libcosim
 from builder.fmi.build import DesignCheckError, build
-from builder.fmi.interface import CONTROLLER_FILE, SSP_FILE
+from builder.fmi.interface import SSP_FILE
 from builder.control.sampled import continuous_law, discretise, sampled_design
 
 P_D = 1.5
@@ -253,15 +251,8 @@ def test_ordering_mismatch_is_reported(builds):
 # ----------------------------------------------------------------------------------
 
 def _controller(d):
-    md = read_model_description(str(d / CONTROLLER_FILE))
-    unzip = extract(str(d / CONTROLLER_FILE))
-    f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="c")
-    f.instantiate(loggingOn=True)
-    f.setupExperiment(startTime=0.0)
-    f.enterInitializationMode()
-    f.exitInitializationMode()
-    return f
+    from hosts import initialised_controller
+    return initialised_controller(d)
 
 
 def test_sampled_controller_serves_another_step(builds, capfd):
