@@ -31,7 +31,8 @@ STEPS_MS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
 # than the state, and the transient grows with the step.  At 20 ms one step late, the
 # sampled RSS-LQR itself (the paper's weights) leaves 28 % even with the exact state.
 MODES_NOT_MET = {("gauss-seidel-plant-first", 5.0): "17 %",
-                 ("gauss-seidel-plant-first", 10.0): "diverges (roll rate beyond 10 x the command at 0.08 s)",
+                 ("gauss-seidel-plant-first", 10.0): "diverges (the controller's estimate leaves the physical "
+                                                     "range at 0.09 s: fmi2Error)",
                  ("gauss-seidel-plant-first", 20.0): "diverges",
                  ("jacobi", 20.0): "diverges (roll rate beyond 10 x the command at 0.08 s)",
                  ("omsimulator", 20.0): "diverges"}
