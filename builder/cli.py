@@ -264,6 +264,10 @@ def _cmd_cosim(args) -> int:
               f"{100 * env[1]:.2f} % of the initial")
     else:
         print(f"  mode decay   run of {m.time[-1]:g} s: no envelope after 1 s")
+    if r.health >= 0:
+        words = {0: "ok", 1: "suspect", 2: "failed"}
+        print(f"  health       roll run {r.health} ({words.get(r.health, '?')}), mode run {m.health} "
+              f"({words.get(m.health, '?')})" + "".join(f"\n    {w}" for w in (r.controller_log + m.controller_log)[:3]))
     print(f"  speed        {r.steps / r.wall_s:,.0f} macro steps/s (roll run, {r.wall_s:.2f} s)")
     paths = [r.write_csv(out / "cosim_roll.csv"), m.write_csv(out / "cosim_modes.csv")]
     if args.plot:

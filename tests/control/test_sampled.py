@@ -322,6 +322,7 @@ def test_cli_cosim_reports_whether_the_command_was_met(builds, capsys, tmp_path)
     assert main(["cosim", str(builds[(1e-3, "gauss-seidel")]), "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "command met (1 % after 2 s)" in out and "envelope after 1 s" in out
+    assert "health       roll run 0 (ok), mode run 0 (ok)" in out
     assert main(["cosim", str(builds[(1e-3, "gauss-seidel")]), "--stop-time", "0.8", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "command not assessed" in out and "no envelope after 1 s" in out
