@@ -98,3 +98,21 @@ def test_the_controller_finds_the_timing_class_and_logs_it_once(request, backend
     expect = "held from the sample's instant t_k" if TIMING_CLASS[ordering] == "gauss-seidel" else "held from t_k+1"
     assert expect in found[0] and f"the {TIMING_CLASS[ordering]} design" in found[0]
     assert not r["error"]
+
+
+def test_the_build_refuses_a_case_unstable_somewhere_in_the_served_steps(tmp_path, monkeypatch):
+    """The refusal path of the served-steps map (builder.fmi.build): a map with one unstable
+    point (the map itself is exercised by every build; the default's worst is 0.99846)."""
+    import builder.fmi.build as b
+    real = b.served_steps_map
+
+    def one_unstable(cfg, des, steps, points=4):
+        m = real(cfg, des, steps, points=4)
+        m["spectral_radius"]["jacobi"][-1] = 1.2
+        m["worst"], m["stable"] = 1.2, False
+        return m
+    monkeypatch.setattr(b, "served_steps_map", one_unstable)
+    with pytest.raises(b.DesignCheckError, match=r"unstable at h = 0\.02 s under the jacobi timing class \(spectral "
+                                                 r"radius 1\.200000.*narrow \[fmu\] step_range"):
+        b.build(load_default({"mesh.chordwise": 4, "mesh.spanwise": 12}), tmp_path / "out", progress=lambda *_: None)
+    assert not (tmp_path / "out" / "smartwing_controller.fmu").exists()
