@@ -9,15 +9,15 @@ field limit, and whether (and how often) they were clipped:
 
     V = clip(T P_cmd - K1 m + K2 V_held + K3 V_prev, +-V_limit)
 
-V_prev is the controller's previous output.  The builder (builder/control/sampled.py) sets the
-gains: for the "sampled" law the RSS-LQR optimal for the sampled loop of the design step
-and master ordering (the paper's cost discretised exactly over the hold; K3 != 0 for a
-Jacobi master); for the "continuous" law the paper's u = -K x', exact at the sampling
+V_prev is the controller's previous output.  The gains (defined in builder/control/sampled.py,
+computed here for the host's step, see "Any step" below): for the "sampled" law the RSS-LQR
+optimal for the sampled loop of that step and timing class (the paper's cost discretised
+exactly over the hold; K3 != 0 in the Jacobi class); for the "continuous" law the paper's u = -K x', exact at the sampling
 instants because the plant's feedthrough B (V - V_held) is removed:
 K1 = (I + K B)^-1 K, K2 = K1 B, T = (I + K B)^-1 trim_per_rate.  compensate_feedthrough
 = false uses the *_naive gains (the law on m as it is).  Before the first step
-V = clip(trim_per_rate P_cmd).  A step outside step_range (a sampled law holds at its
-design step only; the continuous law up to its largest stable step) is refused.
+V = clip(trim_per_rate P_cmd).  A step outside step_range (the served steps; the
+continuous law's end at its largest stable step) is refused.
 
 Sensor feedback (n_est > 0; builder/control/estimator.py): m are the sensor signals, and a
 discrete filter of x = [dP, chi, chi'] runs on them with dV = V_held - V_trim_d:

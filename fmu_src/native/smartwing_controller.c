@@ -10,10 +10,10 @@
  *
  *     V = clip(T P_cmd - K1 m + K2 V_held + K3 V_prev, +-V_limit)
  *
- * with V_prev the controller's own previous output.  The builder (builder/control/sampled.py)
- * sets the gains for the law and master ordering of the case:
+ * with V_prev the controller's own previous output.  The gains (defined in
+ * builder/control/sampled.py, computed here for the host's step, see "Any step" below):
  *   - sampled (default): the RSS-LQR optimal for the sampled loop of step h (the paper's
- *     cost discretised exactly over the hold); K3 != 0 for a Jacobi master, whose
+ *     cost discretised exactly over the hold); K3 != 0 in the Jacobi timing class, whose
  *     voltages reach the plant one step late;
  *   - continuous: the paper's law u = -K x', exact at the sampling instants because the
  *     plant's feedthrough is removed with V_held: K1 = (I + K B)^-1 K, K2 = K1 B, K3 = 0.
@@ -47,12 +47,14 @@
  * repeats its value exactly, a V_held matching none of the outputs: health 1 or 2 and one
  * warning naming the likely causes.  An estimate outside estimate_bound is fmi2Error.
  *
- * Data (resources/smartwing_data.bin): T (ne), K1 (ne x nm), K2, K3 (ne x ne), the same
- * with _naive, trim_per_rate (ne) [V s/rad], V_limit (1) [V], step_range (2) [s],
- * law and master (text), vr_cmd, vr_m (nm), vr_held (ne), vr_V (ne), vr_compensate,
- * vr_saturated, vr_saturated_steps; n_est (1) and, when it is > 0, est_Phi (nx x nx),
- * est_Gamma (nx x ne), est_C (nm x nx), est_D (nm x ne), est_L, est_J (nx x nm), m_offset
- * (nm), K_est (ne x nx), v0, V_trim_d (ne), P_design (1), vr_estimate.
+ * Data (resources/smartwing_data.bin; every entry with its shape and meaning in
+ * builder/fmi/interface.py, MODEL_DATA["controller"]): the design-step gains T, K1, K2, K3
+ * and their _naive set (used as they are by the continuous law on state feedback), the
+ * design's inputs design_A, design_B, design_Q, design_R, design_A_inv, K_x_fixed, g_trim,
+ * est_place, the filter's est_A, est_B, est_Qc, est_C, est_D, est_M, noise_density,
+ * est_P0, m_offset, V_trim_d, P_design (est_Phi, est_Gamma, est_L, est_J as they are for
+ * the identity estimator), trim_per_rate, V_limit, step_range, estimate_bound,
+ * health_window, nis_limits, the texts law, est_kind, timing, and the value references.
  */
 #include <math.h>
 #include <stdio.h>
@@ -167,7 +169,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
         goto fail;
     }
     m->ne = ne, m->nm = nm, m->nd = nd;
-    for (k = 0; k < 8; k++) MAT(m->fixed[k], fixed_names[k], k % 4 == 0 ? ne : ne, k % 4 == 0 ? 1 : k % 4 == 1 ? nm : ne);
+    for (k = 0; k < 8; k++) MAT(m->fixed[k], fixed_names[k], ne, k % 4 == 0 ? 1 : k % 4 == 1 ? nm : ne);  /* T, K1, K2, K3 */
     MAT(m->trim, "trim_per_rate", ne, 1);
     MAT(lim, "V_limit", 1, 1);
     MAT(range, "step_range", 2, 1);
