@@ -119,6 +119,7 @@ class SmartwingController(_common.TableSlave):
         self.in_ix = np.concatenate([self.m_ix, self.held_ix, self.V_ix])
         self.sat_ix, self.nsat_ix = names.index("saturated"), names.index("saturated_steps")
         self.health_ix = names.index("health")
+        self.index_ix = names.index("sample_index")
         self.noisy = d["noise_density"] > 0 if self.est_kind in ("kalman", "modal") else np.zeros(self.m_ix.size, bool)
         self.designs = {}              # h -> {timing: gains}, the estimator (first doStep)
         self.reset_state()
@@ -148,7 +149,7 @@ class SmartwingController(_common.TableSlave):
                 return None
         else:
             est = {k: d[k] for k in ("est_Phi", "est_Gamma", "est_L", "est_J")}
-            est["innovation_cov"] = None
+            est["est_J_ahead"], est["innovation_cov"] = d["est_J"], None
         est.update({k: d[k] for k in ("est_C", "est_D", "m_offset", "V_trim_d")})
         S = est["innovation_cov"]
         out["est"] = est
@@ -165,6 +166,7 @@ class SmartwingController(_common.TableSlave):
         self.xhat = np.zeros(self.nx)
         self.first = np.array(1.0)
         self.h_run = 0.0
+        self.steps = 0                 # doSteps committed (sample_index of a plant that is not ahead)
         self.timing = self.default_timing
         self.timing_found = False
         self.prev = [self.values[self.V_ix].copy(), self.values[self.V_ix].copy()]   # c_k-1, c_k-2
@@ -218,13 +220,24 @@ class SmartwingController(_common.TableSlave):
         du = v[self.held_ix] - est["V_trim_d"]
         y = v[self.m_ix] - est["m_offset"]
         if float(self.first):          # the first prior fits the signals without the voltage's feedthrough
-            xp = est["est_J"] @ (y - (est["est_D"] @ du if compensate else 0.0))
+            y0 = y - (est["est_D"] @ du if compensate else 0.0)
+            if self.values[self.index_ix] - self.steps == 1.0:   # the sample is one step ahead (plant first)
+                g = est["est_Gamma"] @ du                          # rest one step before, with V_held held since
+                xp = g + est["est_J_ahead"] @ (y0 - est["est_C"] @ g)
+            else:
+                xp = est["est_J"] @ y0
         else:
             xp = est["est_Phi"] @ self.xhat + est["est_Gamma"] @ du
         innov = y - est["est_C"] @ xp - (est["est_D"] @ du if compensate else 0.0)
         return xp + est["est_L"] @ innov, innov
 
     def advance(self, t, h):
+        why = self._advance(t, h)
+        if not why:
+            self.steps += 1
+        return why
+
+    def _advance(self, t, h):
         if self.h_run == 0.0:
             if not (self.h_min * (1 - 1e-9) <= h <= self.h_max * (1 + 1e-9)):
                 return (f"communicationStepSize = {h!r} s is outside the steps this controller serves, "
@@ -330,7 +343,7 @@ class SmartwingController(_common.TableSlave):
     def run_state(self):
         return np.concatenate([[self.h_run, self.TIMINGS.index(self.timing), float(self.timing_found),
                                 self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
-                                self.nis_last], self.prev[0], self.prev[1], self.last_m, self.repeats])
+                                self.nis_last, self.steps], self.prev[0], self.prev[1], self.last_m, self.repeats])
 
     @run_state.setter
     def run_state(self, x):
@@ -342,6 +355,7 @@ class SmartwingController(_common.TableSlave):
         self.unmatched = int(x[5])
         self.window = [float(x[6]), int(x[7]), int(x[8])]
         self.nis_last = float(x[9])
-        self.prev = [x[10:10 + ne].copy(), x[10 + ne:10 + 2 * ne].copy()]
-        self.last_m = x[10 + 2 * ne:10 + 2 * ne + nm].copy()
-        self.repeats = x[10 + 2 * ne + nm:].astype(int)
+        self.steps = int(x[10])
+        self.prev = [x[11:11 + ne].copy(), x[11 + ne:11 + 2 * ne].copy()]
+        self.last_m = x[11 + 2 * ne:11 + 2 * ne + nm].copy()
+        self.repeats = x[11 + 2 * ne + nm:].astype(int)

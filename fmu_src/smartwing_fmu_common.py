@@ -174,8 +174,9 @@ def process_noise(A, Qc, h):
 def kalman_design(d, h):
     """The estimator at step h from the controller data d (builder.control.estimator):
     Phi, Gamma (exact ZOH), L (steady Kalman gain, on the sensors through M), J (first
-    prior) and S (the innovations' predicted covariance C P C' + R); None if the Riccati
-    equation fails."""
+    prior: the wing at rest at the sample, covariance P0), J_ahead (the wing at rest one
+    step before the sample, Phi P0 Phi': a master that steps the plant first) and S (the
+    innovations' predicted covariance C P C' + R); None if the Riccati equation fails."""
     A, B, C, M = d["est_A"], d["est_B"], d["est_C"], d["est_M"]
     Phi, Gam = zoh(A, B, h)
     var = d["noise_density"] ** 2 / (2.0 * h)
@@ -187,8 +188,11 @@ def kalman_design(d, h):
     Lz = np.linalg.solve(Cz @ P @ Cz.T + Rz, Cz @ P).T
     P0 = np.diag(d["est_P0"])
     J = np.linalg.solve(C @ P0 @ C.T + R, C @ P0).T
+    P1 = Phi @ P0 @ Phi.T          # the same wing one step after rest: a sample one step ahead
+    J1 = np.linalg.solve(C @ P1 @ C.T + R, C @ P1).T
     S = C @ P @ C.T + R
-    return {"est_Phi": Phi, "est_Gamma": Gam, "est_L": Lz @ M, "est_J": J, "innovation_cov": 0.5 * (S + S.T)}
+    return {"est_Phi": Phi, "est_Gamma": Gam, "est_L": Lz @ M, "est_J": J, "est_J_ahead": J1,
+            "innovation_cov": 0.5 * (S + S.T)}
 
 
 def law_gains(d, K_x, K_u):

@@ -73,6 +73,8 @@ class SmartwingPlant(_common.TableSlave):
         self._xn = np.zeros(self.N)
         self._cache = {}
         self.B_aug = np.column_stack([self.B, self.c])
+        self.index_ix = names.index("sample_index")
+        self.y_ix = np.array([i for i in self.output_ix if names[i] != "sample_index"], dtype=int)
 
     def reset_state(self):
         x = np.zeros(self.N)
@@ -82,10 +84,11 @@ class SmartwingPlant(_common.TableSlave):
         x[2 + self.n:] = self.values[self.p_chid0]
         self.x = x
         self._latch()
+        self.values[self.index_ix] = 0.0
 
     def _latch(self):
         dV = self.values[self.in_ix] - self.V_trim
-        self.values[self.output_ix] = self.C_out @ self.x + self.D_out @ dV + self.y0
+        self.values[self.y_ix] = self.C_out @ self.x + self.D_out @ dV + self.y0
 
     def _matrices(self, h):
         m = self._cache.get(h)
@@ -102,6 +105,7 @@ class SmartwingPlant(_common.TableSlave):
         self._xn += Gamma @ self._u
         self.x, self._xn = self._xn, self.x
         self._latch()                # t_k+1 minus: the new state with the inputs held over the step
+        self.values[self.index_ix] += 1.0            # sample_index: the steps behind these outputs
 
     def update_outputs(self):
         pass                         # latched in advance() and at the end of initialisation

@@ -24,7 +24,7 @@ from ..config import MASTERS
 from ..control.estimator import PRIOR_MODAL_VELOCITY, PRIOR_ROLL_RATE, estimator_gain
 from ..control.sampled import continuous_law
 from ..control.sensors import measurement
-from .interface import (Variable, controller_variables, plant_variables, sensor_port, value_references)
+from .interface import (SAMPLE_INDEX, Variable, controller_variables, plant_variables, sensor_port, value_references)
 
 _GUID_NAMESPACE = uuid.UUID("6c1f3a52-4f7e-4b8e-9a43-2f0d3c5e8b11")
 
@@ -129,7 +129,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     ctrl = controller_law(des, red.state_matrices()[1], V_trim / red.roll_rate, cfg.fmu.step_range)
     pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate, sensors)
     cv = controller_variables(red.n_modes, red.electrode_names, V_trim, red.roll_rate, ctrl_sensors, ideal)
-    outputs = [v.name for v in pv if v.causality == "output"]
+    outputs = [v.name for v in pv if v.causality == "output" and v.name != SAMPLE_INDEX]   # the rows of y
     assert plant["C_out"].shape == (len(outputs), N), "plant output matrix out of step with the variable table"
     V_names = [v.name for v in pv if v.causality == "input"]
     x0_names = ["roll_angle_0", "roll_rate_0"] + [f"chi_0[{i + 1}]" for i in range(n)] + \
@@ -138,7 +138,8 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     x0_offset[1] = -red.roll_rate                         # dP(0) = roll_rate_0 - P_d
     plant_native = {**{k: plant[k] for k in ("A", "B", "c", "V_trim", "C_out", "D_out", "y0")},
                     "vr_V": value_references(pv, V_names), "vr_out": value_references(pv, outputs),
-                    "x0_vr": value_references(pv, x0_names), "x0_offset": x0_offset}
+                    "x0_vr": value_references(pv, x0_names), "x0_offset": x0_offset,
+                    "vr_sample_index": value_references(pv, [SAMPLE_INDEX])}
     pv = _with_dependencies(pv, outputs, plant["C_out"], plant["D_out"], structure, x0_names, V_names)
     if ctrl_sensors is None:
         nr = red.n_modes
@@ -157,6 +158,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
                    "vr_saturated": value_references(cv, ["saturated"]),
                    "vr_saturated_steps": value_references(cv, ["saturated_steps"]),
                    "vr_health": value_references(cv, ["health"]),
+                   "vr_sample_index": value_references(cv, [SAMPLE_INDEX]),
                    "vr_nis": (value_references(cv, ["innovation_ratio"]) if ctrl_sensors is not None
                               else np.zeros(1)),
                    "vr_estimate": (value_references(cv, ["roll_rate_estimate"]) if ctrl_sensors is not None
@@ -340,6 +342,9 @@ def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.
     for v in variables:
         if v.causality != "output":
             out.append(v)
+            continue
+        if v.name not in row:                  # sample_index: a step count, on nothing
+            out.append(replace(v, depends=(), init_depends=()))
             continue
         i = row[v.name]
         states, inputs = structure[i]

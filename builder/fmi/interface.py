@@ -87,6 +87,8 @@ def sensor_port(name: str) -> str:
     return f"sensor_{name}"
 
 
+SAMPLE_INDEX = "sample_index"
+"""The plant's step count at its latched outputs, and the controller input it feeds."""
 LATCHED = "discrete"
 """Variability of the plant's outputs: latched at the end of each step (docs/model.md)."""
 
@@ -137,6 +139,10 @@ def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, ro
     for sp in sensors:
         out.append(Variable(sensor_port(sp.name), "output", LATCHED, sp.unit,
                             SENSOR_TEXT[sp.kind].format(x=sp.x, y=sp.y) + f" + noise_{sp.name}"))
+    out.append(Variable(SAMPLE_INDEX, "output", LATCHED, "1",
+                        "number of doSteps the plant had taken when its outputs were latched (0 at initialisation): "
+                        "tells the controller when its samples come one step ahead of its own clock (a master "
+                        "that steps the plant first)"))
     out.append(Variable("roll_angle_0", "parameter", "fixed", "rad", "initial roll angle", 0.0))
     out.append(Variable("roll_rate_0", "parameter", "fixed", "rad/s",
                         f"initial roll rate (0: from rest; {roll_rate:g}: trimmed roll)", 0.0))
@@ -180,6 +186,9 @@ def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltage
     out += [Variable(nm, "input", "continuous", "V",
                      f"voltage of electrode {e} that {held} were computed with", float(v))
             for nm, e, v in zip(_arr("V_held", len(electrodes)), electrodes, trim_voltages)]
+    out.append(Variable(SAMPLE_INDEX, "input", "continuous", "1",
+                        "the plant's sample_index (-1: not connected; the samples are then taken as of the "
+                        "controller's own step)", -1.0))
     out += [Variable(nm, "output", "discrete", "V",
                      f"voltage of electrode {e}: the RSS-LQR law {law}, "
                      "clipped to +-V_limit (sampled, held over the step)")
@@ -326,6 +335,7 @@ MODEL_DATA = {
         "vr_out": ("ny", "value reference of each row of y"),
         "x0_vr": ("N", "value reference of the parameter that starts each state"),
         "x0_offset": ("N", "x0 = values[x0_vr] + x0_offset (dP0 = roll_rate_0 - P_d)"),
+        "vr_sample_index": ("1", "value reference of sample_index (the step count, not a row of y)"),
     },
     "controller": {
         # V = T P_cmd - K1 m + K2 V_held + K3 V_prev (builder.control.sampled), clipped to +-V_limit;
@@ -389,6 +399,7 @@ MODEL_DATA = {
         "nis_limits": ("2", "mean NIS over a window above which health = 1, 2"),
         "vr_health": ("1", "value reference of health"),
         "vr_nis": ("1", "value reference of innovation_ratio (0: none, state feedback)"),
+        "vr_sample_index": ("1", "value reference of the input sample_index"),
     },
 }
 

@@ -78,7 +78,8 @@ static const char *const TIMING[2] = {"gauss-seidel", "jacobi"};
 
 /* the run's state saved with the FMU state: a header, then c_k-1, c_k-2 (ne each), the
    last sensor values and their repeat counts (nm each), x^ (nx) */
-enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_NWIN, R_NSAT, R_WARNED, R_HEAD };
+enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_NWIN, R_NSAT, R_WARNED, R_STEPS,
+       R_HEAD };
 
 #define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
 #define FROZEN_STEPS 10.0        /* and at least this many steps */
@@ -96,11 +97,11 @@ struct smw_model {
     const double *fPhi, *fGamma, *fL, *fJ, *health_window, *nis_lim;
     double V_limit, h_min, h_max;
     Timed timed[2];
-    double *Phi, *Gamma, *L, *J, *S_inv;
+    double *Phi, *Gamma, *L, *J, *J1, *S_inv;  /* J1: the first prior of a sample one step ahead */
     double designed_h;
     double *V_new, *xp, *xi, *innov, *du, *sv;
     double *state;               /* R_HEAD + 2 ne + 2 nm + nx */
-    size_t vr_cmd, vr_comp, vr_sat, vr_nsat, vr_est, vr_health, vr_nis, *vr_m, *vr_held, *vr_V;
+    size_t vr_cmd, vr_comp, vr_sat, vr_nsat, vr_est, vr_health, vr_nis, vr_index, *vr_m, *vr_held, *vr_V;
 };
 
 static void free_timed(smw_model *m)
@@ -126,6 +127,7 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
     a->free_fn(m->Gamma);
     a->free_fn(m->L);
     a->free_fn(m->J);
+    a->free_fn(m->J1);
     a->free_fn(m->S_inv);
     a->free_fn(m->state);
     a->free_fn(m->xp);
@@ -242,6 +244,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
         if (!(m->timed[t].K_est = zeros(m, ne * nx)) || !(m->timed[t].v0 = zeros(m, ne))) goto oom;
     }
     m->Phi = zeros(m, nx * nx), m->Gamma = zeros(m, nx * ne), m->L = zeros(m, nx * nm), m->J = zeros(m, nx * nm);
+    m->J1 = zeros(m, nx * nm);
     m->S_inv = zeros(m, nm * nm);
     m->V_new = zeros(m, ne), m->xp = zeros(m, nx), m->xi = zeros(m, nx), m->innov = zeros(m, nm);
     m->du = zeros(m, ne), m->sv = zeros(m, nm);
@@ -249,7 +252,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
     m->vr_held = (size_t *)a->calloc_fn(ne, sizeof(size_t));
     m->vr_V = (size_t *)a->calloc_fn(ne, sizeof(size_t));
-    if (!m->Phi || !m->Gamma || !m->L || !m->J || !m->S_inv || !m->V_new || !m->xp || !m->xi || !m->innov || !m->du ||
+    if (!m->Phi || !m->Gamma || !m->L || !m->J || !m->J1 || !m->S_inv || !m->V_new || !m->xp || !m->xi || !m->innov || !m->du ||
         !m->sv || !m->state || !m->vr_m || !m->vr_held || !m->vr_V)
         goto oom;
     if (nx > 0 && (smw_data_vrs(d, "vr_estimate", 1, nv, &m->vr_est, err, len) ||
@@ -260,6 +263,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
         smw_data_vrs(d, "vr_saturated", 1, nv, &m->vr_sat, err, len) ||
         smw_data_vrs(d, "vr_saturated_steps", 1, nv, &m->vr_nsat, err, len) ||
         smw_data_vrs(d, "vr_health", 1, nv, &m->vr_health, err, len) ||
+        smw_data_vrs(d, "vr_sample_index", 1, nv, &m->vr_index, err, len) ||
         smw_data_vrs(d, "vr_m", nm, nv, m->vr_m, err, len) || smw_data_vrs(d, "vr_held", ne, nv, m->vr_held, err, len) ||
         smw_data_vrs(d, "vr_V", ne, nv, m->vr_V, err, len))
         goto fail;
@@ -536,6 +540,16 @@ static int kalman_design(smw_model *m, double h)
     memset(m->S_inv, 0, nm * nm * sizeof(double));
     for (i = 0; i < nm; i++) m->S_inv[i * nm + i] = 1.0;
     if (smw_solve(nm, nm, Sz, m->S_inv, piv)) goto done;
+    /* J1 = (C P1 C' + R)^-1 (C P1) transposed, P1 = Phi P0 Phi' (at rest one step before) */
+    for (i = 0; i < nx; i++)
+        for (j = 0; j < nx; j++) PhiT[i * nx + j] = m->Phi[i * nx + j] * m->P0[j];      /* Phi P0 */
+    smw_matmul_nt(nx, nx, nx, PhiT, m->Phi, P);                                    /* P1 (P: scratch, after S) */
+    smw_matmul(nm, nx, nx, m->C, P, CP);
+    smw_matmul_nt(nm, nx, nm, CP, m->C, Sz);
+    for (i = 0; i < nm; i++) Sz[i * nm + i] += R[i * nm + i];
+    if (smw_solve(nm, nx, Sz, CP, piv)) goto done;
+    for (i = 0; i < nx; i++)
+        for (j = 0; j < nm; j++) m->J1[i * nm + j] = CP[j * nx + i];
     rc = 0;
 done:
     m->a.free_fn(Z), m->a.free_fn(E), m->a.free_fn(work), m->a.free_fn(Qd), m->a.free_fn(R), m->a.free_fn(Cz);
@@ -588,6 +602,7 @@ static int design(smw_model *m, double h, char *err, size_t len)
         memcpy(m->Gamma, m->fGamma, m->nx * ne * sizeof(double));
         memcpy(m->L, m->fL, m->nx * m->nm * sizeof(double));
         memcpy(m->J, m->fJ, m->nx * m->nm * sizeof(double));
+        memcpy(m->J1, m->fJ, m->nx * m->nm * sizeof(double));
         for (i = 0; i < m->nm * m->nm; i++) m->S_inv[i] = 0.0;
     }
     m->designed_h = h;
@@ -662,7 +677,16 @@ static void note(smw_model *m, double *values, int level, unsigned bit, char *er
 
 static int estimate(smw_model *m, const double *values, int compensate);
 
+static int step(smw_model *m, double *values, double t, double h, char *err, size_t len);
+
 int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t len)
+{
+    const int rc = step(m, values, t, h, err, len);
+    if (rc == 0) m->state[R_STEPS] += 1.0;          /* doSteps committed: what sample_index is matched to */
+    return rc;
+}
+
+static int step(smw_model *m, double *values, double t, double h, char *err, size_t len)
 {
     const size_t ne = m->ne, nm = m->nm, nx = m->nx;
     const int comp = values[m->vr_comp] != 0.0;
@@ -843,18 +867,31 @@ static int estimate(smw_model *m, const double *values, int compensate)
 {
     const size_t nx = m->nx, nm = m->nm, ne = m->ne;
     const double *xi = XHAT(m);
+    /* a first sample one step ahead of this controller's clock (a master that steps the plant
+       first): the prior of a wing at rest one step before, with V_held held since */
+    const int ahead = m->state[R_FIRST] != 0.0 && values[m->vr_index] - m->state[R_STEPS] == 1.0;
     size_t i, j;
     for (j = 0; j < ne; j++) m->du[j] = values[m->vr_held[j]] - m->V_trim[j];
+    for (i = 0; i < nx; i++) {
+        double s = 0.0;
+        if (ahead)
+            for (j = 0; j < ne; j++) s += m->Gamma[i * ne + j] * m->du[j];
+        m->xi[i] = s;                                   /* the prior mean (scratch until the update) */
+    }
     for (j = 0; j < nm; j++) {
         double s = values[m->vr_m[j]] - m->offset[j];
         if (m->state[R_FIRST] != 0.0 && compensate)          /* the first prior fits y - D dV */
             for (i = 0; i < ne; i++) s -= m->D[j * ne + i] * m->du[i];
+        if (ahead)
+            for (i = 0; i < nx; i++) s -= m->C[j * nx + i] * m->xi[i];
         m->innov[j] = s;
     }
     for (i = 0; i < nx; i++) {
         double s = 0.0;
         if (m->state[R_FIRST] != 0.0) {
-            for (j = 0; j < nm; j++) s += m->J[i * nm + j] * m->innov[j];
+            const double *J = ahead ? m->J1 : m->J;
+            s = m->xi[i];
+            for (j = 0; j < nm; j++) s += J[i * nm + j] * m->innov[j];
         } else {
             for (j = 0; j < nx; j++) s += m->Phi[i * nx + j] * xi[j];
             for (j = 0; j < ne; j++) s += m->Gamma[i * ne + j] * m->du[j];

@@ -27,7 +27,8 @@
  *
  * Data (resources/smartwing_data.bin): A (N x N), B (N x ne), c (N), V_trim (ne),
  * C_out (ny x N), D_out (ny x ne), y0 (ny), vr_V (ne), vr_out (ny), x0_vr (N),
- * x0_offset (N).
+ * x0_offset (N), vr_sample_index (1: the output sample_index, the step count of the latched
+ * outputs, 0 at initialisation).
  */
 #include <math.h>
 #include <stdio.h>
@@ -42,7 +43,7 @@ const char SMW_MODEL_KIND[] = "plant";
 struct smw_model {
     size_t N, ne, ny, M;         /* M = ne + 1 augmented inputs [dV; 1] */
     const double *A, *B, *c, *V_trim, *C_out, *D_out, *y0, *x0_offset;
-    size_t *vr_V, *vr_out, *x0_vr;
+    size_t *vr_V, *vr_out, *x0_vr, vr_index;
     double *x, *x_new, *u;       /* state, scratch state, [dV; 1] */
     double cache_h[CACHE];
     double *cache_Phi[CACHE], *cache_Gam[CACHE];
@@ -122,7 +123,8 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
         }
     }
     if (smw_data_vrs(d, "vr_V", ne, nv, m->vr_V, err, len) || smw_data_vrs(d, "vr_out", ny, nv, m->vr_out, err, len) ||
-        smw_data_vrs(d, "x0_vr", N, nv, m->x0_vr, err, len))
+        smw_data_vrs(d, "x0_vr", N, nv, m->x0_vr, err, len) ||
+        smw_data_vrs(d, "vr_sample_index", 1, nv, &m->vr_index, err, len))
         goto fail;
     *out = m;
     return 0;
@@ -150,6 +152,7 @@ void smw_model_start(smw_model *m, double *values)
     size_t i;
     for (i = 0; i < m->N; i++) m->x[i] = values[m->x0_vr[i]] + m->x0_offset[i];
     latch(m, values);            /* the outputs at t0 with the inputs at the end of initialisation */
+    values[m->vr_index] = 0.0;
 }
 
 void smw_model_outputs(smw_model *m, double *values, int phase)
@@ -217,6 +220,7 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
     m->x = m->x_new;
     m->x_new = swap;
     latch(m, values);            /* t_k+1 minus: the new state with the inputs held over the step */
+    values[m->vr_index] += 1.0;  /* sample_index: the steps behind these outputs */
     return 0;
 }
 

@@ -25,15 +25,12 @@ P_D = 1.5
 STEPS_MS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
 
 # (ordering, step in ms): what the mode-decay run measured instead of < 10 % (native and
-# pythonfmu alike; docs/fmu_usage.md, "Hosts and orderings").  Plant first, the
-# controller's first sample comes one open-loop step late, after the deflection it does not
-# know has set the wing moving: its first-sample prior (a wing at rest) is then wrong by more
-# than the state, and the transient grows with the step.  At 20 ms one step late, the
-# sampled RSS-LQR itself (the paper's weights) leaves 28 % even with the exact state.
-MODES_NOT_MET = {("gauss-seidel-plant-first", 5.0): "17 %",
-                 ("gauss-seidel-plant-first", 10.0): "diverges (the controller's estimate leaves the physical "
-                                                     "range at 0.09 s: fmi2Error)",
-                 ("gauss-seidel-plant-first", 20.0): "diverges",
+# pythonfmu alike; docs/fmu_usage.md, "Hosts and orderings").  At 20 ms with the voltages
+# one step late the sampled RSS-LQR itself (the paper's weights) leaves 28 % even with the
+# exact state, and the filter's start makes it diverge; plant first at 20 ms the first
+# sample's prior (a wing at rest one step before it) still leaves 38 % in a linear replay,
+# and the clipped loop diverges.
+MODES_NOT_MET = {("gauss-seidel-plant-first", 20.0): "diverges (roll rate beyond 10 x the command at 0.08 s)",
                  ("jacobi", 20.0): "diverges (roll rate beyond 10 x the command at 0.08 s)",
                  ("omsimulator", 20.0): "diverges"}
 

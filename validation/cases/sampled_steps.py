@@ -4,10 +4,7 @@ The default wing is built once (its [fmu] step_size of 1 ms); for each communica
 h (1, 5 and 10 ms; fast: 10 ms, the hardest) and each host ordering of
 builder.config.ORDERINGS the native pair is co-simulated by builder.fmi.cosim: the
 controller designs its law for h at its first doStep and finds the timing class itself
-(issue "The pair holds in every host").  The verdict covers the runs where the project
-claims the target; Gauss-Seidel plant first from 5 ms on is a known miss (docs/fmu_usage.md,
-"Hosts and orderings"): those runs are shown in the details with their figures, or the
-divergence that ended them, and are not part of the verdict.  Reference: the paper's requirement, the 1.5 rad/s roll held (value: the
+(issue "The pair holds in every host").  Reference: the paper's requirement, the 1.5 rad/s roll held (value: the
 largest |P/P_d - 1| after 2 s over every (h, ordering); tolerance 1 %, the issue's
 figure), with the first two modes below 10 % of their initial amplitude after 1 s.
 Details: per run the roll error, the envelopes and the peak voltages; the stability
@@ -35,26 +32,6 @@ SOURCE = "the paper's manoeuvre requirement (Figs 13-17); issues 'Sampled-data R
 TOLERANCE = 0.01
 
 
-KNOWN_MISSES = {("gauss-seidel-plant-first", 5e-3), ("gauss-seidel-plant-first", 1e-2)}
-"""(ordering, step) where the mode-decay target is known not to be met (the first sample comes
-one open-loop step late: 17 % at 5 ms, the run diverges at 10 ms)."""
-
-
-def _known_miss(d, h: float, master: str) -> dict:
-    from builder.fmi.cosim import CoSimulationError
-    res = {"known_miss": True}
-    try:
-        r = cosimulate(d, 4.0, h, master=master, record=("roll_rate",))
-        res["roll_error_after_2s"] = float(np.max(np.abs(r["roll_rate"][r.time >= 2.0] / 1.5 - 1)))
-        m = cosimulate(d, 1.5, h, master=master, record=("chi[1]", "chi[2]"),
-                       plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": MODE_AMPLITUDE, "chi_0[2]": MODE_AMPLITUDE})
-        res["mode_envelope_after_1s"] = [float(np.max(np.abs(m[f"chi[{i}]"][m.time >= 1.0]))) / MODE_AMPLITUDE
-                                         for i in (1, 2)]
-    except CoSimulationError as exc:
-        res["mode_decay_run"] = str(exc).split(";")[0]
-    return res
-
-
 @functools.lru_cache(maxsize=2)
 def runs(fast: bool) -> dict:
     steps = (1e-2,) if fast else (1e-3, 5e-3, 1e-2)
@@ -64,9 +41,6 @@ def runs(fast: bool) -> dict:
         s = build(config.load_default(), d, progress=lambda *_: None)
         for h in steps:
             for master in ORDERINGS:
-                if (master, h) in KNOWN_MISSES:
-                    out[(h, master)] = _known_miss(d, h, master)
-                    continue
                 r = cosimulate(d, 4.0, h, master=master, record=("roll_rate",))
                 m = cosimulate(d, 1.5, h, master=master, record=("chi[1]", "chi[2]"),
                                plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": MODE_AMPLITUDE,
@@ -86,13 +60,12 @@ def runs(fast: bool) -> dict:
 
 def run(fast: bool = False) -> CaseResult:
     r = runs(fast)
-    claimed = {k: v for k, v in r.items() if not v.get("known_miss")}
-    worst = max(v["roll_error_after_2s"] for v in claimed.values())
-    env = max(max(v["mode_envelope_after_1s"]) for v in claimed.values())
+    worst = max(v["roll_error_after_2s"] for v in r.values())
+    env = max(max(v["mode_envelope_after_1s"]) for v in r.values())
     passed = worst <= TOLERANCE and env <= 0.1
     table = [{"step_ms": h * 1e3, "master": m, **{k: v for k, v in d.items() if k != "stability_map"}}
              for (h, m), d in sorted(r.items())]
     return CaseResult(NAME, "max |P/P_d - 1| after 2 s over every step and ordering (sampled law)", worst, 0.0,
                       TOLERANCE, "-", passed,
-                      {"runs": table, "largest_stable_step_s": next(iter(claimed.values()))["stability_map"],
+                      {"runs": table, "largest_stable_step_s": next(iter(r.values()))["stability_map"],
                        "max_mode_envelope_after_1s": env})
