@@ -37,7 +37,7 @@ class FmuData:
                  y0 (ny,), roll_rate_design [rad/s]; x = [phi, dP, chi, chi'], N = 2 + 2 n
     controller : the law V = T P_cmd - K1 m + K2 V_held + K3 V_prev (controller_law):
                  T (ne,) [V s/rad], K1 (ne, 1 + 2n), K2, K3 (ne, ne), their *_naive
-                 versions, trim_per_rate (ne,) [V s/rad], V_limit [V], step_range [s],
+                 versions, trim_per_rate (ne,) [V s/rad], V_limit [V], step_range [s] (served),
                  law, master
     plant_native, controller_native : the arrays of the native runtime's data file
                  (fmu_interface.MODEL_DATA: the above plus the value references)
@@ -172,13 +172,12 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     return FmuData(plant, ctrl, pv, cv, plant_native, ctrl_native)
 
 
-def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarray,
-                   step_range=(5e-4, 2e-2)) -> dict:
+def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarray, step_range) -> dict:
     """The controller FMU's data (fmu_interface.MODEL_DATA["controller"] without the value
-    references): the gains of V = T P_cmd - K1 m + K2 V_held + K3 V_prev from the loop
-    that runs (builder.control.sampled), for compensate_feedthrough = true and false, the voltage
-    limit and the accepted steps: the design step to a relative 1e-9 for the sampled law,
-    up to the largest stable step for the continuous one."""
+    references): the design step's gains of V = T P_cmd - K1 m + K2 V_held + K3 V_prev
+    (builder.control.sampled), for compensate_feedthrough = true and false, the voltage
+    limit, and what the FMU designs its law from at the host's step (design_inputs), with
+    the steps it serves (served_steps of [fmu] step_range)."""
     loop = des.loop
     A = des.rss.A
     g = loop.port_gains(trim_per_rate, A, B)
@@ -186,18 +185,15 @@ def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarr
     if loop.law == "continuous":
         # naive: the law on the measured accelerations as they are, V = V_trim - K m
         naive = {"T": trim_per_rate, "K1": des.gain, "K2": np.zeros((ne, ne)), "K3": np.zeros((ne, ne))}
-        steps = [0.0, des.largest_stable_step]
     else:
         naive = {"T": trim_per_rate, "K1": g["K1"], "K2": np.zeros((ne, ne)), "K3": g["K3"]}
-        steps = [loop.h * (1 - STEP_RTOL), loop.h * (1 + STEP_RTOL)]
     out = {**g, **{f"{k}_naive": v for k, v in naive.items()}, "trim_per_rate": trim_per_rate,
-           "V_limit": np.array([des.voltage_limit]), "step_range": np.array(steps), "law": loop.law,
-           "master": loop.master}
+           "V_limit": np.array([des.voltage_limit]), "law": loop.law, "master": loop.master}
     out = {**out, **estimator_law(des, trim_per_rate, len(g["K1"][0]) if des.estimator is None else None)}
     return {**out, **design_inputs(des, served_steps(des, step_range))}
 
 
-def served_steps(des: ControllerDesign, step_range=(5e-4, 2e-2)) -> tuple[float, float]:
+def served_steps(des: ControllerDesign, step_range) -> tuple[float, float]:
     """[h_min, h_max] [s]: the fixed communication steps the controller FMU serves, designing
     its law for the host's step at the first doStep: [fmu] step_range for the sampled law
     (its design exists at every step); the continuous law's fixed gain only up to its largest
@@ -318,13 +314,7 @@ def estimator_law(des: ControllerDesign, trim_per_rate: np.ndarray, n_measured: 
             "n_est": np.array([float(est.n_states)]), "est_Phi": est.Phi, "est_Gamma": est.Gamma, "est_C": est.C,
             "est_D": est.D, "est_L": est.L, "est_J": est.J, "m_offset": est.offset,
             "K_est": estimator_gain(loop, red.n_modes, est.n_modes), "v0": -loop.K_x @ g * red.roll_rate,
-            "V_trim_d": V_trim_d, "P_design": np.array([red.roll_rate]),
-            # the estimator's model is the ZOH at the design step: it holds at that step only
-            "step_range": np.array([loop.h * (1 - STEP_RTOL), loop.h * (1 + STEP_RTOL)])}
-
-
-STEP_RTOL = 1e-9
-"""A sampled controller accepts its design step to this relative tolerance."""
+            "V_trim_d": V_trim_d, "P_design": np.array([red.roll_rate])}
 
 
 def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.ndarray, D_out: np.ndarray,

@@ -461,14 +461,14 @@ static int kalman_design(smw_model *m, double h)
     double *Z = zeros(m, (k > z ? k : z) * (k > z ? k : z)), *E = zeros(m, z * z > k * k ? z * z : k * k),
            *work = zeros(m, 6 * (z * z > k * k ? z * z : k * k)), *Qd = zeros(m, nx * nx), *R = zeros(m, nm * nm),
            *Cz = zeros(m, nz * nx), *Rz = zeros(m, nz * nz), *MR = zeros(m, nz * nm), *P = zeros(m, nx * nx),
-           *PhiT = zeros(m, nx * nx), *CzT = zeros(m, nx * nz), *PCt = zeros(m, nx * (nz > nm ? nz : nm)),
+           *PhiT = zeros(m, nx * nx), *CzT = zeros(m, nx * nz),
            *Sz = zeros(m, (nz > nm ? nz : nm) * (nz > nm ? nz : nm)), *Lz = zeros(m, nx * nz),
            *CP = zeros(m, (nz > nm ? nz : nm) * nx);
     size_t *piv = (size_t *)m->a.calloc_fn(z > k ? z : k, sizeof(size_t));
     size_t i, j;
     double vmax = 0.0;
     int rc = 1;
-    if (!Z || !E || !work || !Qd || !R || !Cz || !Rz || !MR || !P || !PhiT || !CzT || !PCt || !Sz || !Lz || !CP || !piv)
+    if (!Z || !E || !work || !Qd || !R || !Cz || !Rz || !MR || !P || !PhiT || !CzT || !Sz || !Lz || !CP || !piv)
         goto done;
     /* Phi, Gamma: expm([[A, B], [0, 0]] h) */
     for (i = 0; i < nx; i++) {
@@ -553,7 +553,7 @@ static int kalman_design(smw_model *m, double h)
     rc = 0;
 done:
     m->a.free_fn(Z), m->a.free_fn(E), m->a.free_fn(work), m->a.free_fn(Qd), m->a.free_fn(R), m->a.free_fn(Cz);
-    m->a.free_fn(Rz), m->a.free_fn(MR), m->a.free_fn(P), m->a.free_fn(PhiT), m->a.free_fn(CzT), m->a.free_fn(PCt);
+    m->a.free_fn(Rz), m->a.free_fn(MR), m->a.free_fn(P), m->a.free_fn(PhiT), m->a.free_fn(CzT);
     m->a.free_fn(Sz), m->a.free_fn(Lz), m->a.free_fn(CP), m->a.free_fn(piv);
     return rc;
 }
