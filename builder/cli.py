@@ -152,15 +152,19 @@ def _cmd_design(args) -> int:
 
     from . import config
     from .aero.aeroelastic import build_aeroelastic
-    from .control.design import (design_controller, design_report, failed_checks, frequency_responses, frf_grid,
-                         plot_frequency_responses, report_summary, spillover, write_report)
+    from .control.design import (SPILLOVER_DENSE_LIMIT, design_controller, design_report, failed_checks,
+                                 frequency_responses, frf_grid, plot_frequency_responses, report_summary, spillover,
+                                 write_report)
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
     t0 = time.perf_counter()
     model = build_aeroelastic(cfg, progress=_progress("assembly"))
-    des = design_controller(cfg, model)
-    spill = None
     if args.spillover:
+        print("spillover: the sensor loop on truth plants of 30, 60, 120 and every mode below 5 kHz ...",
+              file=sys.stderr, flush=True)
+    des = design_controller(cfg, model, ladder=args.spillover)
+    spill = None
+    if args.spillover and 1 + 2 * model.n_free <= SPILLOVER_DENSE_LIMIT:
         print(f"spillover: dense eigenvalues of the {1 + 2 * model.n_free}-state full-order closed loop ...",
               file=sys.stderr, flush=True)
         spill = spillover(model, des)
@@ -179,6 +183,7 @@ def _cmd_design(args) -> int:
 
 def _cmd_build(args) -> int:
     from dataclasses import replace
+    from pathlib import Path
 
     from . import config
     from .fmi.build import build, summary_text
@@ -190,8 +195,10 @@ def _cmd_build(args) -> int:
               cross=args.cross, allow_failed_checks=args.allow_failed_checks)
     print(summary_text(s))
     files = ", ".join(f for f in s["fmus"].values() if f)
+    plots = ", ".join(f for f in ("stability_map.png", "margins.png", "noise_tradeoff.png")
+                      if (Path(args.out) / f).exists())
     print(f"  written      {args.out}/: {files}, build_summary.json, design_report.json, design_summary.txt, "
-          "stability_map.png, interface.md")
+          f"{plots}, interface.md")
     if s["fmus"]["ssp"] is None:
         print("  no SSP       SSP 1.0 has no array connectors and no FMI 3.0 components: the pair's connections "
               f"are in {args.out}/interface.md")
@@ -341,7 +348,9 @@ def main(argv=None) -> int:
     p.add_argument("config", nargs="?", help="case TOML file (default: the shipped paper wing)")
     p.add_argument("--out", default="design", help="folder for the report and plot (default: ./design)")
     p.add_argument("--spillover", action="store_true",
-                   help="also close the loop on the full-order model (dense; ~1.5 min on the default wing)")
+                   help="also close the sensor loop on truth plants of 30, 60, 120 and every mode below 5 kHz "
+                        "(one reduction, ~1 min on the default wing), and the paper's law on the full-order "
+                        "model where a dense solve fits (the 8 x 24 mesh, ~1.5 min)")
     p.add_argument("--no-plots", action="store_true", help="skip the frequency-response plot")
     p.set_defaults(func=_cmd_design)
     p = sub.add_parser("build", help="build the plant and controller FMUs, the SSP and the build summary")

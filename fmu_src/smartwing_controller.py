@@ -131,7 +131,8 @@ class SmartwingController(_common.TableSlave):
         out = {}
         for timing in self.TIMINGS:
             if self.law == "sampled":
-                K = c.sampled_lqr(d["design_A"], d["design_B"], d["design_Q"], d["design_R"], h, timing)
+                K = c.sampled_lqr(d["design_A"], d["design_B"], d["design_Q"], d["design_R"], h, timing,
+                                  d["design_Qx"])
                 if K is None:
                     return None
             else:
@@ -221,7 +222,9 @@ class SmartwingController(_common.TableSlave):
         y = v[self.m_ix] - est["m_offset"]
         if float(self.first):          # the first prior fits the signals without the voltage's feedthrough
             y0 = y - (est["est_D"] @ du if compensate else 0.0)
-            if self.values[self.index_ix] - self.steps == 1.0:   # the sample is one step ahead (plant first)
+            # the sample follows the plant's first step (plant first, or a first exchange that gave
+            # nothing, as fmpy's SSP runner, with 0 V held over that step)
+            if self.values[self.index_ix] == 1.0:
                 g = est["est_Gamma"] @ du                          # rest one step before, with V_held held since
                 xp = g + est["est_J_ahead"] @ (y0 - est["est_C"] @ g)
             else:
@@ -324,7 +327,12 @@ class SmartwingController(_common.TableSlave):
             if self.nx:
                 self.values[self.nis_ix] = nis
             lim = self.data["nis_limits"]
-            if S_inv is not None and nis > lim[1]:
+            # the first window is the filter's settling from its first prior (an unknown start of
+            # the wing gives innovations far above the steady prediction): reported, not judged
+            settling = self.steps + 1 <= w[1]
+            if settling:
+                pass
+            elif S_inv is not None and nis > lim[1]:
                 self._flag(2, "nis2", f"t = {self.time:g} s: the innovations are {nis:.3g} times their predicted "
                            f"variance over the last {w[1]} steps (limit {lim[1]:g}): the loop has failed")
             elif S_inv is not None and nis > lim[0]:

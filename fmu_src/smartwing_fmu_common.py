@@ -45,10 +45,44 @@ _PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353
 _THETA13 = 5.371920351148152
 
 
+def _balance(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(D^-1 A D, d): Parlett-Reinsch balancing in radix 2 (exact in floating point).  The
+    plant's low-pass states couple to the modes with entries of 1e9 and more beside entries
+    of order 1; without it the scaling and squaring works on that norm and loses the small
+    entries (the roll angle's integral drifted by 1e-4)."""
+    B = A.copy()
+    n = B.shape[0]
+    d = np.ones(n)
+    for _ in range(60):
+        done = True
+        for i in range(n):
+            c = np.abs(B[:, i]).sum() - abs(B[i, i])
+            r = np.abs(B[i, :]).sum() - abs(B[i, i])
+            if c == 0.0 or r == 0.0:
+                continue
+            s, f = c + r, 1.0
+            while c < r / 2.0:
+                f, c = f * 2.0, c * 4.0
+            while c >= r * 2.0:
+                f, c = f / 2.0, c / 4.0
+            if (c + r) / f < 0.95 * s:
+                done = False
+                d[i] *= f
+                B[i, :] /= f
+                B[:, i] *= f
+        if done:
+            break
+    return B, d
+
+
 def expm(A: np.ndarray) -> np.ndarray:
-    """e^A by scaling and squaring with the [13/13] Pade approximant (Higham 2005)."""
+    """e^A by balancing (e^A = D e^(D^-1 A D) D^-1), scaling and squaring with the [13/13]
+    Pade approximant (Higham 2005)."""
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
+    if not np.all(np.isfinite(A)):
+        return np.full(A.shape, np.nan)
+    A, d = _balance(A)
     norm = np.abs(A).sum(axis=0).max() if n else 0.0
     s = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > _THETA13 else 0
     A = A / (2.0 ** s)
@@ -62,7 +96,7 @@ def expm(A: np.ndarray) -> np.ndarray:
     E = np.linalg.solve(V - U, V + U)
     for _ in range(s):
         E = E @ E
-    return E
+    return E * d[:, None] / d[None, :]
 
 
 def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
@@ -121,9 +155,10 @@ def _doubling(A, G, H, I, max_iter):
     return None
 
 
-def sampled_cost(A, B, Q, R, h):
-    """(Phi, Gamma, W_d) of the paper's cost on x' = A x + B u integrated exactly over a
-    hold of h (Van Loan 1978; builder.control.sampled.discretise)."""
+def sampled_cost(A, B, Q, R, h, Qx=None):
+    """(Phi, Gamma, W_d) of the paper's cost on x' = A x + B u, plus x' Qx x (the roll-rate and
+    modal-energy weights of [control]), integrated exactly over a hold of h (Van Loan 1978;
+    builder.control.sampled.discretise)."""
     n, m = B.shape
     k = n + m
     F = np.zeros((k, k))
@@ -132,19 +167,22 @@ def sampled_cost(A, B, Q, R, h):
     C[:n, :n], C[:n, n:], C[n:, n:] = A, B, np.eye(m)
     QR = np.zeros((k, k))
     QR[:n, :n], QR[n:, n:] = Q, R
+    Mc = C.T @ QR @ C
+    if Qx is not None:
+        Mc[:n, :n] += Qx
     Z = np.zeros((2 * k, 2 * k))
-    Z[:k, :k], Z[:k, k:], Z[k:, k:] = -F.T * h, C.T @ QR @ C * h, F * h
+    Z[:k, :k], Z[:k, k:], Z[k:, k:] = -F.T * h, Mc * h, F * h
     E = expm(Z)
     E12, E22 = E[:k, k:], E[k:, k:]
     W = E22.T @ E12
     return E22[:n, :n], E22[:n, n:], 0.5 * (W + W.T)
 
 
-def sampled_lqr(A, B, Q, R, h, timing):
+def sampled_lqr(A, B, Q, R, h, timing, Qx=None):
     """(K_x, K_u) of the sampled RSS-LQR for step h and the timing class ("gauss-seidel":
     held from t_k; "jacobi": from t_k+1, the augmented state [x_k; u_k]), as
     builder.control.sampled.sampled_design; None if the Riccati equation fails."""
-    Phi, Gam, W = sampled_cost(A, B, Q, R, h)
+    Phi, Gam, W = sampled_cost(A, B, Q, R, h, Qx)
     n, m = B.shape
     if timing == "gauss-seidel":
         a, b, q, r, s = Phi, Gam, W[:n, :n], W[n:, n:], W[:n, n:]
@@ -179,14 +217,14 @@ def kalman_design(d, h):
     innovations' predicted covariance C P C' + R); None if the Riccati equation fails."""
     A, B, C, M = d["est_A"], d["est_B"], d["est_C"], d["est_M"]
     Phi, Gam = zoh(A, B, h)
-    var = d["noise_density"] ** 2 / (2.0 * h)
+    var = d["sample_noise_density"] ** 2 / (2.0 * h) + d["sample_noise_std"] ** 2
     R = np.diag(np.maximum(var, 1e-12 * max(float(var.max()), 1e-30)))
     Cz, Rz = M @ C, M @ R @ M.T
     P = dare(Phi.T, Cz.T, process_noise(A, d["est_Qc"], h), 0.5 * (Rz + Rz.T))
     if P is None:
         return None
     Lz = np.linalg.solve(Cz @ P @ Cz.T + Rz, Cz @ P).T
-    P0 = np.diag(d["est_P0"])
+    P0 = d["est_P0"]                # the first prior's covariance (nx, nx)
     J = np.linalg.solve(C @ P0 @ C.T + R, C @ P0).T
     P1 = Phi @ P0 @ Phi.T          # the same wing one step after rest: a sample one step ahead
     J1 = np.linalg.solve(C @ P1 @ C.T + R, C @ P1).T

@@ -1,11 +1,13 @@
 """smartwing plant FMU: the reduced aeroelastic wing of one case, stepped exactly.
 
-State x = [phi, dP, chi (n), chi' (n)] (N = 2 + 2 n), input V (ne electrode voltages),
-dV = V - V_trim (V_trim = u* p, the trim of the design roll rate P_d):
+State x = [phi, dP, chi (n), chi' (n), z] (z: the sensors' low-pass states), input V (ne
+electrode voltages) and the sensor noise, dV = V - V_trim (V_trim = u* p, the trim of the
+design roll rate P_d):
 
     phi'  = dP + P_d                                    roll angle (P = dP + P_d)
     dP'   = -a dP + b . dV                               roll (Section III corrected)
     chi'' = -Lambda chi - C_chi chi' + F_chi dV           retained modes (Eqs 94-98)
+    z'    = A_f z + b_f (raw sensor signal + noise)      each sensor's Butterworth low-pass
 
 i.e. x' = A x + B dV + c.  Over a communication step the input is held (zero-order
 hold), so the step is exact for any step size h:
@@ -21,7 +23,11 @@ of initialisation and then only at the end of each doStep, from the new state an
 inputs held over that step (the left limit at t_k+1); setting V between steps does not
 change them.
 
-Data: resources/plant.npz (A, B, c, V_trim, C_out, D_out, y0, roll_rate_design) and
+The start: x0 = x0_map p + x0_offset, p = [roll_angle_0, roll_rate_0, chi_0, chi_dot_0] (each
+low-pass at the steady state of its signal).
+
+Data: resources/plant.npz (A, B, c, V_trim, C_out, D_out, y0, x0_map, x0_offset,
+roll_rate_design) and
 resources/variables.json.  Runtime: standard library, numpy, pythonfmu.
 """
 
@@ -62,12 +68,14 @@ class SmartwingPlant(_common.TableSlave):
         self.A, self.B, self.c = d["A"], d["B"], d["c"]
         self.V_trim, self.C_out, self.D_out, self.y0 = d["V_trim"], d["C_out"], d["D_out"], d["y0"]
         self.P_d = float(d["roll_rate_design"])
+        self.x0_map, self.x0_offset = d["x0_map"], d["x0_offset"]
         self.N, self.ne = self.B.shape
-        self.n = (self.N - 2) // 2
+        self.n = (self.x0_map.shape[1] - 2) // 2
         names = [v["name"] for v in self.table]
         self.in_ix = np.array([i for i, v in enumerate(self.table) if v["causality"] == "input"])
-        self.p_chi0 = np.array([names.index(f"chi_0[{i + 1}]") for i in range(self.n)], dtype=int)
-        self.p_chid0 = np.array([names.index(f"chi_dot_0[{i + 1}]") for i in range(self.n)], dtype=int)
+        self.p_x0 = np.array([names.index(k) for k in ["roll_angle_0", "roll_rate_0"] +
+                              [f"chi_0[{i + 1}]" for i in range(self.n)] +
+                              [f"chi_dot_0[{i + 1}]" for i in range(self.n)]], dtype=int)
         self.x = np.zeros(self.N)
         self._u = np.ones(self.ne + 1)       # [dV; 1], reused every step
         self._xn = np.zeros(self.N)
@@ -77,12 +85,7 @@ class SmartwingPlant(_common.TableSlave):
         self.y_ix = np.array([i for i in self.output_ix if names[i] != "sample_index"], dtype=int)
 
     def reset_state(self):
-        x = np.zeros(self.N)
-        x[0] = self.value("roll_angle_0")
-        x[1] = self.value("roll_rate_0") - self.P_d
-        x[2:2 + self.n] = self.values[self.p_chi0]
-        x[2 + self.n:] = self.values[self.p_chid0]
-        self.x = x
+        self.x = self.x0_map @ self.values[self.p_x0] + self.x0_offset
         self._latch()
         self.values[self.index_ix] = 0.0
 

@@ -20,7 +20,8 @@ The names below are the public interface (``builder.config.load`` and friends).
 from ..errors import ConfigError, Problem
 from .case import (
     DEFAULT_FLIGHT, DEFAULT_NOISE_DENSITY, ELEMENTS, ESTIMATORS, FEEDBACKS, FIELD_LIMIT_V_PER_M, FMI_VERSIONS, LAWS,
-    MASTERS, MODELS, ORDERINGS, TIMING_CLASS, PISTON_THEORY_MIN_MACH, PLANT_MODES_BELOW_HZ, PLANT_MODES_FACTOR, POLINGS, SENSOR_KINDS,
+    MASTERS, MODELS, ORDERINGS, TIMING_CLASS, PISTON_THEORY_MIN_MACH, PLANT_MODES_BELOW_HZ, PLANT_MODES_FACTOR, PLANT_MODES_LADDER, POLINGS,
+    SENSOR_KINDS, DEFAULT_SENSOR_FILTER, SENSOR_FILTERS, TRUTH_MODES_BELOW_HZ,
     SENSOR_UNITS, SIDES, SKEW_RANGE_DEG, STATION_TOL, TOP_LEVEL, AeroSpec, Boundary, ControlSpec, DampingSpec,
     Electrode, FlightCondition, FmuSpec, Geometry, Layer, MeshSpec, ReductionSpec, RollSpec, SensorSpec, WingConfig,
     default_sensors)

@@ -197,6 +197,18 @@ class ControlSpec:
                                   loop that is actually run (the paper's cost discretised
                                   exactly over the hold, for [fmu] step_size and master);
                                   "continuous": the paper's continuous-time law, sampled
+    feedback, estimator, process_noise : the sensor-feedback controller (builder.control.estimator)
+    roll_rate_weight            : a weight on the roll rate deviation itself, dP^2 [(rad/s)^-2],
+                                  added to the paper's cost (0: the paper's)
+    modal_energy_weight         : a weight on the design modes' energy, |lambda_i| chi_i^2 + chi_i'^2
+                                  [J^-1 per unit of mass-normalised coordinate], added to the
+                                  paper's cost (0: the paper's); raises the loop gain where
+                                  the paper's minimum-energy weights leave the disk margin at
+                                  about 0.6 (docs/model.md, "Margins")
+    gain_margin_floor_db, phase_margin_floor_deg : the build refuses a design whose disk
+                                  margins (balanced, skew 0) on the largest truth plant, at the
+                                  design step under either timing class, are below these
+                                  (defaults: MIL-F-9490D's 6 dB and 45 degrees)
     """
 
     roll_weight: float = 1.0
@@ -208,6 +220,10 @@ class ControlSpec:
     feedback: str = "sensors"
     estimator: str = "kalman"
     process_noise: float = 1e-4
+    roll_rate_weight: float = 0.0
+    modal_energy_weight: float = 0.0
+    gain_margin_floor_db: float = 6.0
+    phase_margin_floor_deg: float = 45.0
 
 
 LAWS = ("sampled", "continuous")
@@ -215,6 +231,22 @@ FEEDBACKS = ("sensors", "state")
 ESTIMATORS = ("kalman", "modal", "identity")
 SENSOR_KINDS = ("accelerometer", "gyro", "angular_accelerometer")
 SENSOR_UNITS = {"accelerometer": "m/s2", "gyro": "rad/s", "angular_accelerometer": "rad/s2"}
+SENSOR_FILTERS = ("butterworth", "none")
+DEFAULT_SENSOR_FILTER = {"accelerometer": (4, 30.0), "gyro": (2, 30.0), "angular_accelerometer": (4, 30.0)}
+"""(order, cutoff [Hz]) of a sensor entry's Butterworth low-pass when it gives none
+(docs/model.md, "Sensor dynamics"): 4th order at 30 Hz for the accelerometers, 2nd order
+at 30 Hz for the gyro.  30 Hz is above the design modes' band that the filter must pass
+with a phase the estimator models (the flutter pair at 5.3 Hz, bending and torsion up to
+24.8 Hz) and low enough that the modes the controller does not model are gain-stabilised
+for any richer wing: |H| = (30/f)^4 is 4e-4 at the first unmodelled mode (215 Hz) of the
+default wing and 1.3e-3 at the Nyquist frequency of the coarsest served step... of 0.5-20 ms
+only at the fine end: at 20 ms the Nyquist frequency (25 Hz) is below the cutoff and the
+filter cannot prevent aliasing (docs/model.md)."""
+PLANT_MODES_LADDER = (30, 60, 120)
+"""Truth plants of the stability ladder (item 2 of issue "A controller that holds against the
+real wing"), besides every mode below TRUTH_MODES_BELOW_HZ."""
+TRUTH_MODES_BELOW_HZ = 5000.0
+"""The largest truth plant of the ladder: every mode of the FE model below this [Hz]."""
 DEFAULT_NOISE_DENSITY = {"accelerometer": 1e-3, "gyro": 1e-4, "angular_accelerometer": 1e-2}
 """Noise densities [unit/sqrt(Hz)] of a sensor entry that gives none (docs/model.md,
 "Sensors"): 1e-3 m/s^2/sqrt(Hz) (100 ug/sqrt(Hz), a MEMS accelerometer of the
@@ -233,8 +265,13 @@ class SensorSpec:
                     [rad/s]) or "angular_accelerometer" (roll acceleration [rad/s^2])
     x, y          : position on the upper surface [m] (accelerometers only; x from the
                     leading edge, y from the root, y < 0 on the left half)
-    noise_density : white-noise density [unit/sqrt(Hz)], one-sided; sampled at step h the
-                    noise has the variance noise_density^2 / (2 h) (band-limited to 1/(2h))
+    noise_density : white-noise density [unit/sqrt(Hz)], one-sided, of the sensing element
+                    (before the filter); sampled at step h the noise has the variance
+                    noise_density^2 / (2 h) (band-limited to 1/(2h))
+    filter        : "butterworth" (the sensor's anti-aliasing low-pass, in the plant FMU's
+                    signal and in the estimator's model) or "none" (the signal as sampled)
+    filter_order  : order of the low-pass (1-8)
+    cutoff_hz     : its -3 dB frequency [Hz]
     """
 
     name: str
@@ -242,6 +279,13 @@ class SensorSpec:
     x: float = 0.0
     y: float = 0.0
     noise_density: float = 0.0
+    filter: str = "butterworth"
+    filter_order: int = 4
+    cutoff_hz: float = 30.0
+
+    @property
+    def filtered(self) -> bool:
+        return self.filter != "none" and self.filter_order > 0
 
     @property
     def unit(self) -> str:
@@ -259,10 +303,13 @@ def default_sensors(geometry: "Geometry") -> tuple[SensorSpec, ...]:
     pts = [("le_tip", 0.1, 1.0), ("te_tip", 0.9, 1.0), ("mid_080", 0.5, 0.8), ("le_055", 0.1, 0.55),
            ("te_055", 0.9, 0.55)]
     acc = DEFAULT_NOISE_DENSITY["accelerometer"]
-    out = [SensorSpec("roll_rate", "gyro", noise_density=DEFAULT_NOISE_DENSITY["gyro"])]
+    go, gc = DEFAULT_SENSOR_FILTER["gyro"]
+    ao, ac = DEFAULT_SENSOR_FILTER["accelerometer"]
+    out = [SensorSpec("roll_rate", "gyro", noise_density=DEFAULT_NOISE_DENSITY["gyro"], filter_order=go, cutoff_hz=gc)]
     sides = (("r", 1.0), ("l", -1.0)) if geometry.model == "whole" else (("r", 1.0),)
     for tag, sign in sides:
-        out += [SensorSpec(f"acc_{name}_{tag}", "accelerometer", xc * c, sign * yl * l, acc) for name, xc, yl in pts]
+        out += [SensorSpec(f"acc_{name}_{tag}", "accelerometer", xc * c, sign * yl * l, acc, filter_order=ao,
+                           cutoff_hz=ac) for name, xc, yl in pts]
     return tuple(out)
 
 
@@ -294,7 +341,7 @@ class FmuSpec:
     master: str = "gauss-seidel"
     fmi_version: int = 2
     plant_modes: int = 0
-    step_range: tuple = (5e-4, 2e-2)
+    step_range: tuple = (5e-4, 1e-2)
 
 
 PLANT_MODES_BELOW_HZ = 200.0

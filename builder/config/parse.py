@@ -22,7 +22,7 @@ from .case import (
     AeroSpec, Boundary, ControlSpec, DEFAULT_FLIGHT, DEFAULT_NOISE_DENSITY, DampingSpec, ELEMENTS,
     ESTIMATORS, Electrode, FEEDBACKS, FMI_VERSIONS, FlightCondition, FmuSpec, Geometry, LAWS, Layer,
     MASTERS, MODELS, MeshSpec, PISTON_THEORY_MIN_MACH, POLINGS, ReductionSpec, RollSpec,
-    SENSOR_KINDS, SENSOR_UNITS, SIDES, SKEW_RANGE_DEG, STATION_TOL, SensorSpec, TOP_LEVEL,
+    SENSOR_FILTERS, DEFAULT_SENSOR_FILTER, SENSOR_KINDS, SENSOR_UNITS, SIDES, SKEW_RANGE_DEG, STATION_TOL, SensorSpec, TOP_LEVEL,
     WingConfig, default_sensors)
 from .stations import electrode_rows, span_stations, surface_plane
 
@@ -242,7 +242,8 @@ def _parse_sensors(data: dict, geometry, control: ControlSpec, problems: list[Pr
     out, names = [], set()
     for i, t in enumerate(entries):
         where = f"sensors[{i}]"
-        _unknown_keys(t, where, ("name", "kind", "x", "y", "noise_density"), problems)
+        _unknown_keys(t, where, ("name", "kind", "x", "y", "noise_density", "filter", "filter_order", "cutoff_hz"),
+                      problems)
         name = t.get("name")
         if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]{0,40}", name):
             problems.append(Problem(f"{where}.name", name, "a name of letters, digits and _ (starting with a letter, "
@@ -276,13 +277,29 @@ def _parse_sensors(data: dict, geometry, control: ControlSpec, problems: list[Pr
                 if k in t:
                     problems.append(Problem(f"{where}.{k}", t[k], f"a {kind} measures the rigid roll and has no "
                                                                   "position; remove it"))
-        out.append(SensorSpec(name, kind, float(x), float(y), float(noise if noise is not None else 0.0)))
+        order0, cutoff0 = DEFAULT_SENSOR_FILTER[kind]
+        filt = _choice(t, "filter", where, SENSOR_FILTERS, problems, default="butterworth") or "butterworth"
+        order = _int(t, "filter_order", where, problems, default=order0, lo=1, hi=SENSOR_FILTER_MAX_ORDER)
+        cutoff = _num(t, "cutoff_hz", where, problems, default=cutoff0, lo=0.0, lo_open=True, hi=SENSOR_CUTOFF_MAX_HZ,
+                      unit="Hz")
+        if filt == "none":
+            for k in ("filter_order", "cutoff_hz"):
+                if k in t:
+                    problems.append(Problem(f"{where}.{k}", t[k], "a sensor with filter = \"none\" has no low-pass; "
+                                                                  "remove it"))
+        out.append(SensorSpec(name, kind, float(x), float(y), float(noise if noise is not None else 0.0), filt,
+                              int(order if order is not None and filt != "none" else 0),
+                              float(cutoff if cutoff is not None else cutoff0)))
     if control.feedback == "sensors" and out and not any(s.kind == "gyro" for s in out) and not problems:
         problems.append(Problem("sensors", [s.name for s in out],
                                 "no gyro: the roll rate P is not observable from accelerations alone (they see "
                                 "dP/dt only); add a [[sensors]] entry with kind = \"gyro\""))
     return tuple(out)
 
+
+SENSOR_FILTER_MAX_ORDER = 8
+SENSOR_CUTOFF_MAX_HZ = 1e4
+"""The limits of a sensor's low-pass ([[sensors]] filter_order, cutoff_hz [Hz])."""
 
 STEP_RANGE_S = (1e-5, 0.1)
 """The limits of [fmu] step_range [s]."""
@@ -377,7 +394,8 @@ def _parse_reduction(r: dict, problems: list[Problem]) -> ReductionSpec:
 def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
     d = ControlSpec()
     keys = ("roll_weight", "modal_velocity_weight", "modal_acceleration_weight", "voltage_weight", "field_limit")
-    _unknown_keys(c, "control", keys + ("law", "feedback", "estimator", "process_noise"), problems)
+    extra = ("roll_rate_weight", "modal_energy_weight", "gain_margin_floor_db", "phase_margin_floor_deg")
+    _unknown_keys(c, "control", keys + ("law", "feedback", "estimator", "process_noise") + extra, problems)
     units = {"roll_weight": "(rad/s^2)^-2", "modal_velocity_weight": "s^2", "modal_acceleration_weight": "s^4",
              "voltage_weight": "V^-2", "field_limit": "V/m"}
     vals = {}
@@ -395,8 +413,13 @@ def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
     estimator = _choice(c, "estimator", "control", ESTIMATORS, problems, default=d.estimator)
     qw = _num(c, "process_noise", "control", problems, default=d.process_noise, lo=0.0, lo_open=True, hi=1e6,
               unit="(kg^0.5 m/s^2)^2/Hz")
+    more = {}
+    for k, unit, hi in (("roll_rate_weight", "(rad/s)^-2", 1e12), ("modal_energy_weight", "J^-1", 1e12),
+                        ("gain_margin_floor_db", "dB", 20.0), ("phase_margin_floor_deg", "deg", 89.0)):
+        v = _num(c, k, "control", problems, default=getattr(d, k), lo=0.0, hi=hi, unit=unit)
+        more[k] = v if v is not None else getattr(d, k)
     return ControlSpec(**vals, law=law or d.law, feedback=feedback or d.feedback, estimator=estimator or d.estimator,
-                       process_noise=qw if qw is not None else d.process_noise)
+                       process_noise=qw if qw is not None else d.process_noise, **more)
 
 
 def _parse_flight(f: dict, problems: list[Problem], warn: list[str]) -> FlightCondition | None:

@@ -37,10 +37,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..aero.aeroelastic import AeroelasticModel
-from ..config import PLANT_MODES_BELOW_HZ, PLANT_MODES_FACTOR, WingConfig
+from ..config import MASTERS, PLANT_MODES_BELOW_HZ, PLANT_MODES_FACTOR, PLANT_MODES_LADDER, TRUTH_MODES_BELOW_HZ, WingConfig
 from ..errors import ModelError
 from .estimator import Estimator, make_estimator, truth_stability
-from .reduction import ReducedModel, modal_reduction
+from .reduction import MAX_MODES, ReducedModel, modal_reduction
 from .rss import RSSDesign, rss_lqr
 from .sampled import SampledLoop, make_loop, simulate, stability_map
 from .sensors import SensorModel, check_observable, sensor_model
@@ -66,6 +66,11 @@ class ControllerDesign:
     truth          : builder.control.estimator.truth_stability of the loop the FMUs run, with the
                      truth plant: spectral radius and the unstable modes by name
     observability  : builder.control.sensors.observability of the design model (sensors mode)
+    state_weight   : (1 + 2 n_r, 1 + 2 n_r) Qx, the weight on x = [dP, chi, chi'] added to the
+                     paper's cost of the sampled law ([control] roll_rate_weight, modal_energy_weight)
+    ladder         : the truth plants of the stability ladder (ReducedModel, growing mode
+                     counts, the largest every mode below TRUTH_MODES_BELOW_HZ; their first
+                     coordinates are the design model's), None when not checked
     """
 
     reduced: ReducedModel
@@ -78,6 +83,8 @@ class ControllerDesign:
     estimator: Estimator | None = None
     truth: dict | None = None
     observability: list | None = None
+    state_weight: np.ndarray | None = None
+    ladder: tuple | None = None
 
     @property
     def feedback(self) -> str:
@@ -105,37 +112,77 @@ def weights(cfg: WingConfig, reduced: ReducedModel) -> tuple[np.ndarray, np.ndar
     return np.diag(q), c.voltage_weight * np.eye(len(reduced.electrode_names))
 
 
+def state_weight(cfg: WingConfig, reduced: ReducedModel) -> np.ndarray:
+    """Qx = diag(w_P, w_E |lambda_i|, w_E) on x = [dP, chi, chi'], added to the paper's cost of
+    the sampled law: w_P dP^2 (the roll rate itself, which the paper's weight on dP' leaves
+    free) and w_E times the design modes' energy |lambda_i| chi_i^2 + chi_i'^2 (|lambda_i| =
+    omega_i^2 of the mass-normalised coordinate; a complex pair's two coordinates share it).
+    The paper's weights alone are the minimum-energy design: they mirror the flutter pair and
+    leave the disk margin at about 0.6 (docs/model.md, "Margins")."""
+    c, n = cfg.control, reduced.n_modes
+    return np.diag(np.concatenate([[c.roll_rate_weight], c.modal_energy_weight * np.abs(reduced.eigenvalues),
+                                   np.full(n, c.modal_energy_weight)]))
+
+
 PLANT_PROBE_MODES = 34
 """Modes of the first reduction that looks for every mode below PLANT_MODES_BELOW_HZ
 (doubled until one is above it, up to 200)."""
+LADDER_PROBE_MODES = 400
+"""Modes of the first reduction that looks for every mode below TRUTH_MODES_BELOW_HZ
+(doubled until one is above it, up to reduction.MAX_MODES): 378 on the default wing."""
 
 
-def truth_and_design(cfg: WingConfig, model: AeroelasticModel, progress=None) -> tuple[ReducedModel, ReducedModel]:
-    """(truth plant, design model) from one reduction: the design model is the truth
+def _reduce_covering(model: AeroelasticModel, first: int, n_min: int, below_hz: float, cap: int, sc: bool,
+                     progress=None) -> ReducedModel:
+    """A reduction of at least n_min modes that holds every mode below below_hz (first
+    `first` modes, doubled until the highest is above it, up to cap)."""
+    probe = min(cap, max(first, n_min))
+    while True:
+        red = modal_reduction(model, probe, sc, progress=progress)
+        if red.frequencies_hz.max() >= below_hz or probe >= cap:
+            return red
+        probe = min(cap, 2 * probe)
+
+
+def _whole(red: ReducedModel, n: int) -> int:
+    """n, or n + 1 where n would cut a complex pair."""
+    n = min(n, red.n_modes)
+    return n + 1 if n < red.n_modes and red.eigenvalues[n - 1].imag > 0 else n
+
+
+def truth_and_design(cfg: WingConfig, model: AeroelasticModel, progress=None,
+                     ladder: bool = False) -> tuple[ReducedModel, ReducedModel, tuple]:
+    """(truth plant, design model, ladder) from one reduction: the design model is the truth
     plant's first cfg.reduction.n_modes coordinates (ReducedModel.leading), so their
     coordinates agree.  The truth plant keeps [fmu] plant_modes coordinates, or with 0 every
     mode below PLANT_MODES_BELOW_HZ and at least PLANT_MODES_FACTOR times the design's; a
-    complex pair is never cut (one more coordinate)."""
+    complex pair is never cut (one more coordinate).  ladder: also the truth plants of
+    PLANT_MODES_LADDER and every mode below TRUTH_MODES_BELOW_HZ, from the same reduction
+    (a few hundred modes: about 45 s on the default wing, cached per process), else ()."""
     n, sc = cfg.reduction.n_modes, cfg.reduction.static_correction
-    cap = min(200, model.n_free - 2)
     want = cfg.fmu.plant_modes
-    probe = min(cap, want if want else max(PLANT_MODES_FACTOR * n + 4, PLANT_PROBE_MODES))
-    while True:
-        red = modal_reduction(model, max(probe, n), sc, progress=progress)
-        f = red.frequencies_hz
-        if want or f.max() >= PLANT_MODES_BELOW_HZ or probe >= cap:
-            break
-        probe = min(cap, 2 * probe)
-    n_p = want if want else max(PLANT_MODES_FACTOR * n, int(np.sum(f < PLANT_MODES_BELOW_HZ)))
-    n_p = min(n_p, red.n_modes)
-    if n_p < red.n_modes and red.eigenvalues[n_p - 1].imag > 0:
-        n_p += 1
+    if ladder:
+        # at most half the model's DOF: Arnoldi for nearly all eigenvalues of a tiny mesh (the
+        # paper's 16 bricks) does not converge to a biorthogonal basis
+        red = _reduce_covering(model, LADDER_PROBE_MODES, max(want, PLANT_MODES_FACTOR * n + 4), TRUTH_MODES_BELOW_HZ,
+                               min(MAX_MODES, max(PLANT_MODES_FACTOR * n + 4, model.n_free // 2)), sc, progress)
+    else:
+        cap = min(200, model.n_free - 2)
+        red = _reduce_covering(model, want if want else max(PLANT_MODES_FACTOR * n + 4, PLANT_PROBE_MODES), n,
+                               np.inf if want else PLANT_MODES_BELOW_HZ, min(cap, want) if want else cap, sc, progress)
+    f = red.frequencies_hz
+    n_p = _whole(red, want if want else max(PLANT_MODES_FACTOR * n, int(np.sum(f < PLANT_MODES_BELOW_HZ))))
     plant = red.leading(n_p)
-    m = n + 1 if n < n_p and plant.eigenvalues[n - 1].imag > 0 else n
-    return plant, plant.leading(m)
+    steps = ()
+    if ladder:
+        n_all = _whole(red, int(np.sum(f < TRUTH_MODES_BELOW_HZ)))
+        counts = sorted({_whole(red, k) for k in PLANT_MODES_LADDER if _whole(red, k) < n_all} | {n_all})
+        steps = tuple(red.leading(k) for k in counts)
+    return plant, plant.leading(_whole(plant, n)), steps
 
 
-def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, truth: bool = True) -> ControllerDesign:
+def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, truth: bool = True,
+                      ladder: bool = False) -> ControllerDesign:
     """Reduce the model and design the RSS-LQR from cfg.reduction and cfg.control, the
     estimator of [control] feedback = "sensors" from cfg.sensors, and the check of the loop
     with the truth plant ([fmu] plant_modes).  truth = False: the design model alone (the
@@ -143,28 +190,29 @@ def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, t
     reduction's factorisation of a large model.  UnobservableError (a ModelError) when the
     sensors cannot see a design mode."""
     if truth:
-        plant, red = truth_and_design(cfg, model, progress)
+        plant, red, steps = truth_and_design(cfg, model, progress, ladder)
     else:
         red = modal_reduction(model, cfg.reduction.n_modes, cfg.reduction.static_correction, progress=progress)
-        plant = None
+        plant, steps = None, ()
     A, B = red.state_matrices()
     Q, R = weights(cfg, red)
-    rss = rss_lqr(A, B, Q, R)
+    Qx = state_weight(cfg, red)
+    rss = rss_lqr(A, B, Q, R, Qx)
     h = cfg.fmu.step_size
-    loop = make_loop(cfg.control.law, A, B, rss.Q, rss.R, rss.K, h, cfg.fmu.master)
-    smap = stability_map(A, B, rss.Q, rss.R, rss.K)
+    loop = make_loop(cfg.control.law, A, B, rss.Q, rss.R, rss.K, h, cfg.fmu.master, Qx)
+    smap = stability_map(A, B, rss.Q, rss.R, rss.K, Qx=Qx)
     if not truth:
-        return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap)
+        return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap, state_weight=Qx)
     sensors = sensor_model(cfg, model)
     est = obs = None
     if cfg.control.feedback == "sensors":
         obs = check_observable(red, sensors, h)
         est = make_estimator(cfg.control.estimator, plant, red, sensors, h, cfg.control.process_noise)
     return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap, plant, sensors, est,
-                            truth_stability(plant, sensors, est, loop, red), obs)
+                            truth_stability(plant, sensors, est, loop, red), obs, Qx, steps or None)
 
 
-SERVED_MAP_POINTS = 16
+SERVED_MAP_POINTS = 12
 """Log-spaced steps of served_steps_map over [fmu] step_range (both ends included)."""
 
 
@@ -172,19 +220,234 @@ def served_steps_map(cfg: WingConfig, des: ControllerDesign, steps: tuple[float,
                      points: int = SERVED_MAP_POINTS) -> dict:
     """The truth-plant loop as the controller FMU designs it for each step h of the served
     range (the sampled LQR and the estimator at h) under both timing classes: its spectral
-    radius on a log grid (docs/model.md, "Any step, either ordering").  'stable': every
-    point < 1, which the build requires."""
+    radius on a log grid (docs/model.md, "Any step, either ordering"), on the largest truth
+    plant of the ladder when there is one (else the plant FMU's).  'stable': every point
+    < 1, which the build requires."""
     A, B = des.reduced.state_matrices()
     grid = [float(h) for h in np.geomspace(steps[0], steps[1], points)]
     rho = {m: [] for m in ("gauss-seidel", "jacobi")}
+    # the largest truth plant checked; the paper's state-derivative law (no estimator) is
+    # checked on the plant FMU's truth plant, on which the ladder's richer wings spill over
+    sensor_loop = des.estimator is not None and not des.estimator.ideal
+    plant = des.ladder[-1] if des.ladder and sensor_loop else des.truth_plant
     for h in grid:
         est = (make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
                               cfg.control.process_noise) if des.estimator is not None else None)
         for m in rho:
-            loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, m)
-            rho[m].append(truth_stability(des.truth_plant, des.sensors, est, loop, des.reduced)["spectral_radius"])
+            loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, m, des.state_weight)
+            rho[m].append(truth_stability(plant, des.sensors, est, loop, des.reduced)["spectral_radius"])
     worst = max(max(r) for r in rho.values())
-    return {"grid_s": grid, "spectral_radius": rho, "worst": worst, "stable": worst < 1.0}
+    return {"grid_s": grid, "spectral_radius": rho, "worst": worst, "stable": worst < 1.0,
+            "plant_modes": plant.n_modes}
+
+
+# ----------------------------------------------------------------------------------
+# Robustness: the truth-plant ladder and the disk margins (issue "A controller that holds
+# against the real wing", items 2 and 3; docs/model.md, "Truth plants of any size", "Margins")
+# ----------------------------------------------------------------------------------
+
+_ROBUSTNESS_CACHE: dict = {}
+
+
+def _design_digest(cfg: WingConfig, des: ControllerDesign) -> str:
+    import hashlib
+    d = hashlib.blake2b(digest_size=16)
+    arrays = [des.loop.K_x, des.loop.K_u, des.reduced.stiffness, des.reduced.damping, des.reduced.input]
+    if des.estimator is not None:
+        arrays += [des.estimator.L, des.estimator.Phi]
+    for p in des.ladder or ():
+        arrays += [p.stiffness, p.damping, p.input, p.right[:50]]
+    for a in arrays:
+        d.update(np.ascontiguousarray(a).tobytes())
+    c = cfg.control
+    d.update(repr((cfg.fmu.step_size, c.law, c.estimator, c.process_noise, cfg.sensors)).encode())
+    return d.hexdigest()
+
+
+def loop_for(cfg: WingConfig, des: ControllerDesign, h: float, timing: str):
+    """(sampled law, estimator) the controller FMU designs for step h under the timing class."""
+    A, B = des.reduced.state_matrices()
+    loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, timing, des.state_weight)
+    est = (make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
+                          cfg.control.process_noise) if des.estimator is not None else None)
+    return loop, est
+
+
+def robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
+    """The loop at [fmu] step_size under both timing classes, as the controller FMU designs
+    it there, against every truth plant of the ladder (spectral radius, the table of the
+    design report), and its disk margins against the largest (builder.control.margins: each
+    electrode, all at once, the gyro) with the bound no controller beats and the floors of
+    [control].  {} without a ladder or an estimator.  Cached per process by the design."""
+    if not des.ladder or des.estimator is None or des.estimator.ideal:
+        return {}                     # the ladder and the margins are those of the sensor loop
+    key = _design_digest(cfg, des)
+    if key not in _ROBUSTNESS_CACHE:
+        _ROBUSTNESS_CACHE.clear()
+        _ROBUSTNESS_CACHE[key] = _robustness(cfg, des)
+    from .margins import alpha_for
+    out = dict(_ROBUSTNESS_CACHE[key])
+    floor = alpha_for(cfg.control.gain_margin_floor_db, cfg.control.phase_margin_floor_deg)
+    out["floors"] = {"gain_margin_dB": cfg.control.gain_margin_floor_db,
+                     "phase_margin_deg": cfg.control.phase_margin_floor_deg, "alpha": float(floor)}
+    out["margins_above_floors"] = bool(out["worst_alpha"] >= floor)
+    return out
+
+
+def _robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
+    from .estimator import truth_margins
+    h = cfg.fmu.step_size
+    ladder, margins, responses = [], {}, {}
+    loops = {m: loop_for(cfg, des, h, m) for m in MASTERS}
+    for plant in des.ladder:
+        row = {"modes": plant.n_modes, "highest_frequency_Hz": float(plant.frequencies_hz.max())}
+        for m, (loop, est) in loops.items():
+            row[m] = float(truth_stability(plant, des.sensors, est, loop, des.reduced)["spectral_radius"])
+        ladder.append(row)
+    for m, (loop, est) in loops.items():
+        r = truth_margins(des.ladder[-1], des.sensors, est, loop, des.reduced)
+        margins[m], responses[m] = r["margins"], r["response"]
+        bound = r["bound_alpha_one_electrode"]
+    worst = min(v["alpha"] for per in margins.values() for v in per.values())
+    return {"step_size_s": h, "ladder": ladder,
+            "ladder_stable": bool(all(r[m] < 1.0 for r in ladder for m in MASTERS)),
+            "largest_plant_modes": des.ladder[-1].n_modes, "margins": margins,
+            "bound_alpha_one_electrode": bound, "worst_alpha": float(worst), "_responses": responses}
+
+
+def robustness_summary(r: dict) -> list[str]:
+    """The design summary's lines of robustness()."""
+    if not r:
+        return []
+    lines = ["  truth ladder  spectral radius at h = %g ms (Gauss-Seidel / Jacobi class): " % (r["step_size_s"] * 1e3)
+             + "; ".join(f"{row['modes']} modes (to {row['highest_frequency_Hz']:.0f} Hz) "
+                         f"{row['gauss-seidel']:.6f} / {row['jacobi']:.6f}" for row in r["ladder"])]
+    fl = r["floors"]
+    for m, per in r["margins"].items():
+        lines.append(f"  disk margins  {m} class, {r['largest_plant_modes']}-mode truth plant: " + "; ".join(
+            f"{k.replace('_', ' ')} {v['gain_margin_dB']:.2f} dB / {v['phase_margin_deg']:.1f} deg "
+            f"(alpha {v['alpha']:.3f} at {v['frequency_Hz']:.1f} Hz)" for k, v in per.items()))
+    lines.append(f"  margin floors {fl['gain_margin_dB']:g} dB / {fl['phase_margin_deg']:g} deg (alpha {fl['alpha']:.3f}): "
+                 f"{'met' if r['margins_above_floors'] else 'NOT MET'} (worst alpha {r['worst_alpha']:.3f}); "
+                 f"no controller exceeds alpha {r['bound_alpha_one_electrode']:.3f} at an electrode at this step "
+                 "(the flutter pair's unstable poles)")
+    return lines
+
+
+def plot_margins(r: dict, path, title: str = "") -> None:
+    """Bode magnitude and Nichols chart of the loop at each electrode (the others closed) and at
+    the gyro, on the largest truth plant, both timing classes, with the disks of the floors
+    and of the worst margin, PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.8))
+    styles = {"gauss-seidel": "-", "jacobi": "--"}
+    for m, resp in r["_responses"].items():
+        S = resp.input_sensitivity()
+        for i in range(S.shape[1]):
+            L = 1.0 / S[:, i, i] - 1.0                     # the loop seen by electrode i, the others closed
+            ax1.loglog(resp.freq_hz, np.abs(L), f"C{i}{styles[m]}", lw=1, label=f"electrode {i + 1}, {m}")
+            ph = np.degrees(np.unwrap(np.angle(-L))) - 180.0
+            ax2.plot(ph, 20 * np.log10(np.abs(L)), f"C{i}{styles[m]}", lw=1, label=f"electrode {i + 1}, {m}")
+    fl = r["floors"]
+    ax1.axhline(1.0, color="k", lw=0.7)
+    ax1.set_xlabel("frequency [Hz]")
+    ax1.set_ylabel("|L| at the electrode (others closed)")
+    ax1.grid(True, which="both", alpha=0.3)
+    ax1.legend(fontsize=7)
+    for a, lab, c in ((fl["alpha"], f"floor {fl['gain_margin_dB']:g} dB / {fl['phase_margin_deg']:g} deg", "g"),
+                      (r["worst_alpha"], f"worst margin, alpha {r['worst_alpha']:.3f}", "r")):
+        th = np.linspace(0, 2 * np.pi, 400)
+        d = a * np.exp(1j * th)
+        gain = (1 + d / 2) / (1 - d / 2)
+        crit = -1.0 / gain                                # L must not reach -1/(disk)
+        ax2.plot(np.degrees(np.angle(-crit)) - 180.0 + 0 * th, 20 * np.log10(np.abs(crit)), c + ":", lw=1.5, label=lab)
+    ax2.set_xlim(-540, 180)
+    ax2.set_ylim(-40, 40)
+    ax2.axvline(-180, color="k", lw=0.5)
+    ax2.set_xlabel("phase of L [deg]")
+    ax2.set_ylabel("|L| [dB]")
+    ax2.set_title("Nichols chart: the loop must stay outside the dotted disks")
+    ax2.grid(True, alpha=0.3)
+    ax2.legend(fontsize=7)
+    fig.suptitle(title or f"disk margins on the {r['largest_plant_modes']}-mode truth plant, h = "
+                 f"{r['step_size_s'] * 1e3:g} ms")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+TRADEOFF_ROLL_RATE_WEIGHTS = (1e3, 1e4, 1e5, 1e6)
+TRADEOFF_PROCESS_NOISE = (1e-11, 1e-10, 1e-9)
+"""The grid of noise_tradeoff: [control] roll_rate_weight x process_noise."""
+
+
+def noise_tradeoff(cfg: WingConfig, des: ControllerDesign) -> dict:
+    """The trade-off of item 4 (issue "A controller that holds against the real wing") at
+    [fmu] step_size: for each roll_rate_weight x process_noise of the grid (the other
+    weights as configured), the truth loop's steady roll-rate and voltage noise
+    (noise_response) and the noise-free mode decay (the envelope of chi_1 after 1 s, the
+    FMUs' first prior included), with the configured design's point.  {} without sensors."""
+    from dataclasses import replace
+    from .estimator import noise_response, run_loop
+    if des.estimator is None or des.estimator.ideal:
+        return {}
+    h, red, plant = cfg.fmu.step_size, des.reduced, des.truth_plant
+    A, B = red.state_matrices()
+    x0 = np.zeros(1 + 2 * plant.n_modes)
+    x0[1:3] = REPORT_MODE_AMPLITUDE
+    steps = int(round(1.2 / h))
+    t = np.arange(steps + 1) * h
+
+    def point(wP, q):
+        c = replace(cfg.control, roll_rate_weight=wP, process_noise=q)
+        Qx = state_weight(replace(cfg, control=c), red)
+        loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, cfg.fmu.master, Qx)
+        est = make_estimator(cfg.control.estimator, plant, red, des.sensors, h, q)
+        nr = noise_response(plant, des.sensors, est, loop, red)
+        x = run_loop(plant, des.sensors, est, loop, red, x0, steps)["x"]
+        return {"roll_rate_weight": wP, "process_noise": q, "roll_rate_std_rad_per_s": nr["roll_rate_std_rad_per_s"],
+                "voltage_std_V": max(nr["voltage_std_V"]),
+                "mode_envelope_after_1s": float(np.abs(x[t >= 1.0, 1:3]).max() / REPORT_MODE_AMPLITUDE)}
+    grid = [point(wP, q) for wP in TRADEOFF_ROLL_RATE_WEIGHTS for q in TRADEOFF_PROCESS_NOISE]
+    return {"step_size_s": h, "master": cfg.fmu.master, "grid": grid,
+            "default": point(cfg.control.roll_rate_weight, cfg.control.process_noise),
+            "targets": {"roll_rate_std_rad_per_s": 0.01 * abs(red.roll_rate), "voltage_std_V": 10.0,
+                        "mode_envelope_after_1s": 0.1}}
+
+
+def plot_noise_tradeoff(tr: dict, path, title: str = "") -> None:
+    """Roll-rate noise against the mode decay (and the voltage noise as the colour) over the
+    grid of noise_tradeoff, the default marked and the targets drawn, PNG."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.6))
+    g = tr["grid"]
+    sc = ax.scatter([p["roll_rate_std_rad_per_s"] for p in g], [100 * p["mode_envelope_after_1s"] for p in g],
+                    c=[p["voltage_std_V"] for p in g], cmap="viridis", s=45)
+    for p in g:
+        ax.annotate(f"wP {p['roll_rate_weight']:.0e}, q {p['process_noise']:.0e}",
+                    (p["roll_rate_std_rad_per_s"], 100 * p["mode_envelope_after_1s"]), fontsize=5.5,
+                    xytext=(3, 3), textcoords="offset points")
+    d = tr["default"]
+    ax.plot(d["roll_rate_std_rad_per_s"], 100 * d["mode_envelope_after_1s"], "r*", ms=14,
+            label=f"default: {d['roll_rate_std_rad_per_s']:.3g} rad/s, {d['voltage_std_V']:.1f} V")
+    tg = tr["targets"]
+    ax.axvline(tg["roll_rate_std_rad_per_s"], color="r", ls=":", label="target roll-rate std (1 % of the command)")
+    ax.axhline(100 * tg["mode_envelope_after_1s"], color="k", ls=":", label="target mode envelope after 1 s")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("roll-rate standard deviation from sensor noise [rad/s]")
+    ax.set_ylabel("mode envelope after 1 s [% of the start] (noise-free)")
+    fig.colorbar(sc, label="voltage standard deviation [V]")
+    ax.set_title(title or f"noise against mode decay, h = {tr['step_size_s'] * 1e3:g} ms ({tr['master']})")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 # ----------------------------------------------------------------------------------
@@ -491,6 +754,12 @@ def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDe
     if design.truth is not None:
         rep["sensors"] = sensor_report(design)
         rep["checks"]["truth_plant_stable"] = bool(design.truth["stable"])
+    rob = robustness(cfg, design)
+    if rob:
+        rep["robustness"] = {k: v for k, v in rob.items() if not k.startswith("_")}
+        rep["checks"]["largest_truth_plant_stable"] = bool(rob["ladder_stable"])
+        rep["checks"]["disk_margins_above_floors"] = bool(rob["margins_above_floors"])
+        rep["noise_tradeoff"] = noise_tradeoff(cfg, design)
     if spill is not None:
         ld = spill.least_damped
         rep["spillover"] = {"full_order_states": int(spill.closed_loop.size), "stable": spill.stable,
@@ -664,6 +933,22 @@ def report_summary(rep: dict) -> str:
         lines.append("  stable steps  " + ", ".join(f"{k} up to {v} ms" for k, v in lim.items()))
     if "sensors" in rep:
         lines += sensor_summary(rep["sensors"])
+    if "robustness" in rep:
+        lines += robustness_summary(rep["robustness"])
+    if rep.get("noise_tradeoff"):
+        tr = rep["noise_tradeoff"]
+        best = min(tr["grid"], key=lambda p: p["roll_rate_std_rad_per_s"])
+        lines.append(f"  noise trade  roll_rate_weight x process_noise over {len(tr['grid'])} points: roll-rate std "
+                     f"{min(p['roll_rate_std_rad_per_s'] for p in tr['grid']):.3g}-"
+                     f"{max(p['roll_rate_std_rad_per_s'] for p in tr['grid']):.3g} rad/s, voltages "
+                     f"{min(p['voltage_std_V'] for p in tr['grid']):.1f}-{max(p['voltage_std_V'] for p in tr['grid']):.1f} V "
+                     f"(the least roll noise, {best['roll_rate_std_rad_per_s']:.3g} rad/s, leaves the modes at "
+                     f"{100 * best['mode_envelope_after_1s']:.1f} % after 1 s); targets "
+                     f"{tr['targets']['roll_rate_std_rad_per_s']:.3g} rad/s and {tr['targets']['voltage_std_V']:g} V "
+                     "NOT met anywhere on the grid (noise_tradeoff.png)" if not any(
+                         p["roll_rate_std_rad_per_s"] <= tr["targets"]["roll_rate_std_rad_per_s"] and
+                         p["voltage_std_V"] <= tr["targets"]["voltage_std_V"] for p in tr["grid"]) else
+                     "  noise trade  a grid point meets the noise targets (noise_tradeoff.png)")
     failed = failed_checks(rep)
     lines.append("  checks        " + ("all passed" if not failed else "FAILED: " + ", ".join(failed)))
     return "\n".join(lines)

@@ -51,8 +51,8 @@ import scipy.linalg as la
 
 from ..errors import ModelError
 from .reduction import ReducedModel
-from .sampled import SampledLoop, zoh
-from .sensors import SensorModel, measurement, mode_label
+from .sampled import SampledLoop, expm, zoh
+from .sensors import SensorModel, SensorSystem, mode_label, sensor_system
 
 
 @dataclass(frozen=True)
@@ -65,6 +65,8 @@ class Estimator:
     C, D, offset: (ns, nx), (ns, ne), (ns,) the sensors' view of the model
     L           : (nx, ns) update gain;  J : (nx, ns) first prior from the first measurement
     error_covariance : (nx, nx) steady posterior covariance (I - L C) P of the Kalman model
+    prior_covariance : (nx, nx) P_0 of the first prior (J = P_0 C^T (C P_0 C^T + R)^-1)
+    x = [dP, chi (n_e), chi' (n_e), z]: z the sensors' low-pass states (SensorSystem)
     """
 
     kind: str
@@ -80,6 +82,9 @@ class Estimator:
     error_covariance: np.ndarray
     process_noise: float = 0.0
     measures: str = "sensors"
+    prior_covariance: np.ndarray | None = None
+    process_intensity: np.ndarray | None = None
+    sample_noise: tuple | None = None
 
     @property
     def ideal(self) -> bool:
@@ -97,16 +102,25 @@ class Estimator:
         return ILC @ self.Phi, self.L, ILC @ self.Gamma - self.L @ self.D
 
 
-def _process_noise(A: np.ndarray, n: int, q: float, h: float) -> np.ndarray:
-    """Q_d of white roll and modal accelerations of PSD q (module docstring)."""
-    nx = A.shape[0]
+def process_intensity(system: SensorSystem, n: int, q: float, sensors: SensorModel) -> np.ndarray:
+    """Q_c (N, N) of the filter's model: white roll and modal accelerations of PSD q
+    (module docstring) and each filtered sensor's white noise through its low-pass,
+    B_noise diag(N_i^2 / 2) B_noise^T (a density N_i one-sided: the intensity N_i^2 / 2 whose
+    average over a hold h has the variance N_i^2 / (2 h) of the sampled noise)."""
+    nx = system.n_states
     G = np.zeros((nx, 1 + n))
     G[0, 0] = 1.0
-    G[1 + n:, 1:] = np.eye(n)
-    Qc = q * (G @ G.T)
+    G[1 + n:1 + 2 * n, 1:] = np.eye(n)
+    Qc = q * (G @ G.T) + system.B_noise @ np.diag(sensors.noise_density ** 2 / 2.0) @ system.B_noise.T
+    return 0.5 * (Qc + Qc.T)
+
+
+def _process_noise(A: np.ndarray, Qc: np.ndarray, h: float) -> np.ndarray:
+    """Q_d = int_0^h e^{A s} Q_c e^{A^T s} ds (Van Loan)."""
+    nx = A.shape[0]
     Z = np.zeros((2 * nx, 2 * nx))
     Z[:nx, :nx], Z[:nx, nx:], Z[nx:, nx:] = -A * h, Qc * h, A.T * h
-    E = la.expm(Z)
+    E = expm(Z)
     Qd = E[nx:, nx:].T @ E[:nx, nx:]
     return 0.5 * (Qd + Qd.T)
 
@@ -131,7 +145,7 @@ in every mode (J does not depend on the value, only on this shape, while the sen
 far more accurate than the prior)."""
 
 
-def _first_prior(model: ReducedModel, C: np.ndarray, R: np.ndarray) -> np.ndarray:
+def _first_prior(model: ReducedModel, system: SensorSystem, C: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """J of the first step's prior x^-_0 = J (y_0 - offset): the wing at rest (chi' = 0, as
     the plant FMU starts unless chi_dot_0 is set), its roll rate and deflection the
     minimum-variance fit of the first sample, J = P_0 C^T (C P_0 C^T + R)^-1,
@@ -139,29 +153,59 @@ def _first_prior(model: ReducedModel, C: np.ndarray, R: np.ndarray) -> np.ndarra
     default wing: with this prior the first two modes of the mode-decay run (chi_1 = chi_2 =
     1e-5 at rest, unknown to the filter) are below 10 % after 1 s at 10 ms (2.9 % and 7.2 %
     for Gauss-Seidel and Jacobi); with a zero-deflection prior 31 % and 84 %, the flutter
-    pair growing for the steps the filter needs to find it."""
+    pair growing for the steps the filter needs to find it.  The sensors' low-passes hold
+    the steady state of the signals of that wing (z = steady [x; 0], as the plant FMU
+    starts them), so P_0 = T P_b T^T, T = [I; steady_x].  Returns (J, P_0)."""
     n = model.n_modes
     omega = 2 * np.pi * np.maximum(model.frequencies_hz, 1e-6)
-    P0 = np.diag(np.concatenate([[PRIOR_ROLL_RATE ** 2], (PRIOR_MODAL_VELOCITY / omega) ** 2, np.zeros(n)]))
+    Pb = np.diag(np.concatenate([[PRIOR_ROLL_RATE ** 2], (PRIOR_MODAL_VELOCITY / omega) ** 2, np.zeros(n)]))
+    T = np.vstack([np.eye(system.n_base), system.steady[:, :system.n_base]])
+    P0 = T @ Pb @ T.T
     S = C @ P0 @ C.T + R
-    return np.linalg.solve(S, C @ P0).T
+    return np.linalg.solve(S, C @ P0).T, P0
 
 
-def _noise_cov(sensors: SensorModel, h: float) -> np.ndarray:
-    var = sensors.noise_std(h) ** 2
+SAMPLE_NOISE_STEP_S = 1e-3
+"""The estimator assumes white noise at the sample of a filtered sensor, of the fixed
+variance N^2 / (2 h_ref), h_ref = SAMPLE_NOISE_STEP_S: the sensor's own noise sampled at
+1 ms (the plant FMU adds none: its noise is the sensing element's, before the low-pass).
+Without it the filter inverts the low-pass, which gives back the loop gain at the
+unmodelled modes that the low-pass takes away; fixed in variance rather than in density
+(a converter's noise per sample does not depend on the step) so that at coarse steps,
+where the unmodelled modes alias into the band, the filter trusts each sample less
+(docs/model.md, "Sensor dynamics").  Measured on the default wing, the 378-mode truth
+plant at 10 ms under Jacobi: spectral radius 0.993 with it, 1.024 with the density of the
+1 ms choice; at 1 ms the disk margin at an electrode is 0.69 with it, 0.51 with a tenth
+of that variance."""
+
+
+def sample_noise(sensors: SensorModel) -> tuple[np.ndarray, np.ndarray]:
+    """((ns,) density N_i [unit/sqrt(Hz)], (ns,) std s_i [unit]) of the white noise the
+    estimator assumes at each sample, R = diag(N_i^2 / (2 h) + s_i^2): an unfiltered
+    sensor's own density; after a low-pass the fixed std of SAMPLE_NOISE_STEP_S."""
+    f = np.array([s.filtered for s in sensors.specs], dtype=bool)
+    nd = sensors.noise_density
+    return np.where(f, 0.0, nd), np.where(f, nd / np.sqrt(2.0 * SAMPLE_NOISE_STEP_S), 0.0)
+
+
+def _noise_cov(density: np.ndarray, std: np.ndarray, h: float) -> np.ndarray:
+    var = density ** 2 / (2.0 * h) + std ** 2
     floor = 1e-12 * max(float(var.max()), 1e-30)   # ideal sensors: a definite R all the same
     return np.diag(np.maximum(var, floor))
 
 
 def kalman_filter(model: ReducedModel, sensors: SensorModel, h: float, process_noise: float) -> Estimator:
-    """The steady-state Kalman filter on every mode of `model` (module docstring)."""
-    A, B = model.state_matrices()
-    Phi, Gam = zoh(A, B, h)
-    C, D, off = measurement(model, sensors)
-    R = _noise_cov(sensors, h)
-    L, Pf = _kalman_gain(Phi, C, _process_noise(A, model.n_modes, process_noise, h), R)
-    return Estimator("kalman", model.n_modes, h, Phi, Gam, C, D, off, L, _first_prior(model, C, R), Pf,
-                     process_noise)
+    """The steady-state Kalman filter on every mode of `model` and the sensors' low-passes
+    (module docstring)."""
+    system = sensor_system(model, sensors)
+    Phi, Gam = zoh(system.A, system.B, h)
+    Qc = process_intensity(system, model.n_modes, process_noise, sensors)
+    density, std = sample_noise(sensors)
+    R = _noise_cov(density, std, h)
+    L, Pf = _kalman_gain(Phi, system.C, _process_noise(system.A, Qc, h), R)
+    J, P0 = _first_prior(model, system, system.C, R)
+    return Estimator("kalman", model.n_modes, h, Phi, Gam, system.C, system.D, system.offset, L, J, Pf,
+                     process_noise, prior_covariance=P0, process_intensity=Qc, sample_noise=(density, std))
 
 
 def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_noise: float) -> Estimator:
@@ -172,9 +216,9 @@ def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_n
     if acc.size < n or not gyro:
         raise ModelError(f"estimator = \"modal\" needs a gyro and at least as many accelerometers as design modes "
                          f"({n}); the sensors have {acc.size} accelerometers and {len(gyro)} gyros")
-    A, B = design.state_matrices()
-    Phi, Gam = zoh(A, B, h)
-    C, D, off = measurement(design, sensors)
+    system = sensor_system(design, sensors)
+    Phi, Gam = zoh(system.A, system.B, h)
+    C, D, off = system.C, system.D, system.offset
     shapes = sensors.surface_rows[acc] @ design.right                  # (n_acc, n)
     E = np.linalg.pinv(shapes)
     # z = M (y - offset) = [P - P_d; E y_a]: the measured roll rate and the modal
@@ -184,10 +228,14 @@ def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_n
     M = np.zeros((1 + n, len(sensors.specs)))
     M[0, gyro[0]] = 1.0
     M[1:, acc] = E
-    R = _noise_cov(sensors, h)
+    density, std = sample_noise(sensors)
+    R = _noise_cov(density, std, h)
     Rz = M @ R @ M.T
-    Lz, Pf = _kalman_gain(Phi, M @ C, _process_noise(A, n, process_noise, h), 0.5 * (Rz + Rz.T))
-    return Estimator("modal", n, h, Phi, Gam, C, D, off, Lz @ M, _first_prior(design, C, R), Pf, process_noise)
+    Qc = process_intensity(system, n, process_noise, sensors)
+    Lz, Pf = _kalman_gain(Phi, M @ C, _process_noise(system.A, Qc, h), 0.5 * (Rz + Rz.T))
+    J, P0 = _first_prior(design, system, C, R)
+    return Estimator("modal", n, h, Phi, Gam, C, D, off, Lz @ M, J, Pf, process_noise, prior_covariance=P0,
+                     process_intensity=Qc, sample_noise=(density, std))
 
 
 def state_measurement(model: ReducedModel, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -212,9 +260,17 @@ def identity_estimator(design: ReducedModel, h: float) -> Estimator:
                      np.eye(nx), Z.copy(), Z.copy(), 0.0, "state")
 
 
-def plant_measurement(plant: ReducedModel, sensors: SensorModel | None, est: Estimator):
-    """(C_p, D_p, offset) of what the estimator reads on the plant."""
-    return state_measurement(plant, est.n_modes) if est.ideal else measurement(plant, sensors)
+def plant_system(plant: ReducedModel, sensors: SensorModel | None, est: Estimator) -> SensorSystem:
+    """What the estimator reads on the plant: the SensorSystem of the sensors (their
+    low-passes in the plant's state), or for the identity estimator the plant's ports
+    roll_rate, chi, chi_dot (no filter, no noise)."""
+    if not est.ideal:
+        return sensor_system(plant, sensors)
+    A, B = plant.state_matrices()
+    C, D, off = state_measurement(plant, est.n_modes)
+    nx, ns = A.shape[0], C.shape[0]
+    return SensorSystem(A, B, np.zeros((nx, ns)), C, D, np.zeros((ns, ns)), off, nx,
+                        np.zeros((0, nx + B.shape[1])))
 
 
 def make_estimator(kind: str, plant: ReducedModel, design: ReducedModel, sensors: SensorModel, h: float,
@@ -228,21 +284,44 @@ def make_estimator(kind: str, plant: ReducedModel, design: ReducedModel, sensors
     raise ValueError(f"estimator: {kind!r}; one of 'kalman', 'modal', 'identity'")
 
 
-def estimator_gain(loop: SampledLoop, n_design: int, n_est: int) -> np.ndarray:
-    """(ne, 1 + 2 n_e): the sampled gain K_x of the design coordinates, placed in the
-    estimator's [dP, chi (n_e), chi' (n_e)] (zeros on the modes beyond the design)."""
+def estimator_gain(loop: SampledLoop, n_design: int, n_est: int, n_states: int | None = None) -> np.ndarray:
+    """(ne, n_states): the sampled gain K_x of the design coordinates, placed in the
+    estimator's [dP, chi (n_e), chi' (n_e), z] (zeros on the modes beyond the design and on
+    the low-pass states; n_states default 1 + 2 n_e)."""
     ne = loop.K_x.shape[0]
-    K = np.zeros((ne, 1 + 2 * n_est))
+    K = np.zeros((ne, n_states if n_states is not None else 1 + 2 * n_est))
     K[:, 0] = loop.K_x[:, 0]
     K[:, 1:1 + n_design] = loop.K_x[:, 1:1 + n_design]
     K[:, 1 + n_est:1 + n_est + n_design] = loop.K_x[:, 1 + n_design:]
     return K
 
 
+def _state_law(plant: ReducedModel, loop: SampledLoop, design: ReducedModel):
+    """(A_p, B_p, Ae, Xi_x, Xi_u, Kc) of the paper's state-derivative feedback (no estimator):
+    x^_k = G (m_k - B u_{k-1}), m_k = S (A_p x_k + B_p u_{k-1})."""
+    Ap, Bp = plant.state_matrices()
+    S = state_measurement(plant, design.n_modes)[0]
+    A, B = design.state_matrices()
+    G = np.linalg.inv(A)
+    return Ap, Bp, np.zeros((A.shape[0], A.shape[0])), G @ S @ Ap, G @ (S @ Bp - B), loop.K_x
+
+
+def _loop_parts(plant: ReducedModel, sensors: SensorModel | None, est: Estimator | None, loop: SampledLoop,
+                design: ReducedModel):
+    """(A_p, B_p, system or None, Ae, Xi_x, Xi_u, Kc): the plant (with the sensors' low-passes)
+    and the controller's recursion x^_k = Ae x^_{k-1} + Xi_x x_k + Xi_u u_{k-1}, c_k = -Kc x^_k - K_u c_{k-1}."""
+    if est is None:
+        return (*_state_law(plant, loop, design)[:2], None, *_state_law(plant, loop, design)[2:])
+    system = plant_system(plant, sensors, est)
+    Ae, Ly, Bh = est.recursion()
+    Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
+    return system.A, system.B, system, Ae, Ly @ system.C, Ly @ system.D + Bh, Kc
+
+
 def truth_closed_loop(plant: ReducedModel, sensors: SensorModel | None, est: Estimator | None,
                       loop: SampledLoop, design: ReducedModel) -> np.ndarray:
-    """The sampled closed loop of the truth plant (x_p = [dP, chi (n_p), chi' (n_p)]) and the
-    controller as the FMUs run it, one step of h.
+    """The sampled closed loop of the truth plant (x_p = [dP, chi (n_p), chi' (n_p), z], z the
+    sensors' low-pass states) and the controller as the FMUs run it, one step of h.
 
     The controller is x^_k = A_e x^_{k-1} + L_y y_k + B_h u_{k-1}, c_k = -K x^_k - K_u c_{k-1}
     (u_{k-1}: the voltage held over the last step).  Sensors: the filter's recursion
@@ -251,22 +330,9 @@ def truth_closed_loop(plant: ReducedModel, sensors: SensorModel | None, est: Est
     coordinates, m_k = S (A_p x_k + B_p u_{k-1}), S the plant's first n coordinates.
     Gauss-Seidel: u_k = c_k, state [x_k, x^_{k-1}, u_{k-1}]; Jacobi: u_{k+1} = c_k, state
     [x_k, x^_{k-1}, u_{k-1}, u_k]."""
-    Ap, Bp = plant.state_matrices()
-    n = design.n_modes
+    Ap, Bp, _, Ae, Xi_x, Xi_u, Kc = _loop_parts(plant, sensors, est, loop, design)
     Phip, Gamp = zoh(Ap, Bp, loop.h)
     m = Bp.shape[1]
-    if est is not None:
-        Cp, Dp, _ = plant_measurement(plant, sensors, est)
-        Ae, Ly, Bh = est.recursion()
-        Kc = estimator_gain(loop, n, est.n_modes)
-        Xi_x, Xi_u = Ly @ Cp, Ly @ Dp + Bh
-    else:
-        S = state_measurement(plant, n)[0]                           # the plant's first n coordinates
-        A, B = design.state_matrices()
-        G = np.linalg.inv(A)
-        Ae = np.zeros((A.shape[0], A.shape[0]))
-        Xi_x, Xi_u = G @ S @ Ap, G @ (S @ Bp - B)
-        Kc = loop.K_x
     nx, ne_x = Ap.shape[0], Ae.shape[0]
     Z = np.zeros
     if loop.master == "gauss-seidel":
@@ -303,66 +369,92 @@ def truth_stability(plant: ReducedModel, sensors: SensorModel | None, est: Estim
             "estimator_modes": est.n_modes if est is not None else design.n_modes}
 
 
+def start_state(plant: ReducedModel, sensors: SensorModel | None, est: Estimator, x0: np.ndarray) -> np.ndarray:
+    """The plant's full state from x0 = [dP, chi, chi'] (n_p): every low-pass at the steady
+    state of its signal, as the plant FMU starts (voltages at the trim)."""
+    system = plant_system(plant, sensors, est)
+    nb = system.n_base
+    return np.concatenate([x0, system.steady[:, :nb] @ x0])
+
+
 def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: SampledLoop, design: ReducedModel,
              x0: np.ndarray, steps: int, noise: np.ndarray | None = None) -> dict:
     """The sampled loop of the truth plant and the sensor-feedback controller, step by
     step as the FMUs compute it (the first step's prior J y_0 included), at the design
     command: x (steps + 1, 1 + 2 n_p) [dP, chi, chi'] at the instants, u (steps, ne) the
-    voltage deviations held over each step, estimate (steps, 1 + 2 n_e) x^_k, y (steps, ns)
-    the sensor signals read.  noise: (steps, ns) added to the signals (None: ideal)."""
-    Ap, Bp = plant.state_matrices()
-    Phip, Gamp = zoh(Ap, Bp, loop.h)
-    Cp, Dp, off = plant_measurement(plant, sensors, est)
-    Kc = estimator_gain(loop, design.n_modes, est.n_modes)
-    m = Bp.shape[1]
-    x = np.empty((steps + 1, Ap.shape[0]))
+    voltage deviations held over each step, estimate (steps, n_est) x^_k, y (steps, ns)
+    the sensor signals read.  x0: [dP, chi, chi'] (the low-passes start at their steady
+    state).  noise: (steps, ns) the sensors' white noise, held over each step as the plant
+    FMU's noise inputs (entering a filtered sensor before its low-pass, an unfiltered one
+    at the next sample), None: ideal."""
+    system = plant_system(plant, sensors, est)
+    m, ns = system.B.shape[1], system.C.shape[0]
+    Phip, Gam_all = zoh(system.A, np.hstack([system.B, system.B_noise]), loop.h)
+    Gamp, Gamw = Gam_all[:, :m], Gam_all[:, m:]
+    Cp, Dp, Dw, off = system.C, system.D, system.D_noise, system.offset
+    Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
+    nb = system.n_base
+    xs = np.empty((steps + 1, nb))
     u = np.empty((steps, m))
     xe = np.empty((steps, est.n_states))
-    ys = np.empty((steps, Cp.shape[0]))
-    x[0] = x0
+    ys = np.empty((steps, ns))
+    x = start_state(plant, sensors, est, np.asarray(x0, dtype=float))
+    xs[0] = x[:nb]
     held = prev = np.zeros(m)
+    w_held = np.zeros(ns)
     xi = None
     for k in range(steps):
-        y = Cp @ x[k] + Dp @ held + off + (noise[k] if noise is not None else 0.0)
+        y = Cp @ x + Dp @ held + Dw @ w_held + off
         xp = est.J @ (y - off - est.D @ held) if xi is None else est.Phi @ xi + est.Gamma @ held
         xi = xp + est.L @ (y - off - est.C @ xp - est.D @ held)
         c = -Kc @ xi - loop.K_u @ prev
         u[k] = c if loop.master == "gauss-seidel" else prev
         xe[k], ys[k] = xi, y
-        x[k + 1] = Phip @ x[k] + Gamp @ u[k]
+        w_held = noise[k] if noise is not None else np.zeros(ns)
+        x = Phip @ x + Gamp @ u[k] + Gamw @ w_held
+        xs[k + 1] = x[:nb]
         held, prev = u[k], c
-    return {"x": x, "u": u, "estimate": xe, "y": ys}
+    return {"x": xs, "u": u, "estimate": xe, "y": ys}
 
 
 def noise_response(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: SampledLoop,
                    design: ReducedModel) -> dict:
     """Steady-state standard deviations of the roll rate [rad/s] and of the voltages [V]
-    that the sensor noise alone drives in the truth-plant loop (truth_closed_loop with
-    the noise v_k ~ N(0, diag(N_i^2 / (2h))) added to y_k): the covariance X of the loop
-    state solves X = M X M^T + E R E^T (discrete Lyapunov), E the noise's entry into
-    [x_k, x^_{k-1}, u_{k-1}(, u_k)] (Smith's doubling).  inf when the loop is unstable."""
+    that the sensor noise alone drives in the truth-plant loop (truth_closed_loop with the
+    sensors' white noise w_k ~ N(0, diag(N_i^2 / (2h))) held over each step as the plant
+    FMU's noise inputs: through a sensor's low-pass (Gamma_w w_k) or at the next sample
+    (D_noise)): the covariance X of the loop state solves X = M X M^T + E R E^T (discrete
+    Lyapunov), E the noise's entry into [x_k, x^_{k-1}, u_{k-1}(, u_k)] (Smith's doubling).
+    inf when the loop is unstable."""
     M = truth_closed_loop(plant, sensors, est, loop, design)
     ne = loop.K_x.shape[0]
     if est.ideal:
         return {"roll_rate_std_rad_per_s": 0.0, "voltage_std_V": [0.0] * ne}   # noise-free by definition
     if np.abs(np.linalg.eigvals(M)).max() >= 1.0:
         return {"roll_rate_std_rad_per_s": np.inf, "voltage_std_V": [np.inf] * ne}
-    Ap, Bp = plant.state_matrices()
-    _, Gamp = zoh(Ap, Bp, loop.h)
-    Kc = estimator_gain(loop, design.n_modes, est.n_modes)
-    nx, nxe = Ap.shape[0], est.n_states
-    Lv = est.L                                                  # x^_k += L v_k
-    cv = -Kc @ Lv                                               # c_k += -K L v_k
+    system = plant_system(plant, sensors, est)
+    m, ns = system.B.shape[1], system.C.shape[0]
+    _, Gam_all = zoh(system.A, np.hstack([system.B, system.B_noise]), loop.h)
+    Gamp, Gamw = Gam_all[:, :m], Gam_all[:, m:]
+    Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
+    nx, nxe = system.n_states, est.n_states
+    # the sample noise of an unfiltered sensor: x^_k += L D_w v_k, c_k += -K L D_w v_k (v_k the noise
+    # held over the last step); the noise held over step k into the low-passes: x_{k+1} += Gamma_w w_k.
+    # Both are the same white sequence at one step's offset; the steady covariance adds them.
+    Lv = est.L @ system.D_noise
+    cv = -Kc @ Lv
     if loop.master == "gauss-seidel":
-        E = np.vstack([Gamp @ cv, Lv, cv])
+        Ev = np.vstack([Gamp @ cv, Lv, cv])
+        Ew = np.vstack([Gamw, np.zeros((nxe + m, ns))])
         iu = slice(nx + nxe, nx + nxe + ne)                     # u_{k-1} in the state
     else:
-        E = np.vstack([np.zeros((nx, Lv.shape[1])), Lv, np.zeros((ne, Lv.shape[1])), cv])
+        Ev = np.vstack([np.zeros((nx, ns)), Lv, np.zeros((ne, ns)), cv])
+        Ew = np.vstack([Gamw, np.zeros((nxe + 2 * m, ns))])
         iu = slice(nx + nxe + ne, nx + nxe + 2 * ne)            # u_k
     R = np.diag(sensors.noise_std(loop.h) ** 2)
     # Smith's doubling X <- X + A X A^T, A <- A^2 (every term positive semidefinite;
     # scipy's solve_discrete_lyapunov loses the small entries of this badly scaled loop)
-    X, Ak = E @ R @ E.T, M
+    X, Ak = Ev @ R @ Ev.T + Ew @ R @ Ew.T, M
     for _ in range(60):
         X = X + Ak @ X @ Ak.T
         Ak = Ak @ Ak
@@ -370,3 +462,35 @@ def noise_response(plant: ReducedModel, sensors: SensorModel, est: Estimator, lo
             break
     return {"roll_rate_std_rad_per_s": float(np.sqrt(max(X[0, 0], 0.0))),
             "voltage_std_V": [float(np.sqrt(max(v, 0.0))) for v in np.diag(X)[iu]]}
+
+
+def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: SampledLoop,
+                  design: ReducedModel, points: int = 2500) -> dict:
+    """Disk margins (builder.control.margins) of the truth-plant loop as the FMUs run it: at
+    each electrode, all at once, and at the gyro; with the frequency grid's refinement
+    around the worst points, the loop response for the plots, and the bound of the plant's
+    unstable poles."""
+    from .margins import disk_margin_bound, disk_margins, frequency_grid, loop_response, refine_grid
+    Ap, Bp, system, Ae, _, _, Kc = _loop_parts(plant, sensors, est, loop, design)
+    _, Ly, Bh = est.recursion()
+    gyro = next((k for k, s in enumerate(sensors.specs) if s.kind == "gyro"), None) if not est.ideal else None
+    lam = np.linalg.eigvals(Ap)
+    f = frequency_grid(loop.h, (lam, np.log(np.linalg.eigvals(Ae).astype(complex) + 1e-300) / loop.h), points)
+    resp = loop_response(Ap, Bp, system.C, system.D, Ae, Ly, Bh, Kc, loop, f)
+    first = disk_margins(resp, gyro)
+    # refine around the worst points of every curve and evaluate again
+    S = resp.input_sensitivity()
+    curve = np.max(np.abs(S - 0.5 * np.eye(S.shape[1])[None]), axis=(1, 2))
+    f2 = refine_grid(f, curve)
+    if gyro is not None:
+        f2 = refine_grid(f2, np.interp(f2, f, np.abs(1.0 / (1.0 + resp.sensor_loop(gyro)) - 0.5)))
+    resp = loop_response(Ap, Bp, system.C, system.D, Ae, Ly, Bh, Kc, loop, f2)
+    out = disk_margins(resp, gyro)
+    for k in out:                                    # the refined grid can only find a worse point
+        if first[k]["alpha"] < out[k]["alpha"]:
+            out[k] = first[k]
+    # one electrode's half holds one flutter pair: the bound of the unstable poles of one half
+    unstable = np.sort(lam.real[lam.real > 0])[::-1]
+    half = unstable[:2] if unstable.size >= 2 else unstable
+    return {"margins": out, "response": resp, "timing": loop.master, "step_s": loop.h,
+            "bound_alpha_one_electrode": disk_margin_bound(half, loop.h)}

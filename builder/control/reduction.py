@@ -30,6 +30,9 @@ from ..config import ReductionSpec
 from ..errors import ModelError
 from ..fe.solvers import factorize
 
+MAX_MODES = 1000
+"""The most modal coordinates one reduction computes (the largest truth plant of the
+default wing, every mode below 5 kHz, has about 480)."""
 DEFAULT_MODES = ReductionSpec().n_modes
 """Real modal coordinates kept by default: the four lowest mode shapes of each half of
 the whole wing (the flutter pair bending 1 + torsion 1 of both halves, and the next
@@ -147,13 +150,50 @@ def _real_basis(lam: np.ndarray, vec: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.asarray(lam_out), np.column_stack(cols)
 
 
+def _fingerprint(model: AeroelasticModel) -> str:
+    """A digest of everything a reduction reads from the model (its operators, voltage input
+    and roll model), so that equal models share a cached reduction."""
+    import hashlib
+    d = hashlib.blake2b(digest_size=16)
+    for M in (model.stiffness, model.stiffness_aero, model.mass, model.damping):
+        M = M.tocsr()
+        for a in (M.data, M.indices, M.indptr):
+            d.update(np.ascontiguousarray(a).tobytes())
+    d.update(np.ascontiguousarray(np.asarray(model.voltage_input, dtype=float)).tobytes())
+    r = model.roll
+    for v in (r.gain, r.inertia, r.damping_coefficient, r.trim_voltage, r.rate):
+        d.update(np.asarray(v, dtype=float).tobytes())
+    for a in (r.pattern, r.moment_operator, r.twist_per_volt_dofs, r.displacement_per_volt):
+        d.update(np.ascontiguousarray(np.asarray(a, dtype=float)).tobytes())
+    d.update(repr(tuple(model.electrode_names)).encode())
+    return d.hexdigest()
+
+
+_CACHE: dict = {}
+_CACHE_SIZE = 4
+
+
 def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
                     static_correction: bool = True, progress=None) -> ReducedModel:
     """Reduce an AeroelasticModel to n_modes real modal coordinates (see module docstring).
-    progress: callable(message) for the factorisation of a large model (solvers.factorize)."""
+    progress: callable(message) for the factorisation of a large model (solvers.factorize).
+    The result is cached per process (the last few, by the model's fingerprint): a
+    reduction of a few hundred modes for the truth-plant ladder costs about 45 s on the
+    default wing, and a build and its checks ask for the same one."""
+    key = (_fingerprint(model), int(n_modes), bool(static_correction))
+    if key in _CACHE:
+        return _CACHE[key]
+    red = _modal_reduction(model, n_modes, static_correction, progress)
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = red
+    return red
+
+
+def _modal_reduction(model: AeroelasticModel, n_modes: int, static_correction: bool, progress) -> ReducedModel:
     nf = model.n_free
-    if not (1 <= n_modes <= min(200, nf - 2)):
-        raise ValueError(f"n_modes: {n_modes} given, an integer in [1, {min(200, nf - 2)}] allowed")
+    if not (1 <= n_modes <= min(MAX_MODES, nf - 2)):
+        raise ValueError(f"n_modes: {n_modes} given, an integer in [1, {min(MAX_MODES, nf - 2)}] allowed")
     KA = (model.stiffness + model.stiffness_aero).tocsc()
     M = model.mass.tocsc()
     k = min(nf - 2, n_modes + 4)                     # a margin so that pairs are not cut

@@ -70,8 +70,16 @@ class RSSDesign:
         return np.linalg.eigvals(self.A), np.linalg.eigvals(self.closed_loop)
 
 
-def rss_lqr(A, B, Q, R) -> RSSDesign:
-    """Solve the RSS LQR problem (module docstring); errors name what is wrong."""
+def rss_lqr(A, B, Q, R, Qx=None) -> RSSDesign:
+    """Solve the RSS LQR problem (module docstring); errors name what is wrong.  Qx: a
+    weight on the state x added to the cost ([control] roll_rate_weight and
+    modal_energy_weight, not in the paper).  In the RSS form x = G x' + H u it is a weight on
+    [x'; u] with a cross term: Q + G^T Qx G on x', R + H^T Qx H on u, N = G^T Qx H, and
+
+        S G + G^T S - (S H + N)(R + H^T Qx H)^-1 (H^T S + N^T) + Q + G^T Qx G = 0,
+        K = (R + H^T Qx H)^-1 (H^T S + N^T),   u = -K x',
+
+    the h -> 0 limit of the sampled law with the same cost (builder.control.sampled)."""
     A = np.asarray(A, dtype=float)
     B = np.asarray(B, dtype=float)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
@@ -88,11 +96,15 @@ def rss_lqr(A, B, Q, R) -> RSSDesign:
                          "(a pure integrator such as the roll angle must be left out, ERRATA 10)")
     G = np.linalg.inv(A)
     H = -G @ B
+    Qx = np.zeros((n, n)) if Qx is None else _weight(Qx, "Qx", n, definite=False)
+    Qt = 0.5 * (Q + G.T @ Qx @ G + (Q + G.T @ Qx @ G).T)
+    Rt = 0.5 * (R + H.T @ Qx @ H + (R + H.T @ Qx @ H).T)
+    N = G.T @ Qx @ H
     try:
-        S = la.solve_continuous_are(G, H, Q, R)
+        S = la.solve_continuous_are(G, H, Qt, Rt, s=N)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise ModelError(f"RSS Riccati equation has no stabilising solution: (G, H) is not stabilisable "
                          f"or (G, Q) has unobservable modes on the imaginary axis ({exc})") from None
     S = 0.5 * (S + S.T)
-    K = np.linalg.solve(R, H.T @ S)
+    K = np.linalg.solve(Rt, H.T @ S + N.T)
     return RSSDesign(A, B, G, H, Q, R, S, K)

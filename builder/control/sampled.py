@@ -132,6 +132,15 @@ class SampledLoop:
         return {"T": (np.eye(m) - K2 + self.K_u) @ trim_per_rate, "K1": K1, "K2": K2, "K3": -self.K_u}
 
 
+def expm(Z: np.ndarray) -> np.ndarray:
+    """e^Z with Parlett-Reinsch balancing first (scipy.linalg.matrix_balance, exact powers
+    of 2): e^Z = T e^(T^-1 Z T) T^-1.  The sensors' low-pass states couple to the modes with
+    entries of 1e9 beside entries of order 1 (the plant FMU's runtimes balance the same
+    way, fmu_src/smartwing_fmu_common.py)."""
+    Zb, (scale, _) = la.matrix_balance(Z, permute=False, separate=True)
+    return la.expm(Zb) * scale[:, None] / scale[None, :]
+
+
 def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """(Phi, Gamma) of the exact zero-order hold of x' = A x + B u over a step h [s]:
     [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] h) (discretise without the cost)."""
@@ -140,12 +149,13 @@ def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]
     n, m = B.shape
     Z = np.zeros((n + m, n + m))
     Z[:n, :n], Z[:n, n:] = A * h, B * h
-    E = la.expm(Z)
+    E = expm(Z)
     return E[:n, :n].copy(), E[:n, n:].copy()
 
 
-def discretise(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, h: float):
-    """(Phi, Gamma, W_d): exact ZOH and the exact sampled cost weight (Van Loan)."""
+def discretise(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, h: float, Qx: np.ndarray | None = None):
+    """(Phi, Gamma, W_d): exact ZOH and the exact sampled cost weight (Van Loan) of
+    x'^T Q x' + u^T R u (+ x^T Qx x: [control] roll_rate_weight and modal_energy_weight)."""
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"h: {h} s given, a finite step > 0 required")
     n, m = B.shape
@@ -153,10 +163,12 @@ def discretise(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, h: fl
     F[:n, :n], F[:n, n:] = A, B
     C = np.block([[A, B], [np.zeros((m, n)), np.eye(m)]])
     Mc = C.T @ la.block_diag(Q, R) @ C
+    if Qx is not None:
+        Mc[:n, :n] += Qx
     k = n + m
     Z = np.zeros((2 * k, 2 * k))
     Z[:k, :k], Z[:k, k:], Z[k:, k:] = -F.T * h, Mc * h, F * h
-    E = la.expm(Z)
+    E = expm(Z)
     E12, E22 = E[:k, k:], E[k:, k:]
     W = E22.T @ E12
     return E22[:n, :n].copy(), E22[:n, n:].copy(), 0.5 * (W + W.T)
@@ -171,11 +183,12 @@ def _dare_gain(a, b, q, r, s):
     return np.linalg.solve(r + b.T @ X @ b, b.T @ X @ a + s.T), X
 
 
-def sampled_design(A, B, Q, R, h: float, master: str) -> SampledLoop:
-    """The sampled-data RSS-LQR for step h [s] and the master ordering (module docstring)."""
+def sampled_design(A, B, Q, R, h: float, master: str, Qx=None) -> SampledLoop:
+    """The sampled-data RSS-LQR for step h [s] and the master ordering (module docstring);
+    Qx: a weight on x added to the paper's cost."""
     if master not in MASTERS:
         raise ValueError(f"master: {master!r}; one of {list(MASTERS)}")
-    Phi, Gam, W = discretise(A, B, Q, R, h)
+    Phi, Gam, W = discretise(A, B, Q, R, h, Qx)
     n, m = B.shape
     if master == "gauss-seidel":
         K, _ = _dare_gain(Phi, Gam, W[:n, :n], W[n:, n:], W[:n, n:])
@@ -197,15 +210,16 @@ def continuous_law(A, B, Q, R, K, h: float, master: str) -> SampledLoop:
     return SampledLoop("continuous", master, h, Phi, Gam, W, Kx, np.zeros((m, m)))
 
 
-def make_loop(law: str, A, B, Q, R, K, h: float, master: str) -> SampledLoop:
-    return sampled_design(A, B, Q, R, h, master) if law == "sampled" else continuous_law(A, B, Q, R, K, h, master)
+def make_loop(law: str, A, B, Q, R, K, h: float, master: str, Qx=None) -> SampledLoop:
+    return (sampled_design(A, B, Q, R, h, master, Qx) if law == "sampled"
+            else continuous_law(A, B, Q, R, K, h, master))
 
 
-def largest_stable_step(law: str, A, B, Q, R, K, master: str, grid=MAP_GRID_S) -> dict:
+def largest_stable_step(law: str, A, B, Q, R, K, master: str, grid=MAP_GRID_S, Qx=None) -> dict:
     """Spectral radius on the grid and the largest step below which every step is
     stable, refined by bisection between the last stable and the first unstable grid
     point (relative 1e-3).  'stable_on_grid': no unstable point up to the grid's end."""
-    rho = [make_loop(law, A, B, Q, R, K, h, master).spectral_radius for h in grid]
+    rho = [make_loop(law, A, B, Q, R, K, h, master, Qx).spectral_radius for h in grid]
     unstable = [i for i, r in enumerate(rho) if r >= 1.0]
     if not unstable:
         return {"grid_s": list(grid), "spectral_radius": rho, "largest_stable_step_s": float(grid[-1]),
@@ -216,16 +230,16 @@ def largest_stable_step(law: str, A, B, Q, R, K, master: str, grid=MAP_GRID_S) -
     lo, hi = grid[first - 1], grid[first]
     while hi / lo - 1 > 1e-3:
         mid = np.sqrt(lo * hi)
-        if make_loop(law, A, B, Q, R, K, mid, master).spectral_radius < 1.0:
+        if make_loop(law, A, B, Q, R, K, mid, master, Qx).spectral_radius < 1.0:
             lo = mid
         else:
             hi = mid
     return {"grid_s": list(grid), "spectral_radius": rho, "largest_stable_step_s": float(lo), "stable_on_grid": False}
 
 
-def stability_map(A, B, Q, R, K, grid=MAP_GRID_S) -> dict:
+def stability_map(A, B, Q, R, K, grid=MAP_GRID_S, Qx=None) -> dict:
     """{law: {master: largest_stable_step(...)}} for both laws and both orderings."""
-    return {law: {master: largest_stable_step(law, A, B, Q, R, K, master, grid) for master in MASTERS}
+    return {law: {master: largest_stable_step(law, A, B, Q, R, K, master, grid, Qx) for master in MASTERS}
             for law in ("sampled", "continuous")}
 
 

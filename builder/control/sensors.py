@@ -166,3 +166,113 @@ def check_observable(red: ReducedModel, sensors: SensorModel, h: float) -> list[
             f"|C v| below {OBSERVABILITY_TOL:g} of the best-seen mode): move or add accelerometers, e.g. off the "
             "nodal lines of that mode and on both halves of the wing")
     return obs
+
+
+# ----------------------------------------------------------------------------------
+# Sensor dynamics: each sensor's anti-aliasing low-pass (issue "A controller that holds
+# against the real wing", item 1; docs/model.md, "Sensor dynamics")
+# ----------------------------------------------------------------------------------
+
+def butterworth(order: int, cutoff_hz: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(A_f (o, o), b_f (o,), c_f (o,)) of the analog Butterworth low-pass of `order` with its
+    -3 dB point at cutoff_hz, unit DC gain, as a cascade of sections (input b_f, output c_f z):
+
+        H(s) = prod_k w^2 / (s^2 + 2 zeta_k w s + w^2)  [x w / (s + w) for an odd order],
+        zeta_k = sin((2k - 1) pi / (2 order)),  w = 2 pi cutoff_hz,
+
+    each second-order section in the states (y_k, y_k'), fed by the previous section's
+    output y_{k-1} (the first by the signal):  y_k'' = w^2 (y_{k-1} - y_k) - 2 zeta_k w y_k'."""
+    if not (isinstance(order, (int, np.integer)) and order >= 1):
+        raise ValueError(f"filter_order: {order!r} given, an integer >= 1 required")
+    if not (np.isfinite(cutoff_hz) and cutoff_hz > 0):
+        raise ValueError(f"cutoff_hz: {cutoff_hz!r} given, a frequency > 0 [Hz] required")
+    w = 2 * np.pi * cutoff_hz
+    A = np.zeros((order, order))
+    b = np.zeros(order)
+    prev = None                                   # index of the previous section's output state
+    i = 0
+    for k in range(1, order // 2 + 1):
+        zeta = np.sin((2 * k - 1) * np.pi / (2 * order))
+        A[i, i + 1] = 1.0
+        A[i + 1, i], A[i + 1, i + 1] = -w * w, -2 * zeta * w
+        if prev is None:
+            b[i + 1] = w * w
+        else:
+            A[i + 1, prev] = w * w
+        prev, i = i, i + 2
+    if order % 2:
+        A[i, i] = -w
+        if prev is None:
+            b[i] = w
+        else:
+            A[i, prev] = w
+        prev = i
+    c = np.zeros(order)
+    c[prev] = 1.0
+    return A, b, c
+
+
+@dataclass(frozen=True)
+class SensorSystem:
+    """The sensor signals of a reduced model with their low-passes (module docstring), on the
+    state x = [dP, chi (n), chi' (n), z] (z: every filtered sensor's low-pass states, in
+    [[sensors]] order; n_base = 1 + 2 n):
+
+        x' = A x + B dV + B_noise w,    y = C x + D dV + D_noise w + offset
+
+    w (ns,) the sensors' white noise, entering a filtered sensor before its low-pass (the
+    sensing element's noise, band-limited by it) and an unfiltered one at the sample.
+
+    A (N, N) [1/s], B (N, ne) [per V], B_noise (N, ns), C (ns, N), D (ns, ne), D_noise (ns, ns),
+    offset (ns,) [the sensors' units]; filter_rows (ns,) the first z row of each filtered sensor
+    (-1: none); steady (N - n_base, n_base + ne) the low-passes' states at the steady state of
+    constant signals, z = steady [x_base; dV]."""
+
+    A: np.ndarray
+    B: np.ndarray
+    B_noise: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    D_noise: np.ndarray
+    offset: np.ndarray
+    n_base: int
+    steady: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+    @property
+    def n_filter(self) -> int:
+        return self.n_states - self.n_base
+
+
+def sensor_system(red: ReducedModel, sensors: SensorModel) -> SensorSystem:
+    """The SensorSystem of `red` and the sensors' [[sensors]] filters."""
+    A0, B0 = red.state_matrices()
+    C0, D0, off = measurement(red, sensors)
+    nb, ne, ns = A0.shape[0], B0.shape[1], len(sensors.specs)
+    blocks = [butterworth(s.filter_order, s.cutoff_hz) if s.filtered else None for s in sensors.specs]
+    nz = sum(b[0].shape[0] for b in blocks if b is not None)
+    N = nb + nz
+    A, B, Bw = np.zeros((N, N)), np.zeros((N, ne)), np.zeros((N, ns))
+    C, D, Dw = np.zeros((ns, N)), np.zeros((ns, ne)), np.zeros((ns, ns))
+    steady = np.zeros((nz, nb + ne))
+    A[:nb, :nb], B[:nb] = A0, B0
+    i = nb
+    for k, blk in enumerate(blocks):
+        if blk is None:
+            C[k, :nb], D[k], Dw[k, k] = C0[k], D0[k], 1.0
+            continue
+        Af, bf, cf = blk
+        o = Af.shape[0]
+        rows = slice(i, i + o)
+        A[rows, rows] = Af
+        A[rows, :nb] = np.outer(bf, C0[k])
+        B[rows] = np.outer(bf, D0[k])
+        Bw[rows, k] = bf
+        C[k, rows] = cf
+        g = -np.linalg.solve(Af, bf)                 # the states of a unit constant input (c_f g = 1)
+        steady[i - nb:i - nb + o] = np.outer(g, np.concatenate([C0[k], D0[k]]))
+        i += o
+    return SensorSystem(A, B, Bw, C, D, Dw, off, nb, steady)

@@ -18,7 +18,8 @@ from pathlib import Path
 from .. import __version__
 from ..aero.aeroelastic import build_aeroelastic
 from ..config import WingConfig
-from ..control.design import ControllerDesign, design_controller, design_report, failed_checks, report_summary, served_steps_map
+from ..control.design import (ControllerDesign, design_controller, design_report, failed_checks, plot_margins,
+                               plot_noise_tradeoff, report_summary, robustness, served_steps_map)
 from ..control.sampled import plot_stability_map
 from ..errors import SmartwingError
 from .content import content_guid, fmu_data, loop_condition
@@ -35,7 +36,7 @@ def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross
           allow_failed_checks: bool = False) -> dict:
     """Run the offline chain for one case and write the FMUs, the SSP, the stability map
     and the build summary (build_summary.json, design_report.json, design_summary.txt,
-    stability_map.png) into out_dir.
+    stability_map.png, margins.png, noise_tradeoff.png) into out_dir.
 
     backend: "native" (C runtime; a C compiler is required), "python" (pythonfmu), or
     "auto" (native when a compiler is found, else python with one warning line through
@@ -72,9 +73,9 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
         timings[label] = round(time.perf_counter() - t, 3)
         return r
     model = step("finite elements, aerodynamics, trim, deformed structure", lambda: build_aeroelastic(cfg))
-    des = step("modal reduction and RSS-LQR design",
-               lambda: design_controller(cfg, model, progress=lambda msg: progress(f"           {msg}")))
-    rep = step("design report", lambda: design_report(cfg, model, des))
+    des = step("modal reduction (every mode below 5 kHz for the truth plants) and RSS-LQR design",
+               lambda: design_controller(cfg, model, progress=lambda msg: progress(f"           {msg}"), ladder=True))
+    rep = step("design report (truth-plant ladder, disk margins)", lambda: design_report(cfg, model, des))
     _refuse_failed_design(cfg, des, rep, allow_failed_checks)
     data = fmu_data(cfg, model, des)
     served = step("the loop over the served steps, both timing classes",
@@ -92,8 +93,15 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     descriptions = {"plant": _plant_description(cfg, des),
                     "controller": f"RSS-LQR controller of the smart wing '{cfg.name}'"}
     def stability_plot():
-        return plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
-                                  f"{cfg.name}: sampled closed loop against the step", served)
+        plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
+                           f"{cfg.name}: sampled closed loop against the step", served)
+        if rep.get("noise_tradeoff"):
+            plot_noise_tradeoff(rep["noise_tradeoff"], out / "noise_tradeoff.png",
+                                f"{cfg.name}: sensor noise against mode decay, h = {cfg.fmu.step_size * 1e3:g} ms")
+        rob = robustness(cfg, des)
+        if rob:
+            plot_margins(rob, out / "margins.png", f"{cfg.name}: disk margins on the {rob['largest_plant_modes']}-mode "
+                                                     f"truth plant, h = {cfg.fmu.step_size * 1e3:g} ms")
     if backend == "native":
         make = lambda kind, ident, arrays, table, file: build_native_fmu(
             kind, ident, arrays, table, guid[kind], descriptions[kind], cfg, out / file, compiler, cross)
@@ -155,6 +163,10 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                             for sp, sd in zip(des.sensors.specs, des.sensors.noise_std(cfg.fmu.step_size))]
                            if des.sensors is not None else []),
                "stability_map": des.stability,
+               "robustness": ({"ladder": rep["robustness"]["ladder"], "worst_disk_alpha": rep["robustness"]["worst_alpha"],
+                               "margins": rep["robustness"]["margins"], "floors": rep["robustness"]["floors"],
+                               "bound_alpha_one_electrode": rep["robustness"]["bound_alpha_one_electrode"]}
+                              if "robustness" in rep else None),
                "acceleration_loop": loop,
                "closed_loop_max_real_per_s": rep["poles"]["closed_loop_max_real_per_s"],
                "peak_voltage_V": rep["manoeuvre"]["peak_voltage_V"], "voltage_limit_V": rep["voltage_limit_V"],
@@ -197,7 +209,31 @@ def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, all
             f"{tr['spectral_radius']:.6f}; unstable: {', '.join(modes)} (fastest {worst['growth_per_s']:+.4g} 1/s "
             f"at {worst['frequency_Hz']:.4g} Hz). No FMU written; try {hint}, or [fmu] plant_modes = "
             f"{des.reduced.n_modes} to build the design model itself as the plant (no spillover shown)")
-    failed = [k for k in failed_checks(rep) if k != "truth_plant_stable"]
+    rob = rep.get("robustness")
+    if rob and not rob["ladder_stable"]:
+        bad = [(r["modes"], m, r[m]) for r in rob["ladder"] for m in ("gauss-seidel", "jacobi") if r[m] >= 1.0]
+        modes, m, rho = bad[-1]
+        raise DesignCheckError(
+            f"the controller loses stability on a richer wing: with the {modes}-mode truth plant (the ladder "
+            f"{', '.join(str(r['modes']) for r in rob['ladder'])} modes, the largest every mode below 5 kHz) the loop "
+            f"at [fmu] step_size = {loop.h:g} s under the {m} timing class has spectral radius {rho:.6f}. No FMU "
+            "written; try a lower [[sensors]] cutoff_hz or higher filter_order (the low-passes gain-stabilise the "
+            "modes the estimator does not model), or a smaller [control] process_noise")
+    if rob and not rob["margins_above_floors"] and not allow_failed_checks:
+        worst = min(((m, k, v) for m, per in rob["margins"].items() for k, v in per.items()),
+                    key=lambda t: t[2]["alpha"])
+        m, k, v = worst
+        fl = rob["floors"]
+        raise DesignCheckError(
+            f"disk margin below the floors [control] gain_margin_floor_db = {fl['gain_margin_dB']:g} dB and "
+            f"phase_margin_floor_deg = {fl['phase_margin_deg']:g} deg: at {k.replace('_', ' ')}, {m} timing class, "
+            f"{v['gain_margin_dB']:.2f} dB / {v['phase_margin_deg']:.1f} deg (alpha {v['alpha']:.3f} at "
+            f"{v['frequency_Hz']:.1f} Hz) on the {rob['largest_plant_modes']}-mode truth plant at h = {loop.h:g} s "
+            f"(no controller exceeds alpha {rob['bound_alpha_one_electrode']:.3f} at an electrode at this step). "
+            "No FMU written; lower the floors in [control], or change the design (smartwing build "
+            "--allow-failed-checks writes them anyway)")
+    failed = [k for k in failed_checks(rep) if k not in ("truth_plant_stable", "largest_truth_plant_stable",
+                                                           "disk_margins_above_floors")]
     if failed and not allow_failed_checks:
         peak = max(rep["sampled"]["manoeuvre"]["peak_voltage_V"], rep["sampled"]["mode_decay"]["peak_voltage_V"])
         detail = {"peak_voltage_within_limit": f"peak {peak:.1f} V > limit {des.voltage_limit:.1f} V"}
@@ -240,6 +276,17 @@ def summary_text(s: dict) -> str:
     if tp is not None:
         lines.append(f"  feedback     {s['feedback']} ({len(s['sensors'])} sensors, {tp['estimator']} on "
                      f"{tp['estimator_modes']} modes): with the truth plant spectral radius {tp['spectral_radius']:.6f}")
+    rb = s.get("robustness")
+    if rb:
+        lad = rb["ladder"]
+        lines.append(f"  richer wing  truth plants of {', '.join(str(r['modes']) for r in lad)} modes (to "
+                     f"{lad[-1]['highest_frequency_Hz']:.0f} Hz): spectral radius up to "
+                     f"{max(max(r['gauss-seidel'], r['jacobi']) for r in lad):.6f} at h = {s['step_size_s'] * 1e3:g} ms")
+        worst = min(((m, k, v) for m, per in rb["margins"].items() for k, v in per.items()), key=lambda t: t[2]["alpha"])
+        lines.append(f"  margins      worst disk margin {worst[2]['gain_margin_dB']:.2f} dB / "
+                     f"{worst[2]['phase_margin_deg']:.1f} deg ({worst[1].replace('_', ' ')}, {worst[0]} class; floors "
+                     f"{rb['floors']['gain_margin_dB']:g} dB / {rb['floors']['phase_margin_deg']:g} deg) (margins.png, "
+                     "noise_tradeoff.png)")
     if s["failed_checks"]:
         lines.append(f"  WARNING      failed design checks (written with --allow-failed-checks): "
                      f"{', '.join(s['failed_checks'])}")

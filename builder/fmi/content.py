@@ -23,7 +23,7 @@ from ..control.design import ControllerDesign, tip_nodes, tip_rows
 from ..config import MASTERS
 from ..control.estimator import PRIOR_MODAL_VELOCITY, PRIOR_ROLL_RATE, estimator_gain
 from ..control.sampled import continuous_law
-from ..control.sensors import measurement
+from ..control.sensors import sensor_system
 from .interface import (SAMPLE_INDEX, Variable, controller_variables, plant_variables, sensor_port, value_references)
 
 _GUID_NAMESPACE = uuid.UUID("6c1f3a52-4f7e-4b8e-9a43-2f0d3c5e8b11")
@@ -69,14 +69,21 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     W = np.eye(n) if measured_basis is None else np.asarray(measured_basis, dtype=float)
     if W.shape != (n, n):
         raise ValueError(f"measured_basis: shape {W.shape} given, ({n}, {n}) required")
-    N = 2 + 2 * n
+    # x = [phi, dP, chi, chi', z]: z the sensors' low-pass states (builder.control.sensors.SensorSystem)
+    system = sensor_system(plant_red, des.sensors) if ns else None
+    nb = 2 + 2 * n                                        # [phi, dP, chi, chi']
+    nz = system.n_filter if system is not None else 0
+    N = nb + nz
     Ar, Br = plant_red.state_matrices()                  # x_r = [dP, chi, chi']
     A = np.zeros((N, N))
     A[0, 1] = 1.0                                        # phi' = dP + P_d
-    A[1:, 1:] = Ar
-    # inputs [V (ne); noise (ns)]: the noise enters the sensor outputs only
+    A[1:nb, 1:nb] = Ar
+    # inputs [V (ne); noise (ns)]: the noise enters a filtered sensor's low-pass, an unfiltered one's output
     B = np.zeros((N, ne + ns))
-    B[1:, :ne] = Br
+    B[1:nb, :ne] = Br
+    if nz:
+        A[nb:, 1:nb], A[nb:, nb:] = system.A[system.n_base:, :system.n_base], system.A[system.n_base:, system.n_base:]
+        B[nb:, :ne], B[nb:, ne:] = system.B[system.n_base:], system.B_noise[system.n_base:]
     c = np.zeros(N)
     c[0] = red.roll_rate
     V_trim = red.trim_voltage * red.roll_pattern
@@ -85,7 +92,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     tip_trim = np.asarray(model.twist_displacement)[tip_nodes(model), 2]
     acc_x = np.zeros((n, N))                              # chi'' = acc_x x + F dV
     acc_x[:, 2:2 + n] = -plant_red.stiffness
-    acc_x[:, 2 + n:] = -plant_red.damping
+    acc_x[:, 2 + n:nb] = -plant_red.damping
     rows_C, rows_D, y0, structure = [], [], [], []
     no_noise = np.zeros(ns)
     # The structure of each output's equation (the states and inputs it is built from),
@@ -93,7 +100,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     # (stiffness, damping, input, mode shapes at a point) are full, the basis W couples
     # the coordinates its nonzero pattern says.
     phi, dP, volt = {0}, {1}, set(range(ne))
-    chi, chid = set(range(2, 2 + n)), set(range(2 + n, N))
+    chi, chid = set(range(2, 2 + n)), set(range(2 + n, nb))
 
     def add(C, D, y=0.0, noise=no_noise, states=frozenset(), inputs=frozenset()):
         rows_C.append(C), rows_D.append(np.concatenate([D, noise])), y0.append(y)
@@ -105,7 +112,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     for i in range(n):
         add(W[i] @ e[2:2 + n], np.zeros(ne), states={2 + j for j in np.flatnonzero(W[i])})          # chi
     for i in range(n):
-        add(W[i] @ e[2 + n:], np.zeros(ne), states={2 + n + j for j in np.flatnonzero(W[i])})      # chi'
+        add(W[i] @ e[2 + n:nb], np.zeros(ne), states={2 + n + j for j in np.flatnonzero(W[i])})     # chi'
     for i in range(n):
         add(W[i] @ acc_x, W[i] @ plant_red.input, states=chi | chid, inputs=volt)                  # chi''
     for k in range(2):                                    # tip w: trim + T chi + R_s dV
@@ -116,12 +123,24 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
         add(ST[k] @ acc_x, ST[k] @ plant_red.input, states=chi | chid, inputs=volt)
     for j in range(ne):                                   # V_held = V = V_trim + dV
         add(np.zeros(N), np.eye(ne)[j], V_trim[j], inputs={j})
+    # each state's start parameters (the x0 of a low-pass: the steady state of its raw signal)
+    state_starts = [{k} for k in range(nb)] + [set() for _ in range(nz)]
     if ns:                                                # sensors (builder.control.sensors) + noise
-        Cs, Ds, off = measurement(plant_red, des.sensors)
+        row_z = nb
         for k in range(ns):
             gyro = sensors[k].kind == "gyro"
-            add(np.concatenate([[0.0], Cs[k]]), Ds[k], off[k], np.eye(ns)[k],
-                states=dP if gyro else dP | chi | chid, inputs={ne + k} if gyro else volt | {ne + k})
+            raw = dP if gyro else dP | chi | chid
+            C_row = np.concatenate([[0.0], system.C[k]])
+            if sensors[k].filtered:
+                o = sensors[k].filter_order
+                zs = set(range(row_z, row_z + o))
+                for zk in zs:
+                    state_starts[zk] = set(raw)
+                row_z += o
+                add(C_row, system.D[k], system.offset[k], np.zeros(ns), states=zs)
+            else:
+                add(C_row, system.D[k], system.offset[k], np.eye(ns)[k], states=raw,
+                    inputs={ne + k} if gyro else volt | {ne + k})
     plant = {"A": A, "B": B, "c": c, "V_trim": np.concatenate([V_trim, np.zeros(ns)]), "C_out": np.array(rows_C),
              "D_out": np.array(rows_D), "y0": np.array(y0), "roll_rate_design": np.array(red.roll_rate)}
     ctrl_sensors = sensors if des.estimator is not None else None
@@ -134,13 +153,22 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     V_names = [v.name for v in pv if v.causality == "input"]
     x0_names = ["roll_angle_0", "roll_rate_0"] + [f"chi_0[{i + 1}]" for i in range(n)] + \
         [f"chi_dot_0[{i + 1}]" for i in range(n)]
+    # x0 = x0_map p + x0_offset: the base states are their parameters (dP(0) = roll_rate_0 - P_d),
+    # each low-pass state the steady state of its signal from them
+    x0_map = np.zeros((N, nb))
+    x0_map[:nb] = np.eye(nb)
     x0_offset = np.zeros(N)
-    x0_offset[1] = -red.roll_rate                         # dP(0) = roll_rate_0 - P_d
+    x0_offset[1] = -red.roll_rate
+    if nz:
+        x0_map[nb:, 1:] = system.steady[:, :system.n_base]
+        x0_offset[nb:] = system.steady[:, 0] * -red.roll_rate
+    plant["x0_map"], plant["x0_offset"] = x0_map, x0_offset
     plant_native = {**{k: plant[k] for k in ("A", "B", "c", "V_trim", "C_out", "D_out", "y0")},
                     "vr_V": value_references(pv, V_names), "vr_out": value_references(pv, outputs),
-                    "x0_vr": value_references(pv, x0_names), "x0_offset": x0_offset,
+                    "x0_vr": value_references(pv, x0_names), "x0_map": x0_map, "x0_offset": x0_offset,
                     "vr_sample_index": value_references(pv, [SAMPLE_INDEX])}
-    pv = _with_dependencies(pv, outputs, plant["C_out"], plant["D_out"], structure, x0_names, V_names)
+    start_names = [{x0_names[j] for j in starts} for starts in state_starts]
+    pv = _with_dependencies(pv, outputs, plant["C_out"], plant["D_out"], structure, start_names, V_names)
     if ctrl_sensors is None:
         nr = red.n_modes
         m_names = ["roll_acceleration"] + [f"chi_dot[{i + 1}]" for i in range(nr)] + \
@@ -221,13 +249,15 @@ def design_inputs(des: ControllerDesign, steps: tuple[float, float]) -> dict:
     A, B = red.state_matrices()
     nd, ne = A.shape[0], B.shape[1]
     trim = red.trim_voltage * red.roll_pattern / red.roll_rate
-    out = {"design_A": A, "design_B": B, "design_Q": des.rss.Q, "design_R": des.rss.R,
+    Qx = des.state_weight if des.state_weight is not None else np.zeros((nd, nd))
+    out = {"design_A": A, "design_B": B, "design_Q": des.rss.Q, "design_R": des.rss.R, "design_Qx": Qx,
            "design_A_inv": np.linalg.inv(A), "step_range": np.array(steps, dtype=float),
            "K_x_fixed": des.loop.K_x if des.loop.law == "continuous" else np.zeros((ne, nd)),
            "g_trim": -np.linalg.solve(A, B @ trim), "timing": des.loop.master,
            "health_window": np.array([HEALTH_WINDOW_S]), "nis_limits": np.array(NIS_LIMITS)}
     none = {"est_A": np.zeros((1, 1)), "est_B": np.zeros((1, ne)), "est_Qc": np.zeros((1, 1)),
-            "est_M": np.zeros((1, 1)), "noise_density": np.zeros(1), "est_P0": np.zeros(1)}
+            "est_M": np.zeros((1, 1)), "noise_density": np.zeros(1), "sample_noise_density": np.zeros(1),
+            "sample_noise_std": np.zeros(1), "est_P0": np.zeros((1, 1))}
     if est is None:
         return {**out, **none, "est_kind": "none", "est_place": np.arange(nd, dtype=float),
                 "estimate_bound": np.full(1, 1e300)}
@@ -237,17 +267,14 @@ def design_inputs(des: ControllerDesign, steps: tuple[float, float]) -> dict:
     out = {**out, "est_kind": est.kind, "est_place": place, "estimate_bound": estimate_bound(des, model)}
     if est.kind == "identity":
         return {**out, **none}
-    Ae, Be = model.state_matrices()
-    G = np.zeros((Ae.shape[0], 1 + n_e))
-    G[0, 0] = 1.0
-    G[1 + n_e:, 1:] = np.eye(n_e)
-    omega = 2 * np.pi * np.maximum(model.frequencies_hz, 1e-6)
-    P0 = np.concatenate([[PRIOR_ROLL_RATE ** 2], (PRIOR_MODAL_VELOCITY / omega) ** 2, np.zeros(n_e)])
+    system = sensor_system(model, des.sensors)            # the filter's model: modes + the sensors' low-passes
     # the filter's innovations are M (y - ...): M = I for the Kalman filter; the modal filter's
     # [gyro; spatial filter] (builder.control.estimator.modal_filter) recovered from L = L_z M
     M = np.eye(est.C.shape[0]) if est.kind == "kalman" else modal_measurement(des)
-    return {**out, "est_A": Ae, "est_B": Be, "est_Qc": est.process_noise * (G @ G.T), "est_M": M,
-            "noise_density": des.sensors.noise_density, "est_P0": P0}
+    density, std = est.sample_noise
+    return {**out, "est_A": system.A, "est_B": system.B, "est_Qc": est.process_intensity, "est_M": M,
+            "noise_density": des.sensors.noise_density, "sample_noise_density": density, "sample_noise_std": std,
+            "est_P0": est.prior_covariance}
 
 
 HEALTH_WINDOW_S = 0.1
@@ -272,7 +299,9 @@ def estimate_bound(des: ControllerDesign, model) -> np.ndarray:
     else:
         chi = DIVERGENCE_TIP_M / np.maximum(shapes.max(axis=0), 1e-300)
     omega = 2 * np.pi * np.maximum(model.frequencies_hz, 1e-6)
-    return np.concatenate([[DIVERGENCE_FACTOR * abs(red.roll_rate)], chi, chi * omega])
+    n_filter = des.estimator.n_states - (1 + 2 * n_e) if des.estimator is not None else 0
+    # the sensors' low-pass states hold filtered signals: the modal bounds above cover them
+    return np.concatenate([[DIVERGENCE_FACTOR * abs(red.roll_rate)], chi, chi * omega, np.full(n_filter, 1e300)])
 
 
 def modal_measurement(des: ControllerDesign) -> np.ndarray:
@@ -313,18 +342,19 @@ def estimator_law(des: ControllerDesign, trim_per_rate: np.ndarray, n_measured: 
     return {**zeros, **{f"{k}_naive": v for k, v in zeros.items()},
             "n_est": np.array([float(est.n_states)]), "est_Phi": est.Phi, "est_Gamma": est.Gamma, "est_C": est.C,
             "est_D": est.D, "est_L": est.L, "est_J": est.J, "m_offset": est.offset,
-            "K_est": estimator_gain(loop, red.n_modes, est.n_modes), "v0": -loop.K_x @ g * red.roll_rate,
+            "K_est": estimator_gain(loop, red.n_modes, est.n_modes, est.n_states), "v0": -loop.K_x @ g * red.roll_rate,
             "V_trim_d": V_trim_d, "P_design": np.array([red.roll_rate])}
 
 
 def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.ndarray, D_out: np.ndarray,
-                       structure: list, x0_names: list[str], V_names: list[str]) -> list[Variable]:
+                       structure: list, start_names: list[set], V_names: list[str]) -> list[Variable]:
     """The plant's dependencies from the structure of y = C_out x + D_out u + y0 (fmu_data:
     per output row, the states and inputs its equation is built from), so that every
     machine writes the same modelDescription: Outputs (while stepping) depend on no input,
     the outputs being latched at the end of each step; InitialUnknowns (in Initialization
     Mode the outputs follow the inputs) on the inputs of the row's structure and on the
-    parameters that start its states.  The numbers must fit the structure: a nonzero
+    parameters that start its states (start_names[k]: those of state k; a sensor's low-pass
+    starts at the steady state of its signal).  The numbers must fit the structure: a nonzero
     outside it is a bug (asserted), a structural zero is never declared."""
     position = {w.name: k for k, w in enumerate(variables)}     # FMI lists dependencies in table order
     row = {name: i for i, name in enumerate(outputs)}
@@ -340,7 +370,7 @@ def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.
         states, inputs = structure[i]
         assert set(np.flatnonzero(C_out[i])) <= states and set(np.flatnonzero(D_out[i])) <= inputs, \
             f"{v.name}: its numbers couple a state or input its structure does not"
-        init = {V_names[j] for j in inputs} | {x0_names[k] for k in states}
+        init = {V_names[j] for j in inputs} | set().union(*(start_names[k] for k in states))
         out.append(replace(v, depends=(), init_depends=tuple(sorted(init, key=position.get))))
     return out
 

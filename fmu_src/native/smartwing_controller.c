@@ -50,8 +50,9 @@
  * Data (resources/smartwing_data.bin; every entry with its shape and meaning in
  * builder/fmi/interface.py, MODEL_DATA["controller"]): the design-step gains T, K1, K2, K3
  * and their _naive set (used as they are by the continuous law on state feedback), the
- * design's inputs design_A, design_B, design_Q, design_R, design_A_inv, K_x_fixed, g_trim,
+ * design's inputs design_A, design_B, design_Q, design_R, design_Qx, design_A_inv, K_x_fixed, g_trim,
  * est_place, the filter's est_A, est_B, est_Qc, est_C, est_D, est_M, noise_density,
+ * sample_noise_density, sample_noise_std,
  * est_P0, m_offset, V_trim_d, P_design (est_Phi, est_Gamma, est_L, est_J as they are for
  * the identity estimator), trim_per_rate, V_limit, step_range, estimate_bound,
  * health_window, nis_limits, the texts law, est_kind, timing, and the value references.
@@ -92,8 +93,8 @@ struct smw_model {
     smw_alloc a;
     const char *law_name, *est_kind, *timing0;
     int kalman, sampled;
-    const double *trim, *dA, *dB, *dQ, *dR, *dAinv, *Kfix, *g_trim, *place, *fixed[8];
-    const double *eA, *eB, *eQc, *eM, *noise, *P0, *C, *D, *offset, *V_trim, *P_design, *bound;
+    const double *trim, *dA, *dB, *dQ, *dR, *dQx, *dAinv, *Kfix, *g_trim, *place, *fixed[8];
+    const double *eA, *eB, *eQc, *eM, *noise, *snoise, *sstd, *P0, *C, *D, *offset, *V_trim, *P_design, *bound;
     const double *fPhi, *fGamma, *fL, *fJ, *health_window, *nis_lim;
     double V_limit, h_min, h_max;
     Timed timed[2];
@@ -194,6 +195,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     MAT(m->dB, "design_B", nd, ne);
     MAT(m->dQ, "design_Q", nd, nd);
     MAT(m->dR, "design_R", ne, ne);
+    MAT(m->dQx, "design_Qx", nd, nd);
     MAT(m->dAinv, "design_A_inv", nd, nd);
     MAT(m->Kfix, "K_x_fixed", ne, nd);
     MAT(m->g_trim, "g_trim", nd, 1);
@@ -226,7 +228,9 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
             if (!smw_data_matrix(d, "est_M", &nz, &ex, err, len)) goto fail;
             MAT(m->eM, "est_M", nz, nm);
             MAT(m->noise, "noise_density", nm, 1);
-            MAT(m->P0, "est_P0", nx, 1);
+            MAT(m->snoise, "sample_noise_density", nm, 1);
+            MAT(m->sstd, "sample_noise_std", nm, 1);
+            MAT(m->P0, "est_P0", nx, nx);
             m->nz = nz;
         } else {
             MAT(m->fPhi, "est_Phi", nx, nx);
@@ -283,10 +287,10 @@ fail:
 /* (Phi, Gamma, W) of the paper's cost over a hold of h (Van Loan; sampled_cost in
    smartwing_fmu_common.py).  Phi (n x n), Gam (n x q), W (k x k), k = n + q. */
 static int sampled_cost(smw_model *m, size_t n, size_t q, const double *A, const double *B, const double *Q,
-                        const double *R, double h, double *Phi, double *Gam, double *W)
+                        const double *R, const double *Qx, double h, double *Phi, double *Gam, double *W)
 {
     const size_t k = n + q, z = 2 * k;
-    double *Z = zeros(m, z * z), *E = zeros(m, z * z), *work = zeros(m, 6 * z * z), *Cm = zeros(m, k * k),
+    double *Z = zeros(m, z * z), *E = zeros(m, z * z), *work = zeros(m, 6 * z * z + z), *Cm = zeros(m, k * k),
            *QC = zeros(m, k * k), *Mc = zeros(m, k * k);
     size_t *piv = (size_t *)m->a.calloc_fn(z, sizeof(size_t));
     size_t i, j;
@@ -308,6 +312,8 @@ static int sampled_cost(smw_model *m, size_t n, size_t q, const double *A, const
             QC[i * k + j] = s;
         }
     smw_matmul_tn(k, k, k, Cm, QC, Mc);                      /* Mc = Cm' diag(Q, R) Cm */
+    for (i = 0; i < n; i++)                                  /* + x' Qx x: roll-rate and modal-energy weights */
+        for (j = 0; j < n; j++) Mc[i * k + j] += Qx[i * n + j];
     /* Z = [[-F' h, Mc h], [0, F h]], F = [[A, B], [0, 0]] */
     for (i = 0; i < n; i++) {
         for (j = 0; j < n; j++) {
@@ -376,7 +382,7 @@ static int sampled_lqr(smw_model *m, double h, int timing, double *Kx, double *K
     size_t i, j;
     int rc = 1;
     if (!Phi || !Gam || !W || !a || !b || !Qa || !R || !S || !K || !T) goto done;
-    if (sampled_cost(m, n, q, m->dA, m->dB, m->dQ, m->dR, h, Phi, Gam, W)) goto done;
+    if (sampled_cost(m, n, q, m->dA, m->dB, m->dQ, m->dR, m->dQx, h, Phi, Gam, W)) goto done;
     for (i = 0; i < q; i++)
         for (j = 0; j < q; j++) R[i * q + j] = W[(n + i) * k + n + j];
     if (timing == GS) {
@@ -459,7 +465,7 @@ static int kalman_design(smw_model *m, double h)
 {
     const size_t nx = m->nx, ne = m->ne, nm = m->nm, nz = m->nz, k = nx + ne, z = 2 * nx;
     double *Z = zeros(m, (k > z ? k : z) * (k > z ? k : z)), *E = zeros(m, z * z > k * k ? z * z : k * k),
-           *work = zeros(m, 6 * (z * z > k * k ? z * z : k * k)), *Qd = zeros(m, nx * nx), *R = zeros(m, nm * nm),
+           *work = zeros(m, 6 * (z * z > k * k ? z * z : k * k) + (z > k ? z : k)), *Qd = zeros(m, nx * nx), *R = zeros(m, nm * nm),
            *Cz = zeros(m, nz * nx), *Rz = zeros(m, nz * nz), *MR = zeros(m, nz * nm), *P = zeros(m, nx * nx),
            *PhiT = zeros(m, nx * nx), *CzT = zeros(m, nx * nz),
            *Sz = zeros(m, (nz > nm ? nz : nm) * (nz > nm ? nz : nm)), *Lz = zeros(m, nx * nz),
@@ -497,13 +503,14 @@ static int kalman_design(smw_model *m, double h)
     smw_matmul_tn(nx, nx, nx, PhiT, P, Qd);
     for (i = 0; i < nx; i++)
         for (j = i + 1; j < nx; j++) Qd[i * nx + j] = Qd[j * nx + i] = 0.5 * (Qd[i * nx + j] + Qd[j * nx + i]);
-    /* R = diag(max(N^2 / 2h, floor)), Cz = M C, Rz = M R M' */
+    /* R = diag(max(N^2 / 2h + s^2, floor)), Cz = M C, Rz = M R M' */
     for (i = 0; i < nm; i++) {
-        const double v = m->noise[i] * m->noise[i] / (2.0 * h);
+        const double v = m->snoise[i] * m->snoise[i] / (2.0 * h) + m->sstd[i] * m->sstd[i];
         if (v > vmax) vmax = v;
     }
     for (i = 0; i < nm; i++) {
-        const double v = m->noise[i] * m->noise[i] / (2.0 * h), fl = 1e-12 * (vmax > 1e-30 ? vmax : 1e-30);
+        const double v = m->snoise[i] * m->snoise[i] / (2.0 * h) + m->sstd[i] * m->sstd[i],
+                     fl = 1e-12 * (vmax > 1e-30 ? vmax : 1e-30);
         R[i * nm + i] = v > fl ? v : fl;
     }
     smw_matmul(nz, nm, nx, m->eM, m->C, Cz);
@@ -525,9 +532,8 @@ static int kalman_design(smw_model *m, double h)
     for (i = 0; i < nx; i++)
         for (j = 0; j < nz; j++) Lz[i * nz + j] = CP[j * nx + i];
     smw_matmul(nx, nz, nm, Lz, m->eM, m->L);
-    /* J = (C P0 C' + R)^-1 (C P0) transposed, P0 diagonal */
-    for (i = 0; i < nm; i++)
-        for (j = 0; j < nx; j++) CP[i * nx + j] = m->C[i * nx + j] * m->P0[j];
+    /* J = (C P0 C' + R)^-1 (C P0) transposed */
+    smw_matmul(nm, nx, nx, m->C, m->P0, CP);
     smw_matmul_nt(nm, nx, nm, CP, m->C, Sz);
     for (i = 0; i < nm; i++) Sz[i * nm + i] += R[i * nm + i];
     if (smw_solve(nm, nx, Sz, CP, piv)) goto done;
@@ -541,8 +547,7 @@ static int kalman_design(smw_model *m, double h)
     for (i = 0; i < nm; i++) m->S_inv[i * nm + i] = 1.0;
     if (smw_solve(nm, nm, Sz, m->S_inv, piv)) goto done;
     /* J1 = (C P1 C' + R)^-1 (C P1) transposed, P1 = Phi P0 Phi' (at rest one step before) */
-    for (i = 0; i < nx; i++)
-        for (j = 0; j < nx; j++) PhiT[i * nx + j] = m->Phi[i * nx + j] * m->P0[j];      /* Phi P0 */
+    smw_matmul(nx, nx, nx, m->Phi, m->P0, PhiT);                                   /* Phi P0 */
     smw_matmul_nt(nx, nx, nx, PhiT, m->Phi, P);                                    /* P1 (P: scratch, after S) */
     smw_matmul(nm, nx, nx, m->C, P, CP);
     smw_matmul_nt(nm, nx, nm, CP, m->C, Sz);
@@ -841,8 +846,12 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
     m->state[R_NSAT] += sat ? 1.0 : 0.0;
     if (m->state[R_NWIN] >= fmax(1.0, floor(m->health_window[0] / h + 0.5))) {
         const double mean = m->state[R_NIS] / (m->state[R_NWIN] * (double)nm);
+        /* the first window is the filter's settling from its first prior (an unknown start of the
+           wing gives innovations far above the steady prediction): it is reported, not judged */
+        const int settling = m->state[R_STEPS] + 1.0 <= m->state[R_NWIN];
         if (nx > 0) values[m->vr_nis] = mean;
-        if (m->kalman && mean > m->nis_lim[1]) {
+        if (settling) {
+        } else if (m->kalman && mean > m->nis_lim[1]) {
             snprintf(msg, sizeof msg, "t = %g s: the innovations are %.3g times their predicted variance over the last "
                      "%g steps (limit %g): the loop has failed", t + h, mean, m->state[R_NWIN], m->nis_lim[1]);
             note(m, values, 2, 8u, err, len, msg);
@@ -867,9 +876,11 @@ static int estimate(smw_model *m, const double *values, int compensate)
 {
     const size_t nx = m->nx, nm = m->nm, ne = m->ne;
     const double *xi = XHAT(m);
-    /* a first sample one step ahead of this controller's clock (a master that steps the plant
-       first): the prior of a wing at rest one step before, with V_held held since */
-    const int ahead = m->state[R_FIRST] != 0.0 && values[m->vr_index] - m->state[R_STEPS] == 1.0;
+    /* a first sample taken after the plant's first step (a master that steps the plant first,
+       or one whose first exchange gave this controller nothing, such as fmpy's SSP runner, which
+       held 0 V over that step): the prior of a wing at rest one step before, with V_held held
+       since */
+    const int ahead = m->state[R_FIRST] != 0.0 && values[m->vr_index] == 1.0;
     size_t i, j;
     for (j = 0; j < ne; j++) m->du[j] = values[m->vr_held[j]] - m->V_trim[j];
     for (i = 0; i < nx; i++) {

@@ -73,26 +73,72 @@ static const double PADE13[14] = {64764752532480000.0, 32382376266240000.0, 7771
                                   33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0};
 static const double THETA13 = 5.371920351148152;
 
+/* Parlett-Reinsch balancing in radix 2 (exact in floating point): B <- D^-1 B D, d the
+   diagonal of D.  The plant's low-pass states couple to the modes with entries of 1e9 and
+   more beside entries of order 1; without it the scaling and squaring works on that norm
+   and loses the small entries (the roll angle's integral drifted by 1e-4). */
+static void balance(size_t n, double *B, double *d)
+{
+    size_t i, j;
+    int it, done = 0;
+    for (i = 0; i < n; i++) d[i] = 1.0;
+    for (it = 0; it < 60 && !done; it++) {
+        done = 1;
+        for (i = 0; i < n; i++) {
+            double c = 0.0, r = 0.0, f = 1.0, g, s;
+            for (j = 0; j < n; j++)
+                if (j != i) {
+                    c += fabs(B[j * n + i]);
+                    r += fabs(B[i * n + j]);
+                }
+            if (c == 0.0 || r == 0.0) continue;
+            s = c + r;
+            g = r / 2.0;
+            while (c < g) {
+                f *= 2.0;
+                c *= 4.0;
+            }
+            g = r * 2.0;
+            while (c >= g) {
+                f /= 2.0;
+                c /= 4.0;
+            }
+            if ((c + r) / f < 0.95 * s) {
+                done = 0;
+                d[i] *= f;
+                for (j = 0; j < n; j++) {
+                    B[i * n + j] /= f;
+                    B[j * n + i] *= f;
+                }
+            }
+        }
+    }
+}
+
 int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
 {
     const size_t nn = n * n;
     double *B = work, *B2 = work + nn, *B4 = work + 2 * nn, *B6 = work + 3 * nn, *T = work + 4 * nn,
-           *U = work + 5 * nn;
+           *U = work + 5 * nn, *d = work + 6 * nn;
     double norm = 0.0, scale;
     const double *b = PADE13;
     size_t i, j;
     int s = 0, q;
 
+    for (i = 0; i < nn; i++) B[i] = A[i];
+    for (i = 0; i < nn; i++)
+        if (!isfinite(B[i])) return 1;
+    balance(n, B, d);                                   /* e^A = D e^(D^-1 A D) D^-1 */
     for (j = 0; j < n; j++) {                           /* 1-norm: largest column sum */
         double c = 0.0;
-        for (i = 0; i < n; i++) c += fabs(A[i * n + j]);
+        for (i = 0; i < n; i++) c += fabs(B[i * n + j]);
         if (c > norm) norm = c;
     }
     if (!isfinite(norm)) return 1;
     if (norm > THETA13) s = (int)ceil(log2(norm / THETA13));
     if (s < 0) s = 0;
     scale = ldexp(1.0, -s);
-    for (i = 0; i < nn; i++) B[i] = A[i] * scale;
+    for (i = 0; i < nn; i++) B[i] *= scale;
     smw_matmul(n, n, n, B, B, B2);
     smw_matmul(n, n, n, B2, B2, B4);
     smw_matmul(n, n, n, B4, B2, B6);
@@ -118,6 +164,8 @@ int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
         memcpy(T, E, nn * sizeof(double));
         smw_matmul(n, n, n, T, T, E);
     }
+    for (i = 0; i < n; i++)                             /* undo the balancing */
+        for (j = 0; j < n; j++) E[i * n + j] *= d[i] / d[j];
     for (i = 0; i < nn; i++)
         if (!isfinite(E[i])) return 1;
     return 0;

@@ -22,11 +22,11 @@
  * fmi2ExitInitializationMode on they are computed only at the end of each doStep, from the
  * new state and the inputs held over that step (the left limit at t_k+1), so a master that
  * sets V before it reads the outputs reads the same numbers as one that reads first.  The initial
- * state is x0[i] = values[x0_vr[i]] + x0_offset[i] (the parameters roll_angle_0,
- * roll_rate_0 - P_d, chi_0[i], chi_dot_0[i]).
+ * state is x0 = x0_map values[x0_vr] + x0_offset (the parameters roll_angle_0, roll_rate_0 - P_d,
+ * chi_0[i], chi_dot_0[i]; each sensor's low-pass starts at the steady state of its signal).
  *
  * Data (resources/smartwing_data.bin): A (N x N), B (N x ne), c (N), V_trim (ne),
- * C_out (ny x N), D_out (ny x ne), y0 (ny), vr_V (ne), vr_out (ny), x0_vr (N),
+ * C_out (ny x N), D_out (ny x ne), y0 (ny), vr_V (ne), vr_out (ny), x0_vr (np), x0_map (N x np),
  * x0_offset (N), vr_sample_index (1: the output sample_index, the step count of the latched
  * outputs, 0 at initialisation).
  */
@@ -41,14 +41,14 @@ const char SMW_MODEL_KIND[] = "plant";
 #define CACHE 8                  /* step sizes whose (Phi, Gamma) are kept */
 
 struct smw_model {
-    size_t N, ne, ny, M;         /* M = ne + 1 augmented inputs [dV; 1] */
-    const double *A, *B, *c, *V_trim, *C_out, *D_out, *y0, *x0_offset;
+    size_t N, ne, ny, M, np;     /* M = ne + 1 augmented inputs [dV; 1]; np start parameters */
+    const double *A, *B, *c, *V_trim, *C_out, *D_out, *y0, *x0_offset, *x0_map;
     size_t *vr_V, *vr_out, *x0_vr, vr_index;
     double *x, *x_new, *u;       /* state, scratch state, [dV; 1] */
     double cache_h[CACHE];
     double *cache_Phi[CACHE], *cache_Gam[CACHE];
     int cache_n, cache_next;
-    double *Z, *E, *work;        /* (N + M)^2 each; work 6 (N + M)^2 */
+    double *Z, *E, *work;        /* (N + M)^2 each; work 6 (N + M)^2 + N + M */
     size_t *piv;
 };
 
@@ -76,7 +76,7 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
 int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc *a, char *err, size_t len)
 {
     smw_model *m = (smw_model *)a->calloc_fn(1, sizeof(smw_model));
-    size_t N = 0, ne = 0, ny = 0, one = 1, K;
+    size_t N = 0, ne = 0, ny = 0, np = 0, one = 1, K;
     int k;
     *out = NULL;
     if (!m) {
@@ -95,6 +95,8 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     if (!(m->D_out = smw_data_matrix(d, "D_out", &ny, &ne, err, len))) goto fail;
     if (!(m->y0 = smw_data_matrix(d, "y0", &ny, &one, err, len))) goto fail;
     if (!(m->x0_offset = smw_data_matrix(d, "x0_offset", &N, &one, err, len))) goto fail;
+    if (!(m->x0_map = smw_data_matrix(d, "x0_map", &N, &np, err, len))) goto fail;
+    m->np = np;
     m->N = N;
     m->ne = ne;
     m->ny = ny;
@@ -102,13 +104,13 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     K = N + m->M;
     m->vr_V = (size_t *)a->calloc_fn(ne ? ne : 1, sizeof(size_t));
     m->vr_out = (size_t *)a->calloc_fn(ny ? ny : 1, sizeof(size_t));
-    m->x0_vr = (size_t *)a->calloc_fn(N, sizeof(size_t));
+    m->x0_vr = (size_t *)a->calloc_fn(np ? np : 1, sizeof(size_t));
     m->x = (double *)a->calloc_fn(N, sizeof(double));
     m->x_new = (double *)a->calloc_fn(N, sizeof(double));
     m->u = (double *)a->calloc_fn(m->M, sizeof(double));
     m->Z = (double *)a->calloc_fn(K * K, sizeof(double));
     m->E = (double *)a->calloc_fn(K * K, sizeof(double));
-    m->work = (double *)a->calloc_fn(6 * K * K, sizeof(double));
+    m->work = (double *)a->calloc_fn(6 * K * K + K, sizeof(double));
     m->piv = (size_t *)a->calloc_fn(K, sizeof(size_t));
     if (!m->vr_V || !m->vr_out || !m->x0_vr || !m->x || !m->x_new || !m->u || !m->Z || !m->E || !m->work || !m->piv) {
         snprintf(err, len, "out of memory");
@@ -123,7 +125,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
         }
     }
     if (smw_data_vrs(d, "vr_V", ne, nv, m->vr_V, err, len) || smw_data_vrs(d, "vr_out", ny, nv, m->vr_out, err, len) ||
-        smw_data_vrs(d, "x0_vr", N, nv, m->x0_vr, err, len) ||
+        smw_data_vrs(d, "x0_vr", np, nv, m->x0_vr, err, len) ||
         smw_data_vrs(d, "vr_sample_index", 1, nv, &m->vr_index, err, len))
         goto fail;
     *out = m;
@@ -149,8 +151,12 @@ static void latch(smw_model *m, double *values)
 
 void smw_model_start(smw_model *m, double *values)
 {
-    size_t i;
-    for (i = 0; i < m->N; i++) m->x[i] = values[m->x0_vr[i]] + m->x0_offset[i];
+    size_t i, j;
+    for (i = 0; i < m->N; i++) {
+        double x = m->x0_offset[i];
+        for (j = 0; j < m->np; j++) x += m->x0_map[i * m->np + j] * values[m->x0_vr[j]];
+        m->x[i] = x;
+    }
     latch(m, values);            /* the outputs at t0 with the inputs at the end of initialisation */
     values[m->vr_index] = 0.0;
 }

@@ -88,8 +88,9 @@ double *smw_model_state(smw_model *m);
 void smw_matmul(size_t n, size_t k, size_t m, const double *A, const double *B, double *C);
 /* Solve A X = B in place (A n x n destroyed, B n x m overwritten by X); nonzero if singular. */
 int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv);
-/* E = e^A (n x n) by scaling and squaring with the [13/13] Pade approximant; work: 6 n^2
- * doubles, piv: n.  Nonzero if a solve is singular or the result is not finite. */
+/* E = e^A (n x n) by balancing (radix 2), scaling and squaring with the [13/13] Pade
+ * approximant; work: 6 n^2 + n doubles, piv: n.  Nonzero if a solve is singular or the
+ * result is not finite. */
 int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv);
 /* C = A^T B (A k x n, B k x m) and C = A B^T (A n x k, B m x k); C must not alias. */
 void smw_matmul_tn(size_t n, size_t k, size_t m, const double *A, const double *B, double *C);

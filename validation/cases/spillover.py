@@ -1,51 +1,43 @@
-"""Spillover: the reduced-order RSS-LQR closed around the full-order finite-element model.
+"""Spillover on any richer wing: the sampled loop the FMUs run (the controller FMU's
+estimator and law at the design step, under both timing classes) closed around truth
+plants of growing size, one reduction with shared coordinates: 30, 60, 120 modes and every
+mode of the finite-element model below 5 kHz (378 on the default wing; docs/model.md,
+"Truth plants of any size").  This replaces the dense full-order check where it does not
+fit (the converged default's 29,377 states; spillover_full_order runs the paper's
+state-derivative law densely on the 8 x 24 mesh).
 
-The gain K of rss_poles (designed on n_r modes) is applied to the full aeroelastic model
-(every mode of the mesh, 1 + 2 nf states), with the modal
-coordinates measured by the left-eigenvector projection chi = L^T M q and the algebraic
-acceleration loop solved exactly (builder.control.design module docstring).  All eigenvalues come
-from one dense eigen-solve, which bounds the mesh: the full case runs on
-builder/data/wing_8x24.toml, the default wing on its former 8 x 24 mesh (7,777 states,
-about 1.5 minutes on two cores); the converged 16 x 48 default has 29,377 states (a
-dense solve of hours and ~13 GiB, refused by builder.control.design.spillover).  The fast case
-runs on the paper's mesh.  The open loop (the default's flutter pair at Re = +80.6 1/s) is checked by
-rss_poles and roll_rate.
-
-Check: every closed-loop eigenvalue has Re < 0.  Value: the least-damped closed-loop
-eigenvalue's real part [1/s]; reference 0 (the stability boundary).  The case file's
-structural damping matters here: with none (the paper's model) the thickness and in-plane
-modes above 100 kHz sit on the imaginary axis, and the acceleration feedback splits a
-nearly repeated pair of them at 206 kHz into +-170 1/s (found by this dense solve and
-confirmed by shift-invert Arnoldi about 206 kHz); the default wing's 0.1 % stiffness-
-proportional damping removes that (docs/model.md).
+Check: every loop of the ladder is stable (spectral radius < 1, the stability boundary of a
+sampled loop) and the spectral radius converges as modes are added: the change from the
+second-largest to the largest plant is below CONVERGENCE_TOL.  Value: the largest plant's
+spectral radius under the worse timing class; reference 1; the tolerance field states the
+convergence bound.
 """
 
 from __future__ import annotations
 
-import numpy as np
+from builder.control.design import design_controller, robustness
 
-from builder.control.design import spillover
-
-from ..common import CaseResult, spillover_design, wing_design
+from ..common import CaseResult, wing_model
 
 NAME = "spillover"
-SUMMARY = "reduced-order RSS-LQR on the full-order model: all closed-loop eigenvalues stable"
-SOURCE = "stability boundary Re s = 0 of the full-order closed loop"
+SUMMARY = "sensor loop of the FMUs on truth plants of 30, 60, 120 and every mode below 5 kHz: stable, converged"
+SOURCE = "stability boundary |z| = 1 of the sampled closed loop; convergence of the spectral radius in the mode count"
+CONVERGENCE_TOL = 1e-4
+"""Largest change of the spectral radius between the two largest truth plants: a loop
+whose spectral radius still moved by more would not be shown converged (measured on the
+default wing: 1.1e-6 and 4e-7 for the two timing classes)."""
 
 
 def run(fast: bool = False) -> CaseResult:
-    cfg, model, des = wing_design(True) if fast else spillover_design()
-    s = spillover(model, des)
-    ld = s.least_damped
-    red_cl = des.rss.poles()[1]
-    # The retained band: closed-loop eigenvalues of the full model with |Im| up to the
-    # reduced model's highest frequency; their least damping tells whether the controlled
-    # modes kept what the reduced design promised.
-    band = s.closed_loop[np.abs(s.closed_loop.imag) <= 1.05 * np.abs(red_cl.imag).max()]
-    return CaseResult(NAME, f"max Re of the full-order closed-loop eigenvalues, {cfg.name}", float(ld.real), 0.0,
-                      0.0, "1/s", s.stable,
-                      {"n_states": int(s.closed_loop.size),
-                       "least_damped_closed_loop": [ld.real, ld.imag],
-                       "least_damped_frequency_Hz": abs(ld.imag) / (2 * np.pi),
-                       "retained_band_max_real_full": float(band.real.max()),
-                       "retained_band_max_real_reduced": float(red_cl.real.max())})
+    cfg, model = wing_model(True) if fast else wing_model(False)
+    des = design_controller(cfg, model, ladder=True)
+    r = robustness(cfg, des)
+    rows = r["ladder"]
+    worst = max(max(row["gauss-seidel"], row["jacobi"]) for row in rows)
+    change = (max(abs(rows[-1][m] - rows[-2][m]) for m in ("gauss-seidel", "jacobi")) if len(rows) > 1
+              else 0.0)
+    passed = r["ladder_stable"] and change < CONVERGENCE_TOL
+    return CaseResult(NAME, f"spectral radius of the sensor loop on the {rows[-1]['modes']}-mode truth plant, "
+                      f"{cfg.name}, h = {cfg.fmu.step_size * 1e3:g} ms, worse timing class", float(worst), 1.0,
+                      CONVERGENCE_TOL, "-", bool(passed and worst < 1.0),
+                      {"ladder": rows, "last_change": change, "convergence_tol": CONVERGENCE_TOL})

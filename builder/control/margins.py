@@ -1,0 +1,206 @@
+"""Disk margins of the sampled loop the FMUs run (issue "A controller that holds against the
+real wing", item 3; docs/model.md, "Margins").
+
+The loop is broken where a host's connection is: at the plant's voltage inputs (each
+electrode alone with the others closed, and all at once) and at the gyro's signal.  At
+z = exp(j 2 pi f h) (f up to the Nyquist frequency 1/(2h)):
+
+    plant       y(z) = P(z) u(z),  P = C (zI - Phi)^-1 Gamma + D z^-1,  V_held = z^-1 u
+    controller  x^ = (I - z^-1 A_e)^-1 (L_y y + B_h z^-1 u),  c = -(I + z^-1 K_u)^-1 K x^
+                c(z) = G_y(z) y(z) + G_u(z) u(z)
+    applied     u = d(z) c,  d = 1 (Gauss-Seidel: held from t_k) or z^-1 (Jacobi: from t_k+1)
+
+(builder.control.estimator.truth_closed_loop in the frequency domain).  The loop at the
+plant input is L(z) = -d (G_y P + G_u) (the controller's own V_held path stays closed: it
+reads the voltage the plant holds), S = (I + L)^-1.  At the gyro (sensor g, every other
+path closed): u = (I - d (G_y,o P_o + G_u))^-1 d G_y,g e, L_g = -P_g u / e.
+
+Disk margin (Seiler, Packard and Gahinet 2020), balanced (skew 0, python-control's
+disk_margins default): the largest alpha such that the loop stays stable for every
+multiplicative perturbation in the disk (1 + delta/2)/(1 - delta/2), |delta| < alpha:
+
+    alpha = 1 / max_f |S(f) - 1/2|   (one loop),    GM = (1 + alpha/2)/(1 - alpha/2),
+    PM = 2 atan(alpha/2);
+
+all loops at once (independent perturbations per electrode): alpha = 1 / max_f mu(S - I/2),
+mu bounded above by min_d sigma_max(D (S - I/2) D^-1) over diagonal D > 0 (exact for 2
+loops with the optimal scaling up to the grid of d), so the reported multiloop alpha is
+guaranteed.  6 dB and 45 degrees need alpha >= 2/3 and alpha >= 0.828.
+
+A bound that no controller beats (discrete Bode sensitivity integral / maximum modulus):
+with a strictly proper loop (every master's loop has one step of delay, L(inf) = 0) and
+unstable plant poles p_i, max |S| >= prod |p_i| = exp(h sum Re(lambda_i)), so
+alpha <= 1 / (exp(h sum Re lambda_i) - 1/2) for one electrode, whose half of the wing holds
+one fluttering pair: on the default wing (Re lambda = 80.6 1/s) 1.48 at 1 ms, 0.58 at 5 ms,
+0.22 at 10 ms (disk_margin_bound).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .sampled import SampledLoop
+
+
+def disk_figures(alpha: float) -> dict:
+    """{'alpha', 'gain_margin_dB', 'gain_range', 'phase_margin_deg'} of a balanced disk of size alpha."""
+    a = float(alpha)
+    lo = (1 - a / 2) / (1 + a / 2) if a < 2 else 0.0
+    hi = (1 + a / 2) / (1 - a / 2) if a < 2 else np.inf
+    return {"alpha": a, "gain_margin_dB": float(20 * np.log10(hi)) if np.isfinite(hi) else np.inf,
+            "gain_range": [float(lo), float(hi)], "phase_margin_deg": float(np.degrees(2 * np.arctan(a / 2)))}
+
+
+def alpha_for(gain_margin_db: float, phase_margin_deg: float) -> float:
+    """The smallest balanced-disk alpha whose gain and phase margins meet both floors."""
+    g = 10 ** (gain_margin_db / 20.0)
+    return max(2 * (g - 1) / (g + 1), 2 * np.tan(np.radians(phase_margin_deg) / 2))
+
+
+def disk_margin_bound(plant_eigenvalues: np.ndarray, h: float) -> float:
+    """The largest balanced disk margin any controller can give one loop that must
+    stabilise the unstable eigenvalues given [1/s] (module docstring)."""
+    s = float(np.sum(np.clip(np.real(plant_eigenvalues), 0.0, None)))
+    return float(1.0 / (np.exp(h * s) - 0.5))
+
+
+@dataclass(frozen=True)
+class LoopResponse:
+    """The sampled loop's parts on a frequency grid (module docstring).
+
+    freq_hz : (nf,) [Hz] up to the Nyquist frequency
+    plant   : (nf, ns, m) P(z), sensor signals per held voltage [unit/V]
+    ctrl_y  : (nf, m, ns) G_y(z), voltage per sensor signal [V/unit]
+    ctrl_u  : (nf, m, m)  G_u(z), voltage per held voltage (the controller's V_held path)
+    delay   : (nf,) d(z): 1 (Gauss-Seidel) or z^-1 (Jacobi)
+    """
+
+    freq_hz: np.ndarray
+    plant: np.ndarray
+    ctrl_y: np.ndarray
+    ctrl_u: np.ndarray
+    delay: np.ndarray
+
+    @property
+    def n_inputs(self) -> int:
+        return self.plant.shape[2]
+
+    def input_loop(self) -> np.ndarray:
+        """(nf, m, m) L(z) at the plant's voltage inputs."""
+        return -self.delay[:, None, None] * (self.ctrl_y @ self.plant + self.ctrl_u)
+
+    def input_sensitivity(self) -> np.ndarray:
+        m = self.n_inputs
+        return np.linalg.inv(np.eye(m)[None] + self.input_loop())
+
+    def sensor_loop(self, g: int) -> np.ndarray:
+        """(nf,) L_g(z) at sensor g, every other path closed."""
+        m, ns = self.n_inputs, self.plant.shape[1]
+        o = [k for k in range(ns) if k != g]
+        d = self.delay[:, None, None]
+        Ao = np.eye(m)[None] - d * (self.ctrl_y[:, :, o] @ self.plant[:, o, :] + self.ctrl_u)
+        u = np.linalg.solve(Ao, d * self.ctrl_y[:, :, [g]])
+        return -(self.plant[:, [g], :] @ u)[:, 0, 0]
+
+
+def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h: float,
+                   freq_hz: np.ndarray) -> np.ndarray:
+    """(nf, ns, m) P(z) = C (zI - Phi)^-1 Gamma + D z^-1 of the ZOH of x' = A x + B u at step h,
+    from the eigendecomposition A = V diag(lambda) V^-1 (a plant of hundreds of modes:
+    Phi = V e^{lambda h} V^-1, Gamma = V diag((e^{lambda h} - 1)/lambda) V^-1 B)."""
+    lam, V = np.linalg.eig(A)
+    VB = np.linalg.solve(V, B)
+    small = np.abs(lam * h) < 1e-8
+    gam = np.where(small, h, (np.exp(lam * h) - 1.0) / np.where(small, 1.0, lam))
+    mu = np.exp(lam * h)
+    CV = C @ V
+    z = np.exp(2j * np.pi * freq_hz * h)
+    return np.einsum("ik,fk,kj->fij", CV, 1.0 / (z[:, None] - mu[None, :]), gam[:, None] * VB) + \
+        D[None] / z[:, None, None]
+
+
+def controller_response(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray, h: float,
+                        freq_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(G_y (nf, m, ns), G_u (nf, m, m)) of x^_k = Ae x^_{k-1} + Ly y_k + Bh u_{k-1},
+    c_k = -K x^_k - Ku c_{k-1} (direct solves: the controller has some hundred states)."""
+    z = np.exp(2j * np.pi * freq_hz * h)
+    n, m = Ae.shape[0], K.shape[0]
+    rhs = np.hstack([Ly, Bh]).astype(complex)
+    Gy = np.empty((z.size, m, Ly.shape[1]), complex)
+    Gu = np.empty((z.size, m, Bh.shape[1]), complex)
+    I, Im = np.eye(n), np.eye(m)
+    for i, zi in enumerate(z):
+        X = np.linalg.solve(I - Ae / zi, rhs)
+        pre = -np.linalg.solve(Im + Ku / zi, K)
+        G = pre @ X
+        Gy[i], Gu[i] = G[:, :Ly.shape[1]], G[:, Ly.shape[1]:] / zi
+    return Gy, Gu
+
+
+def frequency_grid(h: float, pole_sets=(), points: int = 2500) -> np.ndarray:
+    """Log-spaced from 0.01 Hz to just below the Nyquist frequency 1/(2h), with the
+    frequency of every given pole (continuous [1/s] or none) added: the peaks of |S| of
+    lightly damped modes sit there."""
+    nyq = 0.5 / h
+    f = [np.geomspace(1e-2, 0.999 * nyq, points)]
+    for lam in pole_sets:
+        w = np.abs(np.imag(lam)) / (2 * np.pi)
+        f.append(w[(w > 1e-2) & (w < nyq)])
+    return np.unique(np.concatenate(f))
+
+
+def _mu_upper(M: np.ndarray, grid=np.linspace(-8.0, 8.0, 161)) -> np.ndarray:
+    """(nf,) min over diagonal scalings of sigma_max(D M D^-1): the mu upper bound for
+    independent complex perturbations per loop (2 loops: one scale on a log grid, refined
+    by golden section; more: the unscaled sigma_max)."""
+    s = np.linalg.norm(M, 2, axis=(1, 2))
+    if M.shape[1] != 2:
+        return s
+    best, arg = s.copy(), np.zeros(M.shape[0])
+    for ld in grid:
+        d = np.exp(ld)
+        Ms = M.copy()
+        Ms[:, 0, 1] *= 1 / d
+        Ms[:, 1, 0] *= d
+        v = np.linalg.norm(Ms, 2, axis=(1, 2))
+        better = v < best
+        best[better], arg[better] = v[better], ld
+    return best
+
+
+def disk_margins(resp: LoopResponse, gyro: int | None = None, refine: int = 5) -> dict:
+    """Balanced disk margins of the loop (module docstring): per electrode (the others
+    closed), all electrodes at once (mu bound) and at sensor `gyro`: each with alpha, the
+    gain margin [dB] and range, the phase margin [deg] and the frequency [Hz] of the worst
+    point.  The grid is refined around the `refine` worst points of each."""
+    S = resp.input_sensitivity()
+    m = resp.n_inputs
+    curves = {f"electrode_{i + 1}": np.abs(S[:, i, i] - 0.5) for i in range(m)}
+    curves["all_electrodes"] = _mu_upper(S - 0.5 * np.eye(m)[None])
+    if gyro is not None:
+        curves["gyro"] = np.abs(1.0 / (1.0 + resp.sensor_loop(gyro)) - 0.5)
+    out = {}
+    for k, v in curves.items():
+        j = int(np.argmax(v))
+        out[k] = {**disk_figures(1.0 / v[j]), "frequency_Hz": float(resp.freq_hz[j])}
+    return out
+
+
+def loop_response(A_p, B_p, C_p, D_p, Ae, Ly, Bh, K, loop: SampledLoop, freq_hz) -> LoopResponse:
+    """LoopResponse of a plant (x' = A_p x + B_p u, y = C_p x + D_p u_held) and the
+    controller recursion of builder.control.estimator (Ae, Ly, Bh, gain K on x^, loop's K_u)."""
+    P = plant_response(A_p, B_p, C_p, D_p, loop.h, freq_hz)
+    Gy, Gu = controller_response(Ae, Ly, Bh, K, loop.K_u, loop.h, freq_hz)
+    z = np.exp(2j * np.pi * freq_hz * loop.h)
+    d = np.ones_like(z) if loop.master == "gauss-seidel" else 1.0 / z
+    return LoopResponse(freq_hz, P, Gy, Gu, d)
+
+
+def refine_grid(freq_hz: np.ndarray, curve: np.ndarray, worst: int = 6, points: int = 40) -> np.ndarray:
+    """freq_hz with `points` more around each of the `worst` highest local maxima of curve."""
+    peaks = [i for i in range(1, curve.size - 1) if curve[i] >= curve[i - 1] and curve[i] >= curve[i + 1]]
+    peaks = sorted(peaks, key=lambda i: -curve[i])[:worst]
+    extra = [np.geomspace(freq_hz[i - 1], freq_hz[i + 1], points) for i in peaks]
+    return np.unique(np.concatenate([freq_hz, *extra])) if extra else freq_hz
