@@ -1,7 +1,7 @@
 """What the controller's in-FMU design costs: the wall time of its first doStep (the
 sampled LQR of both timing classes and the Kalman filter for the host's step,
 docs/model.md "Any step, either ordering") against a later one, native and pythonfmu,
-at h = 0.5, 1, 5 and 20 ms, on the committed fmus/ (native) and a fresh pythonfmu build.
+at h = 0.5, 1, 5 and 10 ms, on the committed fmus/ (native) and a fresh pythonfmu build.
 
 Each case: a fresh instance, initialised with the plant's start outputs, then
 `--repeat` fresh instances (the minimum is reported, as the least disturbed by this
@@ -69,7 +69,7 @@ def main(argv=None) -> int:
         build(load_default(), tmp / "python", progress=lambda *_: None, backend="python")
         rows = []
         for backend, d in (("native", ROOT / "fmus"), ("python", tmp / "python")):
-            for h in (0.5e-3, 1e-3, 5e-3, 20e-3):
+            for h in (0.5e-3, 1e-3, 5e-3, 10e-3):
                 first, later = _time_controller(d / "smartwing_controller.fmu", h, args.repeat)
                 rows.append({"backend": backend, "h_s": h, "first_step_s": first, "later_step_s": later,
                              "design_s": first - later})

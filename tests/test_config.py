@@ -151,7 +151,12 @@ def test_reduction_control_and_damping_defaults():
     c = cfg.control
     assert (c.feedback, c.estimator, cfg.fmu.plant_modes) == ("sensors", "kalman", 0)
     assert [s.kind for s in cfg.sensors].count("accelerometer") == 10 and cfg.sensors[0].kind == "gyro"
-    assert (c.roll_weight, c.modal_velocity_weight, c.modal_acceleration_weight, c.voltage_weight) == (1, 1, 1, 1e-2)
+    assert (c.roll_weight, c.modal_velocity_weight, c.modal_acceleration_weight, c.voltage_weight) == (1, 1, 1, 1e-3)
+    assert (c.roll_rate_weight, c.modal_energy_weight, c.process_noise) == (1e4, 3e5, 1e-10)
+    assert (c.gain_margin_floor_db, c.phase_margin_floor_deg) == (3.0, 20.0)        # the case file's, below the targets
+    assert (config.ControlSpec().gain_margin_floor_db, config.ControlSpec().phase_margin_floor_deg) == (6.0, 45.0)
+    assert [(s.filter, s.filter_order, s.cutoff_hz) for s in cfg.sensors[:2]] == [("butterworth", 2, 30.0),
+                                                                                  ("butterworth", 4, 30.0)]
     # 30 V/um x the 0.5 mm layers
     assert cfg.voltage_limit == pytest.approx(15e3)
     # beta = ratio / (pi f): the damping ratio at f is beta omega / 2 = ratio
@@ -178,6 +183,10 @@ def test_reduction_control_and_damping_defaults():
     ("fmu", "step_range", [1e-6, 1e-2], "1e-05 <= h_min"),
     ("fmu", "step_range", [5e-4, 0.5], "h_max <= 0.1"),
     ("fmu", "step_range", [5e-4, float("nan")], "two steps"),
+    ("control", "roll_rate_weight", -1.0, "[0,"),
+    ("control", "modal_energy_weight", float("inf"), "finite"),
+    ("control", "gain_margin_floor_db", 25.0, "20"),
+    ("control", "phase_margin_floor_deg", 95.0, "89"),
 ])
 def test_bad_reduction_control_damping(default_dict, table, key, value, words):
     default_dict.setdefault(table, {})[key] = value
@@ -203,3 +212,32 @@ def test_all_state_weights_zero_is_refused(default_dict):
     default_dict["control"] = {"roll_weight": 0.0, "modal_velocity_weight": 0.0, "modal_acceleration_weight": 0.0}
     (p,) = only_field(problems_of(default_dict), "control")
     assert "at least one" in p.allowed
+
+
+@pytest.mark.parametrize("key,value,words", [
+    ("filter_order", 0, "[1, 8]"),
+    ("filter_order", 9, "[1, 8]"),
+    ("filter_order", 2.5, "integer"),
+    ("cutoff_hz", 0.0, "(0,"),
+    ("cutoff_hz", 2e4, "10000"),
+    ("filter", "bessel", "butterworth"),
+])
+def test_bad_sensor_filter(default_dict, key, value, words):
+    default_dict["sensors"] = [{"name": "g", "kind": "gyro", key: value}]
+    (p,) = only_field(problems_of(default_dict), f"sensors[0].{key}")
+    assert words in p.allowed
+
+
+def test_unfiltered_sensor_takes_no_order(default_dict):
+    default_dict["sensors"] = [{"name": "g", "kind": "gyro", "filter": "none", "filter_order": 2}]
+    (p,) = only_field(problems_of(default_dict), "sensors[0].filter_order")
+    assert "remove it" in p.allowed
+
+
+def test_sensor_filter_defaults_per_kind(default_dict):
+    default_dict["sensors"] = [{"name": "g", "kind": "gyro"},
+                               {"name": "a", "kind": "accelerometer", "x": 0.05, "y": 0.3, "cutoff_hz": 50.0},
+                               {"name": "b", "kind": "accelerometer", "x": 0.05, "y": -0.3, "filter": "none"}]
+    cfg = config.from_dict(default_dict, "test.toml")
+    assert [(s.filter_order, s.cutoff_hz, s.filtered) for s in cfg.sensors] == [(2, 30.0, True), (4, 50.0, True),
+                                                                               (0, 30.0, False)]

@@ -9,6 +9,6 @@ from validation import run_case
 
 
 @pytest.mark.slow
-def test_spillover_case_in_full():
-    result = run_case("spillover", fast=False)
+def test_spillover_full_order_case_in_full():
+    result = run_case("spillover_full_order", fast=False)
     assert result.passed, result.json_line()

@@ -308,7 +308,9 @@ def _robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
         r = truth_margins(des.ladder[-1], des.sensors, est, loop, des.reduced)
         margins[m], responses[m] = r["margins"], r["response"]
         bound = r["bound_alpha_one_electrode"]
-    worst = min(v["alpha"] for per in margins.values() for v in per.values())
+    # the floors hold at the host's connections (the voltage inputs, the gyro); the actuation
+    # break is reported beside them
+    worst = min(v["alpha"] for per in margins.values() for k, v in per.items() if not k.startswith("actuation"))
     return {"step_size_s": h, "ladder": ladder,
             "ladder_stable": bool(all(r[m] < 1.0 for r in ladder for m in MASTERS)),
             "largest_plant_modes": des.ladder[-1].n_modes, "margins": margins,

@@ -2,7 +2,10 @@
 real wing", item 3; docs/model.md, "Margins").
 
 The loop is broken where a host's connection is: at the plant's voltage inputs (each
-electrode alone with the others closed, and all at once) and at the gyro's signal.  At
+electrode alone with the others closed, and all at once) and at the gyro's signal; and at
+the actuation, after the voltage the plant reports as V_held (an error of the actuators'
+effectiveness, which the controller's prediction from V_held does not see; reported, not
+held to the floors: docs/model.md, "Margins").  At
 z = exp(j 2 pi f h) (f up to the Nyquist frequency 1/(2h)):
 
     plant       y(z) = P(z) u(z),  P = C (zI - Phi)^-1 Gamma + D z^-1,  V_held = z^-1 u
@@ -95,6 +98,16 @@ class LoopResponse:
         m = self.n_inputs
         return np.linalg.inv(np.eye(m)[None] + self.input_loop())
 
+    def actuation_loop(self) -> np.ndarray:
+        """(nf, m, m) the loop broken at the actuation, after the voltage the plant reports
+        as V_held: a = (1 + delta) u drives the structure, V_held stays u.  An error in the
+        actuators' effectiveness (e31, e36, a bonding loss) is such a perturbation, which the
+        controller's prediction from V_held does not see:
+        u = (I - d G_u)^-1 d G_y P a, L_a = -(I - d G_u)^-1 d G_y P."""
+        m = self.n_inputs
+        d = self.delay[:, None, None]
+        return -np.linalg.solve(np.eye(m)[None] - d * self.ctrl_u, d * (self.ctrl_y @ self.plant))
+
     def sensor_loop(self, g: int) -> np.ndarray:
         """(nf,) L_g(z) at sensor g, every other path closed."""
         m, ns = self.n_inputs, self.plant.shape[1]
@@ -181,6 +194,10 @@ def disk_margins(resp: LoopResponse, gyro: int | None = None, refine: int = 5) -
     curves["all_electrodes"] = _mu_upper(S - 0.5 * np.eye(m)[None])
     if gyro is not None:
         curves["gyro"] = np.abs(1.0 / (1.0 + resp.sensor_loop(gyro)) - 0.5)
+    Sa = np.linalg.inv(np.eye(m)[None] + resp.actuation_loop())
+    for i in range(m):
+        curves[f"actuation_{i + 1}"] = np.abs(Sa[:, i, i] - 0.5)
+    curves["actuation_all"] = _mu_upper(Sa - 0.5 * np.eye(m)[None])
     out = {}
     for k, v in curves.items():
         j = int(np.argmax(v))

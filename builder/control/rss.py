@@ -49,7 +49,8 @@ def _weight(W, name: str, n: int, definite: bool) -> np.ndarray:
 @dataclass(frozen=True)
 class RSSDesign:
     """An RSS-LQR design.  A (n, n), B (n, m): plant; G, H: its RSS form; Q (n, n), R (m, m):
-    weights on x' and u; S (n, n): Riccati solution; K (m, n): gain, u = -K x'."""
+    weights on x' and u; S (n, n): Riccati solution; K (m, n): gain, u = -K x';
+    Qx (n, n): the weight on x added to the paper's cost (zeros: the paper's)."""
 
     A: np.ndarray
     B: np.ndarray
@@ -59,6 +60,7 @@ class RSSDesign:
     R: np.ndarray
     S: np.ndarray
     K: np.ndarray
+    Qx: np.ndarray | None = None
 
     @property
     def closed_loop(self) -> np.ndarray:
@@ -107,4 +109,4 @@ def rss_lqr(A, B, Q, R, Qx=None) -> RSSDesign:
                          f"or (G, Q) has unobservable modes on the imaginary axis ({exc})") from None
     S = 0.5 * (S + S.T)
     K = np.linalg.solve(Rt, H.T @ S + N.T)
-    return RSSDesign(A, B, G, H, Q, R, S, K)
+    return RSSDesign(A, B, G, H, Q, R, S, K, Qx)

@@ -45,10 +45,13 @@ class SensorModel:
     specs          : (ns,) SensorSpec (name, kind, x, y [m], noise_density [unit/sqrt(Hz)])
     surface_rows   : (ns, nf) s^T of each accelerometer (zero rows for the other kinds):
                      the upper-surface w [m] at the sensor per unit of each free DOF
+    gain           : (ns,) scale factor of each sensor's signal (None: 1; a miscalibrated
+                     sensor of a robustness check, validation case parametric_robustness)
     """
 
     specs: tuple[SensorSpec, ...]
     surface_rows: np.ndarray
+    gain: np.ndarray | None = None
 
     @property
     def names(self) -> list[str]:
@@ -114,6 +117,9 @@ def measurement(red: ReducedModel, sensors: SensorModel) -> tuple[np.ndarray, np
             C[k, 0], D[k] = -red.roll_a * s.y, s.y * red.roll_input + shapes[k] @ red.input
             C[k, 1:1 + n] = -shapes[k] @ red.stiffness
             C[k, 1 + n:] = -shapes[k] @ red.damping
+    if sensors.gain is not None:
+        g = np.asarray(sensors.gain, dtype=float)
+        C, D, off = C * g[:, None], D * g[:, None], off * g
     return C, D, off
 
 

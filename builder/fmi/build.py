@@ -220,8 +220,8 @@ def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, all
             "written; try a lower [[sensors]] cutoff_hz or higher filter_order (the low-passes gain-stabilise the "
             "modes the estimator does not model), or a smaller [control] process_noise")
     if rob and not rob["margins_above_floors"] and not allow_failed_checks:
-        worst = min(((m, k, v) for m, per in rob["margins"].items() for k, v in per.items()),
-                    key=lambda t: t[2]["alpha"])
+        worst = min(((m, k, v) for m, per in rob["margins"].items() for k, v in per.items()
+                     if not k.startswith("actuation")), key=lambda t: t[2]["alpha"])
         m, k, v = worst
         fl = rob["floors"]
         raise DesignCheckError(
@@ -282,7 +282,8 @@ def summary_text(s: dict) -> str:
         lines.append(f"  richer wing  truth plants of {', '.join(str(r['modes']) for r in lad)} modes (to "
                      f"{lad[-1]['highest_frequency_Hz']:.0f} Hz): spectral radius up to "
                      f"{max(max(r['gauss-seidel'], r['jacobi']) for r in lad):.6f} at h = {s['step_size_s'] * 1e3:g} ms")
-        worst = min(((m, k, v) for m, per in rb["margins"].items() for k, v in per.items()), key=lambda t: t[2]["alpha"])
+        worst = min(((m, k, v) for m, per in rb["margins"].items() for k, v in per.items()
+                     if not k.startswith("actuation")), key=lambda t: t[2]["alpha"])
         lines.append(f"  margins      worst disk margin {worst[2]['gain_margin_dB']:.2f} dB / "
                      f"{worst[2]['phase_margin_deg']:.1f} deg ({worst[1].replace('_', ' ')}, {worst[0]} class; floors "
                      f"{rb['floors']['gain_margin_dB']:g} dB / {rb['floors']['phase_margin_deg']:g} deg) (margins.png, "

@@ -22,14 +22,13 @@ import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
-from builder.control.estimator import (PRIOR_MODAL_VELOCITY, PRIOR_ROLL_RATE, kalman_filter, make_estimator, run_loop)
+from builder.control.estimator import kalman_filter, make_estimator, run_loop
 from builder.control.sampled import sampled_design
-from builder.control.sensors import measurement
 from builder.fmi.cosim import MODE_AMPLITUDE, cosimulate
 from builder.fmi.interface import CONTROLLER_FILE
 
 ROOT = Path(__file__).resolve().parents[2]
-STEPS = (0.5e-3, 1e-3, 2e-3, 5e-3, 10e-3, 20e-3)
+STEPS = (0.5e-3, 1e-3, 2e-3, 5e-3, 10e-3)
 
 
 @pytest.fixture(scope="module")
@@ -53,27 +52,26 @@ def design():
 def test_runtime_lqr_equals_scipy(runtime, design, h, timing):
     _, _, des = design
     A, B = des.reduced.state_matrices()
-    ref = sampled_design(A, B, des.rss.Q, des.rss.R, h, timing)
-    K_x, K_u = runtime.sampled_lqr(A, B, des.rss.Q, des.rss.R, h, timing)
+    ref = sampled_design(A, B, des.rss.Q, des.rss.R, h, timing, des.state_weight)
+    K_x, K_u = runtime.sampled_lqr(A, B, des.rss.Q, des.rss.R, h, timing, des.state_weight)
     assert np.linalg.norm(K_x - ref.K_x) <= 1e-6 * np.linalg.norm(ref.K_x)
     assert np.linalg.norm(K_u - ref.K_u) <= 1e-6 * max(np.linalg.norm(ref.K_u), 1.0)
 
 
 @pytest.mark.parametrize("h", STEPS)
 def test_runtime_kalman_filter_equals_scipy(runtime, design, h):
+    """The runtime's filter (SDA doubling) from the controller data's design inputs (the
+    model with the sensors' low-passes, its process intensity, the sample noise and the
+    first prior's covariance) against the builder's (scipy's solve_discrete_are)."""
+    from builder.control.sensors import sensor_system
     cfg, _, des = design
     plant = des.truth_plant
-    A, B = plant.state_matrices()
-    C, _, _ = measurement(plant, des.sensors)
-    n = plant.n_modes
-    G = np.zeros((A.shape[0], 1 + n))
-    G[0, 0] = 1.0
-    G[1 + n:, 1:] = np.eye(n)
-    omega = 2 * np.pi * np.maximum(plant.frequencies_hz, 1e-6)
-    d = {"est_A": A, "est_B": B, "est_C": C, "est_M": np.eye(C.shape[0]), "noise_density": des.sensors.noise_density,
-         "est_Qc": cfg.control.process_noise * G @ G.T,
-         "est_P0": np.concatenate([[PRIOR_ROLL_RATE ** 2], (PRIOR_MODAL_VELOCITY / omega) ** 2, np.zeros(n)])}
+    system = sensor_system(plant, des.sensors)
     ref = kalman_filter(plant, des.sensors, h, cfg.control.process_noise)
+    density, std = ref.sample_noise
+    d = {"est_A": system.A, "est_B": system.B, "est_C": system.C, "est_M": np.eye(system.C.shape[0]),
+         "sample_noise_density": density, "sample_noise_std": std, "est_Qc": ref.process_intensity,
+         "est_P0": ref.prior_covariance}
     got = runtime.kalman_design(d, h)
     for key, want in (("est_L", ref.L), ("est_J", ref.J), ("est_Phi", ref.Phi), ("est_Gamma", ref.Gamma)):
         assert np.linalg.norm(got[key] - want) <= 1e-6 * np.linalg.norm(want), key
@@ -87,7 +85,7 @@ def test_runtime_dare_refuses_an_unstabilisable_pair(runtime):
 
 
 @pytest.mark.parametrize("backend", ["native", "python"])
-@pytest.mark.parametrize("h", [5e-3, 20e-3])
+@pytest.mark.parametrize("h", [5e-3, 10e-3])
 def test_the_fmu_designs_itself_for_a_step_it_was_not_built_for(request, design, backend, h):
     """The default pair (built for 1 ms) at h, controller first, against the builder's
     sampled loop designed at h (run_loop: the same law, computed by scipy): the mode-decay
@@ -95,7 +93,7 @@ def test_the_fmu_designs_itself_for_a_step_it_was_not_built_for(request, design,
     cfg, _, des = design
     fmus = request.getfixturevalue("default_build" if backend == "native" else "python_build")
     A, B = des.reduced.state_matrices()
-    loop = sampled_design(A, B, des.rss.Q, des.rss.R, h, "gauss-seidel")
+    loop = sampled_design(A, B, des.rss.Q, des.rss.R, h, "gauss-seidel", des.state_weight)
     est = make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
                          cfg.control.process_noise)
     n = des.truth_plant.n_modes
@@ -107,8 +105,8 @@ def test_the_fmu_designs_itself_for_a_step_it_was_not_built_for(request, design,
                    plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": MODE_AMPLITUDE, "chi_0[2]": MODE_AMPLITUDE})
     for i in (1, 2):
         err = np.max(np.abs(r[f"chi[{i}]"] - ref[:, i]))
-        # relative to the run's peak (at 20 ms the flutter pair grows to several times the
-        # start before the loop catches it, and the round-off with it: measured 5.7e-11)
+        # relative to the run's peak (at coarse steps the flutter pair grows to several times
+        # the start before the loop catches it, and the round-off with it)
         assert err <= 1e-6 * np.max(np.abs(ref[:, i])), (i, err)
 
 
@@ -132,9 +130,9 @@ def test_a_step_outside_the_range_is_refused_naming_it(request, backend, capfd):
     f = _controller(fmus)
     try:
         with pytest.raises(FMICallException):
-            f.doStep(0.0, 25e-3)
+            f.doStep(0.0, 20e-3)                 # served before the truth-plant ladder, now refused
         out = capfd.readouterr().out
-        assert "0.025" in out and "[0.0005, 0.02] s" in out, out[-800:]
+        assert "0.02" in out and "[0.0005, 0.01] s" in out, out[-800:]
     finally:
         f.terminate()
         f.freeInstance()
@@ -155,7 +153,7 @@ def test_a_step_that_changes_is_refused_and_a_roundoff_remainder_is_held(request
         with pytest.raises(FMICallException):
             f.doStep(4e-3 + 3.3e-13, 1e-3)
         out = capfd.readouterr().out
-        assert "not a step that changes" in out and "[0.0005, 0.02] s" in out, out[-800:]
+        assert "not a step that changes" in out and "[0.0005, 0.01] s" in out, out[-800:]
     finally:
         f.terminate()
         f.freeInstance()

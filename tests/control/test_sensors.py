@@ -123,13 +123,19 @@ def test_surface_interpolation_is_exact_at_nodes_and_bilinear_between(paper_mesh
 
 
 def test_an_accelerometer_reads_the_second_derivative_of_its_points_displacement(default_design):
-    """Kinematics, independent of the acceleration rows' algebra: the plant FMU run alone
-    at a constant voltage (1 V above the trim on the right electrode) for 20 ms at
-    h = 1e-5 s; the displacement of a sensor's point from the FMU's own modal outputs,
-    w_s(t) = s^T T chi(t), differenced twice, plus y_s dP/dt, equals the sensor's output.
-    The central difference errs by h^2 w''''/12: at the 176.8 Hz top mode ~4e-6 of w''
-    (measured 8.8e-7 of the largest reading)."""
+    """Kinematics, independent of the acceleration rows' algebra and of our low-pass: the
+    plant FMU run alone at a constant voltage (1 V above the trim on the right electrode)
+    for 40 ms at h = 1e-5 s; the displacement of a sensor's point from the FMU's own modal
+    outputs, w_s(t) = s^T T chi(t), differenced twice, plus y_s dP/dt, is the raw
+    acceleration; through scipy's own Butterworth (signal.butter, lsim from rest: the wing
+    starts at the trim with its modes at rest, so every low-pass starts at zero) it must be
+    the sensor's output.  The central difference errs by h^2 w^(4) / 12 (~4e-6 of w'' at the
+    176.8 Hz top mode); lsim's linear interpolation between samples smears the first step's
+    jump (the voltage's direct effect on the acceleration) over 1e-5 s: bound 1e-4 of the
+    largest reading."""
+    import scipy.signal as sg
     from fmpy import simulate_fmu
+    from builder.control.sensors import measurement
     cfg, model, des = default_design
     plant = des.truth_plant
     names = [s.name for s in des.sensors.specs]
@@ -138,29 +144,36 @@ def test_an_accelerometer_reads_the_second_derivative_of_its_points_displacement
     n = plant.n_modes
     V_trim = plant.trim_voltage * plant.roll_pattern
     h = 1e-5
-    res = simulate_fmu(str(FMUS / PLANT_FILE), stop_time=0.02, step_size=h, output_interval=h,
+    res = simulate_fmu(str(FMUS / PLANT_FILE), stop_time=0.04, step_size=h, output_interval=h,
                        start_values={"V[1]": V_trim[0] + 1.0, "V[2]": V_trim[1], "roll_rate_0": P_D},
                        output=[f"chi[{i + 1}]" for i in range(n)] + ["roll_acceleration", f"sensor_{sp.name}"])
     chi = np.column_stack([res[f"chi[{i + 1}]"] for i in range(n)])
     w = chi @ (des.sensors.surface_rows[k] @ plant.right)          # the static residual is constant
-    a_num = (w[2:] - 2 * w[1:-1] + w[:-2]) / h ** 2 + sp.y * res["roll_acceleration"][1:-1]
-    a_fmu = res[f"sensor_{sp.name}"][1:-1]
-    assert np.max(np.abs(a_num - a_fmu)) < 1e-5 * np.max(np.abs(a_fmu))
+    a_raw = np.empty(len(w))
+    a_raw[1:-1] = (w[2:] - 2 * w[1:-1] + w[:-2]) / h ** 2 + sp.y * res["roll_acceleration"][1:-1]
+    _, D, _ = measurement(plant, des.sensors)
+    a_raw[0] = D[k] @ np.array([1.0, 0.0])                          # t = 0+: the voltage's direct effect
+    a_raw[-1] = a_raw[-2]
+    t = res["time"]
+    filt = sg.lti(*sg.butter(sp.filter_order, 2 * np.pi * sp.cutoff_hz, analog=True))
+    _, a_ref, _ = sg.lsim(filt, a_raw, t)
+    a_fmu = res[f"sensor_{sp.name}"]
+    assert np.max(np.abs(a_ref[1:-1] - a_fmu[1:-1])) < 1e-4 * np.max(np.abs(a_fmu))
 
 
 def test_sensor_outputs_declare_their_dependence_on_voltages_and_noise():
-    """Latched outputs: no dependence while stepping; in Initialization Mode an
-    accelerometer follows the voltages, its noise input and the modal start values, the
-    gyro only its noise and roll_rate_0 (the roll rate has no feedthrough)."""
+    """Latched outputs: no dependence while stepping.  In Initialization Mode a sensor
+    behind its low-pass reads the low-pass's state, which starts at the steady state of its
+    signal from the start parameters: an accelerometer depends on the modal start values
+    and roll_rate_0, the gyro on roll_rate_0, neither on a voltage or a noise input (no
+    feedthrough through a low-pass)."""
     md = read_model_description(str(FMUS / PLANT_FILE))
-    index = {v.name: i + 1 for i, v in enumerate(md.modelVariables)}
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.outputs}
     assert deps["sensor_acc_le_tip_r"] == set() and deps["sensor_roll_rate"] == set()
     init = {u.variable.name: {d.name for d in u.dependencies} for u in md.initialUnknowns}
-    assert {"V[1]", "V[2]", "noise_acc_le_tip_r", "chi_0[1]", "chi_dot_0[30]"} <= init["sensor_acc_le_tip_r"]
-    assert not any(n.startswith("noise_") and n != "noise_acc_le_tip_r" for n in init["sensor_acc_le_tip_r"])
-    assert init["sensor_roll_rate"] == {"noise_roll_rate", "roll_rate_0"}
-    assert index["noise_roll_rate"] < index["sensor_roll_rate"]
+    assert {"roll_rate_0", "chi_0[1]", "chi_dot_0[30]"} <= init["sensor_acc_le_tip_r"]
+    assert not any(n.startswith(("noise_", "V[")) for n in init["sensor_acc_le_tip_r"])
+    assert init["sensor_roll_rate"] == {"roll_rate_0"}
 
 
 # ----------------------------------------------------------------------------------
@@ -235,12 +248,13 @@ def test_the_committed_pair_reports_the_truth_plant_and_the_estimators(default_d
 
 def test_the_build_refuses_a_design_the_truth_plant_makes_unstable_naming_the_modes(tmp_path):
     """The paper's state-derivative feedback on the 30-mode truth plant at 1 ms: the
-    design's gain destabilises the 111.5 Hz pair it left out (spectral radius 1.0026)."""
+    design's gain destabilises the 72.3 Hz pair it left out (spectral radius 1.0133; with
+    the paper's weights, R = 0.01, it was the 111.5 Hz pair, 1.0026)."""
     cfg = config.load_default({"control.feedback": "state"})
     with pytest.raises(DesignCheckError) as exc:
         build(cfg, tmp_path / "out", progress=lambda *_: None)
     msg = str(exc.value)
-    assert "truth plant (30 modes" in msg and "111.5" in msg and "chi[17]" in msg and "No FMU written" in msg
+    assert "truth plant (30 modes" in msg and "72.34" in msg and "chi[13]" in msg and "No FMU written" in msg
     assert not (tmp_path / "out" / PLANT_FILE).exists()
 
 
@@ -271,8 +285,9 @@ def test_seeded_noise_is_reproducible_and_matches_the_covariance_analysis(defaul
     loop's steady covariance (builder.control.estimator.noise_response, discrete Lyapunov).  The
     roll-rate error decorrelates in about 0.25 s (the loop's slow poles, ~4 1/s), so 18 s
     after the 2 s settling hold ~70 independent samples: the sample standard deviation
-    errs by about 1/sqrt(2 x 70) = 8.5 %; the bound, 25 %, is three of those (measured:
-    0.188 rad/s against 0.191 predicted, 68.97 V against 68.94 V)."""
+    errs by about 1/sqrt(2 x 70) = 8.5 %; the bound, 25 %, is three of those (the validation
+    case sensor_noise holds the voltages to 5 %: measured 0.0989 against 0.0987 rad/s
+    predicted, 36.2 V against 35.7 V, seed 2026)."""
     _, _, des = default_design
     from builder.control.estimator import noise_response
     pred = noise_response(des.truth_plant, des.sensors, des.estimator, des.loop, des.reduced)

@@ -70,11 +70,15 @@ def test_converges_to_the_continuous_closed_loop_at_first_order(default_design, 
     to its largest stable one) sampled at h: the co-simulation tends to the continuous
     closed loop at first order in h."""
     from builder import config
+    from builder.control.design import design_controller
     from builder.fmi.build import build
-    cfg, model, des = default_design
-    # the paper's state-derivative loop on the design model: the plant of closed_loop_response
-    build(config.load_default({"control.law": "continuous", "control.feedback": "state",
-                               "fmu.plant_modes": des.reduced.n_modes}), tmp_path, progress=lambda *_: None)
+    _, model, _ = default_design
+    # the paper's state-derivative loop (its weights) on the design model: the plant of
+    # closed_loop_response
+    paper = {"control.law": "continuous", "control.feedback": "state", "control.voltage_weight": 0.01,
+             "control.roll_rate_weight": 0.0, "control.modal_energy_weight": 0.0, "fmu.plant_modes": 10}
+    des = design_controller(config.load_default(paper), model, truth=False)
+    build(config.load_default(paper), tmp_path, progress=lambda *_: None)
     t = np.linspace(0.0, 4.0, 4001)
     x, _ = closed_loop_response(des, t, roll_start(des))
     P_ct = x[0] + des.reduced.roll_rate
@@ -100,11 +104,12 @@ def test_ssp_runs_in_fmpy_and_agrees(roll_run):
     # step sees only zeros (it keeps the trim voltages and waits for a sample) and the plant
     # holds 0 V over the first step.  Before the controller skipped that step and fitted its
     # first sample without the voltage's feedthrough, the estimator read the missing 47 V as
-    # modal motion: a 5.8 kV kick and 1.9 rad/s in the first 0.1 s.  Now the roll never
-    # passes the command (measured peak 1.4999995 rad/s, voltages below 177 V) and lags our
-    # run while the disturbance of the 0 V step decays (0.40 rad/s at 0.1 s, 3.6e-4 after
-    # 2 s, 7.0e-6 after 3 s).
-    assert np.max(P) <= P_D * (1 + 1e-4)
+    # modal motion: a 5.8 kV kick and 1.9 rad/s in the first 0.1 s.  With the sensors'
+    # low-passes the 0 V step shows in the filtered signals as motion too: the controller
+    # takes the prior of a wing at rest one step before its first sample with the held 0 V
+    # (the plant's sample_index is 1 there); without that, 9.4 rad/s.  Measured now: peak
+    # 1.5057 rad/s (0.4 % over the command), voltages below 410 V.
+    assert np.max(P) <= P_D * 1.01
     assert np.max(np.abs(r["controller.V[1]"])) < 1000.0
     t = r["time"] + 1e-3
     diff = np.abs(P - np.interp(t, roll_run.time, roll_run["roll_rate"]))

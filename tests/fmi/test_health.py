@@ -80,7 +80,7 @@ def test_the_plant_of_another_wing_is_flagged(default_build, other_wing, orderin
 
 
 @pytest.mark.parametrize("ordering", ORDERINGS)
-@pytest.mark.parametrize("h_ms", [0.5, 1.0, 2.0, 5.0, 10.0, 20.0])
+@pytest.mark.parametrize("h_ms", [0.5, 1.0, 2.0, 5.0, 10.0])
 def test_nominal_noisy_runs_are_never_flagged(default_build, ordering, h_ms):
     """The configured noise on every sensor, the roll manoeuvre from rest over 3 s."""
     r = cosimulate(default_build, 3.0, h_ms * 1e-3, master=ordering, record=("roll_rate",), noise_seed=11)

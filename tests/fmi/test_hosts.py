@@ -4,7 +4,7 @@ pair holds in every host").
 The targets (issue, item 5): the roll manoeuvre from rest holds the 1.5 rad/s command
 within 1 % after 2 s, and the mode-decay run (chi_1 = chi_2 = 1e-5 at the trimmed roll,
 unknown to the controller) keeps chi_1, chi_2 below 10 % of that after 1 s, for the four
-orderings of builder.config.ORDERINGS and h in {0.5, 1, 2, 5, 10, 20} ms, FMI 2.0 and 3.0,
+orderings of builder.config.ORDERINGS and h in {0.5, 1, 2, 5, 10} ms, FMI 2.0 and 3.0,
 native and pythonfmu.  The references are the command and the initial amplitude (not an
 earlier run).  Where the target is not met the case is an xfail(strict) naming the
 measured figure: it fails the suite as soon as it starts passing, so the list stays true.
@@ -22,17 +22,20 @@ from builder.config import ORDERINGS, TIMING_CLASS, load_default
 from builder.fmi.cosim import MODE_AMPLITUDE, cosimulate
 
 P_D = 1.5
-STEPS_MS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
+STEPS_MS = (0.5, 1.0, 2.0, 5.0, 10.0)
+"""The served steps of the default ([fmu] step_range = [0.5, 10] ms: every truth plant of the
+ladder stable under either timing class; 20 ms is refused, tests/control/test_any_step.py)."""
 
 # (ordering, step in ms): what the mode-decay run measured instead of < 10 % (native and
-# pythonfmu alike; docs/fmu_usage.md, "Hosts and orderings").  At 20 ms with the voltages
-# one step late the sampled RSS-LQR itself (the paper's weights) leaves 28 % even with the
-# exact state, and the filter's start makes it diverge; plant first at 20 ms the first
-# sample's prior (a wing at rest one step before it) still leaves 38 % in a linear replay,
-# and the clipped loop diverges.
-MODES_NOT_MET = {("gauss-seidel-plant-first", 20.0): "diverges (roll rate beyond 10 x the command at 0.08 s)",
-                 ("jacobi", 20.0): "diverges (roll rate beyond 10 x the command at 0.08 s)",
-                 ("omsimulator", 20.0): "diverges"}
+# pythonfmu alike; docs/fmu_usage.md, "Hosts and orderings").  The controller that holds
+# against every truth plant up to 5 kHz (issue "A controller that holds against the real
+# wing") trusts its model (process noise 1e-10) and each coarse sample less: it finds the
+# unknown start of the modes more slowly at 5-10 ms; with ten times the process noise the
+# 10 ms Jacobi run decays to 7 % but the 378-mode truth plant is unstable (1.045).
+MODES_NOT_MET = {("gauss-seidel", 10.0): "12.6 %",
+                 ("gauss-seidel-plant-first", 10.0): "11.8 %",
+                 ("jacobi", 5.0): "10.1 %", ("jacobi", 10.0): "25.0 %",
+                 ("omsimulator", 5.0): "10.1 %", ("omsimulator", 10.0): "25.0 %"}
 
 
 @pytest.fixture(scope="module")
@@ -60,7 +63,7 @@ def _cases():
     for backend in ("native", "python", "native-fmi3"):
         for ordering in ORDERINGS:
             for h in STEPS_MS:
-                marks = [pytest.mark.xfail(strict=True, reason=f"issue 23 target not met: modes after 1 s "
+                marks = [pytest.mark.xfail(strict=True, reason=f"target not met: modes after 1 s at "
                                            f"{MODES_NOT_MET[(ordering, h)]}")] if (ordering, h) in MODES_NOT_MET else []
                 out.append(pytest.param(backend, ordering, h, id=f"{backend}-{ordering}-{h:g}ms", marks=marks))
     return out
@@ -99,7 +102,8 @@ def test_the_controller_finds_the_timing_class_and_logs_it_once(request, backend
 
 def test_the_build_refuses_a_case_unstable_somewhere_in_the_served_steps(tmp_path, monkeypatch):
     """The refusal path of the served-steps map (builder.fmi.build): a map with one unstable
-    point (the map itself is exercised by every build; the default's worst is 0.99846)."""
+    point (the map itself is exercised by every build; the default's worst is 0.99865 on the
+    378-mode truth plant)."""
     import builder.fmi.build as b
     real = b.served_steps_map
 
@@ -109,7 +113,11 @@ def test_the_build_refuses_a_case_unstable_somewhere_in_the_served_steps(tmp_pat
         m["worst"], m["stable"] = 1.2, False
         return m
     monkeypatch.setattr(b, "served_steps_map", one_unstable)
-    with pytest.raises(b.DesignCheckError, match=r"unstable at h = 0\.02 s under the jacobi timing class \(spectral "
+    # the coarse mesh's own margins are below the default wing's floors: lowered, so that the
+    # served-steps check is the one that refuses
+    cfg = load_default({"mesh.chordwise": 4, "mesh.spanwise": 12, "control.gain_margin_floor_db": 0.0,
+                        "control.phase_margin_floor_deg": 0.0})
+    with pytest.raises(b.DesignCheckError, match=r"unstable at h = 0\.01 s under the jacobi timing class \(spectral "
                                                  r"radius 1\.200000.*narrow \[fmu\] step_range"):
-        b.build(load_default({"mesh.chordwise": 4, "mesh.spanwise": 12}), tmp_path / "out", progress=lambda *_: None)
+        b.build(cfg, tmp_path / "out", progress=lambda *_: None)
     assert not (tmp_path / "out" / "smartwing_controller.fmu").exists()

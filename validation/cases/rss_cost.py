@@ -2,7 +2,8 @@
 
 The closed loop x' = (I + B K)^-1 A x of the reduced default wing is integrated from x0
 with an explicit 8th-order Runge-Kutta method (DOP853, rtol 1e-12) together with
-J' = x'^T (Q + K^T R K) x' over 40 times the slowest closed-loop time constant (the
+J' = x'^T (Q + K^T R K) x' + x^T Qx x (Qx: the case's roll-rate and modal-energy weights,
+zero in the paper) over 40 times the slowest closed-loop time constant (the
 remaining cost is below e^-80 of the start).  Independent of the Riccati algebra, the
 integral must equal x0^T S x0 (paper Eqs 115-119); tolerance 1e-4 relative (the issue's),
 far above the integrator's error.
@@ -28,6 +29,7 @@ def run(fast: bool = False) -> CaseResult:
     Acl = d.closed_loop
     W = d.Q + d.K.T @ d.R @ d.K
     n = Acl.shape[0]
+    Qx = d.Qx if d.Qx is not None else np.zeros((n, n))
     x0 = np.zeros(n)
     x0[0] = -red.roll_rate                       # start at rest: dP = -P_d
     x0[1:1 + red.n_modes] = 1e-3                 # and a disturbance of every mode
@@ -36,7 +38,7 @@ def run(fast: bool = False) -> CaseResult:
     def rhs(t, z):
         x = z[:n]
         xd = Acl @ x
-        return np.concatenate([xd, [xd @ W @ xd]])
+        return np.concatenate([xd, [xd @ W @ xd + x @ Qx @ x]])
 
     sol = solve_ivp(rhs, (0.0, t_end), np.concatenate([x0, [0.0]]), method="DOP853", rtol=1e-12, atol=1e-14)
     _LAST[fast] = (sol.t, sol.y[-1], float(x0 @ d.S @ x0))
@@ -56,7 +58,7 @@ def plots(result: CaseResult, out_dir) -> list:
     t, J, J_ric = _LAST[fast]
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4))
-    ax.plot(t, J, label="integral of x'^T (Q + K^T R K) x' dt")
+    ax.plot(t, J, label="integral of x'^T (Q + K^T R K) x' + x^T Qx x dt")
     ax.axhline(J_ric, color="k", ls="--", label="x0^T S x0 (Riccati)")
     ax.set_xscale("symlog", linthresh=1e-2)
     ax.set_xlabel("time [s]")
