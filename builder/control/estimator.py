@@ -331,17 +331,29 @@ def truth_closed_loop(plant: ReducedModel, sensors: SensorModel | None, est: Est
     Gauss-Seidel: u_k = c_k, state [x_k, x^_{k-1}, u_{k-1}]; Jacobi: u_{k+1} = c_k, state
     [x_k, x^_{k-1}, u_{k-1}, u_k]."""
     Ap, Bp, _, Ae, Xi_x, Xi_u, Kc = _loop_parts(plant, sensors, est, loop, design)
-    Phip, Gamp = zoh(Ap, Bp, loop.h)
+    return sampled_loop_matrix(Ap, Bp, Ae, Xi_x, Xi_u, Kc, loop.K_u, loop.h, loop.master)
+
+
+def sensor_loop_matrix(system: SensorSystem, Ae, Ly, Bh, Kc, K_u, h: float, master: str) -> np.ndarray:
+    """truth_closed_loop of a plant's SensorSystem and a controller given as arrays (the
+    recursion x^_k = Ae x^_{k-1} + Ly y_k + Bh u_{k-1}, c_k = -Kc x^_k - K_u c_{k-1}): the
+    nominal controller FMU on a perturbed plant (builder.study, mode "robustness")."""
+    return sampled_loop_matrix(system.A, system.B, Ae, Ly @ system.C, Ly @ system.D + Bh, Kc, K_u, h, master)
+
+
+def sampled_loop_matrix(Ap, Bp, Ae, Xi_x, Xi_u, Kc, K_u, h: float, master: str) -> np.ndarray:
+    """The one-step matrix of truth_closed_loop from its parts."""
+    Phip, Gamp = zoh(Ap, Bp, h)
     m = Bp.shape[1]
     nx, ne_x = Ap.shape[0], Ae.shape[0]
     Z = np.zeros
-    if loop.master == "gauss-seidel":
+    if master == "gauss-seidel":
         Xi = np.hstack([Xi_x, Ae, Xi_u])                              # x^_k on [x_k, x^_{k-1}, u_{k-1}]
-        U = -Kc @ Xi - np.hstack([Z((m, nx + ne_x)), loop.K_u])
+        U = -Kc @ Xi - np.hstack([Z((m, nx + ne_x)), K_u])
         top = np.hstack([Phip, Z((nx, ne_x + m))]) + Gamp @ U
         return np.vstack([top, Xi, U])
     Xi = np.hstack([Xi_x, Ae, Xi_u, Z((ne_x, m))])                    # on [x_k, x^_{k-1}, u_{k-1}, u_k]
-    U = -Kc @ Xi - np.hstack([Z((m, nx + ne_x + m)), loop.K_u])
+    U = -Kc @ Xi - np.hstack([Z((m, nx + ne_x + m)), K_u])
     return np.vstack([np.hstack([Phip, Z((nx, ne_x + m)), Gamp]), Xi,
                       np.hstack([Z((m, nx + ne_x + m)), np.eye(m)]), U])
 

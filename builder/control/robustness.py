@@ -1,5 +1,9 @@
 """The nominal controller on a perturbed plant: the closed-loop algebra of the robustness
-studies (builder.study, mode "robustness").
+studies (builder.study, mode "robustness").  With [control] feedback = "sensors" (the
+default) the study also closes the controller FMU's own sensor loop (its Kalman filter
+and sampled law at [fmu] step_size, both timing classes) around each perturbed wing's truth
+plant with the sensors' low-passes (sensor_loop_controller, sensor_loop_spectral_radius);
+the paper's state-derivative loops below stay beside it.
 
 The controller measures the plant's motion through its modal filter
 chi_nom = L_nom^T M_nom q, so a perturbed plant q = T_p chi_p is seen as chi_nom = W chi_p,
@@ -36,12 +40,49 @@ def nominal_controller(cfg: WingConfig) -> dict:
            "B": rss.B, "filter": filt, "n_modes": red.n_modes, "n_free": model.n_free,
            "closed_loop_max_real_per_s": float(np.linalg.eigvals(rss.closed_loop).real.max()),
            "sampled_spectral_radius": loop.spectral_radius}
+    nom["sensor_loop"] = sensor_loop_controller(cfg, model) if cfg.control.feedback == "sensors" else None
     digest = hashlib.sha256()
     for k in ("K", "K_x", "K_u", "A", "B", "filter"):
         digest.update(np.ascontiguousarray(nom[k]).tobytes())
+    for per in (nom["sensor_loop"] or {}).values():
+        for k in ("Ae", "Ly", "Bh", "Kc", "K_u"):
+            digest.update(np.ascontiguousarray(per[k]).tobytes())
     digest.update(f"{loop.h}{loop.master}".encode())
     nom["hash"] = digest.hexdigest()
     return nom
+
+
+def sensor_loop_controller(cfg: WingConfig, model) -> dict:
+    """The nominal controller FMU as it runs at [fmu] step_size (its Kalman filter on the
+    sensors and its sampled law, designed for each timing class), as plain arrays for the
+    workers: {class: {Ae, Ly, Bh, Kc, K_u, h}} of the recursion x^_k = Ae x^_{k-1} +
+    Ly y_k + Bh u_{k-1}, c_k = -Kc x^_k - K_u c_{k-1} (builder.control.estimator)."""
+    from ..config import MASTERS
+    from ..control.design import design_controller, loop_for
+    from ..control.estimator import estimator_gain
+    des = design_controller(cfg, model)
+    out = {}
+    for m in MASTERS:
+        loop, est = loop_for(cfg, des, cfg.fmu.step_size, m)
+        Ae, Ly, Bh = est.recursion()
+        out[m] = {"Ae": Ae, "Ly": Ly, "Bh": Bh, "Kc": estimator_gain(loop, des.reduced.n_modes, est.n_modes,
+                                                                     est.n_states),
+                  "K_u": loop.K_u, "h": loop.h}
+    return out
+
+
+def sensor_loop_spectral_radius(cfg: WingConfig, model, nom: dict) -> dict:
+    """{class: spectral radius} of the nominal controller FMU (sensor_loop_controller) on the
+    perturbed wing: its own truth plant ([fmu] plant_modes, default every mode below 200 Hz)
+    with the sensors' low-passes, the controller not redesigned."""
+    from ..control.design import truth_and_design
+    from ..control.estimator import sensor_loop_matrix
+    from ..control.sensors import sensor_model, sensor_system
+    plant, _, _ = truth_and_design(cfg, model)
+    system = sensor_system(plant, sensor_model(cfg, model))
+    return {m: float(np.abs(np.linalg.eigvals(sensor_loop_matrix(system, c["Ae"], c["Ly"], c["Bh"], c["Kc"], c["K_u"],
+                                                                 c["h"], m))).max())
+            for m, c in nom["sensor_loop"].items()}
 
 
 def measurement_map(W: np.ndarray) -> np.ndarray:

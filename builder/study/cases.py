@@ -161,6 +161,15 @@ def _robustness_outputs(cfg: WingConfig, model, nom: dict) -> dict:
     out["stable"] = bool(out["closed_loop_max_real_reduced_per_s"] < 0 and
                          out["closed_loop_max_real_higher_order_per_s"] < 0 and
                          out["sampled_spectral_radius_reduced"] < 1 and out["sampled_spectral_radius_higher_order"] < 1)
+    if nom.get("sensor_loop"):
+        # the controller FMU's own loop: its filter and law on the perturbed wing's sensors
+        from ..control.robustness import sensor_loop_spectral_radius
+        rho = sensor_loop_spectral_radius(cfg, model, nom)
+        for m, r in rho.items():
+            out[f"sensor_loop_spectral_radius_{m.replace('-', '_')}"] = r
+        out["sensor_loop_stable"] = bool(max(rho.values()) < 1.0)
+        out["state_feedback_stable"] = out["stable"]
+        out["stable"] = out["sensor_loop_stable"]
     return out
 
 

@@ -250,6 +250,12 @@ values = [2.0]
     assert row["modal_filter_deviation"] < 1e-10             # W = L^T M T = I
     assert row["closed_loop_max_real_reduced_per_s"] == pytest.approx(nom["closed_loop_max_real_per_s"], rel=1e-9)
     assert row["sampled_spectral_radius_reduced"] == pytest.approx(nom["sampled_spectral_radius"], rel=1e-12)
+    # the controller FMU's sensor loop on the nominal wing is the design's truth-plant loop
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.control.design import design_controller
+    truth = design_controller(cfg, build_aeroelastic(cfg)).truth["spectral_radius"]
+    assert row["sensor_loop_spectral_radius_gauss_seidel"] == pytest.approx(truth, rel=1e-9)
+    assert row["sensor_loop_stable"] and row["stable"]
     assert (tmp_path / "out" / "robustness_scatter.png").is_file()
 
 
