@@ -235,13 +235,12 @@ SENSOR_FILTERS = ("butterworth", "none")
 DEFAULT_SENSOR_FILTER = {"accelerometer": (4, 30.0), "gyro": (2, 30.0), "angular_accelerometer": (4, 30.0)}
 """(order, cutoff [Hz]) of a sensor entry's Butterworth low-pass when it gives none
 (docs/model.md, "Sensor dynamics"): 4th order at 30 Hz for the accelerometers, 2nd order
-at 30 Hz for the gyro.  30 Hz is above the design modes' band that the filter must pass
-with a phase the estimator models (the flutter pair at 5.3 Hz, bending and torsion up to
-24.8 Hz) and low enough that the modes the controller does not model are gain-stabilised
-for any richer wing: |H| = (30/f)^4 is 4e-4 at the first unmodelled mode (215 Hz) of the
-default wing and 1.3e-3 at the Nyquist frequency of the coarsest served step... of 0.5-20 ms
-only at the fine end: at 20 ms the Nyquist frequency (25 Hz) is below the cutoff and the
-filter cannot prevent aliasing (docs/model.md)."""
+at 30 Hz for the gyro.  30 Hz passes the design band with a phase the estimator models
+(the flutter pair at 5.3 Hz, bending and torsion up to 43 Hz) and gain-stabilises the modes
+the estimator does not model, for any richer wing: |H| = (30/f)^4 is 3.8e-4 at the first
+unmodelled mode of the default wing (215 Hz).  It cannot prevent aliasing at the coarse
+end of the served steps (the Nyquist frequency of 10 ms is 50 Hz): there the estimator
+trusts each sample less (builder.control.estimator.SAMPLE_NOISE_STEP_S)."""
 PLANT_MODES_LADDER = (30, 60, 120)
 """Truth plants of the stability ladder (item 2 of issue "A controller that holds against the
 real wing"), besides every mode below TRUTH_MODES_BELOW_HZ."""
