@@ -264,12 +264,14 @@ def _design_digest(cfg: WingConfig, des: ControllerDesign) -> str:
     return d.hexdigest()
 
 
-def loop_for(cfg: WingConfig, des: ControllerDesign, h: float, timing: str):
-    """(sampled law, estimator) the controller FMU designs for step h under the timing class."""
+def loop_for(cfg: WingConfig, des: ControllerDesign, h: float, timing: str, est: Estimator | None = None):
+    """(sampled law, estimator) the controller FMU designs for step h under the timing class
+    (est: the estimator at h when the caller has it; it does not depend on the class)."""
     A, B = des.reduced.state_matrices()
     loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, timing, des.state_weight)
-    est = (make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
-                          cfg.control.process_noise) if des.estimator is not None else None)
+    if est is None and des.estimator is not None:
+        est = make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
+                             cfg.control.process_noise)
     return loop, est
 
 
@@ -298,7 +300,8 @@ def _robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
     from .estimator import truth_margins
     h = cfg.fmu.step_size
     ladder, margins, responses = [], {}, {}
-    loops = {m: loop_for(cfg, des, h, m) for m in MASTERS}
+    est = loop_for(cfg, des, h, MASTERS[0])[1]                     # one filter serves both classes
+    loops = {m: loop_for(cfg, des, h, m, est) for m in MASTERS}
     for plant in des.ladder:
         row = {"modes": plant.n_modes, "highest_frequency_Hz": float(plant.frequencies_hz.max())}
         for m, (loop, est) in loops.items():

@@ -311,7 +311,8 @@ def _loop_parts(plant: ReducedModel, sensors: SensorModel | None, est: Estimator
     """(A_p, B_p, system or None, Ae, Xi_x, Xi_u, Kc): the plant (with the sensors' low-passes)
     and the controller's recursion x^_k = Ae x^_{k-1} + Xi_x x_k + Xi_u u_{k-1}, c_k = -Kc x^_k - K_u c_{k-1}."""
     if est is None:
-        return (*_state_law(plant, loop, design)[:2], None, *_state_law(plant, loop, design)[2:])
+        Ap, Bp, Ae, Xi_x, Xi_u, Kc = _state_law(plant, loop, design)
+        return Ap, Bp, None, Ae, Xi_x, Xi_u, Kc
     system = plant_system(plant, sensors, est)
     Ae, Ly, Bh = est.recursion()
     Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
@@ -483,8 +484,10 @@ def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loo
     around the worst points, the loop response for the plots, and the bound of the plant's
     unstable poles."""
     from .margins import disk_margin_bound, disk_margins, frequency_grid, loop_response, refine_grid
-    Ap, Bp, system, Ae, _, _, Kc = _loop_parts(plant, sensors, est, loop, design)
-    _, Ly, Bh = est.recursion()
+    system = plant_system(plant, sensors, est)
+    Ap, Bp = system.A, system.B
+    Ae, Ly, Bh = est.recursion()
+    Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
     gyro = next((k for k, s in enumerate(sensors.specs) if s.kind == "gyro"), None) if not est.ideal else None
     lam = np.linalg.eigvals(Ap)
     f = frequency_grid(loop.h, (lam, np.log(np.linalg.eigvals(Ae).astype(complex) + 1e-300) / loop.h), points)
