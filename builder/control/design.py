@@ -231,10 +231,9 @@ def served_steps_map(cfg: WingConfig, des: ControllerDesign, steps: tuple[float,
     sensor_loop = des.estimator is not None and not des.estimator.ideal
     plant = des.ladder[-1] if des.ladder and sensor_loop else des.truth_plant
     for h in grid:
-        est = (make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
-                              cfg.control.process_noise) if des.estimator is not None else None)
+        est = estimator_at(cfg, des, h)
         for m in rho:
-            loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, m, des.state_weight)
+            loop, _ = loop_for(cfg, des, h, m, est)
             rho[m].append(truth_stability(plant, des.sensors, est, loop, des.reduced)["spectral_radius"])
     worst = max(max(r) for r in rho.values())
     return {"grid_s": grid, "spectral_radius": rho, "worst": worst, "stable": worst < 1.0,
@@ -264,15 +263,21 @@ def _design_digest(cfg: WingConfig, des: ControllerDesign) -> str:
     return d.hexdigest()
 
 
+def estimator_at(cfg: WingConfig, des: ControllerDesign, h: float) -> Estimator | None:
+    """The estimator the controller FMU designs for step h (the same for both timing classes);
+    None for state feedback."""
+    if des.estimator is None:
+        return None
+    return make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
+                          cfg.control.process_noise)
+
+
 def loop_for(cfg: WingConfig, des: ControllerDesign, h: float, timing: str, est: Estimator | None = None):
     """(sampled law, estimator) the controller FMU designs for step h under the timing class
-    (est: the estimator at h when the caller has it; it does not depend on the class)."""
+    (est: the estimator at h when the caller has it, estimator_at)."""
     A, B = des.reduced.state_matrices()
     loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, timing, des.state_weight)
-    if est is None and des.estimator is not None:
-        est = make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
-                             cfg.control.process_noise)
-    return loop, est
+    return loop, est if est is not None else estimator_at(cfg, des, h)
 
 
 def robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
@@ -300,7 +305,7 @@ def _robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
     from .estimator import truth_margins
     h = cfg.fmu.step_size
     ladder, margins, responses = [], {}, {}
-    est = loop_for(cfg, des, h, MASTERS[0])[1]                     # one filter serves both classes
+    est = estimator_at(cfg, des, h)                                 # one filter serves both classes
     loops = {m: loop_for(cfg, des, h, m, est) for m in MASTERS}
     for plant in des.ladder:
         row = {"modes": plant.n_modes, "highest_frequency_Hz": float(plant.frequencies_hz.max())}

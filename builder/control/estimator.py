@@ -382,12 +382,10 @@ def truth_stability(plant: ReducedModel, sensors: SensorModel | None, est: Estim
             "estimator_modes": est.n_modes if est is not None else design.n_modes}
 
 
-def start_state(plant: ReducedModel, sensors: SensorModel | None, est: Estimator, x0: np.ndarray) -> np.ndarray:
+def start_state(system: SensorSystem, x0: np.ndarray) -> np.ndarray:
     """The plant's full state from x0 = [dP, chi, chi'] (n_p): every low-pass at the steady
     state of its signal, as the plant FMU starts (voltages at the trim)."""
-    system = plant_system(plant, sensors, est)
-    nb = system.n_base
-    return np.concatenate([x0, system.steady[:, :nb] @ x0])
+    return np.concatenate([x0, system.steady[:, :system.n_base] @ x0])
 
 
 def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: SampledLoop, design: ReducedModel,
@@ -411,7 +409,7 @@ def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: Sa
     u = np.empty((steps, m))
     xe = np.empty((steps, est.n_states))
     ys = np.empty((steps, ns))
-    x = start_state(plant, sensors, est, np.asarray(x0, dtype=float))
+    x = start_state(system, np.asarray(x0, dtype=float))
     xs[0] = x[:nb]
     held = prev = np.zeros(m)
     w_held = np.zeros(ns)
@@ -431,14 +429,15 @@ def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: Sa
 
 
 def noise_response(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: SampledLoop,
-                   design: ReducedModel) -> dict:
+                   design: ReducedModel, covariance: bool = False) -> dict:
     """Steady-state standard deviations of the roll rate [rad/s] and of the voltages [V]
     that the sensor noise alone drives in the truth-plant loop (truth_closed_loop with the
     sensors' white noise w_k ~ N(0, diag(N_i^2 / (2h))) held over each step as the plant
     FMU's noise inputs: through a sensor's low-pass (Gamma_w w_k) or at the next sample
     (D_noise)): the covariance X of the loop state solves X = M X M^T + E R E^T (discrete
     Lyapunov), E the noise's entry into [x_k, x^_{k-1}, u_{k-1}(, u_k)] (Smith's doubling).
-    inf when the loop is unstable."""
+    inf when the loop is unstable.  covariance: also the loop's one-step matrix M and the
+    steady covariance X of its state (for the statistics of a finite record)."""
     M = truth_closed_loop(plant, sensors, est, loop, design)
     ne = loop.K_x.shape[0]
     if est.ideal:
@@ -473,8 +472,9 @@ def noise_response(plant: ReducedModel, sensors: SensorModel, est: Estimator, lo
         Ak = Ak @ Ak
         if np.abs(Ak).max() < 1e-20:
             break
-    return {"roll_rate_std_rad_per_s": float(np.sqrt(max(X[0, 0], 0.0))),
-            "voltage_std_V": [float(np.sqrt(max(v, 0.0))) for v in np.diag(X)[iu]]}
+    out = {"roll_rate_std_rad_per_s": float(np.sqrt(max(X[0, 0], 0.0))),
+           "voltage_std_V": [float(np.sqrt(max(v, 0.0))) for v in np.diag(X)[iu]]}
+    return {**out, "loop_matrix": M, "covariance": X} if covariance else out
 
 
 def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: SampledLoop,

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from builder.control.design import loop_for
-from builder.control.estimator import noise_response, truth_closed_loop
+from builder.control.estimator import noise_response
 
 from ..common import CaseResult, wing_design
 from .cosim_roll import fmu_dir
@@ -55,21 +55,11 @@ def _std_error_of_std(M: np.ndarray, X0: np.ndarray, row: int, n: int, lags: int
     return float(0.5 * np.sqrt(var_s2) / r0)
 
 
-def _covariance(M, E):
-    X, Ak = E, M
-    for _ in range(60):
-        X = X + Ak @ X @ Ak.T
-        Ak = Ak @ Ak
-        if np.abs(Ak).max() < 1e-20:
-            break
-    return X
-
-
 def run(fast: bool = False) -> CaseResult:
     from builder.fmi.cosim import cosimulate
     cfg, model, des = wing_design(False)
     h = cfg.fmu.step_size
-    pred = noise_response(des.truth_plant, des.sensors, des.estimator, des.loop, des.reduced)
+    pred = noise_response(des.truth_plant, des.sensors, des.estimator, des.loop, des.reduced, covariance=True)
     sim_s = SIM_S                              # fast too: a shorter record cannot hold 5 % (about 4 s of run)
     res = cosimulate(fmu_dir(), sim_s, h, noise_seed=SEED)
     t = res.time
@@ -79,16 +69,8 @@ def run(fast: bool = False) -> CaseResult:
     for i in range(len(pred["voltage_std_V"])):
         v = res[f"V[{i + 1}]"][keep]
         volts.append(float(np.std(v[np.isfinite(v)])))          # the last instant has no voltage held after it
-    # the sampling error of the roll-rate std, from the loop's autocovariance (noise-free part irrelevant)
-    M = truth_closed_loop(des.truth_plant, des.sensors, des.estimator, des.loop, des.reduced)
-    from builder.control.estimator import plant_system
-    from builder.control.sampled import zoh
-    system = plant_system(des.truth_plant, des.sensors, des.estimator)
-    m = system.B.shape[1]
-    _, G = zoh(system.A, np.hstack([system.B, system.B_noise]), h)
-    Ew = np.vstack([G[:, m:], np.zeros((M.shape[0] - system.n_states, G.shape[1] - m))])
-    W = Ew @ np.diag(des.sensors.noise_std(h) ** 2) @ Ew.T
-    X = _covariance(M, W)
+    # the sampling error of the roll-rate std, from the loop's own autocovariance
+    M, X = pred.pop("loop_matrix"), pred.pop("covariance")
     n = int(keep.sum())
     se_roll = _std_error_of_std(M, X, 0, n)
     tol_roll = max(TOLERANCE, 3 * se_roll)
