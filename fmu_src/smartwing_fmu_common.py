@@ -36,6 +36,27 @@ from pythonfmu.variables import Boolean, Integer, Real
 
 
 # ----------------------------------------------------------------------------------
+# The 1976 standard atmosphere (the plant's flight inputs; builder/config/atmosphere.py)
+# ----------------------------------------------------------------------------------
+
+_ATMOSPHERE = ((0.0, 288.15, -0.0065, 101325.0), (11000.0, 216.65, 0.0, 22632.06), (20000.0, 216.65, 0.001, 5474.889),
+               (32000.0, 228.65, 0.0028, 868.0187), (47000.0, 270.65, 0.0, 110.9063),
+               (51000.0, 270.65, -0.0028, 66.93887), (71000.0, 214.65, -0.002, 3.956420))
+
+
+def atmosphere(z: float) -> tuple[float, float]:
+    """(density [kg/m^3], speed of sound [m/s]) at geometric altitude z [m], 0 to 86 km: the
+    builder's builder.config.atmosphere (the same seven layers), which this runtime may not
+    import."""
+    g0, R, M0, gamma, r0 = 9.80665, 8.31432, 0.0289644, 1.4, 6356766.0
+    H = r0 * z / (r0 + z)
+    Hb, Tb, Lb, pb = next(layer for layer in reversed(_ATMOSPHERE) if H >= layer[0])
+    T = Tb + Lb * (H - Hb)
+    p = pb * math.exp(-g0 * M0 * (H - Hb) / (R * Tb)) if Lb == 0.0 else pb * (Tb / T) ** (g0 * M0 / (R * Lb))
+    return p * M0 / (R * T), math.sqrt(gamma * R * T / M0)
+
+
+# ----------------------------------------------------------------------------------
 # Matrix exponential and zero-order hold
 # ----------------------------------------------------------------------------------
 

@@ -26,14 +26,28 @@ change them.
 The start: x0 = x0_map p + x0_offset, p = [roll_angle_0, roll_rate_0, chi_0, chi_dot_0] (each
 low-pass at the steady state of its signal).
 
-Data: resources/plant.npz (A, B, c, V_trim, C_out, D_out, y0, x0_map, x0_offset,
-roll_rate_design) and
+Flight envelope (docs/model.md, "Flight envelope"; n_terms P = 5): every array above is
+affine in the flight basis of the inputs mach and altitude (held over a step like V),
+
+    X(mach, z) = sum_k phi_k X_k,  phi = [1, theta_K / theta_K,ref, theta_C / theta_C,ref,
+                                          theta_a / theta_a,ref, U_ref / U],
+    theta_K = 2 q / beta,  theta_C = 2 q (M^2 - 2) / (beta^3 U),  theta_a = 2 q / (beta U),
+
+q = rho U^2 / 2 and U = M a from the 1976 standard atmosphere at the geometric altitude z.
+The arrays and (Phi, Gamma) are computed again whenever the held condition changes (cached
+per h and condition); a condition outside the envelope is refused with a message naming
+the input.  P = 1: the arrays as they are.
+
+Data: resources/plant.npz (A, B, c, V_trim, C_out, D_out, y0, x0_map, x0_offset, each as P
+stacked blocks, roll_rate_design, n_terms, envelope, flight_reference) and
 resources/variables.json.  Runtime: standard library, numpy, pythonfmu.
 """
 
 import importlib.util
 import sys
 from pathlib import Path
+
+import math
 
 import numpy as np
 
@@ -62,17 +76,27 @@ class SmartwingPlant(_common.TableSlave):
     hidden_state = ("x",)        # the inputs (V) are registered values, saved with them
     CACHE = 8
 
+    TERMS = ("A", "B", "c", "V_trim", "C_out", "D_out", "y0", "x0_map", "x0_offset")
+
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         d = _common.load_data(self.resources, "plant.npz")
-        self.A, self.B, self.c = d["A"], d["B"], d["c"]
-        self.V_trim, self.C_out, self.D_out, self.y0 = d["V_trim"], d["C_out"], d["D_out"], d["y0"]
+        self.P = int(d["n_terms"][0]) if "n_terms" in d else 1
+        if self.P not in (1, 5):
+            raise ValueError(f"plant data: n_terms = {self.P}, 1 or 5 expected")
+        # the terms, (P, rows[, cols]) each
+        self.terms = {k: np.asarray(d[k], dtype=float).reshape((self.P, -1) + np.shape(d[k])[1:]) for k in self.TERMS}
+        self.envelope = np.asarray(d["envelope"], dtype=float) if self.P > 1 else None
+        self.reference = np.asarray(d["flight_reference"], dtype=float) if self.P > 1 else None
+        self.condition = None
+        self._assemble_terms(np.ones(1))
         self.P_d = float(d["roll_rate_design"])
-        self.x0_map, self.x0_offset = d["x0_map"], d["x0_offset"]
         self.N, self.ne = self.B.shape
         self.n = (self.x0_map.shape[1] - 2) // 2
         names = [v["name"] for v in self.table]
-        self.in_ix = np.array([i for i, v in enumerate(self.table) if v["causality"] == "input"])
+        self.flight_ix = [names.index(k) for k in ("mach", "altitude")] if self.P > 1 else []
+        self.in_ix = np.array([i for i, v in enumerate(self.table) if v["causality"] == "input"
+                               and i not in self.flight_ix])
         self.p_x0 = np.array([names.index(k) for k in ["roll_angle_0", "roll_rate_0"] +
                               [f"chi_0[{i + 1}]" for i in range(self.n)] +
                               [f"chi_dot_0[{i + 1}]" for i in range(self.n)]], dtype=int)
@@ -80,11 +104,44 @@ class SmartwingPlant(_common.TableSlave):
         self._u = np.ones(self.ne + 1)       # [dV; 1], reused every step
         self._xn = np.zeros(self.N)
         self._cache = {}
-        self.B_aug = np.column_stack([self.B, self.c])
         self.index_ix = names.index("sample_index")
         self.y_ix = np.array([i for i in self.output_ix if names[i] != "sample_index"], dtype=int)
 
+    def _assemble_terms(self, phi):
+        for k, X in self.terms.items():
+            setattr(self, k, np.tensordot(phi, X[:phi.size], axes=1) if self.P > 1 else X[0].copy())
+        self.B_aug = np.column_stack([self.B, self.c])
+
+    def flight_error(self):
+        """The message naming an input outside the envelope, or None."""
+        if self.P == 1:
+            return None
+        (m_lo, m_hi, z_lo, z_hi), (mach, z) = self.envelope, self.values[self.flight_ix]
+        if not m_lo <= mach <= m_hi:
+            return f"input mach = {mach:g} is outside the envelope [{m_lo:g}, {m_hi:g}] of this plant FMU"
+        if not z_lo <= z <= z_hi:
+            return f"input altitude = {z:g} m is outside the envelope [{z_lo:g}, {z_hi:g}] m of this plant FMU"
+        return None
+
+    def _assemble(self):
+        """The arrays at the inputs' flight condition, when it changed (inside the envelope)."""
+        if self.P == 1 or self.flight_error() is not None:
+            return
+        mach, z = (float(v) for v in self.values[self.flight_ix])
+        if self.condition == (mach, z):
+            return
+        rho, a = _common.atmosphere(z)
+        U = mach * a
+        q, beta = 0.5 * rho * U * U, math.sqrt(mach * mach - 1.0)
+        r = self.reference
+        phi = np.array([1.0, 2 * q / beta / r[0],
+                        2 * q * (mach * mach - 2) / (beta ** 3 * U) / r[1] if r[1] != 0 else 0.0,
+                        2 * q / (beta * U) / r[2], r[3] / U])
+        self._assemble_terms(phi)
+        self.condition = (mach, z)
+
     def reset_state(self):
+        self._assemble()
         self.x = self.x0_map @ self.values[self.p_x0] + self.x0_offset
         self._latch()
         self.values[self.index_ix] = 0.0
@@ -94,14 +151,19 @@ class SmartwingPlant(_common.TableSlave):
         self.values[self.y_ix] = self.C_out @ self.x + self.D_out @ dV + self.y0
 
     def _matrices(self, h):
-        m = self._cache.get(h)
+        key = (h, self.condition)
+        m = self._cache.get(key)
         if m is None:
             if len(self._cache) >= self.CACHE:
                 self._cache.clear()
-            m = self._cache[h] = _common.zoh(self.A, self.B_aug, h)
+            m = self._cache[key] = _common.zoh(self.A, self.B_aug, h)
         return m
 
     def advance(self, t, h):
+        bad = self.flight_error()
+        if bad is not None:
+            return bad
+        self._assemble()
         Phi, Gamma = self._matrices(h)
         np.subtract(self.values[self.in_ix], self.V_trim, out=self._u[:-1])
         np.dot(Phi, self.x, out=self._xn)

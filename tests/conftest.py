@@ -75,3 +75,21 @@ def default_build(tmp_path_factory):
     out = tmp_path_factory.mktemp("default_build") / "fmus"
     build(config.load_default(), out, progress=lambda *_: None)
     return out
+
+
+@pytest.fixture(scope="session")
+def python_build(tmp_path_factory):
+    """The default case built with the pythonfmu backend (shared read-only, as default_build)."""
+    from builder.fmi.build import build
+    out = tmp_path_factory.mktemp("python_build") / "fmus"
+    build(config.load_default(), out, progress=lambda *_: None, backend="python")
+    return out
+
+
+@pytest.fixture(scope="session")
+def fmi3_build(tmp_path_factory):
+    """The default case built as FMI 3.0 (native backend; shared read-only, as default_build)."""
+    from builder.fmi.build import build
+    out = tmp_path_factory.mktemp("fmi3_build") / "fmus"
+    build(config.load_default({"fmu.fmi_version": 3}), out, progress=lambda *_: None, backend="native")
+    return out

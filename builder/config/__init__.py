@@ -23,7 +23,7 @@ from .case import (
     MASTERS, MODELS, ORDERINGS, TIMING_CLASS, PISTON_THEORY_MIN_MACH, PLANT_MODES_BELOW_HZ, PLANT_MODES_FACTOR, PLANT_MODES_LADDER, POLINGS,
     SENSOR_KINDS, DEFAULT_SENSOR_FILTER, SENSOR_FILTERS, TRUTH_MODES_BELOW_HZ,
     SENSOR_UNITS, SIDES, SKEW_RANGE_DEG, STATION_TOL, TOP_LEVEL, AeroSpec, Boundary, ControlSpec, DampingSpec,
-    Electrode, FlightCondition, FmuSpec, Geometry, Layer, MeshSpec, ReductionSpec, RollSpec, SensorSpec, WingConfig,
+    Electrode, EnvelopeSpec, ENVELOPE_LIMITS, FlightCondition, FmuSpec, Geometry, Layer, MeshSpec, ReductionSpec, RollSpec, SensorSpec, WingConfig,
     default_sensors)
 from .library import Material
 from .parse import DEFAULT_CASE, default_path, from_dict, load, load_default, load_paper_mesh, shipped_case

@@ -343,6 +343,29 @@ class FmuSpec:
     step_range: tuple = (5e-4, 1e-2)
 
 
+@dataclass(frozen=True)
+class EnvelopeSpec:
+    """The flight envelope the FMUs serve ([envelope]; docs/model.md, "Flight envelope").
+    mach: [M_min, M_max] [-]; altitude: [z_min, z_max] [m, geometric, 1976 standard
+    atmosphere]; the reference [flight] condition inside both.  grid: (n_mach, n_altitude)
+    frozen points of the envelope map (builder.control.envelope, `smartwing envelope`), each range split
+    evenly; map_margin: how far beyond the envelope the map looks, as a fraction of each
+    range on either side.  enabled = False (no [envelope] section): the FMUs hold the
+    [flight] condition only, as before."""
+
+    mach: tuple = (1.6, 2.0)
+    altitude: tuple = (30000.0, 46000.0)
+    grid: tuple = (5, 9)
+    map_margin: float = 0.25
+    enabled: bool = False
+
+
+ENVELOPE_LIMITS = {"mach": (1.6, 6.0), "altitude": (0.0, 86000.0)}
+"""The widest [envelope] ranges: piston theory from Mach 1.6 (PISTON_THEORY_MIN_MACH; its
+aerodynamic damping changes sign at sqrt(2)) to 6 (beyond it real-gas effects); the 1976
+standard atmosphere's 0 to 86 km."""
+
+
 PLANT_MODES_BELOW_HZ = 200.0
 """[fmu] plant_modes = 0 (the default): the plant FMU (the truth plant) keeps every modal
 coordinate below this in-vacuo-like frequency |lambda|^(1/2) / 2 pi, and at least
@@ -373,6 +396,7 @@ class WingConfig:
     damping: DampingSpec = DampingSpec()
     fmu: FmuSpec = FmuSpec()
     sensors: tuple[SensorSpec, ...] = ()
+    envelope: EnvelopeSpec = EnvelopeSpec()
 
     @property
     def voltage_limit(self) -> float:
@@ -398,5 +422,5 @@ class WingConfig:
 
 
 TOP_LEVEL = ("case", "geometry", "mesh", "layers", "electrodes", "boundary", "materials", "flight", "aero",
-             "roll", "damping", "reduction", "control", "fmu", "sensors")
+             "roll", "damping", "reduction", "control", "fmu", "sensors", "envelope")
 DEFAULT_FLIGHT = {"mach": 2.0, "altitude": 11000.0}

@@ -20,7 +20,7 @@ from .atmosphere import Z_MAX, standard_atmosphere
 from .library import Material, load_library, parse_material
 from .case import (
     AeroSpec, Boundary, ControlSpec, DEFAULT_FLIGHT, DEFAULT_NOISE_DENSITY, DampingSpec, ELEMENTS,
-    ESTIMATORS, Electrode, FEEDBACKS, FMI_VERSIONS, FlightCondition, FmuSpec, Geometry, LAWS, Layer,
+    ENVELOPE_LIMITS, ESTIMATORS, Electrode, EnvelopeSpec, FEEDBACKS, FMI_VERSIONS, FlightCondition, FmuSpec, Geometry, LAWS, Layer,
     MASTERS, MODELS, MeshSpec, PISTON_THEORY_MIN_MACH, POLINGS, ReductionSpec, RollSpec,
     SENSOR_FILTERS, DEFAULT_SENSOR_FILTER, SENSOR_KINDS, SENSOR_UNITS, SIDES, SKEW_RANGE_DEG, STATION_TOL, SensorSpec, TOP_LEVEL,
     WingConfig, default_sensors)
@@ -227,11 +227,59 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
                                 f"at least reduction.n_modes = {reduction.n_modes} (the truth plant contains the "
                                 "design model), or 0 for the default"))
     sensors = _parse_sensors(data, geometry if geometry_ok and chord is not None else None, control, problems)
+    envelope = _parse_envelope(data, flight, roll, problems)
 
     if problems:
         raise ConfigError(problems, source)
     return WingConfig(name, description, geometry, mesh, tuple(layers), tuple(electrodes), boundary,
-                      used, source, flight, aero, roll, tuple(warn), reduction, control, damping, fmu, sensors)
+                      used, source, flight, aero, roll, tuple(warn), reduction, control, damping, fmu, sensors,
+                      envelope)
+
+
+def _range(tbl: dict, key: str, default, limits, unit: str, problems: list[Problem]):
+    """A [lo, hi] pair inside limits with lo < hi, or None (a problem recorded)."""
+    v = tbl.get(key, list(default))
+    lo, hi = limits
+    if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v)
+            and lo <= v[0] < v[1] <= hi):
+        problems.append(Problem(f"envelope.{key}", v, f"two numbers [low, high] in {unit} with {lo:g} <= low < "
+                                f"high <= {hi:g}"))
+        return None
+    return float(v[0]), float(v[1])
+
+
+def _parse_envelope(data: dict, flight, roll, problems: list[Problem]) -> EnvelopeSpec:
+    d = EnvelopeSpec()
+    if "envelope" not in data:
+        return d
+    e = _table(data, "envelope", problems)
+    _unknown_keys(e, "envelope", ("mach", "altitude", "grid", "map_margin"), problems)
+    mach = _range(e, "mach", d.mach, ENVELOPE_LIMITS["mach"], "- (Mach number)", problems)
+    alt = _range(e, "altitude", d.altitude, ENVELOPE_LIMITS["altitude"], "m (geometric)", problems)
+    grid = e.get("grid", list(d.grid))
+    if not (isinstance(grid, (list, tuple)) and len(grid) == 2 and all(
+            isinstance(x, int) and not isinstance(x, bool) and 2 <= x <= 64 for x in grid)):
+        problems.append(Problem("envelope.grid", grid, "two integers [n_mach, n_altitude], each in [2, 64]"))
+        grid = d.grid
+    margin = _num(e, "map_margin", "envelope", problems, default=d.map_margin, lo=0.0, hi=2.0,
+                  unit="- (fraction of each range)")
+    if flight is not None:
+        if flight.altitude is None:
+            problems.append(Problem("flight", "density/speed_of_sound",
+                                    "an [envelope] needs the reference [flight] given by altitude (the envelope "
+                                    "is in standard-atmosphere altitude)"))
+        else:
+            for key, v, rng in (("mach", flight.mach, mach), ("altitude", flight.altitude, alt)):
+                if rng is not None and not rng[0] <= v <= rng[1]:
+                    problems.append(Problem(f"flight.{key}", v, f"must lie in envelope.{key} = [{rng[0]:g}, "
+                                            f"{rng[1]:g}] (the reference point of the envelope model)"))
+    if roll is not None and roll.twist_stiffness != "structural":
+        problems.append(Problem("roll.twist_stiffness", roll.twist_stiffness,
+                                "'structural' with an [envelope] (the 'aeroelastic' trim twist is not affine in "
+                                "the dynamic pressure)"))
+    return EnvelopeSpec(mach or d.mach, alt or d.altitude, tuple(int(x) for x in grid),
+                        margin if margin is not None else d.map_margin, True)
 
 
 def _parse_sensors(data: dict, geometry, control: ControlSpec, problems: list[Problem]) -> tuple[SensorSpec, ...]:

@@ -24,7 +24,9 @@ from ..config import MASTERS
 from ..control.estimator import PRIOR_MODAL_VELOCITY, PRIOR_ROLL_RATE, estimator_gain
 from ..control.sampled import continuous_law
 from ..control.sensors import sensor_system
-from .interface import (SAMPLE_INDEX, Variable, controller_variables, plant_variables, sensor_port, value_references)
+from ..control.parametric import flight_condition, flight_parameters, parametric_model
+from ..control.reduction import ReducedModel
+from .interface import (FLIGHT_INPUTS, SAMPLE_INDEX, Variable, controller_variables, plant_variables, sensor_port, value_references)
 
 _GUID_NAMESPACE = uuid.UUID("6c1f3a52-4f7e-4b8e-9a43-2f0d3c5e8b11")
 
@@ -69,8 +71,95 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     W = np.eye(n) if measured_basis is None else np.asarray(measured_basis, dtype=float)
     if W.shape != (n, n):
         raise ValueError(f"measured_basis: shape {W.shape} given, ({n}, {n}) required")
+    # plant_ref: the arrays at the reference [flight] condition; plant: what the FMU ships (with
+    # an [envelope], each array as its affine terms in the flight basis, stacked)
+    plant_ref, structure, state_starts = plant_arrays(model, plant_red, des.sensors, W)
+    plant = dict(plant_ref)
+    if cfg.envelope.enabled:
+        plant.update(envelope_terms(cfg, model, plant_red, des.sensors, W, plant_ref))
+    N, nb = plant_ref["A"].shape[0], 2 + 2 * n
+    V_trim = plant_ref["V_trim"][:ne]
+    ctrl_sensors = sensors if des.estimator is not None else None
+    ideal = des.estimator is not None and des.estimator.ideal
+    ctrl = controller_law(des, red.state_matrices()[1], V_trim / red.roll_rate, cfg.fmu.step_range)
+    env = cfg.envelope if cfg.envelope.enabled else None
+    pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate, sensors, env, model.flight)
+    cv = controller_variables(red.n_modes, red.electrode_names, V_trim, red.roll_rate, ctrl_sensors, ideal)
+    outputs = [v.name for v in pv if v.causality == "output" and v.name != SAMPLE_INDEX]   # the rows of y
+    assert plant_ref["C_out"].shape == (len(outputs), N), "plant output matrix out of step with the variable table"
+    V_names = [v.name for v in pv if v.causality == "input" and v.name not in FLIGHT_INPUTS]   # [V; noise]
+    x0_names = ["roll_angle_0", "roll_rate_0"] + [f"chi_0[{i + 1}]" for i in range(n)] + \
+        [f"chi_dot_0[{i + 1}]" for i in range(n)]
+    terms = int(plant.get("n_terms", [1])[0])
+    flight_names = ["mach", "altitude"] if terms > 1 else [SAMPLE_INDEX, SAMPLE_INDEX]   # unused with one term
+    plant_native = {**{k: plant[k] for k in PLANT_TERMS},
+                    "vr_V": value_references(pv, V_names), "vr_out": value_references(pv, outputs),
+                    "x0_vr": value_references(pv, x0_names),
+                    "vr_sample_index": value_references(pv, [SAMPLE_INDEX]),
+                    "n_terms": np.array([float(terms)]),
+                    "envelope": plant.get("envelope", np.zeros(4)),
+                    "flight_reference": plant.get("flight_reference", np.zeros(4)),
+                    "vr_flight": value_references(pv, flight_names)}
+    start_names = [{x0_names[j] for j in starts} for starts in state_starts]
+    P = terms
+    flight_rows = set()
+    if P > 1:                 # the rows whose numbers, or whose states' starts, change with the flight condition
+        ny = len(outputs)
+        Ct, Dt = plant["C_out"].reshape(P, ny, N), plant["D_out"].reshape(P, ny, -1)
+        y0t = plant["y0"].reshape(P, ny)
+        x0t, x0o = plant["x0_map"].reshape(P, N, -1), plant["x0_offset"].reshape(P, N)
+        state_varies = np.any(x0t[1:] != 0, axis=(0, 2)) | np.any(x0o[1:] != 0, axis=0)
+        for i in range(ny):
+            states = structure[i][0]
+            if np.any(Ct[1:, i]) or np.any(Dt[1:, i]) or np.any(y0t[1:, i]) or any(state_varies[k] for k in states):
+                flight_rows.add(i)
+        C_terms, D_terms = list(Ct), list(Dt)
+    else:
+        C_terms, D_terms = [plant["C_out"]], [plant["D_out"]]
+    pv = _with_dependencies(pv, outputs, C_terms, D_terms, structure, start_names, V_names, flight_rows)
+    if ctrl_sensors is None:
+        nr = red.n_modes
+        m_names = ["roll_acceleration"] + [f"chi_dot[{i + 1}]" for i in range(nr)] + \
+            [f"chi_ddot[{i + 1}]" for i in range(nr)]
+    elif ideal:
+        nr = red.n_modes
+        m_names = ["roll_rate"] + [f"chi[{i + 1}]" for i in range(nr)] + [f"chi_dot[{i + 1}]" for i in range(nr)]
+    else:
+        m_names = [sensor_port(sp.name) for sp in ctrl_sensors]
+    ctrl_native = {**ctrl, "vr_cmd": value_references(cv, ["roll_rate_command"]),
+                   "vr_m": value_references(cv, m_names),
+                   "vr_held": value_references(cv, [f"V_held[{j + 1}]" for j in range(ne)]),
+                   "vr_V": value_references(cv, [f"V[{j + 1}]" for j in range(ne)]),
+                   "vr_compensate": value_references(cv, ["compensate_feedthrough"]),
+                   "vr_saturated": value_references(cv, ["saturated"]),
+                   "vr_saturated_steps": value_references(cv, ["saturated_steps"]),
+                   "vr_health": value_references(cv, ["health"]),
+                   "vr_sample_index": value_references(cv, [SAMPLE_INDEX]),
+                   "vr_nis": (value_references(cv, ["innovation_ratio"]) if ctrl_sensors is not None
+                              else np.zeros(1)),
+                   "vr_estimate": (value_references(cv, ["roll_rate_estimate"]) if ctrl_sensors is not None
+                                   else np.zeros(1))}
+    # The controller's outputs are sampled: no direct feedthrough at the FMI level; before
+    # the first step V is the trim of the command, clipped (saturated with it), and the
+    # count of saturated steps is 0.
+    cv = [replace(v, init_depends=("roll_rate_command",) if v.causality == "output" and (
+        v.name == "saturated" or (v.name.startswith("V[") and ctrl["trim_per_rate"][int(v.name[2:-1]) - 1] != 0))
+        else ()) for v in cv]
+    return FmuData(plant, ctrl, pv, cv, plant_native, ctrl_native)
+
+
+def plant_arrays(model: AeroelasticModel, plant_red: ReducedModel, sensor_model, W: np.ndarray) -> tuple:
+    """(arrays, structure, state_starts) of the plant FMU for the truth plant plant_red
+    (x = [phi, dP, chi, chi', z], z the sensors' low-pass states): A, B, c, V_trim, C_out,
+    D_out, y0, x0_map, x0_offset, roll_rate_design (FmuData.plant); structure: per output
+    row the (states, inputs) its equation is built from; state_starts: per state the start
+    parameters (indices into [phi, dP, chi, chi']) its x0 is made of."""
+    red = plant_red
+    n, ne = plant_red.n_modes, len(red.electrode_names)
+    specs = sensor_model.specs if sensor_model is not None else ()
+    ns = len(specs)
     # x = [phi, dP, chi, chi', z]: z the sensors' low-pass states (builder.control.sensors.SensorSystem)
-    system = sensor_system(plant_red, des.sensors) if ns else None
+    system = sensor_system(plant_red, sensor_model) if ns else None
     nb = 2 + 2 * n                                        # [phi, dP, chi, chi']
     nz = system.n_filter if system is not None else 0
     N = nb + nz
@@ -89,7 +178,8 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     V_trim = red.trim_voltage * red.roll_pattern
     S = tip_rows(model)
     ST, SR = S @ plant_red.right, S @ plant_red.static_residual
-    tip_trim = np.asarray(model.twist_displacement)[tip_nodes(model), 2]
+    # the trim twist is linear in the trim voltage (the plant at another flight condition: its own trim)
+    tip_trim = np.asarray(model.twist_displacement)[tip_nodes(model), 2] * (red.trim_voltage / model.roll.trim_voltage)
     acc_x = np.zeros((n, N))                              # chi'' = acc_x x + F dV
     acc_x[:, 2:2 + n] = -plant_red.stiffness
     acc_x[:, 2 + n:nb] = -plant_red.damping
@@ -128,11 +218,11 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
     if ns:                                                # sensors (builder.control.sensors) + noise
         row_z = nb
         for k in range(ns):
-            gyro = sensors[k].kind == "gyro"
+            gyro = specs[k].kind == "gyro"
             raw = dP if gyro else dP | chi | chid
             C_row = np.concatenate([[0.0], system.C[k]])
-            if sensors[k].filtered:
-                o = sensors[k].filter_order
+            if specs[k].filtered:
+                o = specs[k].filter_order
                 zs = set(range(row_z, row_z + o))
                 for zk in zs:
                     state_starts[zk] = set(raw)
@@ -143,16 +233,6 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
                     inputs={ne + k} if gyro else volt | {ne + k})
     plant = {"A": A, "B": B, "c": c, "V_trim": np.concatenate([V_trim, np.zeros(ns)]), "C_out": np.array(rows_C),
              "D_out": np.array(rows_D), "y0": np.array(y0), "roll_rate_design": np.array(red.roll_rate)}
-    ctrl_sensors = sensors if des.estimator is not None else None
-    ideal = des.estimator is not None and des.estimator.ideal
-    ctrl = controller_law(des, red.state_matrices()[1], V_trim / red.roll_rate, cfg.fmu.step_range)
-    pv = plant_variables(n, red.electrode_names, V_trim, red.roll_rate, sensors)
-    cv = controller_variables(red.n_modes, red.electrode_names, V_trim, red.roll_rate, ctrl_sensors, ideal)
-    outputs = [v.name for v in pv if v.causality == "output" and v.name != SAMPLE_INDEX]   # the rows of y
-    assert plant["C_out"].shape == (len(outputs), N), "plant output matrix out of step with the variable table"
-    V_names = [v.name for v in pv if v.causality == "input"]
-    x0_names = ["roll_angle_0", "roll_rate_0"] + [f"chi_0[{i + 1}]" for i in range(n)] + \
-        [f"chi_dot_0[{i + 1}]" for i in range(n)]
     # x0 = x0_map p + x0_offset: the base states are their parameters (dP(0) = roll_rate_0 - P_d),
     # each low-pass state the steady state of its signal from them
     x0_map = np.zeros((N, nb))
@@ -163,41 +243,66 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
         x0_map[nb:, 1:] = system.steady[:, :system.n_base]
         x0_offset[nb:] = system.steady[:, 0] * -red.roll_rate
     plant["x0_map"], plant["x0_offset"] = x0_map, x0_offset
-    plant_native = {**{k: plant[k] for k in ("A", "B", "c", "V_trim", "C_out", "D_out", "y0")},
-                    "vr_V": value_references(pv, V_names), "vr_out": value_references(pv, outputs),
-                    "x0_vr": value_references(pv, x0_names), "x0_map": x0_map, "x0_offset": x0_offset,
-                    "vr_sample_index": value_references(pv, [SAMPLE_INDEX])}
-    start_names = [{x0_names[j] for j in starts} for starts in state_starts]
-    pv = _with_dependencies(pv, outputs, plant["C_out"], plant["D_out"], structure, start_names, V_names)
-    if ctrl_sensors is None:
-        nr = red.n_modes
-        m_names = ["roll_acceleration"] + [f"chi_dot[{i + 1}]" for i in range(nr)] + \
-            [f"chi_ddot[{i + 1}]" for i in range(nr)]
-    elif ideal:
-        nr = red.n_modes
-        m_names = ["roll_rate"] + [f"chi[{i + 1}]" for i in range(nr)] + [f"chi_dot[{i + 1}]" for i in range(nr)]
-    else:
-        m_names = [sensor_port(sp.name) for sp in ctrl_sensors]
-    ctrl_native = {**ctrl, "vr_cmd": value_references(cv, ["roll_rate_command"]),
-                   "vr_m": value_references(cv, m_names),
-                   "vr_held": value_references(cv, [f"V_held[{j + 1}]" for j in range(ne)]),
-                   "vr_V": value_references(cv, [f"V[{j + 1}]" for j in range(ne)]),
-                   "vr_compensate": value_references(cv, ["compensate_feedthrough"]),
-                   "vr_saturated": value_references(cv, ["saturated"]),
-                   "vr_saturated_steps": value_references(cv, ["saturated_steps"]),
-                   "vr_health": value_references(cv, ["health"]),
-                   "vr_sample_index": value_references(cv, [SAMPLE_INDEX]),
-                   "vr_nis": (value_references(cv, ["innovation_ratio"]) if ctrl_sensors is not None
-                              else np.zeros(1)),
-                   "vr_estimate": (value_references(cv, ["roll_rate_estimate"]) if ctrl_sensors is not None
-                                   else np.zeros(1))}
-    # The controller's outputs are sampled: no direct feedthrough at the FMI level; before
-    # the first step V is the trim of the command, clipped (saturated with it), and the
-    # count of saturated steps is 0.
-    cv = [replace(v, init_depends=("roll_rate_command",) if v.causality == "output" and (
-        v.name == "saturated" or (v.name.startswith("V[") and ctrl["trim_per_rate"][int(v.name[2:-1]) - 1] != 0))
-        else ()) for v in cv]
-    return FmuData(plant, ctrl, pv, cv, plant_native, ctrl_native)
+    return plant, structure, state_starts
+
+
+PLANT_TERMS = ("A", "B", "c", "V_trim", "C_out", "D_out", "y0", "x0_map", "x0_offset")
+"""The plant arrays that depend on the flight condition (stacked by term in the FMU data)."""
+AFFINE_TOL = 1e-9
+"""Relative agreement of the assembled terms with the plant built at a flight condition
+directly (envelope_terms checks it at the envelope's centre): the terms are exact, this
+is round-off."""
+
+
+def flight_basis(flight, reference) -> np.ndarray:
+    """(5,) phi = [1, theta_K / theta_K,ref, theta_C / theta_C,ref, theta_a / theta_a,ref,
+    U_ref / U] (builder.control.parametric.flight_parameters; all 1 at the reference): every
+    plant array is sum_k phi_k X_k.  reference: the reference FlightCondition."""
+    t, t0 = flight_parameters(flight), flight_parameters(reference)
+    return np.concatenate([[1.0], t / t0, [reference.velocity / flight.velocity]])
+
+
+def envelope_terms(cfg: WingConfig, model: AeroelasticModel, plant_red: ReducedModel, sensor_model, W,
+                   plant: dict) -> dict:
+    """The plant arrays as affine terms in flight_basis (docs/model.md, "Flight envelope"):
+    each of PLANT_TERMS stacked as (5 rows, cols) by term, X_k taken from plant_arrays at
+    unit flight parameters (the wing in the reference basis, builder.control.parametric);
+    with n_terms, the envelope [M_lo, M_hi, z_lo, z_hi] and flight_reference [theta_K,
+    theta_C, theta_a (of the reference), U_ref].  Checked against plant_arrays at a flight
+    condition inside the envelope (AFFINE_TOL)."""
+    par = parametric_model(model, plant_red)
+    ref = model.flight
+    theta0 = flight_parameters(ref)
+    u0 = plant_red.trim_voltage
+
+    def arrays(phi):
+        red = par.at_parameters(theta0 * phi[1:4], u0 * phi[4])
+        return plant_arrays(model, red, sensor_model, W)[0]
+    base = arrays(np.array([1.0, 0, 0, 0, 0]))
+    terms = {k: [np.atleast_1d(base[k])] for k in PLANT_TERMS}
+    for j in range(1, 5):
+        e = np.zeros(5)
+        e[0] = e[j] = 1.0
+        a = arrays(e)
+        for k in PLANT_TERMS:
+            terms[k].append(np.atleast_1d(a[k]) - np.atleast_1d(base[k]))
+    env = cfg.envelope
+    probe = flight_condition(0.5 * (env.mach[0] + env.mach[1]) + 0.1 * (env.mach[1] - env.mach[0]),
+                             0.5 * (env.altitude[0] + env.altitude[1]) - 0.1 * (env.altitude[1] - env.altitude[0]))
+    phi, direct = flight_basis(probe, ref), plant_arrays(model, par.at(probe), sensor_model, W)[0]
+    for k in PLANT_TERMS:
+        got = sum(p * X for p, X in zip(phi, terms[k]))
+        want = np.atleast_1d(direct[k])
+        scale = max(np.abs(want).max(), 1e-300)
+        assert np.abs(got - want).max() <= AFFINE_TOL * scale, f"plant {k}: not affine in the flight basis"
+    out = {k: np.concatenate([X.reshape(X.shape[0], -1) if X.ndim > 1 else X for X in terms[k]])
+           for k in PLANT_TERMS}
+    for k in ("c", "V_trim", "y0", "x0_offset"):
+        out[k] = np.concatenate(terms[k])
+    out["n_terms"] = np.array([5.0])
+    out["envelope"] = np.array([*env.mach, *env.altitude], dtype=float)
+    out["flight_reference"] = np.array([*theta0, ref.velocity])
+    return out
 
 
 def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarray, step_range) -> dict:
@@ -346,8 +451,9 @@ def estimator_law(des: ControllerDesign, trim_per_rate: np.ndarray, n_measured: 
             "V_trim_d": V_trim_d, "P_design": np.array([red.roll_rate])}
 
 
-def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.ndarray, D_out: np.ndarray,
-                       structure: list, start_names: list[set], V_names: list[str]) -> list[Variable]:
+def _with_dependencies(variables: list[Variable], outputs: list[str], C_terms: list, D_terms: list,
+                       structure: list, start_names: list[set], V_names: list[str],
+                       flight_rows: set = frozenset()) -> list[Variable]:
     """The plant's dependencies from the structure of y = C_out x + D_out u + y0 (fmu_data:
     per output row, the states and inputs its equation is built from), so that every
     machine writes the same modelDescription: Outputs (while stepping) depend on no input,
@@ -355,7 +461,9 @@ def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.
     Mode the outputs follow the inputs) on the inputs of the row's structure and on the
     parameters that start its states (start_names[k]: those of state k; a sensor's low-pass
     starts at the steady state of its signal).  The numbers must fit the structure: a nonzero
-    outside it is a bug (asserted), a structural zero is never declared."""
+    outside it is a bug (asserted, for each affine term of an [envelope] plant), a structural
+    zero is never declared.  flight_rows: the rows that change with the flight condition,
+    which depend on the inputs mach and altitude in Initialization Mode."""
     position = {w.name: k for k, w in enumerate(variables)}     # FMI lists dependencies in table order
     row = {name: i for i, name in enumerate(outputs)}
     out = []
@@ -368,9 +476,12 @@ def _with_dependencies(variables: list[Variable], outputs: list[str], C_out: np.
             continue
         i = row[v.name]
         states, inputs = structure[i]
-        assert set(np.flatnonzero(C_out[i])) <= states and set(np.flatnonzero(D_out[i])) <= inputs, \
-            f"{v.name}: its numbers couple a state or input its structure does not"
+        for C_out, D_out in zip(C_terms, D_terms):
+            assert set(np.flatnonzero(C_out[i])) <= states and set(np.flatnonzero(D_out[i])) <= inputs, \
+                f"{v.name}: its numbers couple a state or input its structure does not"
         init = {V_names[j] for j in inputs} | set().union(*(start_names[k] for k in states))
+        if i in flight_rows:
+            init |= set(FLIGHT_INPUTS)
         out.append(replace(v, depends=(), init_depends=tuple(sorted(init, key=position.get))))
     return out
 

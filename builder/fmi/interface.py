@@ -93,11 +93,17 @@ LATCHED = "discrete"
 """Variability of the plant's outputs: latched at the end of each step (docs/model.md)."""
 
 
+FLIGHT_INPUTS = ("mach", "altitude")
+"""The plant's flight-condition inputs (with an [envelope]; docs/model.md, "Flight envelope")."""
+
+
 def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, roll_rate: float,
-                    sensors=()) -> list[Variable]:
+                    sensors=(), envelope=None, reference=None) -> list[Variable]:
     """The plant FMU's table.  trim_voltages: (ne,) start of the inputs [V] (the trim);
     sensors: the SensorSpecs whose signals the plant outputs (sensor_<name>, with a noise
-    input noise_<name> added to each)."""
+    input noise_<name> added to each); envelope (an enabled EnvelopeSpec) and reference
+    (the reference FlightCondition): the inputs mach and altitude, starting at the
+    reference."""
     ne = len(electrodes)
     V = _arr("V", ne)
     out: list[Variable] = []
@@ -109,6 +115,15 @@ def plant_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltages, ro
                             f"noise added to {sensor_port(sp.name)} (held over the step; the configured density "
                             f"{sp.noise_density:g} {sp.unit}/sqrt(Hz) is a standard deviation of "
                             f"noise_density / sqrt(2 h) per step)", 0.0))
+    if envelope is not None:
+        out.append(Variable("mach", "input", "continuous", "1",
+                            f"free-stream Mach number (held over the step, like the voltages; the envelope allows "
+                            f"[{envelope.mach[0]:g}, {envelope.mach[1]:g}], outside it a step is refused)",
+                            float(reference.mach)))
+        out.append(Variable("altitude", "input", "continuous", "m",
+                            f"geometric altitude, 1976 standard atmosphere (held over the step; the envelope allows "
+                            f"[{envelope.altitude[0]:g}, {envelope.altitude[1]:g}] m, outside it a step is refused)",
+                            float(reference.altitude)))
     # Every output is latched at the end of a step (t_k+1 minus, from the new state and the
     # inputs held over the step; docs/model.md): discrete, and no direct dependence on an
     # input while stepping, whatever the master does between the steps.
@@ -324,19 +339,28 @@ MODEL_DATA = {
     # kind: {array: (shape in the model's sizes, meaning)}; fmu_src/native/smartwing_<kind>.c
     # reads exactly these (checked in write_model_data, and again by the C reader).
     "plant": {
-        "A": ("N, N", "x' = A x + B dV + c, x = [phi, dP, chi, chi', z] (z: the sensors' low-pass states)"),
-        "B": ("N, ne", "input matrix of dV = V - V_trim [1/V units of x']"),
-        "c": ("N", "constant term (phi' = dP + P_d)"),
-        "V_trim": ("ne", "trim voltages of the design roll rate [V]"),
-        "C_out": ("ny, N", "outputs y = C_out x + D_out dV + y0"),
-        "D_out": ("ny, ne", "direct feedthrough of dV"),
-        "y0": ("ny", "output offsets"),
+        # Each of A .. x0_offset is stacked by affine term (P = n_terms row blocks): the array at
+        # a flight condition is sum_k phi_k X_k, phi = [1, theta_K / theta_K,ref, theta_C /
+        # theta_C,ref, theta_a / theta_a,ref, U_ref / U] (builder.fmi.content.flight_basis); P = 1
+        # without an [envelope] (phi = [1]: the arrays as they are).
+        "A": ("P N, N", "x' = A x + B dV + c, x = [phi, dP, chi, chi', z] (z: the sensors' low-pass states)"),
+        "B": ("P N, ne", "input matrix of dV = V - V_trim [1/V units of x']"),
+        "c": ("P N", "constant term (phi' = dP + P_d)"),
+        "V_trim": ("P ne", "trim voltages of the design roll rate [V]"),
+        "C_out": ("P ny, N", "outputs y = C_out x + D_out dV + y0"),
+        "D_out": ("P ny, ne", "direct feedthrough of dV"),
+        "y0": ("P ny", "output offsets"),
         "vr_V": ("ne", "value references of the inputs V[i]"),
         "vr_out": ("ny", "value reference of each row of y"),
         "x0_vr": ("np", "value references of the start parameters (roll_angle_0, roll_rate_0, chi_0, chi_dot_0)"),
-        "x0_map": ("N, np", "x0 = x0_map values[x0_vr] + x0_offset: each filter at the steady state of its signal"),
-        "x0_offset": ("N", "x0's constant part (dP0 = roll_rate_0 - P_d)"),
+        "x0_map": ("P N, np", "x0 = x0_map values[x0_vr] + x0_offset: each filter at the steady state of its signal"),
+        "x0_offset": ("P N", "x0's constant part (dP0 = roll_rate_0 - P_d)"),
         "vr_sample_index": ("1", "value reference of sample_index (the step count, not a row of y)"),
+        "n_terms": ("1", "P: 5 with an [envelope], 1 without"),
+        "envelope": ("4", "[M_min, M_max, z_min, z_max]: the inputs mach [-] and altitude [m] allowed (P = 5)"),
+        "flight_reference": ("4", "[theta_K, theta_C, theta_a] [Pa, Pa s/m, Pa s/m] and U [m/s] at the reference "
+                                  "(P = 5)"),
+        "vr_flight": ("2", "value references of the inputs mach and altitude (P = 5; unused with P = 1)"),
     },
     "controller": {
         # V = T P_cmd - K1 m + K2 V_held + K3 V_prev (builder.control.sampled), clipped to +-V_limit;

@@ -74,6 +74,31 @@ def _client(workers: int, scheduler: str | None, memory_limit="auto"):
     return Client(cluster), cluster
 
 
+def dask_mapper(workers: int = 2, scheduler: str | None = None, memory_limit="auto"):
+    """A mapper(fn, shared, items, progress) for builder.control.envelope (and any list of
+    independent tasks): `shared` is sent to every worker once (scattered), each item is one
+    task, results in item order; progress(done, total) as they finish.  The cluster is
+    _client's (a LocalCluster of `workers` single-threaded processes, or `scheduler`)."""
+    def mapper(fn, shared, items, progress=None):
+        from distributed import as_completed
+        client, cluster = _client(workers, scheduler, memory_limit)
+        try:
+            sent = client.scatter(shared, broadcast=True)
+            futures = [client.submit(fn, sent, item, pure=False) for item in items]
+            where = {f.key: k for k, f in enumerate(futures)}
+            out = [None] * len(items)
+            for done, fut in enumerate(as_completed(futures), 1):
+                out[where[fut.key]] = fut.result()
+                if progress is not None:
+                    progress(done, len(items))
+            return out
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return mapper
+
+
 def run_study(study: Study, out_dir, workers: int = 2, scheduler: str | None = None, progress=None,
               serial: bool = False, memory_limit="auto") -> list[dict]:
     """Run the cases that out_dir does not hold yet, on Dask (or in this process with

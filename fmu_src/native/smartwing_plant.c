@@ -25,10 +25,25 @@
  * state is x0 = x0_map values[x0_vr] + x0_offset (the parameters roll_angle_0, roll_rate_0 - P_d,
  * chi_0[i], chi_dot_0[i]; each sensor's low-pass starts at the steady state of its signal).
  *
- * Data (resources/smartwing_data.bin): A (N x N), B (N x ne), c (N), V_trim (ne),
- * C_out (ny x N), D_out (ny x ne), y0 (ny), vr_V (ne), vr_out (ny), x0_vr (np), x0_map (N x np),
- * x0_offset (N), vr_sample_index (1: the output sample_index, the step count of the latched
- * outputs, 0 at initialisation).
+ * Flight envelope (docs/model.md, "Flight envelope"; n_terms P = 5): every array above is
+ * affine in the flight basis of the inputs mach and altitude (held over a step like V):
+ *
+ *     X(mach, z) = sum_k phi_k X_k,   phi = [1, theta_K / theta_K,ref, theta_C / theta_C,ref,
+ *                                             theta_a / theta_a,ref, U_ref / U]
+ *     theta_K = 2 q / beta,  theta_C = 2 q (M^2 - 2) / (beta^3 U),  theta_a = 2 q / (beta U)
+ *
+ * (piston theory's stiffness, damping and the roll damping; the roll moment per volt goes
+ * with theta_K, the trim voltage with 1 / U), with q = rho U^2 / 2, U = M a and rho, a of
+ * the 1976 standard atmosphere at the geometric altitude z.  The arrays are assembled and
+ * (Phi, Gamma) computed again whenever the held condition changes (cached per h and
+ * condition); a condition outside the envelope is refused (fmi2Error naming the input).
+ * P = 1: the arrays as they are, no flight inputs.
+ *
+ * Data (resources/smartwing_data.bin), each of the first seven and x0_map, x0_offset as P
+ * stacked blocks: A (N x N), B (N x ne), c (N), V_trim (ne), C_out (ny x N), D_out (ny x ne),
+ * y0 (ny), vr_V (ne), vr_out (ny), x0_vr (np), x0_map (N x np), x0_offset (N),
+ * vr_sample_index (1: the output sample_index, the step count of the latched outputs, 0 at
+ * initialisation), n_terms (1), envelope (4), flight_reference (4), vr_flight (2).
  */
 #include <math.h>
 #include <stdio.h>
@@ -38,14 +53,24 @@
 
 const char SMW_MODEL_KIND[] = "plant";
 
-#define CACHE 8                  /* step sizes whose (Phi, Gamma) are kept */
+#define CACHE 8                  /* (step, condition)s whose (Phi, Gamma) are kept */
+#define TERMS 5                  /* the flight basis phi */
+#define NARR 9                   /* the arrays assembled from the terms */
+
+enum { T_A, T_B, T_C, T_VTRIM, T_COUT, T_DOUT, T_Y0, T_X0MAP, T_X0OFF };
 
 struct smw_model {
-    size_t N, ne, ny, M, np;     /* M = ne + 1 augmented inputs [dV; 1]; np start parameters */
-    const double *A, *B, *c, *V_trim, *C_out, *D_out, *y0, *x0_offset, *x0_map;
-    size_t *vr_V, *vr_out, *x0_vr, vr_index;
+    size_t N, ne, ny, M, np, P;  /* M = ne + 1 augmented inputs [dV; 1]; np start parameters; P terms */
+    const double *term[NARR];    /* the shipped terms, P blocks each */
+    size_t size[NARR];           /* elements of one block */
+    double *arr[NARR];           /* the arrays at the held condition */
+    double *A, *B, *c, *V_trim, *C_out, *D_out, *y0, *x0_offset, *x0_map;
+    const double *envelope, *reference;
+    double mach, altitude;       /* the condition the arrays are assembled at */
+    int valid;                   /* the inputs' condition is inside the envelope */
+    size_t *vr_V, *vr_out, *x0_vr, vr_index, vr_flight[2];
     double *x, *x_new, *u;       /* state, scratch state, [dV; 1] */
-    double cache_h[CACHE];
+    double cache_h[CACHE], cache_mach[CACHE], cache_alt[CACHE];
     double *cache_Phi[CACHE], *cache_Gam[CACHE];
     int cache_n, cache_next;
     double *Z, *E, *work;        /* (N + M)^2 each; work 6 (N + M)^2 + N + M */
@@ -60,6 +85,7 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
         a->free_fn(m->cache_Phi[k]);
         a->free_fn(m->cache_Gam[k]);
     }
+    for (k = 0; k < NARR; k++) a->free_fn(m->arr[k]);
     a->free_fn(m->vr_V);
     a->free_fn(m->vr_out);
     a->free_fn(m->x0_vr);
@@ -83,25 +109,80 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
         snprintf(err, len, "out of memory");
         return 1;
     }
-    if (!(m->A = smw_data_matrix(d, "A", &N, &N, err, len))) goto fail;
-    if (N < 2) {
-        snprintf(err, len, "model data: A is %lu x %lu", (unsigned long)N, (unsigned long)N);
-        goto fail;
+    {
+        size_t one1 = 1, four = 4, rows = 0, P;
+        const double *pt = smw_data_matrix(d, "n_terms", &one1, &one, err, len);
+        if (!pt) goto fail;
+        if (!(pt[0] == 1.0 || pt[0] == (double)TERMS)) {
+            snprintf(err, len, "model data: n_terms = %g, 1 or %d expected", pt[0], TERMS);
+            goto fail;
+        }
+        P = m->P = (size_t)pt[0];
+        if (!(m->term[T_A] = smw_data_matrix(d, "A", &rows, &N, err, len))) goto fail;
+        if (N < 2 || rows != P * N) {
+            snprintf(err, len, "model data: A is %lu x %lu, %lu blocks of N x N expected", (unsigned long)rows,
+                     (unsigned long)N, (unsigned long)P);
+            goto fail;
+        }
+        rows = P * N;
+        if (!(m->term[T_B] = smw_data_matrix(d, "B", &rows, &ne, err, len))) goto fail;
+        if (!(m->term[T_C] = smw_data_matrix(d, "c", &rows, &one, err, len))) goto fail;
+        if (!(m->term[T_X0OFF] = smw_data_matrix(d, "x0_offset", &rows, &one, err, len))) goto fail;
+        if (!(m->term[T_X0MAP] = smw_data_matrix(d, "x0_map", &rows, &np, err, len))) goto fail;
+        rows = P * ne;
+        if (!(m->term[T_VTRIM] = smw_data_matrix(d, "V_trim", &rows, &one, err, len))) goto fail;
+        rows = 0;
+        if (!(m->term[T_COUT] = smw_data_matrix(d, "C_out", &rows, &N, err, len))) goto fail;
+        if (rows % P) {
+            snprintf(err, len, "model data: C_out has %lu rows, not %lu blocks", (unsigned long)rows, (unsigned long)P);
+            goto fail;
+        }
+        ny = rows / P;
+        if (!(m->term[T_DOUT] = smw_data_matrix(d, "D_out", &rows, &ne, err, len))) goto fail;
+        if (!(m->term[T_Y0] = smw_data_matrix(d, "y0", &rows, &one, err, len))) goto fail;
+        if (!(m->envelope = smw_data_matrix(d, "envelope", &four, &one, err, len))) goto fail;
+        if (!(m->reference = smw_data_matrix(d, "flight_reference", &four, &one, err, len))) goto fail;
+        if (P > 1 && !(m->envelope[0] >= 1.0 && m->envelope[0] <= m->envelope[1] && m->envelope[2] >= 0.0 &&
+                       m->envelope[2] <= m->envelope[3] && m->reference[0] > 0.0 && m->reference[2] > 0.0 &&
+                       m->reference[3] > 0.0)) {
+            snprintf(err, len, "model data: envelope or flight_reference out of range");
+            goto fail;
+        }
     }
-    if (!(m->B = smw_data_matrix(d, "B", &N, &ne, err, len))) goto fail;
-    if (!(m->c = smw_data_matrix(d, "c", &N, &one, err, len))) goto fail;
-    if (!(m->V_trim = smw_data_matrix(d, "V_trim", &ne, &one, err, len))) goto fail;
-    if (!(m->C_out = smw_data_matrix(d, "C_out", &ny, &N, err, len))) goto fail;
-    if (!(m->D_out = smw_data_matrix(d, "D_out", &ny, &ne, err, len))) goto fail;
-    if (!(m->y0 = smw_data_matrix(d, "y0", &ny, &one, err, len))) goto fail;
-    if (!(m->x0_offset = smw_data_matrix(d, "x0_offset", &N, &one, err, len))) goto fail;
-    if (!(m->x0_map = smw_data_matrix(d, "x0_map", &N, &np, err, len))) goto fail;
     m->np = np;
     m->N = N;
     m->ne = ne;
     m->ny = ny;
     m->M = ne + 1;
     K = N + m->M;
+    m->size[T_A] = N * N;
+    m->size[T_B] = N * ne;
+    m->size[T_C] = N;
+    m->size[T_VTRIM] = ne;
+    m->size[T_COUT] = ny * N;
+    m->size[T_DOUT] = ny * ne;
+    m->size[T_Y0] = ny;
+    m->size[T_X0MAP] = N * np;
+    m->size[T_X0OFF] = N;
+    for (k = 0; k < NARR; k++) {
+        m->arr[k] = (double *)a->calloc_fn(m->size[k] ? m->size[k] : 1, sizeof(double));
+        if (!m->arr[k]) {
+            snprintf(err, len, "out of memory");
+            goto fail;
+        }
+        memcpy(m->arr[k], m->term[k], m->size[k] * sizeof(double));   /* P = 1: the arrays as they are */
+    }
+    m->A = m->arr[T_A];
+    m->B = m->arr[T_B];
+    m->c = m->arr[T_C];
+    m->V_trim = m->arr[T_VTRIM];
+    m->C_out = m->arr[T_COUT];
+    m->D_out = m->arr[T_DOUT];
+    m->y0 = m->arr[T_Y0];
+    m->x0_map = m->arr[T_X0MAP];
+    m->x0_offset = m->arr[T_X0OFF];
+    m->mach = m->altitude = -1.0;
+    m->valid = 1;
     m->vr_V = (size_t *)a->calloc_fn(ne ? ne : 1, sizeof(size_t));
     m->vr_out = (size_t *)a->calloc_fn(ny ? ny : 1, sizeof(size_t));
     m->x0_vr = (size_t *)a->calloc_fn(np ? np : 1, sizeof(size_t));
@@ -126,13 +207,82 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     }
     if (smw_data_vrs(d, "vr_V", ne, nv, m->vr_V, err, len) || smw_data_vrs(d, "vr_out", ny, nv, m->vr_out, err, len) ||
         smw_data_vrs(d, "x0_vr", np, nv, m->x0_vr, err, len) ||
-        smw_data_vrs(d, "vr_sample_index", 1, nv, &m->vr_index, err, len))
+        smw_data_vrs(d, "vr_sample_index", 1, nv, &m->vr_index, err, len) ||
+        smw_data_vrs(d, "vr_flight", 2, nv, m->vr_flight, err, len))
         goto fail;
     *out = m;
     return 0;
 fail:
     smw_model_free(m, a);
     return 1;
+}
+
+/* The 1976 standard atmosphere (builder/config/atmosphere.py, the same layers): density
+   [kg/m^3] and speed of sound [m/s] at geometric altitude z [m], 0 <= z <= 86 km. */
+static void atmosphere(double z, double *rho, double *a_sound)
+{
+    static const double Hb[7] = {0.0, 11000.0, 20000.0, 32000.0, 47000.0, 51000.0, 71000.0};
+    static const double Tb[7] = {288.15, 216.65, 216.65, 228.65, 270.65, 270.65, 214.65};
+    static const double Lb[7] = {-0.0065, 0.0, 0.001, 0.0028, 0.0, -0.0028, -0.002};
+    static const double pb[7] = {101325.0, 22632.06, 5474.889, 868.0187, 110.9063, 66.93887, 3.956420};
+    const double g0 = 9.80665, R = 8.31432, M0 = 0.0289644, gamma = 1.4, r0 = 6356766.0;
+    double H = r0 * z / (r0 + z), T, p;
+    int i = 6;
+    while (i > 0 && H < Hb[i]) i--;
+    T = Tb[i] + Lb[i] * (H - Hb[i]);
+    p = Lb[i] == 0.0 ? pb[i] * exp(-g0 * M0 * (H - Hb[i]) / (R * Tb[i])) : pb[i] * pow(Tb[i] / T, g0 * M0 / (R * Lb[i]));
+    *rho = p * M0 / (R * T);
+    *a_sound = sqrt(gamma * R * T / M0);
+}
+
+/* 0 if (mach, z) is inside the envelope, else 1 with the message naming the input */
+static int check_flight(const smw_model *m, double mach, double z, char *err, size_t len)
+{
+    const double *e = m->envelope;
+    if (!(mach >= e[0] && mach <= e[1])) {
+        snprintf(err, len, "input mach = %g is outside the envelope [%g, %g] of this plant FMU", mach, e[0], e[1]);
+        return 1;
+    }
+    if (!(z >= e[2] && z <= e[3])) {
+        snprintf(err, len, "input altitude = %g m is outside the envelope [%g, %g] m of this plant FMU", z, e[2], e[3]);
+        return 1;
+    }
+    return 0;
+}
+
+/* The arrays at the inputs' flight condition (P = 5), when it changed; m->valid = 0 (the
+   arrays left as they were) outside the envelope. */
+static void assemble(smw_model *m, const double *values)
+{
+    double mach, z, rho, a_sound, U, q, beta, phi[TERMS];
+    size_t k, t, i;
+    char err[8];
+    if (m->P == 1) return;
+    mach = values[m->vr_flight[0]];
+    z = values[m->vr_flight[1]];
+    m->valid = !check_flight(m, mach, z, err, sizeof err);
+    if (!m->valid || (mach == m->mach && z == m->altitude)) return;
+    atmosphere(z, &rho, &a_sound);
+    U = mach * a_sound;
+    q = 0.5 * rho * U * U;
+    beta = sqrt(mach * mach - 1.0);
+    phi[0] = 1.0;
+    phi[1] = 2.0 * q / beta / m->reference[0];
+    phi[2] = m->reference[1] != 0.0 ? 2.0 * q * (mach * mach - 2.0) / (beta * beta * beta * U) / m->reference[1] : 0.0;
+    phi[3] = 2.0 * q / (beta * U) / m->reference[2];
+    phi[4] = m->reference[3] / U;
+    for (k = 0; k < NARR; k++) {
+        double *X = m->arr[k];
+        const size_t n = m->size[k];
+        for (i = 0; i < n; i++) X[i] = 0.0;
+        for (t = 0; t < TERMS; t++) {
+            const double *Xt = m->term[k] + t * n;
+            const double f = phi[t];
+            for (i = 0; i < n; i++) X[i] += f * Xt[i];
+        }
+    }
+    m->mach = mach;
+    m->altitude = z;
 }
 
 /* y = C_out x + D_out u + y0 from the state and the inputs now in values, into values */
@@ -152,6 +302,7 @@ static void latch(smw_model *m, double *values)
 void smw_model_start(smw_model *m, double *values)
 {
     size_t i, j;
+    assemble(m, values);         /* outside the envelope: the last condition's arrays; doStep refuses */
     for (i = 0; i < m->N; i++) {
         double x = m->x0_offset[i];
         for (j = 0; j < m->np; j++) x += m->x0_map[i * m->np + j] * values[m->x0_vr[j]];
@@ -164,7 +315,10 @@ void smw_model_start(smw_model *m, double *values)
 void smw_model_outputs(smw_model *m, double *values, int phase)
 {
     /* Initialization Mode: the outputs follow the inputs; after it they are latched */
-    if (phase == SMW_PHASE_INIT) latch(m, values);
+    if (phase == SMW_PHASE_INIT) {
+        assemble(m, values);
+        latch(m, values);
+    }
 }
 
 /* (Phi, Gamma) for step h: from the cache, or expm of the augmented matrix. */
@@ -174,7 +328,7 @@ static int discretise(smw_model *m, double h, const double **Phi, const double *
     size_t i, j;
     int k;
     for (k = 0; k < m->cache_n; k++) {
-        if (m->cache_h[k] == h) {
+        if (m->cache_h[k] == h && m->cache_mach[k] == m->mach && m->cache_alt[k] == m->altitude) {
             *Phi = m->cache_Phi[k];
             *Gam = m->cache_Gam[k];
             return 0;
@@ -191,6 +345,8 @@ static int discretise(smw_model *m, double h, const double **Phi, const double *
     m->cache_next = (m->cache_next + 1) % CACHE;
     if (m->cache_n < CACHE) m->cache_n++;
     m->cache_h[k] = h;
+    m->cache_mach[k] = m->mach;
+    m->cache_alt[k] = m->altitude;
     for (i = 0; i < N; i++) {
         for (j = 0; j < N; j++) m->cache_Phi[k][i * N + j] = m->E[i * K + j];
         for (j = 0; j < M; j++) m->cache_Gam[k][i * M + j] = m->E[i * K + N + j];
@@ -206,6 +362,10 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
     double *swap;
     size_t i, j;
     (void)t;
+    if (m->P > 1) {
+        if (check_flight(m, values[m->vr_flight[0]], values[m->vr_flight[1]], err, len)) return 1;
+        assemble(m, values);
+    }
     if (discretise(m, h, &Phi, &Gam)) {
         snprintf(err, len, "the matrix exponential of the step is not finite");
         return 1;

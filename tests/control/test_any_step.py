@@ -110,15 +110,6 @@ def test_the_fmu_designs_itself_for_a_step_it_was_not_built_for(request, design,
         assert err <= 1e-6 * np.max(np.abs(ref[:, i])), (i, err)
 
 
-@pytest.fixture(scope="module")
-def python_build(tmp_path_factory):
-    from builder.config import load_default
-    from builder.fmi.build import build
-    out = tmp_path_factory.mktemp("python_any_step") / "fmus"
-    build(load_default(), out, progress=lambda *_: None, backend="python")
-    return out
-
-
 def _controller(d):
     from hosts import initialised_controller
     return initialised_controller(d)

@@ -43,12 +43,8 @@ MODES = {"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5}
 
 
 @pytest.fixture(scope="module")
-def fmi3_dir(tmp_path_factory):
-    from builder import config
-    from builder.fmi.build import build
-    out = tmp_path_factory.mktemp("fmi3") / "fmus"
-    build(config.load_default({"fmu.fmi_version": 3}), out, progress=lambda *_: None, backend="native")
-    return out
+def fmi3_dir(fmi3_build):
+    return fmi3_build
 
 
 def test_the_build_writes_fmi3_and_no_ssp(fmi3_dir):

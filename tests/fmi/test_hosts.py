@@ -38,22 +38,6 @@ MODES_NOT_MET = {("gauss-seidel", 10.0): "12.6 %",
                  ("omsimulator", 5.0): "10.1 %", ("omsimulator", 10.0): "25.0 %"}
 
 
-@pytest.fixture(scope="module")
-def python_build(tmp_path_factory):
-    from builder.fmi.build import build
-    out = tmp_path_factory.mktemp("python_build") / "fmus"
-    build(load_default(), out, progress=lambda *_: None, backend="python")
-    return out
-
-
-@pytest.fixture(scope="module")
-def fmi3_build(tmp_path_factory):
-    from builder.fmi.build import build
-    out = tmp_path_factory.mktemp("fmi3_build") / "fmus"
-    build(load_default({"fmu.fmi_version": 3}), out, progress=lambda *_: None, backend="native")
-    return out
-
-
 def _builds(request, which):
     return {"native": "default_build", "python": "python_build", "native-fmi3": "fmi3_build"}[which]
 
