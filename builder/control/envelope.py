@@ -31,7 +31,7 @@ from ..config import MASTERS, EnvelopeSpec, WingConfig
 from .design import _whole, state_weight, weights
 from .estimator import make_estimator, truth_margins, truth_stability
 from .margins import alpha_for
-from .parametric import ParametricModel, flight_condition, flight_parameters
+from .parametric import ParametricModel, flight_condition, flight_parameters, flutter_boundary
 from .rss import rss_lqr
 from .sampled import make_loop
 from .sensors import SensorModel
@@ -133,13 +133,34 @@ def envelope_map(cfg: WingConfig, par: ParametricModel, sensors: SensorModel, ma
     small = slim(par, sensors)
     t0 = time.perf_counter()
     rows = mapper(_task, (cfg, *small), items, progress)
-    return {"mach": mach.tolist(), "altitude_m": alt.tolist(), "rows": rows, "seconds": time.perf_counter() - t0,
+    seconds = time.perf_counter() - t0
+    return {"mach": mach.tolist(), "altitude_m": alt.tolist(), "rows": rows, "seconds": seconds,
+            "flutter_altitude_m": flutter_altitudes(par, mach),
             "floors": {"gain_margin_dB": cfg.control.gain_margin_floor_db,
                        "phase_margin_deg": cfg.control.phase_margin_floor_deg,
                        "alpha": float(alpha_for(cfg.control.gain_margin_floor_db,
                                                 cfg.control.phase_margin_floor_deg))},
             "envelope": {"mach": list(cfg.envelope.mach), "altitude_m": list(cfg.envelope.altitude)},
             "step_size_s": cfg.fmu.step_size, "truth_modes": MAP_TRUTH_MODES}
+
+
+FLUTTER_BASIS_MODES = 60
+"""Coordinates of the parametric model whose flutter boundary the map draws (the plant
+FMU's 30 are within 0.06 % of full rebuilds in q_F: validation case envelope_plant)."""
+
+
+def flutter_altitudes(par: ParametricModel, mach) -> list:
+    """Per Mach number, the altitude [m] of the open-loop flutter boundary (the q_F of
+    parametric.flutter_boundary at the speed of sound of 41 km, near the boundary, as
+    standard-atmosphere altitude at that Mach number), None where there is none."""
+    from ..aero.flutter import altitude_for_q
+    from .design import _whole
+    small = par.leading(_whole(par.reference, FLUTTER_BASIS_MODES))
+    out = []
+    for m in mach:
+        q_f, _ = flutter_boundary(small, flight_condition(float(m), 41000.0))
+        out.append(altitude_for_q(q_f, float(m)) if q_f is not None else None)
+    return out
 
 
 def holding_altitudes(result: dict) -> dict:
@@ -166,8 +187,7 @@ def plot_envelope_map(result: dict, path, title: str = "") -> None:
     mach, alt = np.array(result["mach"]), np.array(result["altitude_m"]) / 1e3
     rows = {(r["mach"], r["altitude_m"]): r for r in result["rows"]}
     A = np.array([[min(rows[(m, z * 1e3)][f"alpha_{k}"] for k in MASTERS) for m in mach] for z in alt])
-    G = np.array([[rows[(m, z * 1e3)]["open_loop_growth_per_s"] for m in mach] for z in alt])
-    fig, ax = plt.subplots(figsize=(8, 5.5))
+    fig, ax = plt.subplots(figsize=(8, 6))
     pc = ax.pcolormesh(mach, alt, A, shading="nearest", cmap="viridis", vmin=0.0, vmax=max(0.6, A.max()))
     fig.colorbar(pc, ax=ax, label="worst disk margin alpha (both timing classes; 0: unstable)")
     for (m, z), r in rows.items():
@@ -175,8 +195,9 @@ def plot_envelope_map(result: dict, path, title: str = "") -> None:
             ax.plot(m, z / 1e3, "o", mfc="none", mec="w", ms=9)
         elif max(r[f"spectral_radius_{k}"] for k in MASTERS) >= 1.0:
             ax.plot(m, z / 1e3, "x", color="r", ms=7)
-    if np.any(G > 0) and np.any(G <= 0):
-        ax.contour(mach, alt, G, levels=[0.0], colors="orange", linestyles="--")
+    zf = result.get("flutter_altitude_m")
+    if zf:
+        ax.plot(mach, [np.nan if z is None else z / 1e3 for z in zf], color="orange", ls="--", lw=1.5)
     e = result["envelope"]
     ax.add_patch(plt.Rectangle((e["mach"][0], e["altitude_m"][0] / 1e3), e["mach"][1] - e["mach"][0],
                                (e["altitude_m"][1] - e["altitude_m"][0]) / 1e3, fill=False, ec="w", lw=2, ls=":"))
@@ -184,10 +205,10 @@ def plot_envelope_map(result: dict, path, title: str = "") -> None:
     ax.set_xlabel("Mach number")
     ax.set_ylabel("altitude [km]")
     ax.set_title(title or "frozen-point designs over the envelope")
-    ax.text(0.01, 0.01, f"o holds (stable, alpha >= {f['alpha']:.3f}: {f['gain_margin_dB']:g} dB / "
-                        f"{f['phase_margin_deg']:g} deg)   x unstable   -- open-loop flutter boundary   "
-                        f"... envelope;  h = {result['step_size_s'] * 1e3:g} ms, {result['truth_modes']}-mode truth",
-            transform=ax.transAxes, fontsize=7, color="w", va="bottom")
-    fig.tight_layout()
+    fig.text(0.01, 0.01, f"o holds (both timing classes stable, alpha >= {f['alpha']:.3f}: {f['gain_margin_dB']:g} "
+                         f"dB / {f['phase_margin_deg']:g} deg);  x unstable;  no mark: stable below the floors\n"
+                         f"-- open-loop flutter altitude;  ... the envelope;  h = {result['step_size_s'] * 1e3:g} ms, "
+                         f"{result['truth_modes']}-mode truth plant at each point", fontsize=7, va="bottom")
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -26,10 +26,11 @@ The trim off the reference point.  Voltage: with the structural twist stiffness
 u*(p) = a P_d / b = u*_ref theta_a theta_K,ref / (theta_a,ref theta_K) = u*_ref U_ref / U,
 exact.  Twist: q_tw = u* K^-1 B_V p, linear in u*, exact.  Deformed structure: the
 reference point's X_d = X + q_tw(u*_ref) is kept (its M_d, K_d, K_A1, C_A1, B_Vd); a full
-rebuild at p re-assembles on X + q_tw(u*(p)).  The difference is second order in the
-twist (the matrices change by ~1e-6 relative between the two twists on the default wing;
-docs/model.md, "Flight envelope"); validation case `envelope_plant` measures what it
-does to the flutter boundary, the eigenvalues and the trim.  The static residual R_s of
+rebuild at p re-assembles on X + q_tw(u*(p)).  On the default wing, at the envelope's
+corners (u*(p) / u*_ref from 0.92 to 1.25), the rebuild's matrices differ from the
+reference's by at most 1.1e-4 (K_d), 6e-7 (K_A1, C_A1) and 1.3e-7 (M_d), relative in the
+Frobenius norm (docs/model.md, "Flight envelope"); validation case `envelope_plant`
+measures what that does to the flutter boundary, the eigenvalues and the trim.  The static residual R_s of
 the reduction (the tip-displacement output's voltage feedthrough only) is kept at the
 reference's.  The "aeroelastic" twist stiffness (K + K_A, ERRATA 13) makes b a rational
 function of theta_K and is refused (EnvelopeError).

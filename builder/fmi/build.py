@@ -33,7 +33,7 @@ class DesignCheckError(SmartwingError, ValueError):
 
 
 def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross: bool = False,
-          allow_failed_checks: bool = False) -> dict:
+          allow_failed_checks: bool = False, envelope_mapper=None) -> dict:
     """Run the offline chain for one case and write the FMUs, the SSP, the stability map
     and the build summary (build_summary.json, design_report.json, design_summary.txt,
     stability_map.png, margins.png, noise_tradeoff.png) into out_dir.
@@ -44,12 +44,20 @@ def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross
     Refused before any FMU is written (DesignCheckError): a sampled closed loop that is
     unstable at [fmu] step_size under [fmu] master with [control] law (the message names
     the largest stable step), and, unless allow_failed_checks, any failed design check
-    (peak voltages within the limit, closed loops stable)."""
+    (peak voltages within the limit, closed loops stable).
+
+    envelope_mapper: a mapper(fn, shared, items, progress) (builder.control.envelope's
+    serial_map, or builder.study.cluster.dask_mapper for --workers/--scheduler): also
+    design and check every frozen point of the [envelope] map on the ladder's largest
+    truth plant (builder.control.envelope.envelope_map) and write envelope_map.json and
+    envelope_map.png.  EnvelopeError when the case has no [envelope] or no sensors."""
+    if envelope_mapper is not None:
+        _check_envelope_map(cfg)
     backend, compiler = choose_backend(backend, cross, warn=progress, fmi=cfg.fmu.fmi_version)
     final = Path(out_dir)
     out = _stage_dir(final)                # everything is written here, then moved into place
     try:
-        summary = _build_into(cfg, out, progress, backend, compiler, cross, allow_failed_checks)
+        summary = _build_into(cfg, out, progress, backend, compiler, cross, allow_failed_checks, envelope_mapper)
         _publish(out, final)
     except OSError as exc:
         if isinstance(exc, SmartwingError):
@@ -62,7 +70,7 @@ def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross
 
 
 def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cross: bool,
-                allow_failed_checks: bool) -> dict:
+                allow_failed_checks: bool, envelope_mapper=None) -> dict:
     t0 = time.perf_counter()
     timings = {}
 
@@ -131,6 +139,9 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     ssp = step("SSP", lambda: write_ssp(out / SSP_FILE, plant, ctrl, data, cfg)) if fmi == 2 else None
     if backend != "native":
         step("stability map", stability_plot)
+    env_map = (step("frozen-point designs over the envelope map", lambda: _envelope_map(cfg, model, des, out,
+                                                                                         envelope_mapper, progress))
+               if envelope_mapper is not None else None)
     rep["source"] = Path(cfg.source).name          # no machine-specific paths in fmus/
     (out / "design_report.json").write_text(json.dumps(rep, indent=1) + "\n")
     (out / "design_summary.txt").write_text(report_summary(rep) + "\n")
@@ -170,12 +181,53 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                "acceleration_loop": loop,
                "closed_loop_max_real_per_s": rep["poles"]["closed_loop_max_real_per_s"],
                "peak_voltage_V": rep["manoeuvre"]["peak_voltage_V"], "voltage_limit_V": rep["voltage_limit_V"],
-               "failed_checks": failed_checks(rep)}
+               "failed_checks": failed_checks(rep),
+               "envelope": ({"mach": list(cfg.envelope.mach), "altitude_m": list(cfg.envelope.altitude),
+                             "reference": {"mach": cfg.flight.mach, "altitude_m": cfg.flight.altitude}}
+                            if cfg.envelope.enabled else None)}
+    if env_map is not None:
+        summary["envelope_map"] = env_map
     # Run-specific figures (timings) stay out of build_summary.json, which is committed
     # with fmus/: a rebuild of the same case leaves it unchanged.
     (out / "build_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out / "interface.md").write_text(interface_markdown(data, cfg))
     return {**summary, "timings_s": timings, "total_s": round(time.perf_counter() - t0, 3)}
+
+
+def _check_envelope_map(cfg: WingConfig) -> None:
+    """Refuse, before any work, a map the case cannot have (EnvelopeError)."""
+    from ..control.parametric import EnvelopeError
+    if not cfg.envelope.enabled:
+        raise EnvelopeError(f"{Path(cfg.source).name}: --envelope-map needs an [envelope] section (mach and "
+                            "altitude ranges, grid) in the case")
+    if cfg.control.feedback != "sensors":
+        raise EnvelopeError(f"{Path(cfg.source).name}: --envelope-map designs the sensor-feedback controller; "
+                            f'[control] feedback = "{cfg.control.feedback}" given, "sensors" required')
+
+
+def _envelope_map(cfg: WingConfig, model, des: ControllerDesign, out: Path, mapper, progress) -> dict:
+    """The map of frozen-point designs (builder.control.envelope) on the ladder's largest
+    truth plant, written as envelope_map.json and .png; returns its summary (points that
+    hold, the lowest holding altitude per Mach number; no timings, so that the committed
+    build summary does not change between runs)."""
+    from ..control.envelope import envelope_map, holding_altitudes, plot_envelope_map
+    from ..control.parametric import parametric_model
+    par = parametric_model(model, des.ladder[-1])
+    last = [0.0]
+
+    def report(done, total):
+        if done == total or time.perf_counter() - last[0] > 10.0:
+            last[0] = time.perf_counter()
+            progress(f"           envelope map: {done}/{total} points designed and checked")
+    result = envelope_map(cfg, par, des.sensors, mapper, report)
+    (out / "envelope_map.json").write_text(json.dumps(result, indent=1) + "\n")
+    plot_envelope_map(result, out / "envelope_map.png",
+                      f"{cfg.name}: frozen-point designs over the envelope ({par.n_modes}-mode basis)")
+    held = holding_altitudes(result)
+    return {"file": "envelope_map.json", "points": len(result["rows"]),
+            "holding_points": sum(1 for r in result["rows"] if r["holds"]),
+            "lowest_holding_altitude_m": {f"{m:.4g}": z for m, z in held.items()},
+            "basis_modes": par.n_modes, "truth_modes": result["truth_modes"]}
 
 
 def _other_ordering(loop) -> dict:
