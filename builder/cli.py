@@ -191,11 +191,34 @@ def _cmd_build(args) -> int:
     if args.fmi is not None and args.fmi != cfg.fmu.fmi_version:
         cfg = replace(cfg, fmu=replace(cfg.fmu, fmi_version=args.fmi))
     _warn(cfg)
+    mapper = None
+    if args.envelope_map:
+        args.workers = 2 if args.workers is None else args.workers
+        if args.workers < 0 or args.workers > 512:
+            print(f"smartwing build: --workers {args.workers}; allowed 0 (in this process) to 512", file=sys.stderr)
+            return 2
+        if args.workers == 0 and not args.scheduler:
+            from .control.envelope import serial_map as mapper
+        else:
+            from .study.cluster import dask_mapper
+            mapper = dask_mapper(args.workers, args.scheduler)
+    elif args.scheduler or args.workers is not None:
+        print("smartwing build: --workers and --scheduler run the envelope map; add --envelope-map", file=sys.stderr)
+        return 2
     s = build(cfg, args.out, progress=lambda msg: print(msg, file=sys.stderr, flush=True), backend=args.backend,
-              cross=args.cross, allow_failed_checks=args.allow_failed_checks)
+              cross=args.cross, allow_failed_checks=args.allow_failed_checks, envelope_mapper=mapper)
     print(summary_text(s))
     files = ", ".join(f for f in s["fmus"].values() if f)
-    plots = ", ".join(f for f in ("stability_map.png", "margins.png", "noise_tradeoff.png")
+    em = s.get("envelope_map")
+    if em:
+        where = (f"the cluster at {args.scheduler}" if args.scheduler else "this process" if args.workers == 0
+                 else f"{args.workers} Dask worker(s)")
+        low = ", ".join(f"M{m}: {'none' if z is None else f'{z / 1e3:g} km'}"
+                        for m, z in em["lowest_holding_altitude_m"].items())
+        print(f"  envelope map {em['holding_points']} of {em['points']} frozen points hold "
+              f"({s['timings_s']['frozen-point designs over the envelope map']:.1f} s on {where}); lowest altitude "
+              f"from which every point above holds: {low}")
+    plots = ", ".join(f for f in ("stability_map.png", "margins.png", "noise_tradeoff.png", "envelope_map.png")
                       if (Path(args.out) / f).exists())
     print(f"  written      {args.out}/: {files}, build_summary.json, design_report.json, design_summary.txt, "
           f"{plots}, interface.md")
@@ -233,6 +256,8 @@ def _cmd_cosim(args) -> int:
         print(f"smartwing cosim: --step {step:g} s: outside [{lo_hi[0]:g}, {lo_hi[1]:g}] s, the steps this build's "
               f"controller serves ({defaults.get('law')} law; [fmu] step_range)", file=sys.stderr)
         return 2
+    if args.trajectory:
+        return _cosim_trajectory(args, fmu_dir, defaults, step, master)
     try:
         runs = default_runs(fmu_dir, stop, step, defaults.get("roll_rate_design_rad_per_s"), master,
                             noise_seed=args.noise_seed)
@@ -281,6 +306,60 @@ def _cmd_cosim(args) -> int:
         paths += plot_runs(runs, out, defaults.get("case", ""))
     print("  written      " + ", ".join(str(p) for p in paths))
     return 0
+
+
+def _cosim_trajectory(args, fmu_dir, defaults: dict, step: float, master: str) -> int:
+    """`smartwing cosim --trajectory FILE`: the roll manoeuvre from rest with chi_1 = chi_2 =
+    MODE_AMPLITUDE at t = 0, the plant's mach and altitude driven by the file's path, for
+    its duration (or --stop-time); the issue's criteria (roll within 2 % after 2 s, every
+    disturbed mode below 10 % of its initial amplitude after 1 s), CSV and plot."""
+    from pathlib import Path
+
+    from .fmi.cosim import MODE_AMPLITUDE, CoSimulationError, cosimulate
+    from .fmi.trajectory import load_trajectory, plot_trajectory_run, trajectory_figures
+    path = load_trajectory(args.trajectory)
+    stop = args.stop_time if args.stop_time is not None else path.duration
+    if not (step <= stop <= 3600.0):
+        print(f"smartwing cosim: --stop-time {stop:g} s; allowed [{step:g}, 3600] s", file=sys.stderr)
+        return 2
+    Pd = defaults.get("roll_rate_design_rad_per_s", 1.5)
+    ref = (defaults.get("envelope") or {}).get("reference")
+    diverged = None
+    try:
+        run = cosimulate(fmu_dir, stop, step, master=master, trajectory=path, noise_seed=args.noise_seed,
+                         plant_parameters={"chi_0[1]": MODE_AMPLITUDE, "chi_0[2]": MODE_AMPLITUDE})
+    except CoSimulationError as exc:
+        if exc.result is None:               # not a failure of the run (a wrong file, ...)
+            raise
+        run, diverged = exc.result, str(exc)
+        if run.controller_log:
+            diverged += f" ({run.controller_log[-1].strip()})"
+    fig = trajectory_figures(run, Pd)
+    print(f"trajectory {path.source}: {path.time.size} knots over {path.duration:g} s, Mach "
+          f"{path.mach.min():g}-{path.mach.max():g}, altitude {path.altitude.min() / 1e3:g}-"
+          f"{path.altitude.max() / 1e3:g} km; {master} master, {step * 1e3:g} ms steps; the controller of "
+          f"{fmu_dir}" + (f" (one design, at Mach {ref['mach']:g}, {ref['altitude_m'] / 1e3:g} km)" if ref else ""))
+    if diverged:
+        k = run.time.size - 1
+        where = f" at Mach {run['mach'][k]:.4g}, {run['altitude'][k] / 1e3:.4g} km" if k >= 0 else ""
+        print(f"  STOPPED      {diverged}{where}")
+    dev = fig["roll_deviation_after_settling"]
+    print("  roll         " + ("not assessed (the run ended before 2 s)" if dev is None else
+                             f"max |P/P_d - 1| after 2 s: {100 * dev:.3f} %: {'met' if dev <= 0.02 else 'NOT met'}"
+                             " (2 %)"))
+    for name, r in fig["mode_ratio"].items():
+        print(f"  mode         {name}: largest |{name}| after 1 s {100 * r:.2f} % of the initial: "
+              f"{'met' if r <= 0.10 else 'NOT met'} (10 %)")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [run.write_csv(out / "cosim_trajectory.csv")]
+    if args.plot:
+        paths.append(plot_trajectory_run(run, out / "cosim_trajectory.png", Pd,
+                                         f"{defaults.get('case', '')}: {path.source}, {master}, h = {step * 1e3:g} ms",
+                                         diverged))
+    print("  written      " + ", ".join(str(p) for p in paths))
+    ok = diverged is None and dev is not None and dev <= 0.02 and all(r <= 0.10 for r in fig["mode_ratio"].values())
+    return 0 if ok else 1
 
 
 def _cmd_study(args) -> int:
@@ -366,6 +445,12 @@ def main(argv=None) -> int:
                         "FMUs with array variables and no SSP")
     p.add_argument("--allow-failed-checks", action="store_true",
                    help="write the FMUs even when a design check fails (peak voltage over the limit, ...)")
+    p.add_argument("--envelope-map", action="store_true",
+                   help="also design and check a frozen-point controller at every point of the [envelope] grid "
+                        "(one task each): envelope_map.png/.json")
+    p.add_argument("--workers", type=int, default=None,
+                   help="with --envelope-map: Dask LocalCluster workers (default 2; 0: in this process)")
+    p.add_argument("--scheduler", help="with --envelope-map: address of a running Dask scheduler (tcp://host:8786)")
     p.set_defaults(func=_cmd_build)
     p = sub.add_parser("cosim", help="co-simulate the FMUs (roll manoeuvre, mode decay): CSV and plots")
     p.add_argument("fmu_dir", nargs="?", default="fmus", help="folder with the FMUs (default: ./fmus)")
@@ -380,6 +465,10 @@ def main(argv=None) -> int:
     p.add_argument("--noise-seed", type=int, metavar="N",
                    help="drive the plant's sensor-noise inputs with the configured densities, seeded with N "
                         "(default: ideal sensors)")
+    p.add_argument("--trajectory", metavar="FILE",
+                   help="fly a flight path (CSV time_s,mach,altitude_m; linear between rows) with the plant's mach "
+                        "and altitude inputs: the roll manoeuvre from rest with modes 1 and 2 disturbed, for the "
+                        "path's duration (or --stop-time); cosim_trajectory.csv (and .png with --plot)")
     p.set_defaults(func=_cmd_cosim)
     p = sub.add_parser("study", help="a parameter or robustness study on Dask (LocalCluster or a scheduler)")
     p.add_argument("file", help="study file (TOML; docs/studies.md, builder/data/studies/)")

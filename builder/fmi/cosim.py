@@ -65,7 +65,10 @@ from .interface import CONTROLLER_FILE, PLANT_FILE
 
 
 class CoSimulationError(SmartwingError, RuntimeError):
-    """An FMI call failed during co-simulation (the message names FMU, call and time)."""
+    """An FMI call failed during co-simulation (the message names FMU, call and time).
+    Raised from the stepping loop, it carries .result (CoSimResult up to the failure)."""
+
+    result = None
 
 
 class CoSimulationDiverged(CoSimulationError):
@@ -282,7 +285,7 @@ class _Instance:
 def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_rate_command: float | None = None,
                plant_parameters: dict | None = None, compensate_feedthrough: bool = True,
                record: tuple[str, ...] | None = None, master: str = "gauss-seidel",
-               noise_seed: int | None = None) -> CoSimResult:
+               noise_seed: int | None = None, trajectory=None) -> CoSimResult:
     """Co-simulate the plant and controller FMUs in fmu_dir (module docstring).
 
     roll_rate_command [rad/s] (None: the controller's start value, the design rate);
@@ -293,7 +296,12 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
     (noise_<sensor>) with white Gaussian samples of the configured densities N
     (build_summary.json "sensors"), standard deviation N / sqrt(2 h), one per step and
     sensor from numpy's default_rng(noise_seed) (the samples of t_k are on the plant's
-    outputs at t_k); None: ideal sensors."""
+    outputs at t_k); None: ideal sensors.  trajectory: a builder.fmi.trajectory.FlightPath
+    driving the plant's inputs mach and altitude (the path at t_k set before the plant's
+    step from t_k, held over it; at t = 0 in Initialization Mode); the result then has
+    the columns mach and altitude (the values held over each step).  A run that diverges
+    raises CoSimulationDiverged, one whose FMI call fails CoSimulationError, each with
+    .result: the run up to the last complete sample."""
     if master not in ORDERINGS:
         raise ValueError(f"master: {master!r}; one of {list(ORDERINGS)}")
     _check_run(stop_time, step_size)
@@ -336,10 +344,16 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
         if noise_seed is not None:
             noise_names, std = _noise_levels(fmu_dir, plant, step_size)
             noise = np.random.default_rng(noise_seed).standard_normal((steps + 1, len(std))) * std
+        flight = _flight_samples(fmu_dir, plant, trajectory, steps, step_size) if trajectory is not None else None
         for inst in (plant, ctrl):
             inst.start()
         if plant_parameters:
             plant.set_scalars(plant_parameters)
+        flight_ops = None
+        if flight is not None:
+            plant.set_scalars({"mach": flight[0, 0], "altitude": flight[0, 1]})
+            f_buf = (ctypes.c_double * 2)()
+            flight_ops = (plant.reals(["mach", "altitude"], f_buf)[1], np.ctypeslib.as_array(f_buf), flight)
         noise_ops = None
         if noise is not None:
             plant.set_scalars(dict(zip(noise_names, noise[0])))
@@ -359,20 +373,47 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
         t0 = _time.perf_counter()
         try:
             _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip,
-                  master, noise_ops)
-        except CoSimulationError:
+                  master, noise_ops, flight_ops)
+        except CoSimulationError as exc:
+            # the run up to the failure: data[:k] are complete (k: the step that failed)
+            k = int(round((exc.time if isinstance(exc, CoSimulationDiverged) else plant.t) / step_size))
+            exc.result = _result(np.arange(k) * step_size, tuple(rec) + tuple(volt_scalars), data[:k], flight,
+                                 _time.perf_counter() - t0, k, -1, -1, tuple(ctrl.messages))
             raise
         except Exception as exc:
             raise CoSimulationError(f"co-simulation failed at t = {plant.t:.9g} s: {exc}") from None
         wall = _time.perf_counter() - t0
         nsat = ctrl.get_integer("saturated_steps") if "saturated_steps" in ctrl.vars else -1
         health = ctrl.get_integer("health") if "health" in ctrl.vars else -1
-        return CoSimResult(np.arange(steps + 1) * step_size, tuple(rec) + tuple(volt_scalars), data, wall, steps,
-                           nsat, health, tuple(ctrl.messages))
+        return _result(np.arange(steps + 1) * step_size, tuple(rec) + tuple(volt_scalars), data, flight, wall, steps,
+                       nsat, health, tuple(ctrl.messages))
     finally:
         for inst in (ctrl, plant):
             if inst is not None:
                 inst.close()
+
+
+def _result(time, names, data, flight, wall, steps, *rest) -> CoSimResult:
+    if flight is not None:                     # the condition held over each step
+        names, data = names + ("mach", "altitude"), np.column_stack([data, flight[:len(time)]])
+    return CoSimResult(time, names, data, wall, steps, *rest)
+
+
+def _flight_samples(fmu_dir: Path, plant: "_Instance", path, steps: int, h: float) -> np.ndarray:
+    """(steps + 1, 2) Mach and altitude [m] of the path at t_k, checked against the plant
+    FMU: it must have the inputs mach and altitude, and the path must stay inside the
+    envelope that build_summary.json records (the plant refuses a step outside it)."""
+    import json
+    missing = [n for n in ("mach", "altitude") if n not in plant.vars or plant.vars[n].causality != "input"]
+    if missing:
+        raise CoSimulationError(f"trajectory: the plant FMU in {fmu_dir} has no input {missing[0]} (built from a "
+                                "case without [envelope]); rebuild it with an [envelope] section")
+    summary = Path(fmu_dir) / "build_summary.json"
+    env = json.loads(summary.read_text()).get("envelope") if summary.is_file() else None
+    if env:
+        path.check_envelope(env["mach"], env["altitude_m"])
+    mach, alt = path.at(np.arange(steps + 1) * h)
+    return np.column_stack([mach, alt])
 
 
 def _watch(y_buf, ip: int, itip: list, t: float, h: float, bound: float) -> None:
@@ -407,11 +448,13 @@ def _noise_levels(fmu_dir: Path, plant: _Instance, h: float) -> tuple[list[str],
 
 
 def _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, n_rec, ip, bound, itip, ordering,
-          noise_ops=None):
+          noise_ops=None, flight_ops=None):
     """The stepping loop of one ordering (module docstring); ops: the raw calls (get_y,
     set_cin, get_v, set_v, ctrl_step, plant_step) of _Instance.reals/stepper; noise_ops:
     (set_noise, its buffer, samples (steps + 1, ns)) or None: the samples of t_k+1 go to
-    the plant before its step k, so that its outputs at t_k+1 carry them.  data[k]: the
+    the plant before its step k, so that its outputs at t_k+1 carry them; flight_ops:
+    (set_flight, its buffer, samples (steps + 1, 2)) or None: the condition of t_k goes to
+    the plant before its step k (held over it).  data[k]: the
     plant's outputs at t_k, then the voltages the plant held over step k.  Locals only,
     nothing allocated per step."""
     get_y, set_cin, get_v, set_v, ctrl_step, plant_step = ops
@@ -426,6 +469,9 @@ def _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, n
         if noise_ops is not None:
             noise_ops[1][:] = noise_ops[2][k + 1]
             _check(noise_ops[0](), plant, n_set)
+        if flight_ops is not None:
+            flight_ops[1][:] = flight_ops[2][k]
+            _check(flight_ops[0](), plant, n_set)
         data[k, n_rec:] = v_np                 # the voltages set on the plant: held over step k
         _check(plant_step(t), plant, n_step)
 
