@@ -63,11 +63,17 @@ def _client(workers: int, scheduler: str | None, memory_limit="auto"):
         except Exception as exc:
             raise StudyError(f"--scheduler {scheduler}: no Dask scheduler answered ({type(exc).__name__}: {exc})") \
                 from None
+    import dask
     one = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
     try:
-        # env goes to each worker's Nanny: the worker process starts with it
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                               silence_logs=40, env=one, memory_limit=memory_limit)
+        # env goes to each worker's Nanny: the worker process starts with it.  Not distributed's
+        # MALLOC_TRIM_THRESHOLD_ = 65536: any fixed threshold turns off glibc's dynamic mmap
+        # threshold, every array over 128 kB is then a fresh mmap, and a design point of the
+        # envelope map takes 65 % longer (4.7 s against 2.8 s in one process: benchmarks/
+        # envelope_map.py); the worker keeps glibc's default instead.
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}):
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                   silence_logs=40, env=one, memory_limit=memory_limit)
     except Exception as exc:
         raise StudyError(f"the Dask LocalCluster of {workers} workers did not start ({type(exc).__name__}: {exc})") \
             from None

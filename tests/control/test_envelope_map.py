@@ -172,3 +172,19 @@ def test_build_passes_the_mapper_the_options_ask_for(monkeypatch, tmp_path, caps
     assert "on 2 Dask worker(s)" in capsys.readouterr().out
     assert cli.main(["build", "--out", str(tmp_path)]) == 0
     assert got[-1] is None
+
+
+def test_dask_workers_keep_glibcs_dynamic_malloc_thresholds(monkeypatch):
+    """distributed sets MALLOC_TRIM_THRESHOLD_ = 65536 in its workers, which makes a map
+    point 65 % slower (builder.study.cluster._client); ours must not have it (unless the
+    user's own environment sets it)."""
+    import os
+    from builder.study.cluster import _client
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    client, cluster = _client(1, None)
+    try:
+        env = client.run(lambda: (os.environ.get("MALLOC_TRIM_THRESHOLD_"), os.environ.get("OPENBLAS_NUM_THREADS")))
+    finally:
+        client.close()
+        cluster.close()
+    assert list(env.values()) == [(None, "1")]
