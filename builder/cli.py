@@ -354,9 +354,10 @@ def _cosim_trajectory(args, fmu_dir, defaults: dict, step: float, master: str) -
     out.mkdir(parents=True, exist_ok=True)
     paths = [run.write_csv(out / "cosim_trajectory.csv")]
     if args.plot:
+        fl = (defaults.get("envelope") or {}).get("flutter_altitude_m")
         paths.append(plot_trajectory_run(run, out / "cosim_trajectory.png", Pd,
                                          f"{defaults.get('case', '')}: {path.source}, {master}, h = {step * 1e3:g} ms",
-                                         diverged))
+                                         diverged, path, (fl["mach"], fl["altitude_m"]) if fl else None))
     print("  written      " + ", ".join(str(p) for p in paths))
     ok = diverged is None and dev is not None and dev <= 0.02 and all(r <= 0.10 for r in fig["mode_ratio"].values())
     return 0 if ok else 1

@@ -182,9 +182,7 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                "closed_loop_max_real_per_s": rep["poles"]["closed_loop_max_real_per_s"],
                "peak_voltage_V": rep["manoeuvre"]["peak_voltage_V"], "voltage_limit_V": rep["voltage_limit_V"],
                "failed_checks": failed_checks(rep),
-               "envelope": ({"mach": list(cfg.envelope.mach), "altitude_m": list(cfg.envelope.altitude),
-                             "reference": {"mach": cfg.flight.mach, "altitude_m": cfg.flight.altitude}}
-                            if cfg.envelope.enabled else None)}
+               "envelope": _envelope_summary(cfg, model, des) if cfg.envelope.enabled else None}
     if env_map is not None:
         summary["envelope_map"] = env_map
     # Run-specific figures (timings) stay out of build_summary.json, which is committed
@@ -192,6 +190,26 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     (out / "build_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out / "interface.md").write_text(interface_markdown(data, cfg))
     return {**summary, "timings_s": timings, "total_s": round(time.perf_counter() - t0, 3)}
+
+
+ENVELOPE_SUMMARY_MACH_POINTS = 5
+"""Mach numbers at which build_summary.json gives the plant's open-loop flutter altitude."""
+
+
+def _envelope_summary(cfg: WingConfig, model, des: ControllerDesign) -> dict:
+    """The plant FMU's envelope, its reference condition and the open-loop flutter altitude
+    [m] of the plant's own parametric model at ENVELOPE_SUMMARY_MACH_POINTS Mach numbers
+    over it (what a trajectory plot draws; builder.control.envelope.flutter_altitudes)."""
+    import numpy as np
+
+    from ..control.envelope import flutter_altitudes
+    from ..control.parametric import parametric_model
+    env = cfg.envelope
+    mach = np.linspace(env.mach[0], env.mach[1], ENVELOPE_SUMMARY_MACH_POINTS)
+    return {"mach": list(env.mach), "altitude_m": list(env.altitude),
+            "reference": {"mach": cfg.flight.mach, "altitude_m": cfg.flight.altitude},
+            "flutter_altitude_m": {"mach": [float(m) for m in mach],
+                                   "altitude_m": flutter_altitudes(parametric_model(model, des.truth_plant), mach)}}
 
 
 def _check_envelope_map(cfg: WingConfig) -> None:

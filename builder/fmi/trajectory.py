@@ -138,55 +138,73 @@ def trajectory_figures(run, command: float, settle_s: float = 2.0, modes=(1, 2))
 
 
 def plot_trajectory_run(run, path_out, command: float, title: str = "", diverged: str | None = None,
-                        flutter_altitude=None):
-    """One PNG of a trajectory run: the flight path (Mach, altitude and, where given,
-    flutter_altitude(mach) [m] of the plant), the roll rate against the command, the
+                        path: FlightPath | None = None, flutter=None):
+    """One PNG of a trajectory run: the flight path (the planned path where given, the part
+    flown solid, and flutter = (mach (n,), altitude [m] (n,)), the plant's open-loop flutter
+    altitude, linear in Mach between the points), the roll rate against the command, the
     electrode voltages and |chi_1|, |chi_2| on a log scale; diverged: the reason, drawn
     where the run stopped."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     t = run.time
-    fig, ax = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    t_end = float(t[-1]) if t.size else 0.0
+    fig, ax = plt.subplots(2, 2, figsize=(11, 7))
     a = ax[0, 0]
-    a.plot(t, run["altitude"] / 1e3, "C0", label="altitude")
-    if flutter_altitude is not None:
-        zf = np.array([flutter_altitude(m) or np.nan for m in run["mach"]]) / 1e3
-        a.plot(t, zf, "C3--", label="open-loop flutter altitude at that Mach")
+    if path is not None:
+        tt = np.linspace(0.0, path.duration, 400)
+        m_plan, z_plan = path.at(tt)
+        a.plot(tt, z_plan / 1e3, "C0:", lw=1, label="altitude (planned)")
+        if flutter is not None:
+            zf = np.interp(m_plan, flutter[0], [np.nan if z is None else z for z in flutter[1]]) / 1e3
+            a.plot(tt, zf, "C3--", lw=1, label="open-loop flutter altitude at that Mach")
+    if t.size:
+        a.plot(t, run["altitude"] / 1e3, "C0", lw=2, label="altitude (flown)")
     a.set_ylabel("altitude [km]")
+    a.set_xlabel("time [s]")
     a.legend(fontsize=7, loc="upper right")
     b = a.twinx()
-    b.plot(t, run["mach"], "C1")
+    if path is not None:
+        b.plot(tt, m_plan, "C1:", lw=1)
+    if t.size:
+        b.plot(t, run["mach"], "C1", lw=2)
     b.set_ylabel("Mach number", color="C1")
+    for axis in (a, b):
+        axis.ticklabel_format(useOffset=False, axis="y")
     a.set_title("flight path", fontsize=9)
+    span = max(t_end, 0.05)
     a = ax[0, 1]
-    a.plot(t, run["roll_rate"], "C0")
+    if t.size:
+        a.plot(t, run["roll_rate"], "C0")
     a.axhline(command, color="k", lw=0.8, ls="--")
-    a.fill_between([2.0, max(t[-1] if t.size else 2.0, 2.0)], command * 0.98, command * 1.02, color="0.85")
+    if t_end > 2.0:
+        a.fill_between([2.0, t_end], command * 0.98, command * 1.02, color="0.85")
     a.set_ylabel("roll rate [rad/s]")
-    a.set_title("roll rate, command and its 2 % band after 2 s", fontsize=9)
+    a.set_title("roll rate and the command (2 % band after 2 s)", fontsize=9)
     a = ax[1, 0]
     for n in (n for n in run.names if n.startswith("V[")):
         a.plot(t, run[n], lw=0.8, label=n)
     a.set_ylabel("voltage [V]")
-    a.set_xlabel("time [s]")
     a.legend(fontsize=7)
     a = ax[1, 1]
     for n in ("chi[1]", "chi[2]"):
-        if n in run.names:
+        if n in run.names and t.size:
             a.semilogy(t, np.maximum(np.abs(run[n]), 1e-16), lw=0.8, label=f"|{n}|")
             if run[n][0] != 0:
                 a.axhline(0.1 * abs(run[n][0]), color="k", lw=0.6, ls=":")
     a.set_ylabel("modal coordinate [kg^0.5 m]")
-    a.set_xlabel("time [s]")
     a.legend(fontsize=7)
     a.set_title("modes (dotted: 10 % of the initial amplitude)", fontsize=9)
+    for a in (ax[0, 1], ax[1, 0], ax[1, 1]):
+        a.set_xlim(0.0, span)
+        a.set_xlabel("time [s]")
     if diverged:
         for a in ax.ravel():
-            a.axvline(t[-1] if t.size else 0.0, color="r", lw=1)
-        fig.text(0.5, 0.005, f"stopped: {diverged}", ha="center", fontsize=7, color="r", wrap=True)
+            a.axvline(t_end, color="r", lw=1)
+        fig.text(0.5, 0.005, "stopped at t = %g s: %s" % (t_end, diverged), ha="center", fontsize=7, color="r",
+                 wrap=True)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    fig.tight_layout(rect=(0, 0.06 if diverged else 0.0, 1, 1))
     fig.savefig(path_out, dpi=110)
     plt.close(fig)
     return Path(path_out)

@@ -4,7 +4,6 @@ runtimes, and the refusal outside the envelope."""
 
 from __future__ import annotations
 
-import math
 import shutil
 import sys
 from dataclasses import replace
@@ -315,3 +314,72 @@ def test_the_plant_declares_its_flight_inputs_and_their_dependencies(default_bui
     assert not {"mach", "altitude"} & init["roll_angle"]
     outs = {u.variable.name: u.dependencies for u in md.outputs}
     assert all(not deps for deps in outs.values())              # latched: nothing while stepping
+
+
+def _run_plant3(path, schedule, h, n, V, names):
+    """As _run_plant for an FMI 3.0 plant (FMU3Slave; V is one array variable): the scalar
+    outputs `names` per step."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+    md = read_model_description(str(path))
+    unzip = extract(str(path))
+    f = FMU3Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="p3")
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    try:
+        f.instantiate()
+        f.enterInitializationMode(startTime=0.0)
+        f.setFloat64([vr["mach"], vr["altitude"]], list(schedule(0)))
+        f.exitInitializationMode()
+        rows = []
+        for k in range(n):
+            f.setFloat64([vr["V"]], list(V))
+            f.setFloat64([vr["mach"], vr["altitude"]], list(schedule(k)))
+            f.doStep(k * h, h)
+            rows.append(f.getFloat64([vr[o] for o in names]))
+        f.terminate()
+    finally:
+        f.freeInstance()
+        shutil.rmtree(unzip, ignore_errors=True)
+    return np.array(rows)
+
+
+def test_the_fmi3_plant_steps_the_wing_at_the_condition_it_is_given(default_build, fmi3_build):
+    """The FMI 3.0 plant along the three-condition climb gives the FMI 2.0 plant's numbers
+    (which the test above checks against the exact ZOH of the terms): the same runtime and
+    data behind another API, so to round-off (1e-12 of each output's peak)."""
+    points = [(2.0, 30000.0), (1.7, 38000.0), (1.95, 45000.0)]
+    schedule = lambda k: points[min(k // 40, 2)]
+    names = ["roll_rate", "roll_angle", "tip_w_le", "tip_w_te"]
+    got = _run_plant3(Path(fmi3_build) / "smartwing_plant.fmu", schedule, 1e-3, 120, (60.0, 58.0), names)
+    want, outs = _run_plant(Path(default_build) / "smartwing_plant.fmu", schedule, 1e-3, 120, (60.0, 58.0))
+    want = want[:, [outs.index(o) for o in names]]
+    peak = np.abs(want).max(axis=0)
+    assert (np.abs(got - want) / peak).max() <= 1e-12
+
+
+def test_the_fmi3_plant_refuses_a_condition_outside_the_envelope(fmi3_build):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi3 import FMU3Slave
+    path = Path(fmi3_build) / "smartwing_plant.fmu"
+    md = read_model_description(str(path))
+    unzip = extract(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    log = []
+    f = FMU3Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName="p3")
+    try:
+        f.instantiate(loggingOn=True, logMessage=lambda env, status, cat, msg: log.append(msg.decode()))
+        f.enterInitializationMode(startTime=0.0)
+        f.exitInitializationMode()
+        f.doStep(0.0, 1e-3)
+        f.setFloat64([vr["altitude"]], [50000.0])
+        with pytest.raises(Exception):
+            f.doStep(1e-3, 1e-3)
+        assert any("altitude" in m and "envelope" in m for m in log), log
+    finally:
+        try:
+            f.freeInstance()
+        except Exception:
+            pass
+        shutil.rmtree(unzip, ignore_errors=True)

@@ -135,3 +135,18 @@ def test_cli_refuses_a_path_outside_the_envelope(default_build, tmp_path, capsys
     f = _write(tmp_path, "time_s,mach,altitude_m\n0,2.0,30000\n5,2.5,30000\n")
     assert cli.main(["cosim", str(default_build), "--trajectory", str(f), "--out", str(tmp_path / "o")]) == 2
     assert "row 3 (t = 5 s): mach = 2.5 is outside the plant FMU's envelope [1.6, 2]" in capsys.readouterr().err
+
+
+def test_the_build_summary_states_the_envelope_and_the_plants_flutter_altitude(default_build):
+    """build_summary.json "envelope": the ranges, the reference, and the open-loop flutter
+    altitude of the plant's own model over Mach, which the trajectory plot draws: against
+    full rebuilds (q_F 470 Pa at Mach 1.6, 653 Pa at Mach 2.0, validation case
+    envelope_plant: 40.67 and 41.56 km) within 100 m (0.2 % in q)."""
+    import json
+    env = json.loads((default_build / "build_summary.json").read_text())["envelope"]
+    assert env["mach"] == [1.6, 2.0] and env["altitude_m"] == [30000.0, 46000.0]
+    assert env["reference"] == {"mach": 2.0, "altitude_m": 30000.0}
+    f = env["flutter_altitude_m"]
+    assert f["mach"][0] == 1.6 and f["mach"][-1] == 2.0
+    assert f["altitude_m"][0] == pytest.approx(40675.0, abs=100.0)
+    assert f["altitude_m"][-1] == pytest.approx(41557.0, abs=100.0)
