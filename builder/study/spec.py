@@ -129,7 +129,15 @@ def set_field(raw: dict, field: str, value) -> None:
 
 
 def _configure(base_raw: dict, values: dict, source: str) -> WingConfig:
+    """The case of one row: base_raw with `values` set.  A row that varies the flight
+    condition (a flight.* field) and not the envelope drops the base's [envelope]: the
+    plant FMU's envelope is built around one reference [flight] point, and a study that
+    moves the point studies the wing there (flutter, design), not the base's FMU (whose
+    envelope would refuse a point outside it)."""
     raw = copy.deepcopy(base_raw)
+    if "envelope" in raw and any(f.startswith("flight.") for f in values) and \
+            not any(f.startswith("envelope.") for f in values):
+        del raw["envelope"]
     for f, v in values.items():
         set_field(raw, f, v)
     return from_dict(raw, source)

@@ -305,3 +305,16 @@ values = [2.0]
     expected = float(np.max(np.abs(P[ref.time >= 2.0] / 1.5 - 1)))
     assert row["cosim_roll_error_after_2s"] == pytest.approx(expected, rel=1e-9, abs=1e-12)
     assert row["cosim_roll_error_after_2s"] < 0.01                # the paper's manoeuvre
+
+
+def test_a_study_of_the_flight_condition_runs_outside_the_base_envelope(tmp_path):
+    """The default case's [envelope] (Mach 1.6-2.0, 30-46 km) belongs to its plant FMU; a
+    study that moves [flight] outside it (Mach 2.2, 8 km) is valid and its cases have no
+    envelope, while a study that varies something else keeps it."""
+    from builder.study import load_study
+    from builder.study.spec import _configure
+    s = load_study(_flight_grid(tmp_path))
+    cfg = _configure(s.base_raw, {"flight.mach": 2.2, "flight.altitude": 8000.0}, "t")
+    assert cfg.flight.mach == 2.2 and not cfg.envelope.enabled
+    kept = _configure(s.base_raw, {"control.voltage_weight": 2e-3}, "t")
+    assert kept.envelope.enabled and kept.envelope.mach == (1.6, 2.0)
