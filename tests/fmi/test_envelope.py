@@ -192,30 +192,37 @@ def _arrays_at(d, mach, altitude, keys=("A", "B", "c", "V_trim", "C_out", "D_out
     return out
 
 
-def _run_plant(path, schedule, h, n, V):
-    """Step the plant FMU alone with held voltages V and the flight condition of
-    schedule(k) = (mach, altitude) over step k; returns the outputs per step (n, ny) in
-    vr_out order, and the plant's value-reference map."""
+def _run_plant(path, schedule, h, n, V, names=None):
+    """Step the plant FMU (FMI 2.0 or 3.0) alone with held voltages V and the flight
+    condition of schedule(k) = (mach, altitude) over step k; returns the outputs `names`
+    (default: every FMI 2.0 scalar output but sample_index) per step (n, ny) and names."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
     md = read_model_description(str(path))
+    fmi3 = md.fmiVersion.startswith("3")
     unzip = extract(str(path))
-    f = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="p")
+    f = (FMU3Slave if fmi3 else FMU2Slave)(guid=md.guid, unzipDirectory=unzip,
+                                           modelIdentifier=md.coSimulation.modelIdentifier, instanceName="p")
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    outs = [v.name for v in md.modelVariables if v.causality == "output" and v.name != "sample_index"]
+    outs = names or [v.name for v in md.modelVariables if v.causality == "output" and v.name != "sample_index"]
+    volts = [vr["V"]] if fmi3 else [vr["V[1]"], vr["V[2]"]]
     try:
         f.instantiate()
-        f.setupExperiment(startTime=0.0)
-        f.enterInitializationMode()
-        f.setReal([vr["mach"], vr["altitude"]], list(schedule(0)))
+        if fmi3:
+            f.enterInitializationMode(startTime=0.0)
+        else:
+            f.setupExperiment(startTime=0.0)
+            f.enterInitializationMode()
+        put, get = (f.setFloat64, f.getFloat64) if fmi3 else (f.setReal, f.getReal)
+        put([vr["mach"], vr["altitude"]], list(schedule(0)))
         f.exitInitializationMode()
         rows = []
         for k in range(n):
-            f.setReal([vr["V[1]"], vr["V[2]"]], list(V))
-            f.setReal([vr["mach"], vr["altitude"]], list(schedule(k)))
+            put(volts, list(V))
+            put([vr["mach"], vr["altitude"]], list(schedule(k)))
             f.doStep(k * h, h)
-            rows.append(f.getReal([vr[o] for o in outs]))
+            rows.append(get([vr[o] for o in outs]))
         f.terminate()
     finally:
         f.freeInstance()
@@ -316,34 +323,6 @@ def test_the_plant_declares_its_flight_inputs_and_their_dependencies(default_bui
     assert all(not deps for deps in outs.values())              # latched: nothing while stepping
 
 
-def _run_plant3(path, schedule, h, n, V, names):
-    """As _run_plant for an FMI 3.0 plant (FMU3Slave; V is one array variable): the scalar
-    outputs `names` per step."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi3 import FMU3Slave
-    md = read_model_description(str(path))
-    unzip = extract(str(path))
-    f = FMU3Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                  instanceName="p3")
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    try:
-        f.instantiate()
-        f.enterInitializationMode(startTime=0.0)
-        f.setFloat64([vr["mach"], vr["altitude"]], list(schedule(0)))
-        f.exitInitializationMode()
-        rows = []
-        for k in range(n):
-            f.setFloat64([vr["V"]], list(V))
-            f.setFloat64([vr["mach"], vr["altitude"]], list(schedule(k)))
-            f.doStep(k * h, h)
-            rows.append(f.getFloat64([vr[o] for o in names]))
-        f.terminate()
-    finally:
-        f.freeInstance()
-        shutil.rmtree(unzip, ignore_errors=True)
-    return np.array(rows)
-
-
 def test_the_fmi3_plant_steps_the_wing_at_the_condition_it_is_given(default_build, fmi3_build):
     """The FMI 3.0 plant along the three-condition climb gives the FMI 2.0 plant's numbers
     (which the test above checks against the exact ZOH of the terms): the same runtime and
@@ -351,7 +330,7 @@ def test_the_fmi3_plant_steps_the_wing_at_the_condition_it_is_given(default_buil
     points = [(2.0, 30000.0), (1.7, 38000.0), (1.95, 45000.0)]
     schedule = lambda k: points[min(k // 40, 2)]
     names = ["roll_rate", "roll_angle", "tip_w_le", "tip_w_te"]
-    got = _run_plant3(Path(fmi3_build) / "smartwing_plant.fmu", schedule, 1e-3, 120, (60.0, 58.0), names)
+    got, _ = _run_plant(Path(fmi3_build) / "smartwing_plant.fmu", schedule, 1e-3, 120, (60.0, 58.0), names)
     want, outs = _run_plant(Path(default_build) / "smartwing_plant.fmu", schedule, 1e-3, 120, (60.0, 58.0))
     want = want[:, [outs.index(o) for o in names]]
     peak = np.abs(want).max(axis=0)
