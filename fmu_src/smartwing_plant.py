@@ -29,8 +29,8 @@ low-pass at the steady state of its signal).
 Flight envelope (docs/model.md, "Flight envelope"; n_terms P = 5): every array above is
 affine in the flight basis of the inputs mach and altitude (held over a step like V),
 
-    X(mach, z) = sum_k phi_k X_k,  phi = [1, theta_K / theta_K,ref, theta_C / theta_C,ref,
-                                          theta_a / theta_a,ref, U_ref / U],
+    X(mach, z) = X_0 + sum_k>=1 (phi_k - 1) X_k  (X_0: the reference condition's arrays),
+    phi = [1, theta_K / theta_K,ref, theta_C / theta_C,ref, theta_a / theta_a,ref, U_ref / U],
     theta_K = 2 q / beta,  theta_C = 2 q (M^2 - 2) / (beta^3 U),  theta_a = 2 q / (beta U),
 
 q = rho U^2 / 2 and U = M a from the 1976 standard atmosphere at the geometric altitude z.
@@ -137,6 +137,7 @@ class SmartwingPlant(_common.TableSlave):
         phi = np.array([1.0, 2 * q / beta / r[0],
                         2 * q * (mach * mach - 2) / (beta ** 3 * U) / r[1] if r[1] != 0 else 0.0,
                         2 * q / (beta * U) / r[2], r[3] / U])
+        phi[1:] -= 1.0
         self._assemble_terms(phi)
         self.condition = (mach, z)
 

@@ -183,13 +183,13 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                "peak_voltage_V": rep["manoeuvre"]["peak_voltage_V"], "voltage_limit_V": rep["voltage_limit_V"],
                "failed_checks": failed_checks(rep),
                "envelope": _envelope_summary(cfg, model, des) if cfg.envelope.enabled else None}
-    if env_map is not None:
-        summary["envelope_map"] = env_map
     # Run-specific figures (timings) stay out of build_summary.json, which is committed
-    # with fmus/: a rebuild of the same case leaves it unchanged.
+    # with fmus/: a rebuild of the same case leaves it unchanged, with or without the
+    # envelope map (whose own file, envelope_map.json, holds it).
     (out / "build_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     (out / "interface.md").write_text(interface_markdown(data, cfg))
-    return {**summary, "timings_s": timings, "total_s": round(time.perf_counter() - t0, 3)}
+    extra = {"envelope_map": env_map} if env_map is not None else {}
+    return {**summary, **extra, "timings_s": timings, "total_s": round(time.perf_counter() - t0, 3)}
 
 
 ENVELOPE_SUMMARY_MACH_POINTS = 5

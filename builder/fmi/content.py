@@ -254,19 +254,37 @@ directly (envelope_terms checks it at the envelope's centre): the terms are exac
 is round-off."""
 
 
+REFERENCE_TOL = 1e-7
+"""Relative agreement at the reference of the reduction's arrays (X_0, from its eigenvalue
+blocks) with the model projected on its basis (the eigen-solve's residual: 9e-11 with the
+default 30-mode plant, 1.6e-9 with 10 modes, measured)."""
+
+
 def flight_basis(flight, reference) -> np.ndarray:
     """(5,) phi = [1, theta_K / theta_K,ref, theta_C / theta_C,ref, theta_a / theta_a,ref,
-    U_ref / U] (builder.control.parametric.flight_parameters; all 1 at the reference): every
-    plant array is sum_k phi_k X_k.  reference: the reference FlightCondition."""
+    U_ref / U] (builder.control.parametric.flight_parameters; all 1 at the reference).
+    reference: the reference FlightCondition."""
     t, t0 = flight_parameters(flight), flight_parameters(reference)
     return np.concatenate([[1.0], t / t0, [reference.velocity / flight.velocity]])
+
+
+def flight_weights(flight, reference) -> np.ndarray:
+    """(5,) w = [1, phi_1 - 1, ..., phi_4 - 1] (flight_basis): every plant array is
+    X = sum_k w_k X_k with X_0 the arrays at the reference itself, so that the plant at the
+    reference is the build's reference arrays exactly, not a sum of terms equal to them to
+    round-off (the loop's nearly defective eigenvalues turn 1e-9 into 1e-5 of a run)."""
+    w = flight_basis(flight, reference)
+    w[1:] -= 1.0
+    return w
 
 
 def envelope_terms(cfg: WingConfig, model: AeroelasticModel, plant_red: ReducedModel, sensor_model, W,
                    plant: dict) -> dict:
     """The plant arrays as affine terms in flight_basis (docs/model.md, "Flight envelope"):
-    each of PLANT_TERMS stacked as (5 rows, cols) by term, X_k taken from plant_arrays at
-    unit flight parameters (the wing in the reference basis, builder.control.parametric);
+    each of PLANT_TERMS stacked as (5 rows, cols) by term: X_0 the reference arrays
+    (`plant`, plant_arrays at the reference) and X_k (k >= 1) the change per unit
+    phi_k, from plant_arrays at unit flight parameters (the wing in the reference basis,
+    builder.control.parametric), so that X = sum_k flight_weights_k X_k;
     with n_terms, the envelope [M_lo, M_hi, z_lo, z_hi] and flight_reference [theta_K,
     theta_C, theta_a (of the reference), U_ref].  Checked against plant_arrays at a flight
     condition inside the envelope (AFFINE_TOL)."""
@@ -279,7 +297,7 @@ def envelope_terms(cfg: WingConfig, model: AeroelasticModel, plant_red: ReducedM
         red = par.at_parameters(theta0 * phi[1:4], u0 * phi[4])
         return plant_arrays(model, red, sensor_model, W)[0]
     base = arrays(np.array([1.0, 0, 0, 0, 0]))
-    terms = {k: [np.atleast_1d(base[k])] for k in PLANT_TERMS}
+    terms = {k: [np.atleast_1d(plant[k])] for k in PLANT_TERMS}
     for j in range(1, 5):
         e = np.zeros(5)
         e[0] = e[j] = 1.0
@@ -289,12 +307,18 @@ def envelope_terms(cfg: WingConfig, model: AeroelasticModel, plant_red: ReducedM
     env = cfg.envelope
     probe = flight_condition(0.5 * (env.mach[0] + env.mach[1]) + 0.1 * (env.mach[1] - env.mach[0]),
                              0.5 * (env.altitude[0] + env.altitude[1]) - 0.1 * (env.altitude[1] - env.altitude[0]))
-    phi, direct = flight_basis(probe, ref), plant_arrays(model, par.at(probe), sensor_model, W)[0]
+    # the terms against the projected model directly: its change from the reference to a
+    # probe inside the envelope (affine to round-off), and at the reference the reduction's
+    # own arrays against their projection (the eigen-solve's residual, REFERENCE_TOL)
+    w, direct = flight_weights(probe, ref), plant_arrays(model, par.at(probe), sensor_model, W)[0]
+    projected = arrays(np.ones(5))
     for k in PLANT_TERMS:
-        got = sum(p * X for p, X in zip(phi, terms[k]))
-        want = np.atleast_1d(direct[k])
+        want, at_ref = np.atleast_1d(direct[k]), np.atleast_1d(projected[k])
+        got = sum(p * X for p, X in zip(w[1:], terms[k][1:]))
         scale = max(np.abs(want).max(), 1e-300)
-        assert np.abs(got - want).max() <= AFFINE_TOL * scale, f"plant {k}: not affine in the flight basis"
+        assert np.abs(got - (want - at_ref)).max() <= AFFINE_TOL * scale, f"plant {k}: not affine in the flight basis"
+        assert np.abs(terms[k][0] - at_ref).max() <= REFERENCE_TOL * scale, \
+            f"plant {k}: the reduction's arrays are not their projection at the reference"
     out = {k: np.concatenate([X.reshape(X.shape[0], -1) if X.ndim > 1 else X for X in terms[k]])
            for k in PLANT_TERMS}
     for k in ("c", "V_trim", "y0", "x0_offset"):

@@ -340,9 +340,9 @@ MODEL_DATA = {
     # reads exactly these (checked in write_model_data, and again by the C reader).
     "plant": {
         # Each of A .. x0_offset is stacked by affine term (P = n_terms row blocks): the array at
-        # a flight condition is sum_k phi_k X_k, phi = [1, theta_K / theta_K,ref, theta_C /
-        # theta_C,ref, theta_a / theta_a,ref, U_ref / U] (builder.fmi.content.flight_basis); P = 1
-        # without an [envelope] (phi = [1]: the arrays as they are).
+        # a flight condition is X_0 + sum_k>=1 (phi_k - 1) X_k, X_0 the reference's arrays, phi =
+        # [1, theta_K / theta_K,ref, theta_C / theta_C,ref, theta_a / theta_a,ref, U_ref / U]
+        # (builder.fmi.content.flight_weights); P = 1 without an [envelope] (the arrays as they are).
         "A": ("P N, N", "x' = A x + B dV + c, x = [phi, dP, chi, chi', z] (z: the sensors' low-pass states)"),
         "B": ("P N, ne", "input matrix of dV = V - V_trim [1/V units of x']"),
         "c": ("P N", "constant term (phi' = dP + P_d)"),

@@ -62,7 +62,10 @@ def _recover(final: Path) -> None:
         shutil.rmtree(p, ignore_errors=True)
 
 
-BUILD_SET = (PLANT_FILE, CONTROLLER_FILE, SSP_FILE)
+ENVELOPE_MAP_FILES = ("envelope_map.json", "envelope_map.png")
+BUILD_SET = (PLANT_FILE, CONTROLLER_FILE, SSP_FILE) + ENVELOPE_MAP_FILES
+"""Files of a build that a later build never carries over: its FMUs, and the envelope map
+of `--envelope-map`, which describes those FMUs' design and would be stale beside others."""
 
 
 def _publish(stage: Path, final: Path) -> None:

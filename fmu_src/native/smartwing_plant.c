@@ -28,12 +28,13 @@
  * Flight envelope (docs/model.md, "Flight envelope"; n_terms P = 5): every array above is
  * affine in the flight basis of the inputs mach and altitude (held over a step like V):
  *
- *     X(mach, z) = sum_k phi_k X_k,   phi = [1, theta_K / theta_K,ref, theta_C / theta_C,ref,
- *                                             theta_a / theta_a,ref, U_ref / U]
+ *     X(mach, z) = X_0 + sum_k>=1 (phi_k - 1) X_k,
+ *     phi = [1, theta_K / theta_K,ref, theta_C / theta_C,ref, theta_a / theta_a,ref, U_ref / U]
  *     theta_K = 2 q / beta,  theta_C = 2 q (M^2 - 2) / (beta^3 U),  theta_a = 2 q / (beta U)
  *
  * (piston theory's stiffness, damping and the roll damping; the roll moment per volt goes
- * with theta_K, the trim voltage with 1 / U), with q = rho U^2 / 2, U = M a and rho, a of
+ * with theta_K, the trim voltage with 1 / U; X_0 is the reference condition's arrays, so
+ * that the plant there is the build's exactly), with q = rho U^2 / 2, U = M a and rho, a of
  * the 1976 standard atmosphere at the geometric altitude z.  The arrays are assembled and
  * (Phi, Gamma) computed again whenever the held condition changes (cached per h and
  * condition); a condition outside the envelope is refused (fmi2Error naming the input).
@@ -277,7 +278,7 @@ static void assemble(smw_model *m, const double *values)
         for (i = 0; i < n; i++) X[i] = 0.0;
         for (t = 0; t < TERMS; t++) {
             const double *Xt = m->term[k] + t * n;
-            const double f = phi[t];
+            const double f = t == 0 ? 1.0 : phi[t] - 1.0;
             for (i = 0; i < n; i++) X[i] += f * Xt[i];
         }
     }

@@ -183,7 +183,7 @@ def _arrays_at(d, mach, altitude, keys=("A", "B", "c", "V_trim", "C_out", "D_out
     P = int(d["n_terms"][0, 0])
     ref = d["flight_reference"].ravel()
     fl = flight_condition(mach, altitude)
-    phi = np.concatenate([[1.0], flight_parameters(fl) / ref[:3], [ref[3] / fl.velocity]])
+    phi = np.concatenate([[1.0], flight_parameters(fl) / ref[:3] - 1.0, [ref[3] / fl.velocity - 1.0]])
     out = {}
     for k in keys:
         X = d[k]

@@ -523,9 +523,9 @@ def test_dependencies_come_from_the_structure_not_the_numbers():
     structure = [({1}, set()) if n == "roll_rate" else ({2, 3, 4, 5}, {0, 1}) for n in outs]
     x0 = [{n} for n in ("roll_angle_0", "roll_rate_0", "chi_0[1]", "chi_0[2]", "chi_dot_0[1]", "chi_dot_0[2]")]
     V = ["V[1]", "V[2]"]
-    a = _with_dependencies(pv, outs, np.zeros((len(outs), N)), np.zeros((len(outs), nu)), structure, x0, V)
+    a = _with_dependencies(pv, outs, [np.zeros((len(outs), N))], [np.zeros((len(outs), nu))], structure, x0, V)
     C = np.zeros((len(outs), N))
     C[[i for i, n in enumerate(outs) if n != "roll_rate"], 2] = 1e-300
-    b = _with_dependencies(pv, outs, C, np.zeros((len(outs), nu)), structure, x0, V)
+    b = _with_dependencies(pv, outs, [C], [np.zeros((len(outs), nu))], structure, x0, V)
     assert [dataclasses.astuple(v) for v in a] == [dataclasses.astuple(v) for v in b]
     assert all(v.depends == () for v in a if v.causality == "output")
