@@ -240,10 +240,13 @@ def _cmd_cosim(args) -> int:
     import numpy as np
 
     from .fmi.cosim import CoSimulationDiverged, default_runs, plot_runs
+    from .fmi.trajectory import load_trajectory
     fmu_dir = Path(args.fmu_dir)
     summary = fmu_dir / "build_summary.json"
     defaults = json.loads(summary.read_text()) if summary.is_file() else {}
-    stop = args.stop_time if args.stop_time is not None else defaults.get("stop_time_s", 4.0)
+    path = load_trajectory(args.trajectory) if args.trajectory else None
+    stop = args.stop_time if args.stop_time is not None else \
+        path.duration if path is not None else defaults.get("stop_time_s", 4.0)
     step = args.step if args.step is not None else defaults.get("step_size_s", 1e-3)
     master = args.master or defaults.get("master", "gauss-seidel")
     for name, v, lo, hi in (("--step", step, 1e-6, 0.1), ("--stop-time", stop, step, 3600.0)):
@@ -256,8 +259,8 @@ def _cmd_cosim(args) -> int:
         print(f"smartwing cosim: --step {step:g} s: outside [{lo_hi[0]:g}, {lo_hi[1]:g}] s, the steps this build's "
               f"controller serves ({defaults.get('law')} law; [fmu] step_range)", file=sys.stderr)
         return 2
-    if args.trajectory:
-        return _cosim_trajectory(args, fmu_dir, defaults, step, master)
+    if path is not None:
+        return _cosim_trajectory(args, path, fmu_dir, defaults, stop, step, master)
     try:
         runs = default_runs(fmu_dir, stop, step, defaults.get("roll_rate_design_rad_per_s"), master,
                             noise_seed=args.noise_seed)
@@ -308,20 +311,16 @@ def _cmd_cosim(args) -> int:
     return 0
 
 
-def _cosim_trajectory(args, fmu_dir, defaults: dict, step: float, master: str) -> int:
+def _cosim_trajectory(args, path, fmu_dir, defaults: dict, stop: float, step: float, master: str) -> int:
     """`smartwing cosim --trajectory FILE`: the roll manoeuvre from rest with chi_1 = chi_2 =
-    MODE_AMPLITUDE at t = 0, the plant's mach and altitude driven by the file's path, for
-    its duration (or --stop-time); the issue's criteria (roll within 2 % after 2 s, every
-    disturbed mode below 10 % of its initial amplitude after 1 s), CSV and plot."""
+    MODE_AMPLITUDE at t = 0, the plant's mach and altitude driven by `path` (a FlightPath),
+    for `stop` s; the issue's criteria (builder.fmi.trajectory.trajectory_figures: roll
+    within ROLL_TOLERANCE after 2 s, every disturbed mode below MODE_LIMIT of its initial
+    amplitude after 1 s), CSV and plot."""
     from pathlib import Path
 
     from .fmi.cosim import MODE_AMPLITUDE, CoSimulationError, cosimulate
-    from .fmi.trajectory import load_trajectory, plot_trajectory_run, trajectory_figures
-    path = load_trajectory(args.trajectory)
-    stop = args.stop_time if args.stop_time is not None else path.duration
-    if not (step <= stop <= 3600.0):
-        print(f"smartwing cosim: --stop-time {stop:g} s; allowed [{step:g}, 3600] s", file=sys.stderr)
-        return 2
+    from .fmi.trajectory import MODE_LIMIT, ROLL_TOLERANCE, plot_trajectory_run, trajectory_figures
     Pd = defaults.get("roll_rate_design_rad_per_s", 1.5)
     ref = (defaults.get("envelope") or {}).get("reference")
     diverged = None
@@ -345,11 +344,11 @@ def _cosim_trajectory(args, fmu_dir, defaults: dict, step: float, master: str) -
         print(f"  STOPPED      {diverged}{where}")
     dev = fig["roll_deviation_after_settling"]
     print("  roll         " + ("not assessed (the run ended before 2 s)" if dev is None else
-                             f"max |P/P_d - 1| after 2 s: {100 * dev:.3f} %: {'met' if dev <= 0.02 else 'NOT met'}"
-                             " (2 %)"))
+                             f"max |P/P_d - 1| after 2 s: {100 * dev:.3f} %: "
+                             f"{'met' if dev <= ROLL_TOLERANCE else 'NOT met'} ({100 * ROLL_TOLERANCE:g} %)"))
     for name, r in fig["mode_ratio"].items():
         print(f"  mode         {name}: largest |{name}| after 1 s {100 * r:.2f} % of the initial: "
-              f"{'met' if r <= 0.10 else 'NOT met'} (10 %)")
+              f"{'met' if r <= MODE_LIMIT else 'NOT met'} ({100 * MODE_LIMIT:g} %)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     paths = [run.write_csv(out / "cosim_trajectory.csv")]
@@ -359,8 +358,7 @@ def _cosim_trajectory(args, fmu_dir, defaults: dict, step: float, master: str) -
                                          f"{defaults.get('case', '')}: {path.source}, {master}, h = {step * 1e3:g} ms",
                                          diverged, path, (fl["mach"], fl["altitude_m"]) if fl else None))
     print("  written      " + ", ".join(str(p) for p in paths))
-    ok = diverged is None and dev is not None and dev <= 0.02 and all(r <= 0.10 for r in fig["mode_ratio"].values())
-    return 0 if ok else 1
+    return 0 if diverged is None and fig["met"] else 1
 
 
 def _cmd_study(args) -> int:

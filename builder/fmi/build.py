@@ -225,9 +225,9 @@ def _check_envelope_map(cfg: WingConfig) -> None:
 
 def _envelope_map(cfg: WingConfig, model, des: ControllerDesign, out: Path, mapper, progress) -> dict:
     """The map of frozen-point designs (builder.control.envelope) on the ladder's largest
-    truth plant, written as envelope_map.json and .png; returns its summary (points that
-    hold, the lowest holding altitude per Mach number; no timings, so that the committed
-    build summary does not change between runs)."""
+    truth plant, written as envelope_map.json and .png; returns its summary for the
+    command line (points that hold, the lowest holding altitude per Mach number), which
+    build_summary.json does not carry (envelope_map.json holds it all)."""
     from ..control.envelope import envelope_map, holding_altitudes, plot_envelope_map
     from ..control.parametric import parametric_model
     par = parametric_model(model, des.ladder[-1])

@@ -120,11 +120,18 @@ def load_trajectory(path) -> FlightPath:
     return flight_path(*cols, source=path.name)
 
 
+ROLL_TOLERANCE = 0.02
+"""A trajectory run meets the roll command when |P / P_d - 1| <= this after the settling time."""
+MODE_LIMIT = 0.10
+"""... and every disturbed mode when |chi_i(t >= 1 s)| <= this x |chi_i(0)|."""
+
+
 def trajectory_figures(run, command: float, settle_s: float = 2.0, modes=(1, 2)) -> dict:
     """The issue's criteria on a trajectory run (a CoSimResult with mach and altitude
     columns, possibly cut at a divergence): the largest |P / P_d - 1| after settle_s, and
     per modal coordinate chi[i] its largest |chi_i(t >= 1 s)| / |chi_i(0)|; None where the
-    run is shorter."""
+    run is shorter.  "met": both within ROLL_TOLERANCE and MODE_LIMIT (False when the roll
+    is not assessed)."""
     t = run.time
     out = {"duration_s": float(t[-1]) if t.size else 0.0, "roll_deviation_after_settling": None, "mode_ratio": {}}
     if t.size and t[-1] > settle_s:
@@ -134,6 +141,8 @@ def trajectory_figures(run, command: float, settle_s: float = 2.0, modes=(1, 2))
         name = f"chi[{i}]"
         if name in run.names and t.size and t[-1] > 1.0 and run[name][0] != 0:
             out["mode_ratio"][name] = float(np.max(np.abs(run[name][t >= 1.0])) / abs(run[name][0]))
+    dev = out["roll_deviation_after_settling"]
+    out["met"] = dev is not None and dev <= ROLL_TOLERANCE and all(r <= MODE_LIMIT for r in out["mode_ratio"].values())
     return out
 
 
