@@ -125,9 +125,13 @@ def _process_noise(A: np.ndarray, Qc: np.ndarray, h: float) -> np.ndarray:
     return 0.5 * (Qd + Qd.T)
 
 
-def _kalman_gain(Phi, C, Qd, R) -> tuple[np.ndarray, np.ndarray]:
+def _kalman_gain(Phi, C, Qd, R, rho: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(L, posterior covariance) of the steady filter.  rho < 1: the prescribed degree of
+    stability (Anderson and Moore, Optimal Control, 1990, Sec. 3.5, dual form): the Riccati
+    equation of the model Phi / rho, whose stabilising L puts every eigenvalue of the error
+    recursion (I - L C) Phi inside |z| < rho; rho = 1 is the plain Kalman filter."""
     try:
-        P = la.solve_discrete_are(Phi.T, C.T, Qd, R)
+        P = la.solve_discrete_are(Phi.T / rho, C.T, Qd, R)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise ModelError(f"the Kalman filter's Riccati equation has no stabilising solution ({exc}); the "
                          "sensors may not see an unstable mode") from None
@@ -194,15 +198,26 @@ def _noise_cov(density: np.ndarray, std: np.ndarray, h: float) -> np.ndarray:
     return np.diag(np.maximum(var, floor))
 
 
-def kalman_filter(model: ReducedModel, sensors: SensorModel, h: float, process_noise: float) -> Estimator:
+def kalman_filter(model: ReducedModel, sensors: SensorModel, h: float, process_noise: float,
+                  decay_rate: float = 0.0, input_noise: float = 0.0) -> Estimator:
     """The steady-state Kalman filter on every mode of `model` and the sensors' low-passes
-    (module docstring)."""
+    (module docstring).  decay_rate sigma [1/s] >= 0: every error eigenvalue inside
+    |z| < exp(-sigma h) (_kalman_gain's prescribed degree of stability; 0: the plain filter);
+    input_noise q_u [V^2/Hz] >= 0: white noise of intensity q_u on the voltages added to the
+    model's process noise, Q_c += q_u B B^T (loop-transfer recovery at the plant input, Doyle
+    and Stein 1979; 0: none)."""
+    if not (decay_rate >= 0.0 and np.isfinite(decay_rate)):
+        raise ValueError(f"decay_rate: {decay_rate} 1/s given; a finite value >= 0 required")
+    if not (input_noise >= 0.0 and np.isfinite(input_noise)):
+        raise ValueError(f"input_noise: {input_noise} V^2/Hz given; a finite value >= 0 required")
     system = sensor_system(model, sensors)
     Phi, Gam = zoh(system.A, system.B, h)
     Qc = process_intensity(system, model.n_modes, process_noise, sensors)
+    if input_noise:
+        Qc = Qc + input_noise * (system.B @ system.B.T)
     density, std = sample_noise(sensors)
     R = _noise_cov(density, std, h)
-    L, Pf = _kalman_gain(Phi, system.C, _process_noise(system.A, Qc, h), R)
+    L, Pf = _kalman_gain(Phi, system.C, _process_noise(system.A, Qc, h), R, float(np.exp(-decay_rate * h)))
     J, P0 = _first_prior(model, system, system.C, R)
     return Estimator("kalman", model.n_modes, h, Phi, Gam, system.C, system.D, system.offset, L, J, Pf,
                      process_noise, prior_covariance=P0, process_intensity=Qc, sample_noise=(density, std))

@@ -183,19 +183,26 @@ def _dare_gain(a, b, q, r, s):
     return np.linalg.solve(r + b.T @ X @ b, b.T @ X @ a + s.T), X
 
 
-def sampled_design(A, B, Q, R, h: float, master: str, Qx=None) -> SampledLoop:
+def sampled_design(A, B, Q, R, h: float, master: str, Qx=None, decay_rate: float = 0.0) -> SampledLoop:
     """The sampled-data RSS-LQR for step h [s] and the master ordering (module docstring);
-    Qx: a weight on x added to the paper's cost."""
+    Qx: a weight on x added to the paper's cost.  decay_rate sigma [1/s] >= 0: the prescribed
+    degree of stability (Anderson and Moore, Optimal Control, 1990, Sec. 3.5): the cost
+    weighted by rho^-2k, rho = exp(-sigma h), i.e. the Riccati equation of (Phi / rho,
+    Gamma / rho), whose gain puts every eigenvalue of the nominal loop inside |z| < rho
+    (0: the paper's cost)."""
     if master not in MASTERS:
         raise ValueError(f"master: {master!r}; one of {list(MASTERS)}")
+    if not (decay_rate >= 0.0 and np.isfinite(decay_rate)):
+        raise ValueError(f"decay_rate: {decay_rate} 1/s given; a finite value >= 0 required")
     Phi, Gam, W = discretise(A, B, Q, R, h, Qx)
     n, m = B.shape
+    rho = float(np.exp(-decay_rate * h))
     if master == "gauss-seidel":
-        K, _ = _dare_gain(Phi, Gam, W[:n, :n], W[n:, n:], W[:n, n:])
+        K, _ = _dare_gain(Phi / rho, Gam / rho, W[:n, :n], W[n:, n:], W[:n, n:])
         return SampledLoop("sampled", master, h, Phi, Gam, W, K, np.zeros((m, m)))
     AJ = np.block([[Phi, Gam], [np.zeros((m, n + m))]])
     BJ = np.vstack([np.zeros((n, m)), np.eye(m)])
-    K, _ = _dare_gain(AJ, BJ, AJ.T @ W @ AJ, BJ.T @ W @ BJ, AJ.T @ W @ BJ)
+    K, _ = _dare_gain(AJ / rho, BJ / rho, AJ.T @ W @ AJ, BJ.T @ W @ BJ, AJ.T @ W @ BJ)
     return SampledLoop("sampled", master, h, Phi, Gam, W, K[:, :n], K[:, n:])
 
 
