@@ -152,9 +152,9 @@ def _cmd_design(args) -> int:
 
     from . import config
     from .aero.aeroelastic import build_aeroelastic
-    from .control.design import (SPILLOVER_DENSE_LIMIT, design_controller, design_report, failed_checks,
-                                 frequency_responses, frf_grid, plot_frequency_responses, report_summary, spillover,
-                                 write_report)
+    from .control.design import (SPILLOVER_DENSE_LIMIT, design_controller, frequency_responses, frf_grid,
+                                 plot_frequency_responses, spillover)
+    from .control.report import design_report, failed_checks, report_summary, write_report
     cfg = config.load(args.config) if args.config else config.load_default()
     _warn(cfg)
     t0 = time.perf_counter()

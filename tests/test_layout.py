@@ -92,3 +92,14 @@ def test_python_runtimes_import_the_standard_library_numpy_and_pythonfmu_only(pa
     for line, target in _imports(path):
         top = target.split(".")[0]
         assert top in STDLIB | {"numpy", "pythonfmu"} | ours, f"{path.name}:{line} imports {target}"
+
+
+MAX_MODULE_LINES = 750
+"""Issue "The main job fast again", item 5: a module of builder/ above this is split along
+its concerns (builder/control/design.py was 1,008 lines: its report went to report.py)."""
+
+
+@pytest.mark.parametrize("path", BUILDER, ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_module_is_longer_than_the_limit(path):
+    n = len(path.read_text().splitlines())
+    assert n <= MAX_MODULE_LINES, f"{path.relative_to(ROOT)}: {n} lines; at most {MAX_MODULE_LINES}"

@@ -31,7 +31,8 @@ EXTRA_TRUTH = (40, 60)
 def main(argv=None) -> int:
     from builder import config
     from builder.aero.aeroelastic import build_aeroelastic
-    from builder.control.design import design_controller, sensor_report, truth_summary
+    from builder.control.design import design_controller
+    from builder.control.report import sensor_report, truth_summary
     from builder.control.estimator import identity_estimator, kalman_filter, noise_response, truth_stability
     from builder.control.sensors import SensorModel
     t0 = time.perf_counter()

@@ -18,8 +18,9 @@ from pathlib import Path
 from .. import __version__
 from ..aero.aeroelastic import build_aeroelastic
 from ..config import WingConfig
-from ..control.design import (ControllerDesign, design_controller, design_report, failed_checks, plot_margins,
-                               plot_noise_tradeoff, report_summary, robustness, served_steps_map)
+from ..control.design import (ControllerDesign, design_controller, plot_margins, plot_noise_tradeoff, robustness,
+                               served_steps_map)
+from ..control.report import design_report, failed_checks, report_summary
 from ..control.sampled import plot_stability_map
 from ..errors import SmartwingError
 from .content import content_guid, fmu_data, loop_condition

@@ -111,7 +111,8 @@ def _none(x):
 
 
 def _case_outputs(cfg: WingConfig, model, points: int) -> dict:
-    from ..control.design import design_controller, design_report, failed_checks
+    from ..control.design import design_controller
+    from ..control.report import design_report, failed_checks
     from ..aero.flutter import flutter_analysis
     fr = flutter_analysis(model, n=points)
     roll = model.roll
