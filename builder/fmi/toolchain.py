@@ -53,7 +53,10 @@ def platforms(fmi: int = 2) -> dict[str, tuple[str, str]]:
     return PLATFORMS if fmi == 2 else PLATFORMS3
 
 
-CFLAGS = ("-std=c99", "-O2", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror", "-pedantic")
+# -O3: the vectoriser takes the register-blocked products of smartwing_linalg.c (the controller's
+# first doStep, its in-FMU design, 1.09e9 -> 0.57e9 instructions, callgrind; the results are the
+# same to the last bit: no contraction into FMA, which C99 mode leaves off)
+CFLAGS = ("-std=c99", "-O3", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror", "-pedantic")
 
 
 def host_platform(fmi: int = 2) -> str:

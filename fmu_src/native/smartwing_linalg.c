@@ -17,17 +17,35 @@
 
 #include "smartwing_runtime.h"
 
-void smw_matmul(size_t n, size_t k, size_t m, const double *A, const double *B, double *C)
+/* The products below accumulate each element over l in ascending order, exactly as the
+   plain triple loop c_ij = sum_l a_il b_lj does (terms with a zero factor a_il skipped,
+   which leaves a finite sum unchanged), eight columns at a time in registers: the same
+   result to the last bit, about four times fewer instructions than one element at a time
+   (benchmarks/first_step.py).  C must not overlap A or B (restrict). */
+#define SMW_BLOCK 8
+
+void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
+                double *restrict C)
 {
-    size_t i, j, l;
+    size_t i, j, l, q;
     for (i = 0; i < n; i++) {
+        const double *a = A + i * k;
         double *c = C + i * m;
-        for (j = 0; j < m; j++) c[j] = 0.0;
-        for (l = 0; l < k; l++) {
-            const double a = A[i * k + l];
-            const double *b = B + l * m;
-            if (a == 0.0) continue;
-            for (j = 0; j < m; j++) c[j] += a * b[j];
+        for (j = 0; j + SMW_BLOCK <= m; j += SMW_BLOCK) {
+            double s[SMW_BLOCK] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            for (l = 0; l < k; l++) {
+                const double al = a[l];
+                const double *b = B + l * m + j;
+                if (al == 0.0) continue;
+                for (q = 0; q < SMW_BLOCK; q++) s[q] += al * b[q];
+            }
+            for (q = 0; q < SMW_BLOCK; q++) c[j + q] = s[q];
+        }
+        for (; j < m; j++) {
+            double t = 0.0;
+            for (l = 0; l < k; l++)
+                if (a[l] != 0.0) t += a[l] * B[l * m + j];
+            c[j] = t;
         }
     }
 }
@@ -51,19 +69,24 @@ int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
             for (j = 0; j < m; j++) { double t = B[k * m + j]; B[k * m + j] = B[p * m + j]; B[p * m + j] = t; }
         }
         for (i = k + 1; i < n; i++) {
-            const double f = A[i * n + k] / A[k * n + k];
+            double *restrict ai = A + i * n, *restrict bi = B + i * m;     /* row i: never row k */
+            const double *restrict ak = A + k * n, *restrict bk = B + k * m;
+            const double f = ai[k] / ak[k];
             if (f == 0.0) continue;
-            A[i * n + k] = f;
-            for (j = k + 1; j < n; j++) A[i * n + j] -= f * A[k * n + j];
-            for (j = 0; j < m; j++) B[i * m + j] -= f * B[k * m + j];
+            ai[k] = f;
+            for (j = k + 1; j < n; j++) ai[j] -= f * ak[j];
+            for (j = 0; j < m; j++) bi[j] -= f * bk[j];
         }
     }
-    for (k = n; k-- > 0;) {                             /* back substitution */
-        for (j = 0; j < m; j++) {
-            double s = B[k * m + j];
-            for (i = k + 1; i < n; i++) s -= A[k * n + i] * B[i * m + j];
-            B[k * m + j] = s / A[k * n + k];
+    for (k = n; k-- > 0;) {                             /* back substitution, row by row: */
+        double *restrict bk = B + k * m;                /* each b_kj -= a_ki b_ij in ascending i */
+        const double d = A[k * n + k];
+        for (i = k + 1; i < n; i++) {
+            const double a = A[k * n + i];
+            const double *restrict bi = B + i * m;
+            for (j = 0; j < m; j++) bk[j] -= a * bi[j];
         }
+        for (j = 0; j < m; j++) bk[j] /= d;
     }
     return 0;
 }
@@ -172,31 +195,56 @@ int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
 }
 
 /* C = A^T B, A (k x n), B (k x m). */
-void smw_matmul_tn(size_t n, size_t k, size_t m, const double *A, const double *B, double *C)
+void smw_matmul_tn(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
+                   double *restrict C)
 {
-    size_t i, j, l;
-    for (i = 0; i < n * m; i++) C[i] = 0.0;
-    for (l = 0; l < k; l++) {
-        const double *a = A + l * n, *b = B + l * m;
-        for (i = 0; i < n; i++) {
-            const double ai = a[i];
-            double *c = C + i * m;
-            if (ai == 0.0) continue;
-            for (j = 0; j < m; j++) c[j] += ai * b[j];
+    size_t i, j, l, q;
+    for (i = 0; i < n; i++) {
+        double *c = C + i * m;
+        for (j = 0; j + SMW_BLOCK <= m; j += SMW_BLOCK) {
+            double s[SMW_BLOCK] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            for (l = 0; l < k; l++) {
+                const double al = A[l * n + i];
+                const double *b = B + l * m + j;
+                if (al == 0.0) continue;
+                for (q = 0; q < SMW_BLOCK; q++) s[q] += al * b[q];
+            }
+            for (q = 0; q < SMW_BLOCK; q++) c[j + q] = s[q];
+        }
+        for (; j < m; j++) {
+            double t = 0.0;
+            for (l = 0; l < k; l++)
+                if (A[l * n + i] != 0.0) t += A[l * n + i] * B[l * m + j];
+            c[j] = t;
         }
     }
 }
 
-/* C = A B^T, A (n x k), B (m x k). */
-void smw_matmul_nt(size_t n, size_t k, size_t m, const double *A, const double *B, double *C)
+/* C = A B^T, A (n x k), B (m x k): dot products in ascending l, four at a time. */
+void smw_matmul_nt(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
+                   double *restrict C)
 {
     size_t i, j, l;
-    for (i = 0; i < n; i++)
-        for (j = 0; j < m; j++) {
+    for (i = 0; i < n; i++) {
+        const double *a = A + i * k;
+        for (j = 0; j + 4 <= m; j += 4) {
+            const double *b0 = B + j * k, *b1 = b0 + k, *b2 = b1 + k, *b3 = b2 + k;
+            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
+            for (l = 0; l < k; l++) {
+                const double al = a[l];
+                s0 += al * b0[l];
+                s1 += al * b1[l];
+                s2 += al * b2[l];
+                s3 += al * b3[l];
+            }
+            C[i * m + j] = s0, C[i * m + j + 1] = s1, C[i * m + j + 2] = s2, C[i * m + j + 3] = s3;
+        }
+        for (; j < m; j++) {
             double s = 0.0;
-            for (l = 0; l < k; l++) s += A[i * k + l] * B[j * k + l];
+            for (l = 0; l < k; l++) s += a[l] * B[j * k + l];
             C[i * m + j] = s;
         }
+    }
 }
 
 static void symmetrise(size_t n, double *X)

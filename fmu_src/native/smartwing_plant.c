@@ -257,11 +257,10 @@ static void assemble(smw_model *m, const double *values)
 {
     double mach, z, rho, a_sound, U, q, beta, phi[TERMS];
     size_t k, t, i;
-    char err[8];
     if (m->P == 1) return;
     mach = values[m->vr_flight[0]];
     z = values[m->vr_flight[1]];
-    m->valid = !check_flight(m, mach, z, err, sizeof err);
+    m->valid = !check_flight(m, mach, z, NULL, 0);   /* the message is doStep's (C99: snprintf(NULL, 0) counts only) */
     if (!m->valid || (mach == m->mach && z == m->altitude)) return;
     atmosphere(z, &rho, &a_sound);
     U = mach * a_sound;

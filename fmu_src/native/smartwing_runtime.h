@@ -85,7 +85,8 @@ double *smw_model_state(smw_model *m);
 
 /* --- small dense linear algebra (smartwing_linalg.c) ------------------------------- */
 /* C = A B, A (n x k), B (k x m), all row-major; C must not alias A or B. */
-void smw_matmul(size_t n, size_t k, size_t m, const double *A, const double *B, double *C);
+void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
+                double *restrict C);
 /* Solve A X = B in place (A n x n destroyed, B n x m overwritten by X); nonzero if singular. */
 int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv);
 /* E = e^A (n x n) by balancing (radix 2), scaling and squaring with the [13/13] Pade
@@ -93,8 +94,10 @@ int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv);
  * result is not finite. */
 int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv);
 /* C = A^T B (A k x n, B k x m) and C = A B^T (A n x k, B m x k); C must not alias. */
-void smw_matmul_tn(size_t n, size_t k, size_t m, const double *A, const double *B, double *C);
-void smw_matmul_nt(size_t n, size_t k, size_t m, const double *A, const double *B, double *C);
+void smw_matmul_tn(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
+                   double *restrict C);
+void smw_matmul_nt(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
+                   double *restrict C);
 /* X (n x n) of the discrete Riccati equation with cross term S (n x m, or NULL) by the
  * doubling algorithm; scratch from a; nonzero if it fails. */
 int smw_dare(size_t n, size_t m, const double *A, const double *B, const double *Q, const double *R,
