@@ -897,32 +897,22 @@ static int estimate(smw_model *m, const double *values, int compensate)
             for (i = 0; i < nx; i++) s -= m->C[j * nx + i] * m->xi[i];
         m->innov[j] = s;
     }
-    for (i = 0; i < nx; i++) {
-        double s = 0.0;
-        if (m->state[R_FIRST] != 0.0) {
-            const double *J = ahead ? m->J1 : m->J;
-            s = m->xi[i];
-            for (j = 0; j < nm; j++) s += J[i * nm + j] * m->innov[j];
-        } else {
-            for (j = 0; j < nx; j++) s += m->Phi[i * nx + j] * xi[j];
-            for (j = 0; j < ne; j++) s += m->Gamma[i * ne + j] * m->du[j];
-        }
-        m->xp[i] = s;
+    if (m->state[R_FIRST] != 0.0) {                     /* x^- = prior + J (first sample's misfit) */
+        memcpy(m->xp, m->xi, nx * sizeof(double));
+        smw_gemv(nx, nm, ahead ? m->J1 : m->J, m->innov, m->xp, 1);
+    } else {                                            /* x^- = Phi x^ + Gamma dV */
+        for (i = 0; i < nx; i++) m->xp[i] = 0.0;
+        smw_gemv(nx, nx, m->Phi, xi, m->xp, 1);
+        smw_gemv(nx, ne, m->Gamma, m->du, m->xp, 1);
     }
     for (j = 0; j < nm; j++) m->sv[j] = values[m->vr_m[j]] - m->offset[j];
-    for (i = 0; i < nm; i++) {
-        double s = m->sv[i];
-        for (j = 0; j < nx; j++) s -= m->C[i * nx + j] * m->xp[j];
-        if (compensate)
-            for (j = 0; j < ne; j++) s -= m->D[i * ne + j] * m->du[j];
-        m->innov[i] = s;
-    }
-    for (i = 0; i < nx; i++) {
-        double s = m->xp[i];
-        for (j = 0; j < nm; j++) s += m->L[i * nm + j] * m->innov[j];
-        if (!isfinite(s)) return 1;
-        m->xi[i] = s;
-    }
+    memcpy(m->innov, m->sv, nm * sizeof(double));      /* innovation y - C x^- (- D dV) */
+    smw_gemv(nm, nx, m->C, m->xp, m->innov, -1);
+    if (compensate) smw_gemv(nm, ne, m->D, m->du, m->innov, -1);
+    memcpy(m->xi, m->xp, nx * sizeof(double));         /* x^ = x^- + L innovation */
+    smw_gemv(nx, nm, m->L, m->innov, m->xi, 1);
+    for (i = 0; i < nx; i++)
+        if (!isfinite(m->xi[i])) return 1;
     return 0;
 }
 

@@ -50,6 +50,39 @@ void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const do
     }
 }
 
+/* y_i += sum_j A_ij x_j (sign > 0) or y_i -= A_ij x_j term by term (sign < 0), j ascending
+   as in the plain loop, four rows at a time: four independent chains of additions instead of
+   one, whose latency bounds a matrix-vector product (the plant's and the controller's steps). */
+void smw_gemv(size_t n, size_t k, const double *restrict A, const double *restrict x, double *restrict y,
+              int sign)
+{
+    size_t i, j;
+    for (i = 0; i + 4 <= n; i += 4) {
+        const double *a0 = A + i * k, *a1 = a0 + k, *a2 = a1 + k, *a3 = a2 + k;
+        double s0 = y[i], s1 = y[i + 1], s2 = y[i + 2], s3 = y[i + 3];
+        if (sign > 0)
+            for (j = 0; j < k; j++) {
+                const double xj = x[j];
+                s0 += a0[j] * xj, s1 += a1[j] * xj, s2 += a2[j] * xj, s3 += a3[j] * xj;
+            }
+        else
+            for (j = 0; j < k; j++) {
+                const double xj = x[j];
+                s0 -= a0[j] * xj, s1 -= a1[j] * xj, s2 -= a2[j] * xj, s3 -= a3[j] * xj;
+            }
+        y[i] = s0, y[i + 1] = s1, y[i + 2] = s2, y[i + 3] = s3;
+    }
+    for (; i < n; i++) {
+        const double *a = A + i * k;
+        double s = y[i];
+        if (sign > 0)
+            for (j = 0; j < k; j++) s += a[j] * x[j];
+        else
+            for (j = 0; j < k; j++) s -= a[j] * x[j];
+        y[i] = s;
+    }
+}
+
 int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
 {
     size_t i, j, k;

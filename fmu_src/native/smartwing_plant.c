@@ -70,7 +70,7 @@ struct smw_model {
     double mach, altitude;       /* the condition the arrays are assembled at */
     int valid;                   /* the inputs' condition is inside the envelope */
     size_t *vr_V, *vr_out, *x0_vr, vr_index, vr_flight[2];
-    double *x, *x_new, *u;       /* state, scratch state, [dV; 1] */
+    double *x, *x_new, *u, *y;   /* state, scratch state, [dV; 1], scratch outputs */
     double cache_h[CACHE], cache_mach[CACHE], cache_alt[CACHE];
     double *cache_Phi[CACHE], *cache_Gam[CACHE];
     int cache_n, cache_next;
@@ -92,6 +92,7 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
     a->free_fn(m->x0_vr);
     a->free_fn(m->x);
     a->free_fn(m->x_new);
+    a->free_fn(m->y);
     a->free_fn(m->u);
     a->free_fn(m->Z);
     a->free_fn(m->E);
@@ -189,12 +190,13 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->x0_vr = (size_t *)a->calloc_fn(np ? np : 1, sizeof(size_t));
     m->x = (double *)a->calloc_fn(N, sizeof(double));
     m->x_new = (double *)a->calloc_fn(N, sizeof(double));
+    m->y = (double *)a->calloc_fn(ny ? ny : 1, sizeof(double));
     m->u = (double *)a->calloc_fn(m->M, sizeof(double));
     m->Z = (double *)a->calloc_fn(K * K, sizeof(double));
     m->E = (double *)a->calloc_fn(K * K, sizeof(double));
     m->work = (double *)a->calloc_fn(6 * K * K + K, sizeof(double));
     m->piv = (size_t *)a->calloc_fn(K, sizeof(size_t));
-    if (!m->vr_V || !m->vr_out || !m->x0_vr || !m->x || !m->x_new || !m->u || !m->Z || !m->E || !m->work || !m->piv) {
+    if (!m->vr_V || !m->vr_out || !m->x0_vr || !m->x || !m->x_new || !m->y || !m->u || !m->Z || !m->E || !m->work || !m->piv) {
         snprintf(err, len, "out of memory");
         goto fail;
     }
@@ -290,13 +292,10 @@ static void latch(smw_model *m, double *values)
 {
     size_t i, j;
     for (j = 0; j < m->ne; j++) m->u[j] = values[m->vr_V[j]] - m->V_trim[j];
-    for (i = 0; i < m->ny; i++) {
-        const double *C = m->C_out + i * m->N, *D = m->D_out + i * m->ne;
-        double y = m->y0[i];
-        for (j = 0; j < m->N; j++) y += C[j] * m->x[j];
-        for (j = 0; j < m->ne; j++) y += D[j] * m->u[j];
-        values[m->vr_out[i]] = y;
-    }
+    for (i = 0; i < m->ny; i++) m->y[i] = m->y0[i];
+    smw_gemv(m->ny, m->N, m->C_out, m->x, m->y, 1);
+    smw_gemv(m->ny, m->ne, m->D_out, m->u, m->y, 1);
+    for (i = 0; i < m->ny; i++) values[m->vr_out[i]] = m->y[i];
 }
 
 void smw_model_start(smw_model *m, double *values)
@@ -372,16 +371,14 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
     }
     for (j = 0; j < m->ne; j++) m->u[j] = values[m->vr_V[j]] - m->V_trim[j];
     m->u[m->ne] = 1.0;
-    for (i = 0; i < m->N; i++) {
-        double s = 0.0;
-        for (j = 0; j < m->N; j++) s += Phi[i * m->N + j] * m->x[j];
-        for (j = 0; j < m->M; j++) s += Gam[i * m->M + j] * m->u[j];
-        if (!isfinite(s)) {
-            snprintf(err, len, "the new state is not finite (x[%lu] = %g)", (unsigned long)i, s);
+    for (i = 0; i < m->N; i++) m->x_new[i] = 0.0;
+    smw_gemv(m->N, m->N, Phi, m->x, m->x_new, 1);          /* x_new = Phi x + Gamma [dV; 1] */
+    smw_gemv(m->N, m->M, Gam, m->u, m->x_new, 1);
+    for (i = 0; i < m->N; i++)
+        if (!isfinite(m->x_new[i])) {
+            snprintf(err, len, "the new state is not finite (x[%lu] = %g)", (unsigned long)i, m->x_new[i]);
             return 1;
         }
-        m->x_new[i] = s;
-    }
     swap = m->x;
     m->x = m->x_new;
     m->x_new = swap;

@@ -88,6 +88,9 @@ double *smw_model_state(smw_model *m);
 void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                 double *restrict C);
 /* Solve A X = B in place (A n x n destroyed, B n x m overwritten by X); nonzero if singular. */
+/* y += A x (sign > 0) or y -= A x (sign < 0), A (n x k), summed in ascending j per row */
+void smw_gemv(size_t n, size_t k, const double *restrict A, const double *restrict x, double *restrict y,
+              int sign);
 int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv);
 /* E = e^A (n x n) by balancing (radix 2), scaling and squaring with the [13/13] Pade
  * approximant; work: 6 n^2 + n doubles, piv: n.  Nonzero if a solve is singular or the
