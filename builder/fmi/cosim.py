@@ -152,6 +152,7 @@ class _Instance:
         self.fmu = cls(guid=self.md.guid, unzipDirectory=self.unzip,
                        modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=instance_name)
         self.instantiated = False
+        self.loaded = True                   # the FMU's shared library (dlopen by fmpy)
         self.t = 0.0
         self.messages: list[str] = []
 
@@ -266,18 +267,22 @@ class _Instance:
                 "step": f"fmi{self.fmi}DoStep"}[what]
 
     def close(self):
+        """Terminate and free the instance and unload the library, each once.  fmpy's
+        freeInstance() unloads the library itself (fmi2FreeInstance / fmi3FreeInstance,
+        then dlclose): a freeLibrary() after it would dlclose the handle again, whose
+        link_map glibc has already freed (a use-after-free inside _dl_close that corrupts
+        the heap once the block is reused: "corrupted double-linked list" at exit)."""
         try:
             if self.instantiated:
                 try:
                     self.fmu.terminate()
                 except Exception:
                     pass
-                self.fmu.freeInstance()
-                self.instantiated = False
-            try:
+                self.instantiated = self.loaded = False
+                self.fmu.freeInstance()              # frees the instance and unloads the library
+            elif self.loaded:                        # never instantiated (or instantiation failed)
+                self.loaded = False
                 self.fmu.freeLibrary()
-            except Exception:
-                pass
         finally:
             shutil.rmtree(self.unzip, ignore_errors=True)
 
