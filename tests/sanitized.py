@@ -33,3 +33,33 @@ def run_host(cc: list, source: Path, headers: Path, wiring: Path, exe: Path) -> 
     assert proc.returncode == 0, out[-4000:]
     assert "0 expectation(s) failed" in proc.stdout
     return proc.stdout
+
+
+def asan_runtime(cc: list) -> Path | None:
+    """The AddressSanitizer runtime of the compiler cc (the libasan.so to LD_PRELOAD into a
+    host that is not built with ASan, such as the Python interpreter), or None."""
+    try:
+        out = subprocess.run(cc + ["-print-file-name=libasan.so"], capture_output=True, text=True,
+                             timeout=60).stdout.strip()
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    path = Path(out)
+    return path.resolve() if path.is_absolute() and path.is_file() else None
+
+
+def sanitized_copy(cc: list, fmu: Path, dest: Path, headers: Path) -> Path:
+    """fmu with its binary rebuilt from its own sources/ under ASan and UBSan, zipped
+    again as dest (same name, same platform folder)."""
+    import shutil
+    import zipfile
+    work = dest.parent / (dest.name + ".d")
+    with zipfile.ZipFile(fmu) as z:
+        z.extractall(work)
+    (lib,) = work.glob("binaries/*/*.so")
+    compile_fmu_sources(cc, work / "sources", headers, lib)
+    with zipfile.ZipFile(dest, "w", zipfile.ZIP_DEFLATED) as z:
+        for p in sorted(work.rglob("*")):
+            if p.is_file():
+                z.write(p, p.relative_to(work).as_posix())
+    shutil.rmtree(work)
+    return dest
