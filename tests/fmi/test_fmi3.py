@@ -222,6 +222,8 @@ def test_sanitized_c_host_runs_every_fmi3_misuse_sequence_clean(fmi3_dir, tmp_pa
     assert "fmi3DoStep is not allowed in state Instantiated" in stdout
     assert "fmi3Terminate is not allowed in state Initialization Mode" in stdout
     assert "instantiationToken {00000000-0000-0000-0000-000000000000} does not match" in stdout
+    for kind in ("plant", "controller"):
+        assert f"{kind}: the FMI 3.0 call sequences ran" in stdout
     n = size(pv["chi"])
     assert f"hold {n} values, nValues = {n - 1}" in stdout
     assert "time cannot be set" in stdout

@@ -94,6 +94,8 @@ def test_sanitized_c_host_runs_every_misuse_sequence_clean(tmp_path, cc):
     assert "fmi2DoStep is not allowed in state Instantiated" in stdout
     assert "does not match this FMU" in stdout                      # wrong GUID
     assert "co-simulation only" in stdout                           # model exchange
+    for kind in ("plant", "controller"):
+        assert f"{kind}: the FMI 2.0 call sequences ran" in stdout
 
 
 URI_CASES = [

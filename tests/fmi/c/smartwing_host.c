@@ -3,7 +3,11 @@
  *
  * Loads the plant and controller shared libraries with dlopen, co-simulates the pair
  * (Gauss-Seidel, 1 ms), then runs every misuse sequence of the conformance list against
- * the plant and the controller, and unloads both.  Each expectation that fails prints
+ * the plant and the controller, then on each the call sequences FMI 2.0 allows (free in
+ * every state, with or without terminate; reset from every state and initialise again;
+ * setDebugLogging; FMU states saved and restored across terminate, reset and instances;
+ * overlapping instance lifetimes), comparing results bit for bit with a fresh instance's,
+ * and unloads both.  Each expectation that fails prints
  * "FAIL: ..." and makes the exit code 1.  Compiled by the test with
  * -fsanitize=address,undefined, as are the FMU binaries it loads.
  *
@@ -314,6 +318,173 @@ static void misuse_controller(Api *k)
     k->free_instance(b);
 }
 
+
+/* --- 3. the call sequences FMI 2.0 allows (section 4.2.4), on either FMU --------------- */
+/* An FMU of the pair: its inputs (set to fixed values before each run) and one output. */
+typedef struct {
+    Api *a;
+    const char *kind, *guid, *uri;
+    const fmi2ValueReference *in;
+    const double *in_value;
+    size_t n_in;
+    fmi2ValueReference out;
+} Fmu;
+
+static fmi2Component fresh(const Fmu *f, const char *name, fmi2Boolean logging)
+{
+    fmi2Component c = f->a->instantiate(name, fmi2CoSimulation, f->guid, f->uri, &callbacks, fmi2False, logging);
+    EXPECT(c != NULL, "%s: instantiate %s", f->kind, name);
+    if (!c) exit(1);
+    return c;
+}
+
+static void initialise(const Fmu *f, fmi2Component c)
+{
+    EXPECT(f->a->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) == fmi2OK && f->a->enter_init(c) == fmi2OK &&
+           f->a->exit_init(c) == fmi2OK, "%s: initialise", f->kind);
+}
+
+/* n steps from t0 on the fixed inputs; the output after them */
+static double run(const Fmu *f, fmi2Component c, double t0, int n)
+{
+    double y = NAN;
+    int s;
+    EXPECT(f->a->set_real(c, f->in, f->n_in, f->in_value) == fmi2OK, "%s: set inputs", f->kind);
+    for (s = 0; s < n; s++)
+        EXPECT(f->a->do_step(c, t0 + 1e-3 * s, 1e-3, fmi2False) == fmi2OK, "%s: step at %g", f->kind, t0 + 1e-3 * s);
+    EXPECT(f->a->get_real(c, &f->out, 1, &y) == fmi2OK, "%s: get output", f->kind);
+    return y;
+}
+
+#define SAME(x, ref, what) EXPECT(memcmp(&(x), &(ref), sizeof(double)) == 0, "%s: %s: %.17g, not %.17g as a fresh " \
+                                  "instance", f->kind, what, x, ref)
+
+static void sequences(const Fmu *f)
+{
+    const Api *a = f->a;
+    const char *all[] = {"logStatusError", "logAll"}, **none = NULL;
+    fmi2Component c, d, e;
+    fmi2FMUstate s = NULL, s0 = NULL, s2 = NULL;
+    fmi2Byte *blob;
+    size_t size = 0;
+    double ref, ref5, x, y = 0.0;
+
+    c = fresh(f, "ref", fmi2False);
+    initialise(f, c);
+    ref = run(f, c, 0.0, 3);
+    ref5 = run(f, c, 3e-3, 2);
+    a->free_instance(c);                                    /* Step Complete, no terminate */
+
+    /* free in every state */
+    a->free_instance(fresh(f, "free-instantiated", fmi2False));
+    c = fresh(f, "free-init", fmi2False);
+    EXPECT(a->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) == fmi2OK && a->enter_init(c) == fmi2OK, "enter init");
+    a->free_instance(c);                                    /* Initialization Mode */
+    c = fresh(f, "free-terminated-in-init", fmi2False);
+    EXPECT(a->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) == fmi2OK && a->enter_init(c) == fmi2OK, "enter init");
+    EXPECT(a->terminate(c) == fmi2OK, "%s: terminate in Initialization Mode", f->kind);
+    EXPECT(a->get_real(c, &f->out, 1, &y) == fmi2OK, "%s: get after terminate in Initialization Mode", f->kind);
+    a->free_instance(c);
+    c = fresh(f, "free-after-refusal", fmi2False);
+    EXPECT(a->do_step(c, 0.0, 1e-3, fmi2False) == fmi2Error, "%s: doStep in Instantiated", f->kind);
+    a->free_instance(c);
+
+    /* reset from every state, then initialise again: the fresh instance's results */
+    c = fresh(f, "reset", fmi2False);
+    EXPECT(a->reset(c) == fmi2OK && a->reset(c) == fmi2OK, "%s: reset in Instantiated, twice", f->kind);
+    initialise(f, c);
+    x = run(f, c, 0.0, 3);
+    SAME(x, ref, "reset in Instantiated");
+    EXPECT(a->reset(c) == fmi2OK, "%s: reset in Step Complete", f->kind);
+    EXPECT(a->setup(c, fmi2False, 0.0, 0.0, fmi2False, 0.0) == fmi2OK && a->enter_init(c) == fmi2OK, "enter init");
+    EXPECT(a->set_real(c, f->in, f->n_in, f->in_value) == fmi2OK, "set inputs in Initialization Mode");
+    EXPECT(a->reset(c) == fmi2OK, "%s: reset in Initialization Mode", f->kind);
+    initialise(f, c);
+    x = run(f, c, 0.0, 3);
+    SAME(x, ref, "reset in Step Complete, then in Initialization Mode");
+    EXPECT(a->terminate(c) == fmi2OK && a->reset(c) == fmi2OK, "%s: terminate, reset", f->kind);
+    initialise(f, c);
+    x = run(f, c, 0.0, 3);
+    SAME(x, ref, "terminate then reset");
+    EXPECT(a->do_step(c, 0.5, 1e-3, fmi2False) == fmi2Error, "%s: a wrong communication point", f->kind);
+    EXPECT(a->reset(c) == fmi2OK, "%s: reset after a refused call", f->kind);
+    initialise(f, c);
+    x = run(f, c, 0.0, 3);
+    SAME(x, ref, "reset after a refused call");
+    EXPECT(a->terminate(c) == fmi2OK, "%s: terminate", f->kind);
+    a->free_instance(c);
+
+    /* debug logging: every category, none, on and off while running */
+    c = fresh(f, "logging", fmi2True);
+    EXPECT(a->debug_logging(c, fmi2True, 0, NULL) == fmi2OK, "%s: setDebugLogging(true, 0, NULL)", f->kind);
+    EXPECT(a->debug_logging(c, fmi2True, 2, all) == fmi2OK, "%s: setDebugLogging of both categories", f->kind);
+    EXPECT(a->debug_logging(c, fmi2True, 1, none) == fmi2Error, "%s: nCategories = 1 with NULL accepted", f->kind);
+    initialise(f, c);
+    x = run(f, c, 0.0, 3);
+    SAME(x, ref, "with debug logging");
+    EXPECT(a->debug_logging(c, fmi2False, 0, NULL) == fmi2OK, "%s: setDebugLogging(false)", f->kind);
+    x = run(f, c, 3e-3, 2);
+    SAME(x, ref5, "debug logging switched off");
+    a->free_instance(c);
+
+    /* FMU states: saved in Instantiated and in Step Complete, restored after terminate, after
+     * reset and into another instance; a state block reused; deserialised into one */
+    c = fresh(f, "state", fmi2False);
+    EXPECT(a->get_state(c, &s0) == fmi2OK && s0 != NULL, "%s: getFMUstate in Instantiated", f->kind);
+    initialise(f, c);
+    x = run(f, c, 0.0, 3);
+    EXPECT(a->get_state(c, &s) == fmi2OK, "%s: getFMUstate", f->kind);
+    s2 = s;
+    EXPECT(a->get_state(c, &s2) == fmi2OK && s2 == s, "%s: getFMUstate into its own block", f->kind);
+    x = run(f, c, 3e-3, 2);
+    SAME(x, ref5, "after getFMUstate");
+    EXPECT(a->terminate(c) == fmi2OK && a->set_state(c, s) == fmi2OK, "%s: setFMUstate after terminate", f->kind);
+    x = run(f, c, 3e-3, 2);
+    SAME(x, ref5, "state restored after terminate");
+    EXPECT(a->reset(c) == fmi2OK && a->set_state(c, s) == fmi2OK, "%s: setFMUstate after reset", f->kind);
+    x = run(f, c, 3e-3, 2);
+    SAME(x, ref5, "state restored after reset");
+    d = fresh(f, "state-other", fmi2False);
+    EXPECT(a->set_state(d, s) == fmi2OK, "%s: setFMUstate into another instance", f->kind);
+    x = run(f, d, 3e-3, 2);
+    SAME(x, ref5, "state restored into another instance");
+    EXPECT(a->state_size(c, s, &size) == fmi2OK, "%s: state size", f->kind);
+    blob = (fmi2Byte *)malloc(size);
+    EXPECT(blob && a->serialize(c, s, blob, size) == fmi2OK, "%s: serialize", f->kind);
+    s2 = NULL;
+    EXPECT(a->deserialize(d, blob, size, &s2) == fmi2OK, "%s: deserialize", f->kind);
+    EXPECT(a->deserialize(d, blob, size, &s2) == fmi2OK, "%s: deserialize into an existing state", f->kind);
+    free(blob);
+    EXPECT(a->set_state(c, s0) == fmi2OK, "%s: setFMUstate of a state saved in Instantiated", f->kind);
+    initialise(f, c);
+    x = run(f, c, 0.0, 3);
+    SAME(x, ref, "state of Instantiated restored");
+    EXPECT(a->set_state(c, s2) == fmi2OK, "%s: setFMUstate of the deserialised state", f->kind);
+    x = run(f, c, 3e-3, 2);
+    SAME(x, ref5, "deserialised state restored");
+    EXPECT(a->free_state(d, &s2) == fmi2OK && s2 == NULL, "%s: free state", f->kind);
+    EXPECT(a->free_state(d, &s2) == fmi2OK, "%s: free a NULL state", f->kind);
+    EXPECT(a->free_state(c, NULL) == fmi2Error, "%s: freeFMUstate(NULL) accepted", f->kind);
+    a->free_instance(d);                                    /* states of c still allocated */
+    EXPECT(a->free_state(c, &s) == fmi2OK && a->free_state(c, &s0) == fmi2OK, "%s: free states", f->kind);
+    a->free_instance(c);
+
+    /* lifetimes that overlap: freed in another order than created */
+    c = fresh(f, "first", fmi2False);
+    d = fresh(f, "second", fmi2False);
+    a->free_instance(c);
+    e = fresh(f, "third", fmi2False);
+    initialise(f, d);
+    initialise(f, e);
+    x = run(f, d, 0.0, 3);
+    y = run(f, e, 0.0, 3);
+    SAME(x, ref, "second instance");
+    SAME(y, ref, "third instance");
+    a->free_instance(d);
+    a->free_instance(e);
+    printf("%s: the FMI 2.0 call sequences ran\n", f->kind);
+}
+
 int main(int argc, char **argv)
 {
     Api plant, ctrl;
@@ -330,5 +501,16 @@ int main(int argc, char **argv)
     EXPECT(fabs(P / 1.5 - 1.0) < 0.005, "roll rate %g not within 0.5 %% of 1.5 rad/s", P);
     misuse_plant(&plant);
     misuse_controller(&ctrl);
+    {
+        static const double volts = 100.0;
+        double sensed[64];
+        size_t j;
+        const Fmu fp = {&plant, "plant", plant_guid, plant_uri, &vr_V1, &volts, 1, vr_chi1};
+        Fmu fc = {&ctrl, "controller", ctrl_guid, ctrl_uri, p2c_in, sensed, 0, vr_cV1};
+        for (j = 0; j < n_p2c; j++) sensed[j] = 1e-4 * (double)(j + 1);
+        fc.n_in = n_p2c;
+        sequences(&fp);
+        sequences(&fc);
+    }
     return finish(plant.lib, ctrl.lib);
 }

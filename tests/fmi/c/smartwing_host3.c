@@ -4,7 +4,10 @@
  *
  * Loads the plant and controller shared libraries with dlopen, co-simulates the pair
  * (Gauss-Seidel, 1 ms, array variables), then runs the misuse sequences of FMI 3.0
- * against both, and unloads them.  Each expectation that fails prints "FAIL: ..." and
+ * against both, then on each the call sequences FMI 3.0 allows (free in every state, with
+ * or without terminate; reset from every state and initialise again; setDebugLogging; FMU
+ * states saved and restored across terminate, reset and instances; overlapping instance
+ * lifetimes), comparing results bit for bit with a fresh instance's, and unloads them.  Each expectation that fails prints "FAIL: ..." and
  * makes the exit code 1.  Compiled by the test with -fsanitize=address,undefined, as are
  * the FMU binaries it loads.
  *
@@ -157,7 +160,7 @@ static fmi3Instance start(Api *a, const char *name, const char *token, const cha
     return c;
 }
 
-static int step(Api *a, fmi3Instance c, double t, double h)
+static int step(const Api *a, fmi3Instance c, double t, double h)
 {
     fmi3Boolean event = fmi3True, term = fmi3True, early = fmi3True;
     fmi3Float64 last = -1.0;
@@ -371,6 +374,182 @@ static void misuse_controller(Api *k)
     k->free_instance(b);
 }
 
+
+/* --- 3. the call sequences FMI 3.0 allows (section 4.2), on either FMU ----------------- */
+/* An FMU of the pair: its inputs (set to fixed values before each run) and one output
+ * variable of n_out values. */
+typedef struct {
+    Api *a;
+    const char *kind, *token, *dir;
+    const fmi3ValueReference *in;
+    size_t n_in, nv_in;
+    const double *in_value;
+    fmi3ValueReference out;
+    size_t n_out;
+} Fmu;
+
+static fmi3Instance fresh(const Fmu *f, const char *name, int logging)
+{
+    fmi3Instance c = instantiate(f->a, name, f->token, f->dir, logging);
+    EXPECT(c != NULL, "%s: instantiate %s", f->kind, name);
+    if (!c) exit(1);
+    return c;
+}
+
+static void enter(const Fmu *f, fmi3Instance c)
+{
+    EXPECT(f->a->enter_init(c, fmi3False, 0.0, 0.0, fmi3False, 0.0) == fmi3OK, "%s: enter init", f->kind);
+}
+
+static void initialise(const Fmu *f, fmi3Instance c)
+{
+    enter(f, c);
+    EXPECT(f->a->exit_init(c) == fmi3OK, "%s: exit init", f->kind);
+}
+
+/* n steps from t0 on the fixed inputs; the output after them into y (n_out values) */
+static void run(const Fmu *f, fmi3Instance c, double t0, int n, double *y)
+{
+    int s;
+    EXPECT(f->a->set_f64(c, f->in, f->n_in, f->in_value, f->nv_in) == fmi3OK, "%s: set inputs", f->kind);
+    for (s = 0; s < n; s++) EXPECT(step(f->a, c, t0 + 1e-3 * s, 1e-3) == fmi3OK, "%s: step at %g", f->kind,
+                                   t0 + 1e-3 * s);
+    EXPECT(f->a->get_f64(c, &f->out, 1, y, f->n_out) == fmi3OK, "%s: get output", f->kind);
+}
+
+#define SAME(x, ref, what) EXPECT(memcmp(x, ref, f->n_out * sizeof(double)) == 0, "%s: %s: %.17g, not %.17g as " \
+                                  "a fresh instance", f->kind, what, (x)[0], (ref)[0])
+
+static void sequences(const Fmu *f)
+{
+    const Api *a = f->a;
+    const char *all[] = {"logStatusError", "logAll"}, **none = NULL;
+    fmi3Instance c, d, e;
+    fmi3FMUState s = NULL, s0 = NULL, s2 = NULL;
+    fmi3Byte *blob;
+    size_t size = 0;
+    double ref[16], ref5[16], x[16], y[16];
+
+    if (f->n_out > 16) {
+        printf("FAIL: %s output of %lu values\n", f->kind, (unsigned long)f->n_out);
+        exit(1);
+    }
+    c = fresh(f, "ref", 0);
+    initialise(f, c);
+    run(f, c, 0.0, 3, ref);
+    run(f, c, 3e-3, 2, ref5);
+    a->free_instance(c);                                    /* Step Mode, no terminate */
+
+    /* free in every state */
+    a->free_instance(fresh(f, "free-instantiated", 0));
+    c = fresh(f, "free-init", 0);
+    enter(f, c);
+    a->free_instance(c);                                    /* Initialization Mode */
+    c = fresh(f, "free-terminated", 0);
+    initialise(f, c);
+    EXPECT(a->terminate(c) == fmi3OK, "%s: terminate", f->kind);
+    EXPECT(a->get_f64(c, &f->out, 1, y, f->n_out) == fmi3OK, "%s: get after terminate", f->kind);
+    a->free_instance(c);
+    c = fresh(f, "free-after-refusal", 0);
+    EXPECT(step(a, c, 0.0, 1e-3) == fmi3Error, "%s: doStep in Instantiated", f->kind);
+    a->free_instance(c);
+
+    /* reset from every state, then initialise again: the fresh instance's results */
+    c = fresh(f, "reset", 0);
+    EXPECT(a->reset(c) == fmi3OK && a->reset(c) == fmi3OK, "%s: reset in Instantiated, twice", f->kind);
+    initialise(f, c);
+    run(f, c, 0.0, 3, x);
+    SAME(x, ref, "reset in Instantiated");
+    EXPECT(a->reset(c) == fmi3OK, "%s: reset in Step Mode", f->kind);
+    enter(f, c);
+    EXPECT(a->set_f64(c, f->in, f->n_in, f->in_value, f->nv_in) == fmi3OK, "set inputs in Initialization Mode");
+    EXPECT(a->reset(c) == fmi3OK, "%s: reset in Initialization Mode", f->kind);
+    initialise(f, c);
+    run(f, c, 0.0, 3, x);
+    SAME(x, ref, "reset in Step Mode, then in Initialization Mode");
+    EXPECT(a->terminate(c) == fmi3OK && a->reset(c) == fmi3OK, "%s: terminate, reset", f->kind);
+    initialise(f, c);
+    run(f, c, 0.0, 3, x);
+    SAME(x, ref, "terminate then reset");
+    EXPECT(step(a, c, 0.5, 1e-3) == fmi3Error, "%s: a wrong communication point", f->kind);
+    EXPECT(a->reset(c) == fmi3OK, "%s: reset after a refused call", f->kind);
+    initialise(f, c);
+    run(f, c, 0.0, 3, x);
+    SAME(x, ref, "reset after a refused call");
+    EXPECT(a->terminate(c) == fmi3OK, "%s: terminate", f->kind);
+    a->free_instance(c);
+
+    /* debug logging: every category, none, on and off while running */
+    c = fresh(f, "logging", 1);
+    EXPECT(a->debug_logging(c, fmi3True, 0, NULL) == fmi3OK, "%s: setDebugLogging(true, 0, NULL)", f->kind);
+    EXPECT(a->debug_logging(c, fmi3True, 2, all) == fmi3OK, "%s: setDebugLogging of both categories", f->kind);
+    EXPECT(a->debug_logging(c, fmi3True, 1, none) == fmi3Error, "%s: nCategories = 1 with NULL accepted", f->kind);
+    initialise(f, c);
+    run(f, c, 0.0, 3, x);
+    SAME(x, ref, "with debug logging");
+    EXPECT(a->debug_logging(c, fmi3False, 0, NULL) == fmi3OK, "%s: setDebugLogging(false)", f->kind);
+    run(f, c, 3e-3, 2, x);
+    SAME(x, ref5, "debug logging switched off");
+    a->free_instance(c);
+
+    /* FMU states: saved in Instantiated and in Step Mode, restored after terminate, after
+     * reset and into another instance; a state block reused; deserialised into one */
+    c = fresh(f, "state", 0);
+    EXPECT(a->get_state(c, &s0) == fmi3OK && s0 != NULL, "%s: getFMUState in Instantiated", f->kind);
+    initialise(f, c);
+    run(f, c, 0.0, 3, x);
+    EXPECT(a->get_state(c, &s) == fmi3OK, "%s: getFMUState", f->kind);
+    s2 = s;
+    EXPECT(a->get_state(c, &s2) == fmi3OK && s2 == s, "%s: getFMUState into its own block", f->kind);
+    run(f, c, 3e-3, 2, x);
+    SAME(x, ref5, "after getFMUState");
+    EXPECT(a->terminate(c) == fmi3OK && a->set_state(c, s) == fmi3OK, "%s: setFMUState after terminate", f->kind);
+    run(f, c, 3e-3, 2, x);
+    SAME(x, ref5, "state restored after terminate");
+    EXPECT(a->reset(c) == fmi3OK && a->set_state(c, s) == fmi3OK, "%s: setFMUState after reset", f->kind);
+    run(f, c, 3e-3, 2, x);
+    SAME(x, ref5, "state restored after reset");
+    d = fresh(f, "state-other", 0);
+    EXPECT(a->set_state(d, s) == fmi3OK, "%s: setFMUState into another instance", f->kind);
+    run(f, d, 3e-3, 2, x);
+    SAME(x, ref5, "state restored into another instance");
+    EXPECT(a->state_size(c, s, &size) == fmi3OK, "%s: state size", f->kind);
+    blob = (fmi3Byte *)malloc(size);
+    EXPECT(blob && a->serialize(c, s, blob, size) == fmi3OK, "%s: serialize", f->kind);
+    s2 = NULL;
+    EXPECT(a->deserialize(d, blob, size, &s2) == fmi3OK, "%s: deserialize", f->kind);
+    EXPECT(a->deserialize(d, blob, size, &s2) == fmi3OK, "%s: deserialize into an existing state", f->kind);
+    free(blob);
+    EXPECT(a->set_state(c, s0) == fmi3OK, "%s: setFMUState of a state saved in Instantiated", f->kind);
+    initialise(f, c);
+    run(f, c, 0.0, 3, x);
+    SAME(x, ref, "state of Instantiated restored");
+    EXPECT(a->set_state(c, s2) == fmi3OK, "%s: setFMUState of the deserialised state", f->kind);
+    run(f, c, 3e-3, 2, x);
+    SAME(x, ref5, "deserialised state restored");
+    EXPECT(a->free_state(d, &s2) == fmi3OK && s2 == NULL, "%s: free state", f->kind);
+    EXPECT(a->free_state(d, &s2) == fmi3OK, "%s: free a NULL state", f->kind);
+    EXPECT(a->free_state(c, NULL) == fmi3Error, "%s: freeFMUState(NULL) accepted", f->kind);
+    a->free_instance(d);                                    /* states of c still allocated */
+    EXPECT(a->free_state(c, &s) == fmi3OK && a->free_state(c, &s0) == fmi3OK, "%s: free states", f->kind);
+    a->free_instance(c);
+
+    /* lifetimes that overlap: freed in another order than created */
+    c = fresh(f, "first", 0);
+    d = fresh(f, "second", 0);
+    a->free_instance(c);
+    e = fresh(f, "third", 0);
+    initialise(f, d);
+    initialise(f, e);
+    run(f, d, 0.0, 3, x);
+    run(f, e, 0.0, 3, y);
+    SAME(x, ref, "second instance");
+    SAME(y, ref, "third instance");
+    a->free_instance(d);
+    a->free_instance(e);
+    printf("%s: the FMI 3.0 call sequences ran\n", f->kind);
+}
+
 int main(int argc, char **argv)
 {
     Api plant, ctrl;
@@ -387,5 +566,21 @@ int main(int argc, char **argv)
     EXPECT(fabs(P / 1.5 - 1.0) < 0.005, "roll rate %g not within 0.5 %% of 1.5 rad/s", P);
     misuse_plant(&plant);
     misuse_controller(&ctrl);
+    {
+        double volts[16], sensed[64];
+        size_t j;
+        Fmu fp = {&plant, "plant", plant_token, plant_dir, &vr_V, 1, 0, volts, 0, 1};
+        Fmu fc = {&ctrl, "controller", ctrl_token, ctrl_dir, p2c_in, 0, 0, sensed, 0, 0};
+        for (j = 0; j < n_V; j++) volts[j] = 100.0;
+        for (j = 0; j < nv_p2c; j++) sensed[j] = 1e-4 * (double)(j + 1);
+        fp.nv_in = n_V;
+        fp.out = vr_roll_rate;
+        fc.n_in = n_p2c;
+        fc.nv_in = nv_p2c;
+        fc.out = vr_cV;
+        fc.n_out = n_V;
+        sequences(&fp);
+        sequences(&fc);
+    }
     return finish(plant.lib, ctrl.lib);
 }
