@@ -82,7 +82,9 @@ class SmartwingController(_common.TableSlave):
                    "jacobi": "voltages held from t_k+1, one step after the samples they were computed from (a "
                              "Jacobi master such as libcosim or fmpy's SSP runner, or OMSimulator's)"}
     FROZEN_S = 0.05                # a noisy sensor repeating its value this long is frozen [s],
-    FROZEN_STEPS = 10              # and at least this many steps
+    FROZEN_STEPS = 10              # and at least this many steps, while the filter's prediction of it moved
+                                   # by more than its noise std at a sample
+    UNMATCHED_S = 0.2              # V_held matching no output this long [s]: noted
     SATURATED_SHARE = 0.5          # more of a window's steps clipped: suspect
     ROUNDOFF_STEP = 1e-6           # a step below this fraction of the run's: round-off, no sample
     VOTES = 1                      # steps whose V_held matches one candidate and not the other
@@ -173,9 +175,13 @@ class SmartwingController(_common.TableSlave):
         self.prev = [self.values[self.V_ix].copy(), self.values[self.V_ix].copy()]   # c_k-1, c_k-2
         self.votes = {t: 0 for t in self.TIMINGS}
         self.unmatched = 0
+        self.still = 0                 # unmatched steps with V_held unchanged while the outputs moved
+        self.last_held = np.full(self.held_ix.size, np.nan)
         self.window = [0.0, 0, 0]      # NIS sum, steps, saturated steps
         self.last_m = np.full(self.m_ix.size, np.nan)
         self.repeats = np.zeros(self.m_ix.size, dtype=int)
+        self.innov0 = np.zeros(self.m_ix.size)      # the innovation at the repeated value's first sample
+        self.moved = np.zeros(self.m_ix.size)       # the largest change of the innovation since
         self.warned = set()
         self.nis_last = 0.0
         if self.nx:
@@ -188,10 +194,14 @@ class SmartwingController(_common.TableSlave):
             self.log(f"{self.instance_name}: {msg}", Fmi2Status.warning)
 
     def _flag(self, level, key, msg):
-        self.values[self.health_ix] = max(self.values[self.health_ix], float(level))
+        # warned once per kind and on every change of health (a host that shows warnings sees each)
+        changed = float(level) > self.values[self.health_ix]
+        if changed:
+            self.values[self.health_ix] = float(level)
+            self.warned.discard(key)
         self._warn(key, msg + "; likely causes: the sensor or voltage connections are wired wrong, the master "
                    "ordering is not a fixed-step one this controller knows, the plant is not the truth plant "
-                   "this controller was built with, or a sensor has failed")
+                   f"this controller was built with, or a sensor has failed (health = {int(self.values[self.health_ix])})")
 
     def _find_timing(self, held):
         """Vote for the timing class whose output V_held repeats (module docstring)."""
@@ -208,13 +218,25 @@ class SmartwingController(_common.TableSlave):
                     self._flag(1, "timing-changed", f"the timing class changed during the run to {t}")
                 self.timing, self.timing_found = t, True
                 self.log(f"{self.instance_name}: timing class found at t = {self.time:g} s: {self.TIMING_TEXT[t]}; "
-                         f"using the {t} design for h = {self.h_run:g} s", Fmi2Status.ok)
+                         f"using the {t} design for h = {self.h_run:g} s (health unchanged)", Fmi2Status.warning)
         elif not a and not b:
+            # a model between the FMUs (an actuator, a filter) whose voltages the plant reports: the
+            # filter uses them as they are (the innovations judge them); V_held not connected: it
+            # stays while the outputs move
             self.unmatched += 1
-            if self.unmatched * self.h_run >= 0.2:
-                self._flag(1, "unmatched", "V_held has matched none of the voltages this controller output for "
-                           f"{self.unmatched} steps (an actuator model in between, or V_held not connected); the "
-                           f"{self.timing} timing is assumed")
+            if np.all(held == self.last_held) and np.abs(self.prev[0] - self.prev[1]).max() > tol:
+                self.still += 1
+            if self.still * self.h_run >= self.UNMATCHED_S:
+                self._flag(1, "unmatched", f"V_held has stayed at its value in {self.still} steps while this "
+                           "controller's voltages changed (V_held not connected, or connected to a signal that is "
+                           "not the voltages the plant holds)")
+            elif self.unmatched * self.h_run >= self.UNMATCHED_S:
+                self._warn("unmatched-follows", f"V_held has matched none of the voltages this controller output for "
+                           f"{self.unmatched} steps but follows them (a model between the FMUs, such as an actuator "
+                           f"lag): the timing class is not known, the {self.timing} design for h = {self.h_run:g} s "
+                           "is assumed and the voltages' path is not in it; the filter takes V_held as the voltages "
+                           "the plant held, and health judges the loop by its innovations (health unchanged)")
+        self.last_held = held.copy()
 
     def _estimate(self, est, compensate: bool):
         v = self.values
@@ -312,15 +334,28 @@ class SmartwingController(_common.TableSlave):
             w[0] += float(innov @ S_inv @ innov)
         w[1] += 1
         w[2] += int(sat)
+        # a sensor with noise that repeats its value exactly while the filter's prediction of it
+        # (y - innovation) moved by more than its noise std at a sample: a live sensor would have
+        # moved.  A converged, noise-free loop repeats its values with the prediction still; where
+        # the wing is at rest a frozen sensor cannot be told from the signals.
         m = self.values[self.m_ix]
-        same = (m == self.last_m) & self.noisy
+        live = self.noisy & (innov is not None)
+        same = (m == self.last_m) & live
+        nu = innov if innov is not None else np.zeros(m.size)
         self.repeats = np.where(same, self.repeats + 1, 0)
+        self.moved = np.where(same, np.maximum(self.moved, np.abs(nu - self.innov0)), 0.0)
+        self.innov0 = np.where(same, self.innov0, np.where(live, nu, 0.0))
         self.last_m = m.copy()
-        frozen = np.flatnonzero((self.repeats >= self.FROZEN_STEPS) & (self.repeats * self.h_run >= self.FROZEN_S))
+        d = self.data
+        sd = np.sqrt(d["sample_noise_density"] ** 2 / (2.0 * self.h_run) + d["sample_noise_std"] ** 2) \
+            if innov is not None else np.zeros(m.size)
+        frozen = np.flatnonzero((self.repeats >= self.FROZEN_STEPS) & (self.repeats * self.h_run >= self.FROZEN_S) &
+                                (self.moved > sd))
         if frozen.size:
-            self._flag(1, "frozen", f"sensor input {self.sensor_names[int(frozen[0])]} has repeated the same value for "
-                       f"{int(self.repeats[frozen[0]])} steps although its noise density is "
-                       f"{float(self.data['noise_density'][frozen[0]]):g} (a frozen sensor)")
+            j = int(frozen[0])
+            self._flag(1, "frozen", f"sensor input {self.sensor_names[j]} has repeated the same value for "
+                       f"{int(self.repeats[j])} steps while the filter's prediction of it moved by "
+                       f"{float(self.moved[j]):.3g} (its noise std at a sample: {float(sd[j]):.3g}; a frozen sensor)")
         n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
         if w[1] >= n_win:
             nis = w[0] / (w[1] * max(1, self.m_ix.size))
@@ -351,7 +386,8 @@ class SmartwingController(_common.TableSlave):
     def run_state(self):
         return np.concatenate([[self.h_run, self.TIMINGS.index(self.timing), float(self.timing_found),
                                 self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
-                                self.nis_last, self.steps], self.prev[0], self.prev[1], self.last_m, self.repeats])
+                                self.nis_last, self.steps, self.still], self.prev[0], self.prev[1], self.last_held,
+                               self.last_m, self.repeats, self.innov0, self.moved])
 
     @run_state.setter
     def run_state(self, x):
@@ -364,6 +400,12 @@ class SmartwingController(_common.TableSlave):
         self.window = [float(x[6]), int(x[7]), int(x[8])]
         self.nis_last = float(x[9])
         self.steps = int(x[10])
-        self.prev = [x[11:11 + ne].copy(), x[11 + ne:11 + 2 * ne].copy()]
-        self.last_m = x[11 + 2 * ne:11 + 2 * ne + nm].copy()
-        self.repeats = x[11 + 2 * ne + nm:].astype(int)
+        self.still = int(x[11])
+        o = 12
+        self.prev = [x[o:o + ne].copy(), x[o + ne:o + 2 * ne].copy()]
+        self.last_held = x[o + 2 * ne:o + 3 * ne].copy()
+        o += 3 * ne
+        self.last_m = x[o:o + nm].copy()
+        self.repeats = x[o + nm:o + 2 * nm].astype(int)
+        self.innov0 = x[o + 2 * nm:o + 3 * nm].copy()
+        self.moved = x[o + 3 * nm:o + 4 * nm].copy()

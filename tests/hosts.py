@@ -8,7 +8,11 @@ warnings and errors, and error / error_time: the first failed FMI call, where th
 stopped ("" / None: none; the arrays are NaN after it).
 
 Faults: swap=(a, b) connects the plant's sensor a to the controller's input b and b to a;
-freeze=(name, t_f) holds the controller's input `name` at its value of t_f from t_f on;
+freeze=(name, t_f) holds the controller's input `name` (or each of a tuple of names) at its value of t_f
+from t_f on; actuator_lag=tau puts a first-order lag of time constant tau [s] between the
+controller's V and the plant's V (the exact step of a co-simulation slave without feedthrough: its
+output at t_k is its state, its input held over the step; placed in the ordering after the
+controller, not in fmpy-ssp);
 logging_on: the controller's debug logging (its info messages join the log); noise_seed drives the plant's noise inputs with the configured densities N / sqrt(2 h)."""
 
 from __future__ import annotations
@@ -46,7 +50,7 @@ def _open(path, name, log, logging_on=False):
 
 def run(plant_fmu, ctrl_fmu, ordering: str, h: float, stop: float, plant_parameters: dict | None = None,
         swap: tuple | None = None, freeze: tuple | None = None, noise_seed: int | None = None,
-        noise_density: dict | None = None, logging_on: bool = False) -> dict:
+        noise_density: dict | None = None, logging_on: bool = False, actuator_lag: float | None = None) -> dict:
     log: list = []
     plant, pmd, pvr, pdir, pcb = _open(plant_fmu, "plant", log)
     ctrl, cmd, cvr, cdir, ccb = _open(ctrl_fmu, "controller", log, logging_on)
@@ -73,12 +77,25 @@ def run(plant_fmu, ctrl_fmu, ordering: str, h: float, stop: float, plant_paramet
         def feed(t):
             y = plant.getReal(src_vr)
             if freeze and t >= freeze[1] - 1e-12:
-                i = links.index(freeze[0])
-                y[i] = frozen.setdefault("v", y[i])
+                for name in (freeze[0],) if isinstance(freeze[0], str) else freeze[0]:
+                    i = links.index(name)
+                    y[i] = frozen.setdefault(name, y[i])
             ctrl.setReal(dst_vr, y)
 
+        act = {}
+        decay = float(np.exp(-h / actuator_lag)) if actuator_lag else 0.0
+
         def volt():
-            plant.setReal(vin_vr, ctrl.getReal(vout_vr))
+            v = ctrl.getReal(vout_vr)
+            if actuator_lag:                       # the lag's input now, its output (state) to the plant
+                act.setdefault("a", list(v))
+                act["u"] = v
+                v = act["a"]
+            plant.setReal(vin_vr, v)
+
+        def act_step():
+            if actuator_lag:
+                act["a"] = [u + (a - u) * decay for a, u in zip(act["a"], act["u"])]
 
         def add_noise():
             if rng is not None:
@@ -112,20 +129,33 @@ def run(plant_fmu, ctrl_fmu, ordering: str, h: float, stop: float, plant_paramet
                 volt()
                 add_noise()
                 plant.doStep(t, h)
+                act_step()
             elif ordering == "jacobi":
                 v = ctrl.getReal(vout_vr)
                 feed(t)
-                plant.setReal(vin_vr, v)
+                if actuator_lag:
+                    plant.setReal(vin_vr, act["a"])
+                    act["u"] = v
+                else:
+                    plant.setReal(vin_vr, v)
                 add_noise()
                 ctrl.doStep(t, h)
                 plant.doStep(t, h)
+                act_step()
             elif ordering == "gauss-seidel-plant-first":
                 add_noise()
                 plant.doStep(t, h)
                 feed(t + h)
                 ctrl.doStep(t, h)
-                volt()
+                if actuator_lag:                   # the lag steps after the controller, its output to the plant
+                    act["u"] = ctrl.getReal(vout_vr)
+                    act_step()
+                    plant.setReal(vin_vr, act["a"])
+                else:
+                    volt()
             elif ordering == "fmpy-ssp":           # fmpy.ssp.simulate_ssp: every connector starts at 0;
+                if actuator_lag:
+                    raise ValueError("actuator_lag: not with fmpy-ssp")
                 if k == 0:                         # each FMU sets its inputs, steps, reads its outputs,
                     ssp["y"] = [0.0] * len(src_vr)  # in the SSD's order; then the connections propagate
                     ssp["v"] = [0.0] * len(vin_vr)
@@ -142,6 +172,7 @@ def run(plant_fmu, ctrl_fmu, ordering: str, h: float, stop: float, plant_paramet
                 add_noise()
                 ctrl.doStep(t, h)
                 plant.doStep(t, h)
+                act_step()
                 volt()
                 feed(t + h)
             else:

@@ -141,7 +141,9 @@ def build_fmu(script: str, data_name: str, arrays: dict, variables: list[Variabl
     return dest
 
 
-LOG_CATEGORIES = ("logStatusError", "logAll")
+LOG_CATEGORIES = ("logStatusWarning", "logStatusError", "logAll")
+"""The native FMUs' log categories: warnings (the controller's timing class, the step it designed
+for, every health change), errors, and logAll (info messages, with debug logging on)."""
 
 
 def native_cosim_element(model_identifier: str, kind: str) -> ET.Element:

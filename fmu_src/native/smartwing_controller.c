@@ -77,13 +77,16 @@ typedef struct {
 enum { GS = 0, JAC = 1 };
 static const char *const TIMING[2] = {"gauss-seidel", "jacobi"};
 
-/* the run's state saved with the FMU state: a header, then c_k-1, c_k-2 (ne each), the
-   last sensor values and their repeat counts (nm each), x^ (nx) */
+/* the run's state saved with the FMU state: a header, then c_k-1, c_k-2 and the last V_held
+   (ne each), the last sensor values, their repeat counts, the innovation at the last value's
+   first sample and the largest change of the innovation since (nm each), x^ (nx) */
 enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_NWIN, R_NSAT, R_WARNED, R_STEPS,
-       R_HEAD };
+       R_STILL, R_HEAD };
 
 #define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
-#define FROZEN_STEPS 10.0        /* and at least this many steps */
+#define FROZEN_STEPS 10.0        /* and at least this many steps, while the filter's prediction of it
+                                    moved by more than its noise std at a sample */
+#define UNMATCHED_S 0.2          /* V_held matching no output this long [s]: noted */
 #define SATURATED_SHARE 0.5      /* more of a window's steps clipped: suspect */
 #define ROUNDOFF_STEP 1e-6       /* a step below this fraction of the run's: round-off, no sample */
 #define VOTES 1.0                /* steps whose V_held matches one candidate and not the other */
@@ -101,7 +104,7 @@ struct smw_model {
     double *Phi, *Gamma, *L, *J, *J1, *S_inv;  /* J1: the first prior of a sample one step ahead */
     double designed_h;
     double *V_new, *xp, *xi, *innov, *du, *sv;
-    double *state;               /* R_HEAD + 2 ne + 2 nm + nx */
+    double *state;               /* STATE_SIZE(m) */
     size_t vr_cmd, vr_comp, vr_sat, vr_nsat, vr_est, vr_health, vr_nis, vr_index, *vr_m, *vr_held, *vr_V;
 };
 
@@ -252,7 +255,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->S_inv = zeros(m, nm * nm);
     m->V_new = zeros(m, ne), m->xp = zeros(m, nx), m->xi = zeros(m, nx), m->innov = zeros(m, nm);
     m->du = zeros(m, ne), m->sv = zeros(m, nm);
-    m->state = zeros(m, R_HEAD + 2 * ne + 2 * nm + nx);
+    m->state = zeros(m, R_HEAD + 3 * ne + 4 * nm + nx);
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
     m->vr_held = (size_t *)a->calloc_fn(ne, sizeof(size_t));
     m->vr_V = (size_t *)a->calloc_fn(ne, sizeof(size_t));
@@ -637,9 +640,13 @@ static int clip(double *v, double limit)
 
 #define PREV1(m) ((m)->state + R_HEAD)
 #define PREV2(m) ((m)->state + R_HEAD + (m)->ne)
-#define LAST_M(m) ((m)->state + R_HEAD + 2 * (m)->ne)
-#define REPEATS(m) ((m)->state + R_HEAD + 2 * (m)->ne + (m)->nm)
-#define XHAT(m) ((m)->state + R_HEAD + 2 * (m)->ne + 2 * (m)->nm)
+#define LAST_HELD(m) ((m)->state + R_HEAD + 2 * (m)->ne)
+#define LAST_M(m) ((m)->state + R_HEAD + 3 * (m)->ne)
+#define REPEATS(m) ((m)->state + R_HEAD + 3 * (m)->ne + (m)->nm)
+#define INNOV0(m) ((m)->state + R_HEAD + 3 * (m)->ne + 2 * (m)->nm)
+#define MOVED(m) ((m)->state + R_HEAD + 3 * (m)->ne + 3 * (m)->nm)
+#define XHAT(m) ((m)->state + R_HEAD + 3 * (m)->ne + 4 * (m)->nm)
+#define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 4 * (m)->nm + (m)->nx)
 
 void smw_model_start(smw_model *m, double *values)
 {
@@ -653,10 +660,11 @@ void smw_model_start(smw_model *m, double *values)
     values[m->vr_sat] = sat ? 1.0 : 0.0;
     values[m->vr_nsat] = 0.0;
     values[m->vr_health] = 0.0;
-    memset(m->state, 0, (R_HEAD + 2 * m->ne + 2 * m->nm + m->nx) * sizeof(double));
+    memset(m->state, 0, STATE_SIZE(m) * sizeof(double));
     m->state[R_FIRST] = 1.0;                     /* the first step takes its prior from J */
     m->state[R_TIMING] = strcmp(m->timing0, "jacobi") == 0 ? JAC : GS;
     for (j = 0; j < m->ne; j++) PREV1(m)[j] = PREV2(m)[j] = values[m->vr_V[j]];
+    for (j = 0; j < m->ne; j++) LAST_HELD(m)[j] = NAN;
     for (j = 0; j < m->nm; j++) LAST_M(m)[j] = NAN;
     if (m->nx > 0) values[m->vr_est] = m->P_design[0], values[m->vr_nis] = 0.0;
 }
@@ -668,16 +676,28 @@ void smw_model_outputs(smw_model *m, double *values, int phase)
     if (phase == SMW_PHASE_INIT) smw_model_start(m, values);
 }
 
-/* warn once per kind (bit in R_WARNED); the note goes out with the step */
+/* append one line "K:text" (K: W warning, I info) to the step's notes in err (smw_do_step logs
+   each line); a note that does not fit is cut */
+static void add_note(char *err, size_t len, char kind, const char *text)
+{
+    const size_t used = strlen(err);
+    if (used + 4 < len) snprintf(err + used, len - used, "%s%c:%s", used ? "\n" : "", kind, text);
+}
+
+/* a health finding: health raised to level, warned once per kind (bit in R_WARNED) and on every
+   change of health (a host that shows warnings sees each change); the note goes out with the step */
 static void note(smw_model *m, double *values, int level, unsigned bit, char *err, size_t len, const char *msg)
 {
     unsigned warned = (unsigned)m->state[R_WARNED];
-    if (level > values[m->vr_health]) values[m->vr_health] = level;
-    if (warned & bit) return;
+    char line[SMW_MSG_LEN];
+    const int changed = level > values[m->vr_health];
+    if (changed) values[m->vr_health] = level;
+    if ((warned & bit) && !changed) return;
     m->state[R_WARNED] = (double)(warned | bit);
-    snprintf(err, len, "W:%s; likely causes: the sensor or voltage connections are wired wrong, the master ordering "
-             "is not a fixed-step one this controller knows, the plant is not the truth plant this controller was "
-             "built with, or a sensor has failed (health = %d)", msg, (int)values[m->vr_health]);
+    snprintf(line, sizeof line, "%s; likely causes: the sensor or voltage connections are wired wrong, the master "
+             "ordering is not a fixed-step one this controller knows, the plant is not the truth plant this controller "
+             "was built with, or a sensor has failed (health = %d)", msg, (int)values[m->vr_health]);
+    add_note(err, len, 'W', line);
 }
 
 static int estimate(smw_model *m, const double *values, int compensate);
@@ -757,23 +777,43 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
             } else {
                 m->state[R_TIMING] = found;
                 m->state[R_FOUND] = 1.0;
-                snprintf(err, len, "I:timing class found: %s; using the %s design for h = %g s",
+                snprintf(msg, sizeof msg, "timing class found: %s; using the %s design for h = %g s (health "
+                         "unchanged)",
                          found == GS ? "voltages held from the sample's instant t_k (a Gauss-Seidel master, controller "
                                        "first or plant first)"
                                      : "voltages held from t_k+1, one step after their samples (a Jacobi master such "
                                        "as libcosim or fmpy's SSP runner, or OMSimulator's)",
                          TIMING[found], h);
+                add_note(err, len, 'W', msg);
             }
         }
     } else if (!match1) {
+        /* V_held is none of the outputs: a model between the FMUs (an actuator, a filter) whose
+           voltages the plant reports, which the filter uses as they are (the innovations judge
+           them), or V_held not connected: it stays while the outputs move */
+        int still = 1, moved = 0;
+        for (j = 0; j < ne; j++) {
+            still &= values[m->vr_held[j]] == LAST_HELD(m)[j];
+            moved |= fabs(PREV1(m)[j] - PREV2(m)[j]) > tol;
+        }
         m->state[R_UNMATCHED] += 1.0;
-        if (m->state[R_UNMATCHED] * h >= 0.2) {
-            snprintf(msg, sizeof msg, "V_held has matched none of the voltages this controller output for %g steps (an "
-                     "actuator model in between, or V_held not connected); the %s timing is assumed",
-                     m->state[R_UNMATCHED], TIMING[(int)m->state[R_TIMING]]);
+        m->state[R_STILL] += still && moved ? 1.0 : 0.0;
+        if (m->state[R_STILL] * h >= UNMATCHED_S) {
+            snprintf(msg, sizeof msg, "V_held has stayed at its value in %g steps while this controller's voltages "
+                     "changed (V_held not connected, or connected to a signal that is not the voltages the plant "
+                     "holds)", m->state[R_STILL]);
             note(m, values, 1, 2u, err, len, msg);
+        } else if (m->state[R_UNMATCHED] * h >= UNMATCHED_S && !((unsigned)m->state[R_WARNED] & 64u)) {
+            m->state[R_WARNED] = (double)((unsigned)m->state[R_WARNED] | 64u);
+            snprintf(msg, sizeof msg, "V_held has matched none of the voltages this controller output for %g steps "
+                     "but follows them (a model between the FMUs, such as an actuator lag): the timing class is not "
+                     "known, the %s design for h = %g s is assumed and the voltages' path is not in it; the filter "
+                     "takes V_held as the voltages the plant held, and health judges the loop by its innovations "
+                     "(health unchanged)", m->state[R_UNMATCHED], TIMING[(int)m->state[R_TIMING]], h);
+            add_note(err, len, 'W', msg);
         }
     }
+    for (j = 0; j < ne; j++) LAST_HELD(m)[j] = values[m->vr_held[j]];
     timing = (int)m->state[R_TIMING];
     L = &m->timed[timing].law[comp ? 0 : 1];
     if (nx > 0) {
@@ -831,14 +871,29 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
             }
     }
     /* health: frozen sensors, then the window's innovations and saturation */
+    /* a sensor with noise that repeats its value exactly while the filter's prediction of it
+       (y - innovation) moved by more than its noise std at a sample: a live sensor would have moved.
+       A converged, noise-free loop repeats its values with the prediction still; where the wing
+       is at rest a frozen sensor cannot be told from the signals. */
     for (j = 0; j < nm; j++) {
         const double y = values[m->vr_m[j]];
-        REPEATS(m)[j] = (m->kalman && m->noise[j] > 0.0 && y == LAST_M(m)[j]) ? REPEATS(m)[j] + 1.0 : 0.0;
+        const int live = m->kalman && nx > 0 && m->noise[j] > 0.0;
+        if (live && y == LAST_M(m)[j]) {
+            REPEATS(m)[j] += 1.0;
+            MOVED(m)[j] = fmax(MOVED(m)[j], fabs(m->innov[j] - INNOV0(m)[j]));
+        } else {
+            REPEATS(m)[j] = MOVED(m)[j] = 0.0;
+            INNOV0(m)[j] = live ? m->innov[j] : 0.0;
+        }
         LAST_M(m)[j] = y;
-        if (REPEATS(m)[j] >= FROZEN_STEPS && REPEATS(m)[j] * h >= FROZEN_S) {
-            snprintf(msg, sizeof msg, "sensor input %lu has repeated the same value for %g steps although its noise "
-                     "density is %g (a frozen sensor)", (unsigned long)j + 1, REPEATS(m)[j], m->noise[j]);
-            note(m, values, 1, 4u, err, len, msg);
+        if (live && REPEATS(m)[j] >= FROZEN_STEPS && REPEATS(m)[j] * h >= FROZEN_S) {
+            const double sd = sqrt(m->snoise[j] * m->snoise[j] / (2.0 * h) + m->sstd[j] * m->sstd[j]);
+            if (MOVED(m)[j] > sd) {
+                snprintf(msg, sizeof msg, "sensor input %lu has repeated the same value for %g steps while the "
+                         "filter's prediction of it moved by %.3g (its noise std at a sample: %.3g; a frozen sensor)",
+                         (unsigned long)j + 1, REPEATS(m)[j], MOVED(m)[j], sd);
+                note(m, values, 1, 4u, err, len, msg);
+            }
         }
     }
     m->state[R_NIS] += nis;
@@ -916,6 +971,6 @@ static int estimate(smw_model *m, const double *values, int compensate)
     return 0;
 }
 
-size_t smw_model_state_size(const smw_model *m) { return R_HEAD + 2 * m->ne + 2 * m->nm + m->nx; }
+size_t smw_model_state_size(const smw_model *m) { return STATE_SIZE(m); }
 
 double *smw_model_state(smw_model *m) { return m->state; }

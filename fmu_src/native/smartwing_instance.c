@@ -296,8 +296,9 @@ int smw_set_debug_logging(smw_instance *c, const char *call, int on, size_t n, c
         return 1;
     }
     for (i = 0; i < n; i++) {
-        if (!categories[i] || (strcmp(categories[i], "logStatusError") && strcmp(categories[i], "logAll"))) {
-            smw_log_error(c, "%s: unknown log category '%s' (logStatusError, logAll)", call,
+        if (!categories[i] || (strcmp(categories[i], "logStatusWarning") && strcmp(categories[i], "logStatusError") &&
+                               strcmp(categories[i], "logAll"))) {
+            smw_log_error(c, "%s: unknown log category '%s' (logStatusWarning, logStatusError, logAll)", call,
                           categories[i] ? categories[i] : "(NULL)");
             return 1;
         }
@@ -495,7 +496,8 @@ int smw_no_such_type(const smw_instance *c, const char *call, size_t nvr, const 
 
 int smw_do_step(smw_instance *c, const char *call, double t, double h)
 {
-    char err[SMW_MSG_LEN];
+    char err[SMW_NOTES_LEN];
+    char *line, *next;
     if (c->state != SMW_ST_RUNNING) return smw_refuse_state(c, call);
     if (!(isfinite(h) && h > 0.0 && h <= MAX_STEP)) {
         smw_log_error(c, "%s at t = %.17g s: communicationStepSize = %g s; a finite step in (0, %g] s is required",
@@ -514,10 +516,15 @@ int smw_do_step(smw_instance *c, const char *call, double t, double h)
     }
     c->time = t + h;
     c->outputs_valid = 0;
-    if (err[0] == 'W' && err[1] == ':')                     /* the model's note of the step */
-        smw_log_warning(c, "%s at t = %.17g s: %s", call, t, err + 2);
-    else if (err[0] == 'I' && err[1] == ':')
-        smw_log_info(c, "%s at t = %.17g s: %s", call, t, err + 2);
+    for (line = err; *line; line = next) {                 /* the model's notes of the step, one a line */
+        next = strchr(line, '\n');
+        if (next) *next++ = '\0';
+        else next = line + strlen(line);
+        if (line[0] == 'W' && line[1] == ':')
+            smw_log_warning(c, "%s at t = %.17g s: %s", call, t, line + 2);
+        else if (line[0] == 'I' && line[1] == ':')
+            smw_log_info(c, "%s at t = %.17g s: %s", call, t, line + 2);
+    }
     return 0;
 }
 

@@ -19,6 +19,7 @@
 #include <stddef.h>
 
 #define SMW_MSG_LEN 512          /* longest log message (truncated beyond) */
+#define SMW_NOTES_LEN (4 * SMW_MSG_LEN) /* a step's notes: log lines separated by newlines */
 
 /* --- allocation through the importer's callbacks ---------------------------------- */
 typedef struct {

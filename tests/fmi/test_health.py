@@ -84,7 +84,7 @@ def test_the_plant_of_another_wing_is_flagged(default_build, other_wing, orderin
 def test_nominal_noisy_runs_are_never_flagged(default_build, ordering, h_ms):
     """The configured noise on every sensor, the roll manoeuvre from rest over 3 s."""
     r = cosimulate(default_build, 3.0, h_ms * 1e-3, master=ordering, record=("roll_rate",), noise_seed=11)
-    assert r.health == 0 and not r.controller_log, r.controller_log
+    assert r.health == 0 and _only_the_timing_line(r.controller_log), r.controller_log
 
 
 def test_innovation_ratio_is_small_on_the_truth_plant(default_build):
@@ -95,3 +95,107 @@ def test_innovation_ratio_is_small_on_the_truth_plant(default_build):
                   1.0, noise_seed=5, noise_density=hosts.noise_densities(default_build))
     nis = r["innovation_ratio"][r["t"] >= 0.2]
     assert np.all((nis > 0.0) & (nis < 1.0)), nis.max()
+
+
+# -- no false alarms (issue 33 item 2) ------------------------------------------------------
+
+TIMING_LINE = "timing class found"
+
+
+def _only_the_timing_line(log) -> bool:
+    """The controller's log of a loop that holds: the one warning of its timing class."""
+    return len(log) == 1 and TIMING_LINE in log[0]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("h_ms, ordering, noise", [(1.0, "gauss-seidel", None), (0.5, "jacobi", 12)])
+def test_long_runs_hold_health_0(default_build, h_ms, ordering, noise):
+    """60 s, the longest sweep of issue 33 item 2 at its most telling points: 1 ms,
+    Gauss-Seidel, noise-free is the reported false alarm (health 1 at 8.29 s: a converged
+    loop repeats its sensor values exactly; fails again if the frozen-sensor check goes
+    back to counting repeats alone); 0.5 ms, Jacobi, with the configured noise is the
+    most steps (120,000) with the noisy innovations judged in 1,200 windows."""
+    r = cosimulate(default_build, 60.0, h_ms * 1e-3, master=ordering, record=("roll_rate",), noise_seed=noise)
+    assert r.health == 0 and _only_the_timing_line(r.controller_log), r.controller_log
+    P = r["roll_rate"][r.time >= 50.0]                     # the roll holds: the last 10 s at the command
+    assert abs(P.mean() - 1.5) < (0.01 if noise else 1e-9), P.mean()
+
+
+@pytest.mark.parametrize("ordering", ORDERINGS)
+@pytest.mark.parametrize("h_ms", [0.5, 1.0, 5.0, 10.0])
+def test_noise_free_runs_past_convergence_hold_health_0(default_build, ordering, h_ms):
+    """Noise-free, 12 s: past the reported 8.29 s, where the committed pair's sensors had
+    converged to exactly repeated values (health 1 with the old check; the old check
+    fails this at 1 ms Gauss-Seidel), at every step and ordering of item 2."""
+    r = cosimulate(default_build, 12.0, h_ms * 1e-3, master=ordering, record=("roll_rate",))
+    assert r.health == 0 and _only_the_timing_line(r.controller_log), r.controller_log
+
+
+@pytest.mark.parametrize("ordering, h", [(o, 0.5e-3) for o in ORDERINGS] +
+                         [("gauss-seidel", 1e-3), ("gauss-seidel-plant-first", 1e-3)])
+def test_an_actuator_lag_gives_health_0_and_one_warning(default_build, ordering, h):
+    """A first-order lag of 0.5 ms between the controller's V and the plant (tests/hosts.py):
+    V_held matches none of the outputs, the loop holds, health stays 0 with one warning
+    naming the timing assumption (a timing class found in the first steps may precede it;
+    the old check gave health 1 after 0.2 s; this fails on it and on a run whose roll does
+    not hold).  Measured and left out: at 1 ms Jacobi and OMSimulator the roll wanders by
+    0.10 rad/s, and at 10 ms every ordering's estimate leaves its physical range (fmi2Error,
+    flagged): the lag is not in the design, and those loops do not hold."""
+    r = hosts.run(default_build / "smartwing_plant.fmu", default_build / "smartwing_controller.fmu", ordering, h, 3.0,
+                  actuator_lag=0.5e-3)            # noise-free: the roll's hold is measurable to 1e-4
+    warnings = [m for s, m in r["log"] if s == 1]
+    assert not r["error"] and np.all(r["health"] == 0), (r["error"], r["log"][:3])
+    assert sum("actuator lag" in m for m in warnings) == 1 and not any(CAUSES in m for m in warnings), warnings
+    P = r["roll_rate"][r["t"] >= 2.0]                    # at the command, 1.5 rad/s
+    assert np.abs(P - 1.5).max() < 1e-4, np.abs(P - 1.5).max()
+
+
+@pytest.mark.parametrize("ordering", ["gauss-seidel", "jacobi"])
+def test_v_held_not_connected_is_flagged(default_build, ordering):
+    """V_held held at its start value (not connected) while the voltages move: flagged within
+    0.5 s (measured: the estimate leaves its physical range first, fmi2Error naming the
+    voltage connections), although V_held matching none of the outputs alone no longer is."""
+    from fmpy import read_model_description
+    md = read_model_description(str(default_build / "smartwing_controller.fmu"))
+    held = tuple(v.name for v in md.modelVariables if v.name.startswith("V_held["))
+    r = hosts.run(default_build / "smartwing_plant.fmu", default_build / "smartwing_controller.fmu", ordering, 1e-3,
+                  1.0, freeze=(held, 0.0), noise_seed=6, noise_density=hosts.noise_densities(default_build))
+    t = _flagged_at(r)
+    assert t is not None and t <= FLAG_WITHIN_S, (t, r["log"][:3])
+    assert any(CAUSES in m for _, m in r["log"]), r["log"]
+
+
+# -- logging a host shows (issue 33 item 5) --------------------------------------------------
+
+def test_warning_category_is_declared_and_accepted(default_build):
+    """modelDescription.xml declares logStatusWarning (the category of every warning), and
+    fmi2SetDebugLogging accepts it."""
+    from fmpy import read_model_description
+    md = read_model_description(str(default_build / "smartwing_controller.fmu"))
+    assert "logStatusWarning" in [c.name for c in md.logCategories]
+    f = hosts.initialised_controller(default_build)
+    try:
+        f.setDebugLogging(True, ["logStatusWarning", "logStatusError"])
+    finally:
+        f.terminate()
+        f.freeInstance()
+
+
+def test_timing_class_and_step_are_a_warning_that_cosim_prints(default_build, capsys):
+    """The timing class and the step designed for, at fmi2Warning (shown without debug
+    logging), printed by smartwing's cosimulate."""
+    r = cosimulate(default_build, 0.05, 2e-3, master="jacobi", record=("roll_rate",))
+    assert _only_the_timing_line(r.controller_log), r.controller_log
+    assert "jacobi design for h = 0.002 s" in r.controller_log[0]
+    assert "[WARNING]" in capsys.readouterr().out
+
+
+def test_every_health_change_is_a_warning(default_build):
+    """Two sensor connections swapped at 1 ms: every level health reaches is named in a
+    warning (or the fmi2Error of the physical range) of its own."""
+    s = _sensors(default_build)
+    r = hosts.run(default_build / "smartwing_plant.fmu", default_build / "smartwing_controller.fmu", "gauss-seidel",
+                  1e-3, 1.5, swap=(s[1], s[2]), noise_seed=1, noise_density=hosts.noise_densities(default_build))
+    levels = sorted({int(x) for x in r["health"][np.isfinite(r["health"])]} - {0})
+    for level in levels:
+        assert any(f"health = {level}" in m for st, m in r["log"] if st >= 1), (level, r["log"])
