@@ -57,12 +57,56 @@ def test_the_atmosphere_matches_the_1976_standard_tables():
         assert air.density == pytest.approx(rho, rel=2e-4) and air.speed_of_sound == pytest.approx(a, rel=1e-4)
 
 
+def _projection_rounding(A, T, L) -> np.ndarray:
+    """(n, n) the standard deviation bound, in units of u, of the rounding error of the
+    projection L^T (A T) of a sparse matrix A computed in floating point (see below)."""
+    import scipy.sparse as sp
+    A = abs(sp.csr_matrix(A))
+    n_r = int(np.diff(A.indptr).max())            # the most terms in one sum of A T
+    S = np.sqrt((L ** 2).T @ (A @ np.abs(T)) ** 2)
+    return np.sqrt(2 * (n_r + 1) / 3) * S
+
+
 def test_at_the_reference_the_affine_model_is_the_reduction(reference):
+    """At the reference point the affine operators are the reduction's: K_s + theta_K K_1
+    against Lambda = L^T ((K_d + K_Ad) T), C_s + theta_C C_1 against L^T (C T); the same
+    projections of the same sparse matrices, taken in another order (two projections summed
+    against one projection of the sum), so they agree to the rounding of the projection,
+    elementwise, and that rounding is the tolerance.
+
+    Its derivation.  An entry of A T is a sum of at most n_r products (n_r: the most
+    nonzeros in a row of A, 333 on the default wing); for a low mode the sum cancels
+    (K T = M T Lambda), so its rounding is not relative to the result but to
+    sum |A_im| |T_mk| = (|A| |T|)_ik: each of the n_r multiplications and n_r additions
+    errs by at most u times that (u = 2^-53), and independent rounding errors add as a
+    random walk (Higham, Accuracy and Stability of Numerical Algorithms, 2nd ed., Sec. 2.8):
+    a standard deviation of at most sqrt(2 n_r / 3) u (|A| |T|)_ik (u / sqrt(3) for an error
+    uniform in [-u, u]); the sum of A's two parts adds one rounding per term (n_r + 1).
+    Projected, sum_i L_ij e_ik has the standard deviation
+    sigma_jk = sqrt(2 (n_r + 1) / 3) u sqrt(sum_i L_ij^2 (|A| |T|)_ik^2)
+    (_projection_rounding).  The difference of two such computations: sqrt(2) sigma; the
+    tolerance is 6 of these (a sum of thousands of small independent errors is nearly
+    Gaussian: 2e-9 per entry to exceed it), plus the reduction's zeroing of entries below
+    1e-12 max |Lambda| (builder.control.reduction).  On the default wing
+    |L|^T |K| |T| is 1e9 max |Lambda|, sigma reaches 6e-8 max |Lambda| and the tolerance
+    5.3e-7 max |Lambda| (for C_chi 4.8e-8 max |C_chi|): the rounding the former fixed
+    1e-9 relative ignored.  Measured differences 9.7e-10 to 1.6e-9 max |Lambda| (1.2 % of
+    the tolerance), from run to run of one machine and one BLAS thread: the rounding moves
+    with the arrays' alignment in memory, i.e. with what ran before in the same process,
+    which is why the fixed 1e-9 failed in some runs of the suite and passed alone.
+
+    What it still catches: a wrong affine term.  The aerodynamic part of Lambda is 11 times
+    max |Lambda| on the default wing, so theta_K wrong by 3e-8 relative or more (measured:
+    2e-8 gives 0.79 of the tolerance), or any wrong face count, projection or sign, fails."""
     cfg, _, model, red, par = reference
     at = par.at(model.flight)
+    u = np.finfo(float).eps / 2
+    T, L = red.right, red.left
     scale = np.abs(red.stiffness).max()
-    assert np.abs(at.stiffness - red.stiffness).max() <= 1e-9 * scale
-    assert np.abs(at.damping - red.damping).max() <= 1e-9 * np.abs(red.damping).max()
+    tol = 6 * np.sqrt(2) * u * _projection_rounding(abs(model.stiffness) + abs(model.stiffness_aero), T, L)
+    assert np.all(np.abs(at.stiffness - red.stiffness) <= tol + 1e-12 * scale)
+    tol = 6 * np.sqrt(2) * u * _projection_rounding(abs(model.damping_aero) + abs(model.damping_structural), T, L)
+    assert np.all(np.abs(at.damping - red.damping) <= tol)
     assert at.roll_a == pytest.approx(red.roll_a, rel=1e-12)
     assert np.allclose(at.roll_input, red.roll_input, rtol=1e-12)
     assert at.trim_voltage == pytest.approx(red.trim_voltage, rel=1e-12)
