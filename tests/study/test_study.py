@@ -286,7 +286,21 @@ def test_a_running_scheduler_is_used_by_its_address(tmp_path, monkeypatch):
 def test_robustness_cosimulation_of_the_nominal_plant_is_the_nominal_pair(tmp_path):
     """cosimulate = true: the plant FMU rebuilt with outputs in the nominal modal
     coordinates (W = I here) and the nominal controller FMU give the nominal pair's own
-    co-simulation (independent run of the pair that the study built, to 1e-12)."""
+    co-simulation (independent run of the pair that the study built).
+
+    The tolerance, from the conditioning of what is compared.  e = max_{t >= 2 s}
+    |P / P_d - 1| is the difference of nearly equal numbers: an error dP in the roll rate
+    moves e by at most max |dP| / P_d, so e's absolute error is the roll rate's relative
+    one, and its relative error that divided by e (here e = 4.1e-8: a condition number of
+    2.4e7; the former rel=1e-9 asked the roll rate to agree to 4e-17, below a double's
+    resolution, and abs=1e-12 to 7e-13, three times the measured difference: it failed in
+    some runs).  The two runs' plants are two reductions of the wing (the nominal build's
+    from its truth-plant ladder's Arnoldi run, the study's from its own), equal to rounding,
+    not bit for bit; their co-simulated roll rates agree to RHO = 1e-9 relative, the bound
+    two builds of one pair's trajectories are held to (tests/fmi/test_fmu.py), so
+    |e_study - e_nominal| <= RHO.  Measured: 3.4e-13.  A plant in the wrong coordinates or
+    another controller changes e by far more (the nominal e is 4.1e-8, RHO 2.4 % of it; a
+    loop that does not hold the roll, e >= 1e-2)."""
     from builder.fmi.cosim import cosimulate
     p = _study(tmp_path, f'''[study]
 name = "cosim"
@@ -303,7 +317,8 @@ values = [2.0]
     ref = cosimulate(out / "nominal_fmus", 4.0, 1e-3, record=("roll_rate",))
     P = ref["roll_rate"]
     expected = float(np.max(np.abs(P[ref.time >= 2.0] / 1.5 - 1)))
-    assert row["cosim_roll_error_after_2s"] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+    RHO = 1e-9
+    assert abs(row["cosim_roll_error_after_2s"] - expected) <= RHO
     assert row["cosim_roll_error_after_2s"] < 0.01                # the paper's manoeuvre
 
 
