@@ -37,7 +37,7 @@ from sanitized import SANITIZE, compile_fmu_sources, run, run_host
 from trajectories import relative_difference
 
 ROOT = Path(__file__).resolve().parents[2]
-FMUS = ROOT / "fmus"
+from committed import FMUS
 P_D = 1.5
 
 
@@ -472,16 +472,20 @@ def test_instantiate_refuses_an_unreadable_resource(tmp_path, capfd, damage, wor
 
 
 def test_the_data_reader_survives_damaged_files(tmp_path, cc):
-    """20,000 deterministic mutations of the plant's data file (flipped bits, huge or zero
+    """20,000 deterministic mutations of a model data file (flipped bits, huge or zero
     size fields, truncation, junk) read by the sanitized reader: every one is accepted or
-    refused, none reads out of bounds (ASan/UBSan abort otherwise).  Measured: 8,501
-    refused, 11,499 accepted (damage inside the payload that the format cannot see; the
-    variable table's and the model's checks come after the reader)."""
+    refused, none reads out of bounds (ASan/UBSan abort otherwise).  The file is the
+    controller's (394 KB): both FMUs' files go through the one reader (smartwing_data.c)
+    in the one format, and each round copies, writes and reads the whole file, so the
+    plant's (1.3 MB, the file this used) cost 3.3 times as much for the same mutations,
+    with a smaller share of them in the headers and size fields the reader checks.
+    Measured: 8,188 refused, 11,812 accepted (damage inside the payload that the
+    format cannot see; the variable table's and the model's checks come after the reader)."""
     src = ROOT / "fmu_src" / "native"
     exe = tmp_path / "fuzz"
     run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(exe), str(ROOT / "tests/fmi/c/fuzz_data.c"),
                str(src / "smartwing_data.c"), "-lm"])
-    with zipfile.ZipFile(FMUS / PLANT_FILE) as z:
+    with zipfile.ZipFile(FMUS / CONTROLLER_FILE) as z:
         (tmp_path / "data.bin").write_bytes(z.read("resources/smartwing_data.bin"))
     env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1", "UBSAN_OPTIONS": "halt_on_error=1"}
     proc = subprocess.run([str(exe), str(tmp_path / "data.bin"), str(tmp_path / "scratch.bin"), "20000"],
