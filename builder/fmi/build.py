@@ -32,6 +32,17 @@ class DesignCheckError(SmartwingError, ValueError):
     """The controller design fails a check of the loop that the FMUs would run."""
 
 
+BLAS_THREADS = 1
+"""BLAS (and OpenMP) threads of a build, whatever the caller's environment.  The thread
+count changes the rounding of the dense eigen-solves and products (OpenBLAS splits a
+reduction across threads), so a build's numbers depend on it; with the count fixed, a
+user's ``smartwing build`` and the test suite's build (tests/conftest.py runs one thread)
+write the same fmus/ on one machine, which tests/fmi/test_fmu.py checks against the
+committed set.  The price is the dense steps' BLAS parallelism on a machine with idle
+cores (SuperLU, the sparse factorisations, runs one thread anyway); on a loaded machine
+more threads than free cores only spin (tests/conftest.py)."""
+
+
 def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross: bool = False,
           allow_failed_checks: bool = False, envelope_mapper=None) -> dict:
     """Run the offline chain for one case and write the FMUs, the SSP, the stability map
@@ -53,11 +64,14 @@ def build(cfg: WingConfig, out_dir, progress=print, backend: str = "auto", cross
     envelope_map.png.  EnvelopeError when the case has no [envelope] or no sensors."""
     if envelope_mapper is not None:
         _check_envelope_map(cfg)
+    from threadpoolctl import threadpool_limits
     backend, compiler = choose_backend(backend, cross, warn=progress, fmi=cfg.fmu.fmi_version)
     final = Path(out_dir)
     out = _stage_dir(final)                # everything is written here, then moved into place
     try:
-        summary = _build_into(cfg, out, progress, backend, compiler, cross, allow_failed_checks, envelope_mapper)
+        with threadpool_limits(limits=BLAS_THREADS):         # reproducible rounding (BLAS_THREADS)
+            summary = _build_into(cfg, out, progress, backend, compiler, cross, allow_failed_checks,
+                                  envelope_mapper)
         _publish(out, final)
     except OSError as exc:
         if isinstance(exc, SmartwingError):
