@@ -16,10 +16,9 @@ from pathlib import Path
 import pytest
 
 from builder import config
+from committed import FMUS  # noqa: F401  (HEAD's fmus/, extracted before any worker starts)
 
 ROOT = Path(__file__).resolve().parents[1]
-FMUS = ROOT / "fmus"
-"""the committed FMUs of the default case (built on whichever machine committed them)"""
 
 
 def pytest_configure(config):

@@ -21,7 +21,7 @@ from builder import config
 from builder.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
-FMUS = ROOT / "fmus"
+from committed import FMUS
 DELETE = object()
 
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
+from committed import FMUS
 from builder import config
 from builder.fmi.cosim import CoSimulationDiverged, cosimulate, cosimulate_libcosim
 from builder.fmi.build import DesignCheckError, build
@@ -171,8 +172,7 @@ def test_failed_voltage_check_stops_the_build_unless_allowed_and_the_fmu_clips(t
 
 
 def test_committed_summary_has_the_stability_map():
-    from pathlib import Path
-    s = json.loads((Path(__file__).resolve().parents[2] / "fmus" / "build_summary.json").read_text())
+    s = json.loads((FMUS / "build_summary.json").read_text())
     assert s["law"] == "sampled" and s["master"] == "gauss-seidel"
     for law in ("sampled", "continuous"):
         for master in ("gauss-seidel", "jacobi"):

@@ -25,7 +25,7 @@ from builder.errors import ConfigError
 from builder.fmi.build import DesignCheckError, build
 from builder.fmi.interface import CONTROLLER_FILE, PLANT_FILE
 
-FMUS = Path(__file__).resolve().parents[2] / "fmus"
+from committed import FMUS
 P_D = 1.5
 
 

@@ -22,7 +22,7 @@ from builder.fmi.cosim import CoSimulationError, cosimulate
 from builder.control.design import closed_loop_response, roll_start
 from builder.fmi.interface import CONTROLLER_FILE, PLANT_FILE, SSP_FILE
 
-FMUS = Path(__file__).resolve().parents[2] / "fmus"
+from committed import FMUS, FROM_GIT, SOURCE
 P_D = 1.5
 
 
@@ -162,7 +162,14 @@ def test_committed_fmus_match_a_fresh_build(default_build):
     table identical, the shipped matrices equal to 1e-9 relative (the eigen-solves run on
     this machine's BLAS; on the machine that built fmus/ they are bit-identical), and the
     binaries equal by behaviour (a compiler version may change their bytes): the fresh
-    pair's trajectories equal the committed pair's to 1e-9."""
+    pair's trajectories equal the committed pair's to 1e-9.
+
+    "Committed" is HEAD's fmus/ (tests/committed.py), not the work tree's: the README's
+    main job (``smartwing build``) rewrites ./fmus, and this test must not compare the
+    session's build with whatever that build left there.  Both builds run with one BLAS
+    thread (builder.fmi.build pins it), so a user's build and the suite's agree."""
+    if not FROM_GIT:
+        pytest.skip(f"no committed fmus/ to compare with: {SOURCE}")
     from builder.fmi.interface import read_model_data
     tmp_path = default_build
     assert (tmp_path / "interface.md").read_text() == (FMUS / "interface.md").read_text()

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-FMUS = ROOT / "fmus"
+from committed import FMUS
 
 OMS = Path(os.environ.get("SMARTWING_OMSIMULATOR", ROOT.parent / "shared/tools/omsimulator/bin/OMSimulator"))
 pytestmark = pytest.mark.skipif(not OMS.is_file(), reason=f"OMSimulator not found at {OMS} (set SMARTWING_OMSIMULATOR)")
