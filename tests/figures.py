@@ -20,6 +20,41 @@ import numpy as np
 
 RTOL = 1e-4
 
+SUMMARY_RTOL = 1e-5
+"""build_summary.json's figures: a rebuild on another machine keeps them to 1e-5 (issue 32;
+measured between this project's machines: 2.5e-6 at most, above).  Scalars that are
+eigenvalues, spectral radii, margins and peak values of a well-posed problem; the
+frequencies at which the margins are reached are not: summary_rtol."""
+
+
+def margin_frequency_rtol(step_s: float, points: int = 2500) -> float:
+    """Relative tolerance of the frequency at which a disk margin is reached.
+
+    builder.control.margins reports the point of its frequency grid where |S - 1/2| is
+    largest (log-spaced from 0.01 Hz to 0.999 of the Nyquist frequency 1/(2h), `points`
+    points, with the loop's pole frequencies added and refined around the worst peaks:
+    builder.control.estimator.truth_margins).  At a smooth maximum the curve is flat to
+    first order, so a perturbation of it by any eps, however small, can move the largest
+    point to a neighbour: the reported frequency is known to one local grid spacing, not to
+    eps.  The additions only make the spacing finer, so it is at most the log grid's, a
+    ratio exp(D) with D = ln(0.999 / (2 h) / 0.01) / (points - 1): 4.3e-3 at h = 1 ms.
+    The margin itself (alpha = 1 / max |S - 1/2|) has no first-order sensitivity to where
+    the maximum is and keeps SUMMARY_RTOL.  (Two separate peaks of nearly equal height
+    would make the frequency jump between them: a tie this tolerance does not cover, and
+    the test would say so.)"""
+    D = math.log(0.999 * 0.5 / step_s / 1e-2) / (points - 1)
+    return math.expm1(D)
+
+
+def summary_rtol(summary: dict):
+    """The rtol of same_json for a build_summary.json: SUMMARY_RTOL, and
+    margin_frequency_rtol at the margins' frequency_Hz."""
+    f_tol = margin_frequency_rtol(float(summary["step_size_s"]))
+
+    def rtol(where: str) -> float:
+        return f_tol if where.startswith(".robustness.margins.") and where.endswith(".frequency_Hz") else SUMMARY_RTOL
+    return rtol
+
 _NUMBER = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 
 
@@ -28,8 +63,12 @@ def _close(a: float, b: float, rtol: float, last_digit: float = 0.0) -> bool:
         or (math.isnan(a) and math.isnan(b))
 
 
-def same_json(a, b, rtol: float = RTOL, where: str = "") -> None:
-    """a and b (parsed JSON) have the same structure and strings, and numbers within rtol."""
+def same_json(a, b, rtol=RTOL, where: str = "") -> None:
+    """a and b (parsed JSON) have the same structure and strings, and numbers within rtol
+    (a number, or a function of the number's path such as ".robustness.worst_disk_alpha")."""
+    if callable(rtol) and not isinstance(a, (dict, list)):
+        r = rtol(where)
+        return same_json(a, b, r, where)
     if isinstance(a, dict):
         assert isinstance(b, dict) and a.keys() == b.keys(), f"{where}: keys {sorted(a)} != {sorted(b)}"
         for k in a:
@@ -39,8 +78,9 @@ def same_json(a, b, rtol: float = RTOL, where: str = "") -> None:
         assert x.shape == y.shape, f"{where}: shapes {x.shape} != {y.shape}"
         assert np.array_equal(np.isnan(x), np.isnan(y)), f"{where}: NaN in different places"
         x, y = np.nan_to_num(x), np.nan_to_num(y)
-        assert np.linalg.norm(x - y) <= rtol * np.linalg.norm(y), \
-            f"{where}: ||a - b|| / ||b|| = {np.linalg.norm(x - y) / np.linalg.norm(y):.3g} > {rtol:g}"
+        r = rtol(where) if callable(rtol) else rtol
+        assert np.linalg.norm(x - y) <= r * np.linalg.norm(y), \
+            f"{where}: ||a - b|| / ||b|| = {np.linalg.norm(x - y) / np.linalg.norm(y):.3g} > {r:g}"
     elif isinstance(a, list):
         assert isinstance(b, list) and len(a) == len(b), f"{where}: lengths differ"
         for i, (x, y) in enumerate(zip(a, b)):
@@ -58,7 +98,7 @@ def _numeric(a) -> bool:
                            (isinstance(x, (int, float)) and not isinstance(x, bool)) or x is None for x in a)
 
 
-def same_json_text(a: str, b: str, rtol: float = RTOL) -> None:
+def same_json_text(a: str, b: str, rtol=RTOL) -> None:
     same_json(json.loads(a), json.loads(b), rtol)
 
 

@@ -241,12 +241,14 @@ def test_rebuilding_the_committed_case_changes_no_committed_file(tmp_path, defau
     committed set, in another folder than the session's build of it, writes the same bytes
     as that build (the FMUs' binaries included; both on this machine), and the same figures
     as the committed set to round-off (tests/figures.py: the committed set was computed on
-    whichever machine committed it)."""
+    whichever machine committed it): build_summary.json to 1e-5, the margins' frequencies
+    to their grid's spacing (figures.summary_rtol), design_report.json to 1e-4."""
+    import json
     import shutil
 
     from matplotlib.image import imread
 
-    from figures import same_json_text, same_text
+    from figures import same_json_text, same_text, summary_rtol
     out = tmp_path / "fmus"
     shutil.copytree(FMUS, out)
     from builder.fmi.build import build
@@ -254,8 +256,9 @@ def test_rebuilding_the_committed_case_changes_no_committed_file(tmp_path, defau
     for name in ("build_summary.json", "design_report.json", "design_summary.txt", "interface.md",
                  "stability_map.png", "smartwing_plant.fmu", "smartwing_controller.fmu", "smartwing.ssp"):
         assert (out / name).read_bytes() == (default_build / name).read_bytes(), name
-    for name in ("build_summary.json", "design_report.json"):
-        same_json_text((out / name).read_text(), (FMUS / name).read_text())
+    committed = (FMUS / "build_summary.json").read_text()
+    same_json_text((out / "build_summary.json").read_text(), committed, summary_rtol(json.loads(committed)))
+    same_json_text((out / "design_report.json").read_text(), (FMUS / "design_report.json").read_text())
     for name in ("design_summary.txt", "interface.md"):
         same_text((out / name).read_text(), (FMUS / name).read_text())
     a, b = imread(out / "stability_map.png"), imread(FMUS / "stability_map.png")
