@@ -24,17 +24,38 @@ def _case_params():
                          else []) for n in sorted(all_cases())]
 
 
+@pytest.fixture(scope="module")
+def fast_report(tmp_path_factory):
+    """``smartwing validate --fast --report DIR``, run once for the module: every case's
+    JSON line (stdout), results.json and the report.  The cases used to run twice, once
+    in this process per test_case_passes and again in this command; each case's test now
+    reads its line and record from this one run, so a case that fails fails its test, and
+    the command is checked as before (test_validate_all_writes_the_report)."""
+    out = tmp_path_factory.mktemp("validation_report")
+    proc = run_cli("validate", "--fast", "--report", str(out))
+    lines = {}
+    for text in proc.stdout.strip().splitlines():
+        line = json.loads(text)
+        assert line["case"] not in lines, f"two lines for {line['case']}"
+        lines[line["case"]] = line
+    results = json.loads((out / "results.json").read_text()) if (out / "results.json").exists() else []
+    return {"proc": proc, "dir": out, "lines": lines, "results": {r["case"]: r for r in results}}
+
+
 @pytest.mark.parametrize("name", _case_params())
-def test_case_passes(name):
-    result = run_case(name, fast=True)
-    line = json.loads(result.json_line())
+def test_case_passes(name, fast_report):
+    """Each case's fast variant, from the one ``validate --fast`` run (fast_report): its
+    JSON line has exactly the contract's keys and says it passed."""
+    assert name in fast_report["lines"], fast_report["proc"].stderr[-2000:]
+    line = fast_report["lines"][name]
     assert set(line) == KEYS and line["case"] == name
-    assert result.passed, f"{name}: {result.json_line()} {result.details.get('relative_error')}"
+    details = fast_report["results"].get(name, {}).get("details", {})
+    assert line["passed"], f"{name}: {json.dumps(line)} {details.get('relative_error')}"
 
 
-def test_paper_element_locks_where_the_locking_free_one_does_not():
+def test_paper_element_locks_where_the_locking_free_one_does_not(fast_report):
     """The validation shows the difference between the two elements (issue requirement)."""
-    conv = run_case("bimorph", fast=True).details["convergence"]
+    conv = fast_report["results"]["bimorph"]["details"]["convergence"]
     tri = [c["error"] for c in conv if c["element"] == "trilinear"]
     inc = [c["error"] for c in conv if c["element"] == "incompatible"]
     assert max(abs(e) for e in inc) < 0.15 and min(abs(e) for e in tri) > 0.5
@@ -68,8 +89,8 @@ def test_default_wing_cases_in_full(name):
     assert result.passed, result.json_line()
 
 
-def test_validate_all_writes_the_report(tmp_path):
-    out = run_cli("validate", "--fast", "--report", str(tmp_path))
+def test_validate_all_writes_the_report(fast_report):
+    out, tmp_path = fast_report["proc"], fast_report["dir"]
     # a run with a failing case exits 1: exactly the known misses fail
     assert out.returncode == (1 if KNOWN_MISSES else 0), out.stderr[-2000:]
     results = json.loads((tmp_path / "results.json").read_text())
