@@ -210,19 +210,32 @@ def test_a_failed_build_leaves_the_previous_set_intact(built, monkeypatch):
     assert not list(built.parent.glob(".fmus.*"))
 
 
+SMALL = {"mesh.chordwise": 4, "mesh.spanwise": 12}
+"""The builds that these tests kill and redo over the default set: a coarse mesh of the
+default case (about 10 s a build instead of a minute).  What they check (the set in place
+is whole after a kill, the staging folder is cleaned, the user's files are kept) is the
+publish step's (builder.fmi.publish), the same for any case; the coarse design fails its
+checks, hence allow_failed_checks, which changes nothing in publishing."""
+
+
 def test_a_killed_build_leaves_the_previous_set_intact(built):
-    """Killed right after the SSP step (the issue's case): the set in place is the old one."""
+    """Killed right after the SSP step (the issue's case): the set in place is the old one.
+    The killed build is a coarse one (SMALL): a build that wrote into the set in place
+    before its last step would change the default set's bytes, which the snapshot sees."""
     before = _snapshot(built)
     code = ("import os, sys; sys.path.insert(0, %r); from builder import config; from builder.fmi.build import build; "
-            "build(config.load_default(), %r, progress=lambda m: os._exit(9) if 'stability map' in m else None)"
-            % (str(ROOT), str(built)))
+            "build(config.load_default(%r), %r, allow_failed_checks=True, "
+            "progress=lambda m: os._exit(9) if 'stability map' in m else None)"
+            % (str(ROOT), SMALL, str(built)))
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 9
+    assert proc.returncode == 9, proc.stderr[-2000:]
     assert _snapshot(built) == before
+    assert list(built.parent.glob(".fmus.building-*"))      # the kill left its staging folder
     # the next build cleans the killed one's staging folder and replaces the set whole
     from builder.fmi.build import build
-    build(config.load_default(), built, progress=lambda *_: None)
+    build(config.load_default(SMALL), built, progress=lambda *_: None, allow_failed_checks=True)
     assert not list(built.parent.glob(".fmus.building-*"))
+    assert _snapshot(built) != before
     assert (built / "notes.txt").read_text() == "a user's file in the output folder"
 
 
@@ -231,7 +244,7 @@ def test_a_build_killed_between_its_renames_is_recovered(built):
     aside = built.parent / ".fmus.previous-12345"
     os.rename(built, aside)                     # the state a kill between the two renames leaves
     from builder.fmi.build import build
-    build(config.load_default(), built, progress=lambda *_: None)
+    build(config.load_default(SMALL), built, progress=lambda *_: None, allow_failed_checks=True)
     assert _snapshot(built).keys() == before.keys()
     assert not aside.exists()
 
