@@ -173,15 +173,13 @@ def test_sources_alone_compile_with_fmpy_and_cosimulate_the_same(tmp_path):
 # ----------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def both_backends(tmp_path_factory, default_build):
-    """(native, python) builds of the default case: the session's build and a pythonfmu one."""
+def both_backends(default_build, python_build):
+    """(native, python) builds of the default case: the session's two builds of it
+    (tests/conftest.py; this module built its own pythonfmu pair, the same as python_build)."""
     import json
-    from builder import config
-    from builder.fmi.build import build
     assert json.loads((default_build / "build_summary.json").read_text())["backend"] == "native"
-    python = tmp_path_factory.mktemp("backends") / "python"
-    build(config.load_default(), python, progress=lambda *_: None, backend="python")
-    return default_build, python
+    assert json.loads((python_build / "build_summary.json").read_text())["backend"] == "python"
+    return default_build, python_build
 
 
 def test_native_and_pythonfmu_pairs_give_the_same_trajectories(both_backends):
@@ -364,10 +362,15 @@ def _no_compiler(monkeypatch):
 
 
 def test_auto_backend_falls_back_to_pythonfmu_with_one_warning(monkeypatch, tmp_path):
+    """Built on a coarse mesh of the default case (4 x 12, allow_failed_checks: its design
+    fails the default's checks, which warn nothing): the backend's choice and its one
+    warning come before any model is built and do not depend on the case, and a whole
+    pythonfmu build of the default wing cost a minute here."""
     from builder import config
     ex = _no_compiler(monkeypatch)
     msgs = []
-    s = ex.build(config.load_default(), tmp_path, progress=msgs.append, backend="auto")
+    s = ex.build(config.load_default({"mesh.chordwise": 4, "mesh.spanwise": 12}), tmp_path, progress=msgs.append,
+                 backend="auto", allow_failed_checks=True)
     warnings = [m for m in msgs if m.startswith("warning")]
     assert len(warnings) == 1 and "no C compiler" in warnings[0] and "[cross]" in warnings[0]
     assert s["backend"] == "python"
