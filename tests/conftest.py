@@ -28,7 +28,10 @@ def pytest_configure(config):
     project's 2-core machines two xdist workers with two OpenBLAS threads each ran the
     suite in 9.5 min against 3.9 min with one (the dense eigen-solves spin on the busy
     cores); and a build's rounding depends on the thread count, which the comparisons with
-    the committed fmus/ (built with one thread, fmus/README.md) must not."""
+    the committed fmus/ (built with one thread, fmus/README.md) must not.  A build pins one
+    thread itself (builder.fmi.build.BLAS_THREADS), so a user's ``smartwing build`` rounds
+    as the suite's builds do; the rest of the suite (designs, reductions outside a build)
+    relies on this setting.  The committed fmus/ are read from git (tests/committed.py)."""
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     from threadpoolctl import threadpool_limits
