@@ -37,7 +37,7 @@ from sanitized import SANITIZE, compile_fmu_sources, run, run_host
 from trajectories import relative_difference
 
 ROOT = Path(__file__).resolve().parents[2]
-FMUS = ROOT / "fmus"
+from committed import FMUS
 P_D = 1.5
 
 
@@ -175,15 +175,13 @@ def test_sources_alone_compile_with_fmpy_and_cosimulate_the_same(tmp_path):
 # ----------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def both_backends(tmp_path_factory, default_build):
-    """(native, python) builds of the default case: the session's build and a pythonfmu one."""
+def both_backends(default_build, python_build):
+    """(native, python) builds of the default case: the session's two builds of it
+    (tests/conftest.py; this module built its own pythonfmu pair, the same as python_build)."""
     import json
-    from builder import config
-    from builder.fmi.build import build
     assert json.loads((default_build / "build_summary.json").read_text())["backend"] == "native"
-    python = tmp_path_factory.mktemp("backends") / "python"
-    build(config.load_default(), python, progress=lambda *_: None, backend="python")
-    return default_build, python
+    assert json.loads((python_build / "build_summary.json").read_text())["backend"] == "python"
+    return default_build, python_build
 
 
 def test_native_and_pythonfmu_pairs_give_the_same_trajectories(both_backends):
@@ -366,10 +364,15 @@ def _no_compiler(monkeypatch):
 
 
 def test_auto_backend_falls_back_to_pythonfmu_with_one_warning(monkeypatch, tmp_path):
+    """Built on a coarse mesh of the default case (4 x 12, allow_failed_checks: its design
+    fails the default's checks, which warn nothing): the backend's choice and its one
+    warning come before any model is built and do not depend on the case, and a whole
+    pythonfmu build of the default wing cost a minute here."""
     from builder import config
     ex = _no_compiler(monkeypatch)
     msgs = []
-    s = ex.build(config.load_default(), tmp_path, progress=msgs.append, backend="auto")
+    s = ex.build(config.load_default({"mesh.chordwise": 4, "mesh.spanwise": 12}), tmp_path, progress=msgs.append,
+                 backend="auto", allow_failed_checks=True)
     warnings = [m for m in msgs if m.startswith("warning")]
     assert len(warnings) == 1 and "no C compiler" in warnings[0] and "[cross]" in warnings[0]
     assert s["backend"] == "python"
@@ -474,16 +477,20 @@ def test_instantiate_refuses_an_unreadable_resource(tmp_path, capfd, damage, wor
 
 
 def test_the_data_reader_survives_damaged_files(tmp_path, cc):
-    """20,000 deterministic mutations of the plant's data file (flipped bits, huge or zero
+    """20,000 deterministic mutations of a model data file (flipped bits, huge or zero
     size fields, truncation, junk) read by the sanitized reader: every one is accepted or
-    refused, none reads out of bounds (ASan/UBSan abort otherwise).  Measured: 8,501
-    refused, 11,499 accepted (damage inside the payload that the format cannot see; the
-    variable table's and the model's checks come after the reader)."""
+    refused, none reads out of bounds (ASan/UBSan abort otherwise).  The file is the
+    controller's (394 KB): both FMUs' files go through the one reader (smartwing_data.c)
+    in the one format, and each round copies, writes and reads the whole file, so the
+    plant's (1.3 MB, the file this used) cost 3.3 times as much for the same mutations,
+    with a smaller share of them in the headers and size fields the reader checks.
+    Measured: 8,188 refused, 11,812 accepted (damage inside the payload that the
+    format cannot see; the variable table's and the model's checks come after the reader)."""
     src = ROOT / "fmu_src" / "native"
     exe = tmp_path / "fuzz"
     run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(exe), str(ROOT / "tests/fmi/c/fuzz_data.c"),
                str(src / "smartwing_data.c"), "-lm"])
-    with zipfile.ZipFile(FMUS / PLANT_FILE) as z:
+    with zipfile.ZipFile(FMUS / CONTROLLER_FILE) as z:
         (tmp_path / "data.bin").write_bytes(z.read("resources/smartwing_data.bin"))
     env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1", "UBSAN_OPTIONS": "halt_on_error=1"}
     proc = subprocess.run([str(exe), str(tmp_path / "data.bin"), str(tmp_path / "scratch.bin"), "20000"],
