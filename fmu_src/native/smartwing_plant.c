@@ -38,7 +38,9 @@
  * the 1976 standard atmosphere at the geometric altitude z.  The arrays are assembled and
  * (Phi, Gamma) computed again whenever the held condition changes (cached per h and
  * condition); a condition outside the envelope is refused (fmi2Error naming the input).
- * P = 1: the arrays as they are, no flight inputs.
+ * A condition that changes every step (a flight path) interpolates (Phi, Gamma) between
+ * exact anchors instead (path_step below; error bound TOL); held and jumping conditions
+ * stay exact.  P = 1: the arrays as they are, no flight inputs.
  *
  * Data (resources/smartwing_data.bin), each of the first seven and x0_map, x0_offset as P
  * stacked blocks: A (N x N), B (N x ne), c (N), V_trim (ne), C_out (ny x N), D_out (ny x ne),
@@ -57,6 +59,14 @@ const char SMW_MODEL_KIND[] = "plant";
 #define CACHE 8                  /* (step, condition)s whose (Phi, Gamma) are kept */
 #define TERMS 5                  /* the flight basis phi */
 #define NARR 9                   /* the arrays assembled from the terms */
+/* the flight path (path_step): */
+#define TOL 5e-4                 /* the interpolation's error bound, relative to each row's one-step change */
+#define MACH_SCALE 5000.0        /* m of altitude per unit Mach in the path's plane */
+#define SEG0 50.0                /* the first segment after a jump [scaled m] */
+#define SEG_MIN 0.78125          /* SEG0 / 64 */
+#define SEG_MAX 3200.0           /* SEG0 2^6; the segments are SEG0 2^j */
+#define OFF_LINE 1e-4            /* the path's largest distance from the segment's line, of its length */
+#define JUMP 0.0625              /* a change longer than JUMP of the segment is a jump (exact) */
 
 enum { T_A, T_B, T_C, T_VTRIM, T_COUT, T_DOUT, T_Y0, T_X0MAP, T_X0OFF };
 
@@ -76,6 +86,19 @@ struct smw_model {
     int cache_n, cache_next;
     double *Z, *E, *work;        /* (N + M)^2 each; work 6 (N + M)^2 + N + M */
     size_t *piv;
+    /* the flight path (PATH below): sparse terms, the anchors and the path's last step */
+    size_t *nz[NARR][TERMS];     /* runs [start, end) of the nonzero elements of term t >= 1 (t = 0: of any) */
+    size_t nnz[NARR][TERMS];     /* the number of runs */
+    double phi[TERMS];           /* the flight basis at (mach, altitude) */
+    int dyn_dirty;               /* A, B, c, x0_map, x0_offset not yet assembled at (mach, altitude) */
+    double *anc[3];              /* E[:N] (N x (N + M)) at the anchors a, b, c (exact ZOH) */
+    double anc_p[3][2];          /* their points (mach, altitude) */
+    double *rown;                /* row 1-norms of E_b - [I 0] */
+    int n_anc;                   /* 0: none, 1: b, 2: b and c, 3: a, b and c */
+    double anc_h, seg, est;      /* the anchors' step; the segment length (scaled m); the last estimate */
+    double prev_mach, prev_alt;  /* the condition of the previous step */
+    int prev_changed;            /* the previous step changed the condition */
+    double *w, *yb, *yc;         /* [x; dV; 1] (N + M), E_b w, E_c w (N) */
 };
 
 void smw_model_free(smw_model *m, const smw_alloc *a)
@@ -86,7 +109,16 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
         a->free_fn(m->cache_Phi[k]);
         a->free_fn(m->cache_Gam[k]);
     }
-    for (k = 0; k < NARR; k++) a->free_fn(m->arr[k]);
+    for (k = 0; k < NARR; k++) {
+        int t;
+        a->free_fn(m->arr[k]);
+        for (t = 0; t < TERMS; t++) a->free_fn(m->nz[k][t]);
+    }
+    for (k = 0; k < 3; k++) a->free_fn(m->anc[k]);
+    a->free_fn(m->rown);
+    a->free_fn(m->w);
+    a->free_fn(m->yb);
+    a->free_fn(m->yc);
     a->free_fn(m->vr_V);
     a->free_fn(m->vr_out);
     a->free_fn(m->x0_vr);
@@ -99,6 +131,15 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
     a->free_fn(m->work);
     a->free_fn(m->piv);
     a->free_fn(m);
+}
+
+/* some term t >= 1 of array k is nonzero at element i */
+static int nonzero_term(const smw_model *m, int k, size_t i)
+{
+    int t;
+    for (t = 1; t < TERMS; t++)
+        if (m->term[k][t * m->size[k] + i] != 0.0) return 1;
+    return 0;
 }
 
 int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc *a, char *err, size_t len)
@@ -200,6 +241,50 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
         snprintf(err, len, "out of memory");
         goto fail;
     }
+    for (k = 0; k < 3; k++)
+        if (!(m->anc[k] = (double *)a->calloc_fn(N * K, sizeof(double)))) {
+            snprintf(err, len, "out of memory");
+            goto fail;
+        }
+    m->rown = (double *)a->calloc_fn(N, sizeof(double));
+    m->w = (double *)a->calloc_fn(K, sizeof(double));
+    m->yb = (double *)a->calloc_fn(N, sizeof(double));
+    m->yc = (double *)a->calloc_fn(N, sizeof(double));
+    if (!m->rown || !m->w || !m->yb || !m->yc) {
+        snprintf(err, len, "out of memory");
+        goto fail;
+    }
+    for (k = 0; k < NARR && m->P == TERMS; k++) {      /* the nonzero elements of each flight term */
+        int t;
+        size_t i, c;
+        for (t = 0; t < TERMS; t++) {   /* t = 0: where any term t >= 1 is nonzero; runs [start, end) */
+            int pass;
+            for (pass = 0; pass < 2; pass++) {
+                size_t *run = pass ? m->nz[k][t] : NULL;
+                int on = 0;
+                for (i = 0, c = 0; i <= m->size[k]; i++) {
+                    const int nz = i < m->size[k] &&
+                                   (t ? m->term[k][t * m->size[k] + i] != 0.0 : nonzero_term(m, k, i));
+                    if (nz && !on) {
+                        if (run) run[2 * c] = i;
+                        on = 1;
+                    } else if (!nz && on) {
+                        if (run) run[2 * c + 1] = i;
+                        c++;
+                        on = 0;
+                    }
+                }
+                if (!pass && !(m->nz[k][t] = (size_t *)a->calloc_fn(c ? 2 * c : 1, sizeof(size_t)))) {
+                    snprintf(err, len, "out of memory");
+                    goto fail;
+                }
+            }
+            m->nnz[k][t] = c;
+        }
+        for (i = 0; i < m->size[k]; i++) m->arr[k][i] = 0.0 + 1.0 * m->term[k][i];   /* the constant elements */
+    }
+    m->seg = SEG0;
+    m->prev_mach = m->prev_alt = -1.0;
     for (k = 0; k < CACHE; k++) {
         m->cache_Phi[k] = (double *)a->calloc_fn(N * N, sizeof(double));
         m->cache_Gam[k] = (double *)a->calloc_fn(N * m->M, sizeof(double));
@@ -253,17 +338,10 @@ static int check_flight(const smw_model *m, double mach, double z, char *err, si
     return 0;
 }
 
-/* The arrays at the inputs' flight condition (P = 5), when it changed; m->valid = 0 (the
-   arrays left as they were) outside the envelope. */
-static void assemble(smw_model *m, const double *values)
+/* The flight basis phi at (mach, z) (inside the envelope) */
+static void flight_basis(const smw_model *m, double mach, double z, double *phi)
 {
-    double mach, z, rho, a_sound, U, q, beta, phi[TERMS];
-    size_t k, t, i;
-    if (m->P == 1) return;
-    mach = values[m->vr_flight[0]];
-    z = values[m->vr_flight[1]];
-    m->valid = !check_flight(m, mach, z, NULL, 0);   /* the message is doStep's (C99: snprintf(NULL, 0) counts only) */
-    if (!m->valid || (mach == m->mach && z == m->altitude)) return;
+    double rho, a_sound, U, q, beta;
     atmosphere(z, &rho, &a_sound);
     U = mach * a_sound;
     q = 0.5 * rho * U * U;
@@ -273,16 +351,60 @@ static void assemble(smw_model *m, const double *values)
     phi[2] = m->reference[1] != 0.0 ? 2.0 * q * (mach * mach - 2.0) / (beta * beta * beta * U) / m->reference[1] : 0.0;
     phi[3] = 2.0 * q / (beta * U) / m->reference[2];
     phi[4] = m->reference[3] / U;
-    for (k = 0; k < NARR; k++) {
-        double *X = m->arr[k];
-        const size_t n = m->size[k];
-        for (i = 0; i < n; i++) X[i] = 0.0;
-        for (t = 0; t < TERMS; t++) {
-            const double *Xt = m->term[k] + t * n;
-            const double f = t == 0 ? 1.0 : phi[t] - 1.0;
-            for (i = 0; i < n; i++) X[i] += f * Xt[i];
-        }
+}
+
+/* Array k at phi: X = 0 + 1 X_0 + sum_t>=1 (phi_t - 1) X_t in this order, element by
+   element.  Only the elements where some X_t (t >= 1) is nonzero (nz[k][0]) depend on phi;
+   the others hold 0 + 1 X_0 from smw_model_new.  The zeros of each X_t are skipped (adding
+   f 0 = +-0 to X[i], never -0 after the first term, leaves it as it is): the same bits as
+   the dense sum. */
+static void combine(smw_model *m, int k, const double *phi)
+{
+    double *X = m->arr[k];
+    const size_t n = m->size[k];
+    const double *X0 = m->term[k];
+    const size_t *run = m->nz[k][0];
+    size_t i, j, t, c = m->nnz[k][0];
+    for (i = 0; i < c; i++)
+        for (j = run[2 * i]; j < run[2 * i + 1]; j++) X[j] = 0.0 + 1.0 * X0[j];
+    for (t = 1; t < TERMS; t++) {
+        const double *Xt = m->term[k] + t * n, f = phi[t] - 1.0;
+        run = m->nz[k][t];
+        c = m->nnz[k][t];
+        for (i = 0; i < c; i++)
+            for (j = run[2 * i]; j < run[2 * i + 1]; j++) X[j] += f * Xt[j];
     }
+}
+
+/* The dynamics' arrays (A, B, c, the start map) at the held condition, when stale */
+static void dynamics(smw_model *m)
+{
+    if (m->P == 1 || !m->dyn_dirty) return;
+    combine(m, T_A, m->phi);
+    combine(m, T_B, m->phi);
+    combine(m, T_C, m->phi);
+    combine(m, T_X0MAP, m->phi);
+    combine(m, T_X0OFF, m->phi);
+    m->dyn_dirty = 0;
+}
+
+/* The output arrays at the inputs' flight condition (P = 5), when it changed (the dynamics'
+   arrays when they are needed: dynamics()); m->valid = 0 (the arrays left as they were)
+   outside the envelope. */
+static void assemble(smw_model *m, const double *values)
+{
+    double mach, z;
+    if (m->P == 1) return;
+    mach = values[m->vr_flight[0]];
+    z = values[m->vr_flight[1]];
+    m->valid = !check_flight(m, mach, z, NULL, 0);   /* the message is doStep's (C99: snprintf(NULL, 0) counts only) */
+    if (!m->valid || (mach == m->mach && z == m->altitude)) return;
+    flight_basis(m, mach, z, m->phi);
+    combine(m, T_VTRIM, m->phi);
+    combine(m, T_COUT, m->phi);
+    combine(m, T_DOUT, m->phi);
+    combine(m, T_Y0, m->phi);
+    m->dyn_dirty = 1;
     m->mach = mach;
     m->altitude = z;
 }
@@ -302,6 +424,10 @@ void smw_model_start(smw_model *m, double *values)
 {
     size_t i, j;
     assemble(m, values);         /* outside the envelope: the last condition's arrays; doStep refuses */
+    dynamics(m);
+    m->n_anc = 0;                /* the first step is exact (a jump or a held condition) */
+    m->prev_mach = m->prev_alt = -1.0;
+    m->prev_changed = 0;
     for (i = 0; i < m->N; i++) {
         double x = m->x0_offset[i];
         for (j = 0; j < m->np; j++) x += m->x0_map[i * m->np + j] * values[m->x0_vr[j]];
@@ -333,6 +459,7 @@ static int discretise(smw_model *m, double h, const double **Phi, const double *
             return 0;
         }
     }
+    dynamics(m);
     memset(m->Z, 0, K * K * sizeof(double));
     for (i = 0; i < N; i++) {
         for (j = 0; j < N; j++) m->Z[i * K + j] = m->A[i * N + j] * h;
@@ -355,30 +482,210 @@ static int discretise(smw_model *m, double h, const double **Phi, const double *
     return 0;
 }
 
+/* ---- A condition that changes every step (a flight path; docs/model.md, "Flight envelope").
+ * Along a path the ZOH is interpolated, not recomputed: between two exact anchors b and c
+ * on the path's line in the scaled plane r = (MACH_SCALE mach, altitude) [m],
+ *     E(p) ~ (1 - s) E_b + s E_c,   s = (r - r_b).(r_c - r_b) / |r_c - r_b|^2 in [0, 1],
+ * (E = [Phi Gamma], the first N rows of the augmented exponential), with c placed ahead of
+ * the path (along the step's direction, SEG scaled m); when the path passes c, c becomes b
+ * and the next anchor is placed.  The error of the interpolation on a straight segment of
+ * length l is at most l^2 / 8 max |E''|; E'' is estimated from the three anchors a, b, c (a
+ * divided second difference), row by row relative to the row's one-step change
+ * |(E_b - [I 0])_i|_1, and the segment is chosen so that this estimate is at most TOL / 2
+ * (shortened, with one more expm, when it is not).  Exact (the cached ZOH at the condition,
+ * as without a path): a held condition, the first change after a held step, a change longer
+ * than JUMP of the segment (a jump), a new h, and a path that leaves the line (distance
+ * from it above OFF_LINE of the segment) or turns back; each re-anchors there. */
+
+/* scaled position [m] of (mach, z) */
+static double rx(double mach) { return MACH_SCALE * mach; }
+
+/* the exact E[:N] at (mach, z) for step h into out (the cache untouched) */
+static int zoh_at(smw_model *m, double mach, double z, double h, double *out)
+{
+    const size_t N = m->N, K = N + m->M;
+    double phi[TERMS];
+    size_t i, j;
+    flight_basis(m, mach, z, phi);
+    combine(m, T_A, phi);
+    combine(m, T_B, phi);
+    combine(m, T_C, phi);
+    m->dyn_dirty = 1;            /* A, B, c are the anchor's now */
+    memset(m->Z, 0, K * K * sizeof(double));
+    for (i = 0; i < N; i++) {
+        for (j = 0; j < N; j++) m->Z[i * K + j] = m->A[i * N + j] * h;
+        for (j = 0; j < m->ne; j++) m->Z[i * K + N + j] = m->B[i * m->ne + j] * h;
+        m->Z[i * K + N + m->ne] = m->c[i] * h;
+    }
+    if (smw_expm(K, m->Z, m->E, m->work, m->piv)) return 1;
+    memcpy(out, m->E, N * K * sizeof(double));
+    return 0;
+}
+
+/* The estimate of the interpolation error on [b, c] (module comment) */
+static double segment_estimate(const smw_model *m, const double *Ea, const double *Eb, const double *Ec, double l1,
+                               double l2)
+{
+    const size_t N = m->N, K = N + m->M;
+    size_t i, j;
+    double worst = 0.0;
+    for (i = 0; i < N; i++) {
+        double d = 0.0, r = 0.0;
+        for (j = 0; j < K; j++) {
+            const double e = Eb[i * K + j];
+            d += fabs((Ec[i * K + j] - e) / l2 - (e - Ea[i * K + j]) / l1);
+            r += fabs(e - (i == j ? 1.0 : 0.0));
+        }
+        d *= l2 * l2 / (4.0 * (l1 + l2));
+        if (d > worst * r) worst = r > 0.0 ? d / r : HUGE_VAL;
+    }
+    return worst;
+}
+
+/* Place the anchor c at b + l dir (dir: unit, scaled), inside the envelope: 0, 1 (expm),
+   2 (b is on the envelope's edge in the direction dir) */
+static int place_c(smw_model *m, double h, const double *dir, double l)
+{
+    const double *e = m->envelope, *b = m->anc_p[1];
+    double mach, z;
+    /* the envelope along dir */
+    if (dir[0] > 0.0 && b[0] + l * dir[0] / MACH_SCALE > e[1]) l = (e[1] - b[0]) * MACH_SCALE / dir[0];
+    if (dir[0] < 0.0 && b[0] + l * dir[0] / MACH_SCALE < e[0]) l = (e[0] - b[0]) * MACH_SCALE / dir[0];
+    if (dir[1] > 0.0 && b[1] + l * dir[1] > e[3]) l = (e[3] - b[1]) / dir[1];
+    if (dir[1] < 0.0 && b[1] + l * dir[1] < e[2]) l = (e[2] - b[1]) / dir[1];
+    if (!(l > 0.0)) return 2;
+    mach = b[0] + l * dir[0] / MACH_SCALE;
+    z = b[1] + l * dir[1];
+    mach = mach < e[0] ? e[0] : mach > e[1] ? e[1] : mach;
+    z = z < e[2] ? e[2] : z > e[3] ? e[3] : z;
+    if (zoh_at(m, mach, z, h, m->anc[2])) return 1;
+    m->anc_p[2][0] = mach;
+    m->anc_p[2][1] = z;
+    return 0;
+}
+
+/* s and the distance from the line b-c of the scaled point r; the segment's length */
+static void segment_position(const smw_model *m, const double *r, double *s, double *off, double *l)
+{
+    const double bx = rx(m->anc_p[1][0]), bz = m->anc_p[1][1];
+    const double cx = rx(m->anc_p[2][0]) - bx, cz = m->anc_p[2][1] - bz, px = r[0] - bx, pz = r[1] - bz;
+    const double l2 = cx * cx + cz * cz;
+    *l = sqrt(l2);
+    *s = l2 > 0.0 ? (px * cx + pz * cz) / l2 : HUGE_VAL;
+    *off = l2 > 0.0 ? fabs(px * cz - pz * cx) / *l : HUGE_VAL;
+}
+
+/* The step along a path: x_new interpolated (0), an expm failed (1), or exact instead (2) */
+static int path_step(smw_model *m, double h, const double *dir, double *x_new)
+{
+    const size_t N = m->N, K = N + m->M;
+    const double r[2] = {rx(m->mach), m->altitude};
+    double s, off, l, *tmp;
+    size_t i;
+    int tries, rc;
+    if (m->n_anc == 1) {         /* b only (the step after a jump): the first segment ahead */
+        if ((rc = place_c(m, h, dir, m->seg))) return rc;
+        m->n_anc = 2;
+    }
+    for (tries = 0;; tries++) {
+        segment_position(m, r, &s, &off, &l);
+        if (!(off <= OFF_LINE * l) || !(s >= 0.0) || tries > 1) return 2;
+        if (s <= 1.0) break;
+        /* past c: a <- b, b <- c, and the next c, its length from the estimate */
+        {
+            const double l1 = l, l2 = m->seg;
+            double est;
+            tmp = m->anc[0];
+            m->anc[0] = m->anc[1];
+            m->anc[1] = m->anc[2];
+            m->anc[2] = tmp;
+            memcpy(m->anc_p[0], m->anc_p[1], sizeof m->anc_p[0]);
+            memcpy(m->anc_p[1], m->anc_p[2], sizeof m->anc_p[1]);
+            m->n_anc = 2;        /* (c is to be placed) */
+            if ((rc = place_c(m, h, dir, l2))) return rc;
+            m->n_anc = 3;
+            segment_position(m, r, &s, &off, &l);
+            est = segment_estimate(m, m->anc[0], m->anc[1], m->anc[2], l1, l);
+            while (est > 0.5 * TOL && m->seg > SEG_MIN) {   /* too long: halved (the estimate ~ l^2) */
+                m->seg *= 0.5;
+                if ((rc = place_c(m, h, dir, m->seg))) return rc;
+                segment_position(m, r, &s, &off, &l);
+                est = segment_estimate(m, m->anc[0], m->anc[1], m->anc[2], l1, l);
+            }
+            m->est = est;
+            if (4.0 * est <= 0.5 * TOL && 2.0 * m->seg <= SEG_MAX) m->seg *= 2.0;   /* the next: doubled */
+        }
+    }
+    for (i = 0; i < N; i++) m->w[i] = m->x[i];
+    memcpy(m->w + N, m->u, m->M * sizeof(double));
+    for (i = 0; i < N; i++) m->yb[i] = m->yc[i] = 0.0;
+    smw_gemv(N, K, m->anc[1], m->w, m->yb, 1);
+    smw_gemv(N, K, m->anc[2], m->w, m->yc, 1);
+    for (i = 0; i < N; i++) x_new[i] = m->yb[i] + s * (m->yc[i] - m->yb[i]);
+    return 0;
+}
+
+/* After an exact step at a changed condition: the anchor b is this step's ZOH */
+static void anchor_here(smw_model *m, double h, const double *Phi, const double *Gam)
+{
+    const size_t N = m->N, M = m->M, K = N + M;
+    size_t i;
+    for (i = 0; i < N; i++) {
+        memcpy(m->anc[1] + i * K, Phi + i * N, N * sizeof(double));
+        memcpy(m->anc[1] + i * K + N, Gam + i * M, M * sizeof(double));
+    }
+    m->anc_p[1][0] = m->mach;
+    m->anc_p[1][1] = m->altitude;
+    m->anc_h = h;
+    m->n_anc = 1;
+    m->seg = SEG0;               /* the first segment is short: no estimate yet */
+}
+
 int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t len)
 {
     const double *Phi, *Gam;
     double *swap;
     size_t i, j;
+    int changed = 0, path = 2;
     (void)t;
     if (m->P > 1) {
         if (check_flight(m, values[m->vr_flight[0]], values[m->vr_flight[1]], err, len)) return 1;
         assemble(m, values);
     }
-    if (discretise(m, h, &Phi, &Gam)) {
-        snprintf(err, len, "the matrix exponential of the step is not finite");
-        return 1;
-    }
     for (j = 0; j < m->ne; j++) m->u[j] = values[m->vr_V[j]] - m->V_trim[j];
     m->u[m->ne] = 1.0;
-    for (i = 0; i < m->N; i++) m->x_new[i] = 0.0;
-    smw_gemv(m->N, m->N, Phi, m->x, m->x_new, 1);          /* x_new = Phi x + Gamma [dV; 1] */
-    smw_gemv(m->N, m->M, Gam, m->u, m->x_new, 1);
+    if (m->P > 1) {
+        const double dir0 = rx(m->mach) - rx(m->prev_mach), dir1 = m->altitude - m->prev_alt;
+        const double dist = sqrt(dir0 * dir0 + dir1 * dir1);
+        changed = m->mach != m->prev_mach || m->altitude != m->prev_alt;
+        if (changed && m->prev_changed && m->n_anc >= 1 && h == m->anc_h && dist > 0.0 && dist <= JUMP * m->seg) {
+            const double dir[2] = {dir0 / dist, dir1 / dist};
+            path = path_step(m, h, dir, m->x_new);
+            if (path == 1) {
+                snprintf(err, len, "the matrix exponential of the step is not finite");
+                return 1;
+            }
+        }
+    }
+    if (path == 2) {             /* exact: the cached ZOH at the condition */
+        if (discretise(m, h, &Phi, &Gam)) {
+            snprintf(err, len, "the matrix exponential of the step is not finite");
+            return 1;
+        }
+        for (i = 0; i < m->N; i++) m->x_new[i] = 0.0;
+        smw_gemv(m->N, m->N, Phi, m->x, m->x_new, 1);          /* x_new = Phi x + Gamma [dV; 1] */
+        smw_gemv(m->N, m->M, Gam, m->u, m->x_new, 1);
+        if (changed) anchor_here(m, h, Phi, Gam);
+        else m->n_anc = 0;
+    }
     for (i = 0; i < m->N; i++)
         if (!isfinite(m->x_new[i])) {
             snprintf(err, len, "the new state is not finite (x[%lu] = %g)", (unsigned long)i, m->x_new[i]);
             return 1;
         }
+    m->prev_mach = m->mach;
+    m->prev_alt = m->altitude;
+    m->prev_changed = changed;
     swap = m->x;
     m->x = m->x_new;
     m->x_new = swap;
