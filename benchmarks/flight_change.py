@@ -1,8 +1,11 @@
 """What a changing flight condition costs the plant FMU: microseconds per fmi2DoStep of the
-default wing's plant with mach and altitude held (the cached ZOH) and with the altitude
-changed before every step (assembly of the affine terms and a new expm each step: a host
-that feeds a continuously varying condition pays this every step), native (fmus/, or
---fmus DIR) and pythonfmu (built into a temporary folder), in the same run.
+default wing's plant with mach and altitude held (the cached ZOH), with the altitude
+changed by 1 mm before every step (a flight path: the ZOH interpolated between exact
+anchors, docs/model.md "Flight envelope"), with a new point 100 m away every step (a jump
+each step: the exact expm each step), and the mean over the whole shipped dive
+(builder/data/trajectories/dive_through_flutter.csv, 20 s at 1 ms: every step changes the
+condition, the anchors' expms included), native (fmus/, or --fmus DIR) and pythonfmu (built
+into a temporary folder), in the same run.  Medians over the steps but the dive's mean.
 
     python benchmarks/flight_change.py [--fmus DIR]   # writes benchmarks/results/flight_change.json
 """
@@ -25,7 +28,20 @@ STEPS = 400
 H = 1e-3
 
 
-def per_step_us(plant_fmu: Path, change: bool) -> float:
+def dive(k: int) -> tuple[float, float]:
+    t = min(k * H, 20.0)
+    return 1.7 + 0.3 * t / 20.0, 44000.0 - 13000.0 * t / 20.0
+
+
+SCHEDULES = {
+    "held": lambda k: None,
+    "changed": lambda k: (2.0, 30000.0 + 1e-3 * (k + 1)),     # 30 km + k mm: a new condition every step
+    "jump": lambda k: (2.0, 30000.0 + 100.0 * (k % 100 + 1)),   # a new point every step (not cached)
+    "dive": dive,
+}
+
+
+def per_step_us(plant_fmu: Path, mode: str) -> float:
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     md = read_model_description(str(plant_fmu))
@@ -39,15 +55,20 @@ def per_step_us(plant_fmu: Path, change: bool) -> float:
     fmu.exitInitializationMode()
     times = []
     t = 0.0
-    for k in range(STEPS):
-        if change:      # 30 km + k mm: a new condition every step
-            fmu.setReal([vr["altitude"]], [30000.0 + 1e-3 * (k + 1)])
+    schedule = SCHEDULES[mode]
+    steps = int(round(20.0 / H)) if mode == "dive" else STEPS
+    for k in range(steps):
+        c = schedule(k)
+        if c is not None:
+            fmu.setReal([vr["mach"], vr["altitude"]], list(c))
         t0 = time.perf_counter()
         fmu.doStep(t, H)
         times.append(time.perf_counter() - t0)
         t += H
     fmu.terminate()
     fmu.freeInstance()
+    if mode == "dive":
+        return 1e6 * statistics.fmean(times)
     return 1e6 * statistics.median(times[10:])
 
 
@@ -63,9 +84,12 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="smartwing_flight_bench_") as tmp:
         build(config.load_default(), Path(tmp) / "py", progress=lambda *_: None, backend="python")
         for name, fmu in (("native", Path(args.fmus) / PLANT_FILE), ("python", Path(tmp) / "py" / PLANT_FILE)):
-            held, changed = per_step_us(fmu, False), per_step_us(fmu, True)
-            out["backends"][name] = {"held_us_per_step": round(held, 1), "changed_us_per_step": round(changed, 1),
-                                     "ratio": round(changed / held, 1)}
+            us = {mode: per_step_us(fmu, mode) for mode in SCHEDULES}
+            out["backends"][name] = {"held_us_per_step": round(us["held"], 1),
+                                     "changed_us_per_step": round(us["changed"], 1),
+                                     "jump_us_per_step": round(us["jump"], 1),
+                                     "dive_mean_us_per_step": round(us["dive"], 1),
+                                     "dive_over_held_us": round(us["dive"] - us["held"], 1)}
             print(name, out["backends"][name], flush=True)
     (HERE / "results").mkdir(exist_ok=True)
     (HERE / "results" / "flight_change.json").write_text(json.dumps(out, indent=1) + "\n")
