@@ -7,7 +7,9 @@ each step: the exact expm each step), and the mean over the whole shipped dive
 condition, the anchors' expms included), native (fmus/, or --fmus DIR) and pythonfmu (built
 into a temporary folder), in the same run.  Medians over the steps but the dive's mean.
 
-    python benchmarks/flight_change.py [--fmus DIR]   # writes benchmarks/results/flight_change.json
+    python benchmarks/flight_change.py [--fmus DIR] [--python-fmus DIR]   # writes benchmarks/results/flight_change.json
+
+--python-fmus: a pythonfmu build of the same case to use instead of building one.
 """
 
 from __future__ import annotations
@@ -75,6 +77,7 @@ def per_step_us(plant_fmu: Path, mode: str) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--fmus", default=str(HERE.parent / "fmus"))
+    ap.add_argument("--python-fmus", default=None)
     args = ap.parse_args()
     from builder import config
     from builder.fmi.build import build
@@ -82,8 +85,10 @@ def main() -> int:
     out = {"machine": platform.platform(), "python": platform.python_version(),
            "command": "python benchmarks/flight_change.py", "steps": STEPS, "step_s": H, "backends": {}}
     with tempfile.TemporaryDirectory(prefix="smartwing_flight_bench_") as tmp:
-        build(config.load_default(), Path(tmp) / "py", progress=lambda *_: None, backend="python")
-        for name, fmu in (("native", Path(args.fmus) / PLANT_FILE), ("python", Path(tmp) / "py" / PLANT_FILE)):
+        py = Path(args.python_fmus) if args.python_fmus else Path(tmp) / "py"
+        if not args.python_fmus:
+            build(config.load_default(), py, progress=lambda *_: None, backend="python")
+        for name, fmu in (("native", Path(args.fmus) / PLANT_FILE), ("python", py / PLANT_FILE)):
             us = {mode: per_step_us(fmu, mode) for mode in SCHEDULES}
             out["backends"][name] = {"held_us_per_step": round(us["held"], 1),
                                      "changed_us_per_step": round(us["changed"], 1),

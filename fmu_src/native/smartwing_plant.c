@@ -495,7 +495,7 @@ static int discretise(smw_model *m, double h, const double **Phi, const double *
  * (shortened, with one more expm, when it is not).  Exact (the cached ZOH at the condition,
  * as without a path): a held condition, the first change after a held step, a change longer
  * than JUMP of the segment (a jump), a new h, and a path that leaves the line (distance
- * from it above OFF_LINE of the segment) or turns back; each re-anchors there. */
+ * from it above OFF_LINE of the segment) or goes back behind b; each re-anchors there. */
 
 /* scaled position [m] of (mach, z) */
 static double rx(double mach) { return MACH_SCALE * mach; }
