@@ -115,6 +115,7 @@ class FlightPath:
         mach = min(max(bm + l * dirn[0] / MACH_SCALE, m_lo), m_hi)
         z = min(max(bz + l * dirn[1], z_lo), z_hi)
         self.c = ((mach, z), self.plant.zoh_at(mach, z, self.h))
+        self.D = self.c[1] - self.b[1]       # (the native runtime keeps its nonzero columns only)
         return True
 
     def position(self, r):
@@ -288,8 +289,7 @@ class SmartwingPlant(_common.TableSlave):
         self.last_s = s
         if s is not None:            # along a path: between the anchors b and c
             w = np.concatenate([self.x, self._u])
-            yb, yc = path.b[1] @ w, path.c[1] @ w
-            self._xn = yb + s * (yc - yb)
+            self._xn = path.b[1] @ w + s * (path.D @ w)        # E_b w + s (E_c - E_b) w
         else:                        # exact: the cached ZOH at the condition
             Phi, Gamma = self._matrices(h)
             np.dot(Phi, self.x, out=self._xn)

@@ -98,7 +98,9 @@ struct smw_model {
     double anc_h, seg, est;      /* the anchors' step; the segment length (scaled m); the last estimate */
     double prev_mach, prev_alt;  /* the condition of the previous step */
     int prev_changed;            /* the previous step changed the condition */
-    double *w, *yb, *yc;         /* [x; dV; 1] (N + M), E_b w, E_c w (N) */
+    double *w, *yb, *yc;         /* [x; dV; 1] (N + M), E_b w, D w (N) */
+    double *D, *wd;              /* D = E_c - E_b on its nonzero columns dcol (N x nd), w there (nd) */
+    size_t *dcol, nd;
 };
 
 void smw_model_free(smw_model *m, const smw_alloc *a)
@@ -119,6 +121,9 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
     a->free_fn(m->w);
     a->free_fn(m->yb);
     a->free_fn(m->yc);
+    a->free_fn(m->D);
+    a->free_fn(m->wd);
+    a->free_fn(m->dcol);
     a->free_fn(m->vr_V);
     a->free_fn(m->vr_out);
     a->free_fn(m->x0_vr);
@@ -250,7 +255,10 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->w = (double *)a->calloc_fn(K, sizeof(double));
     m->yb = (double *)a->calloc_fn(N, sizeof(double));
     m->yc = (double *)a->calloc_fn(N, sizeof(double));
-    if (!m->rown || !m->w || !m->yb || !m->yc) {
+    m->D = (double *)a->calloc_fn(N * K, sizeof(double));
+    m->wd = (double *)a->calloc_fn(K, sizeof(double));
+    m->dcol = (size_t *)a->calloc_fn(K, sizeof(size_t));
+    if (!m->rown || !m->w || !m->yb || !m->yc || !m->D || !m->wd || !m->dcol) {
         snprintf(err, len, "out of memory");
         goto fail;
     }
@@ -485,8 +493,9 @@ static int discretise(smw_model *m, double h, const double **Phi, const double *
 /* ---- A condition that changes every step (a flight path; docs/model.md, "Flight envelope").
  * Along a path the ZOH is interpolated, not recomputed: between two exact anchors b and c
  * on the path's line in the scaled plane r = (MACH_SCALE mach, altitude) [m],
- *     E(p) ~ (1 - s) E_b + s E_c,   s = (r - r_b).(r_c - r_b) / |r_c - r_b|^2 in [0, 1],
- * (E = [Phi Gamma], the first N rows of the augmented exponential), with c placed ahead of
+ *     E(p) ~ E_b + s (E_c - E_b),   s = (r - r_b).(r_c - r_b) / |r_c - r_b|^2 in [0, 1],
+ * (E = [Phi Gamma], the first N rows of the augmented exponential; E_c - E_b is kept on its
+ * nonzero columns only: 63 of 118 on the default wing), with c placed ahead of
  * the path (along the step's direction, SEG scaled m); when the path passes c, c becomes b
  * and the next anchor is placed.  The error of the interpolation on a straight segment of
  * length l is at most l^2 / 8 max |E''|; E'' is estimated from the three anchors a, b, c (a
@@ -561,6 +570,17 @@ static int place_c(smw_model *m, double h, const double *dir, double l)
     if (zoh_at(m, mach, z, h, m->anc[2])) return 1;
     m->anc_p[2][0] = mach;
     m->anc_p[2][1] = z;
+    {                            /* D = E_c - E_b on the columns where they differ (about half) */
+        const size_t N = m->N, K = N + m->M;
+        const double *Eb = m->anc[1], *Ec = m->anc[2];
+        size_t i, j, q;
+        for (j = 0, m->nd = 0; j < K; j++) {
+            for (i = 0; i < N && Ec[i * K + j] == Eb[i * K + j]; i++) {}
+            if (i < N) m->dcol[m->nd++] = j;
+        }
+        for (i = 0; i < N; i++)
+            for (q = 0; q < m->nd; q++) m->D[i * m->nd + q] = Ec[i * K + m->dcol[q]] - Eb[i * K + m->dcol[q]];
+    }
     return 0;
 }
 
@@ -618,10 +638,11 @@ static int path_step(smw_model *m, double h, const double *dir, double *x_new)
     }
     for (i = 0; i < N; i++) m->w[i] = m->x[i];
     memcpy(m->w + N, m->u, m->M * sizeof(double));
+    for (i = 0; i < m->nd; i++) m->wd[i] = m->w[m->dcol[i]];
     for (i = 0; i < N; i++) m->yb[i] = m->yc[i] = 0.0;
-    smw_gemv(N, K, m->anc[1], m->w, m->yb, 1);
-    smw_gemv(N, K, m->anc[2], m->w, m->yc, 1);
-    for (i = 0; i < N; i++) x_new[i] = m->yb[i] + s * (m->yc[i] - m->yb[i]);
+    smw_gemv(N, K, m->anc[1], m->w, m->yb, 1);             /* x_new = E_b w + s (E_c - E_b) w */
+    smw_gemv(N, m->nd, m->D, m->wd, m->yc, 1);
+    for (i = 0; i < N; i++) x_new[i] = m->yb[i] + s * m->yc[i];
     return 0;
 }
 
