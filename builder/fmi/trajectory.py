@@ -4,8 +4,9 @@ table and sampled at the communication points (`smartwing cosim --trajectory FIL
 The file has the header ``time_s,mach,altitude_m`` and one row per knot; between knots the
 path is linear in time, after the last knot it holds the last values.  The master sets
 the plant FMU's inputs ``mach`` and ``altitude`` to the path at t_k before the plant's step
-from t_k (held over the step, like the voltages), so the plant steps with its exact ZOH
-at that condition (docs/model.md, "Flight envelope").
+from t_k (held over the step, like the voltages); a condition that changes every step is
+stepped with the plant's ZOH interpolated between exact anchors along the path, within
+5e-4 of each state's change per step (docs/model.md, "Flight envelope").
 
     time_s,mach,altitude_m
     0,1.7,44000
