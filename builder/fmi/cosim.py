@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import ctypes
 import shutil
+import sys
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
@@ -187,11 +188,12 @@ class _Instance:
         return (ctypes.c_uint * len(names))(*[self.vars[n].valueReference for n in names])
 
     def _log(self, status: int, category: bytes, message: bytes) -> None:
-        # warnings and errors are kept (CoSimResult.controller_log) and printed as fmpy does
+        # warnings and errors are kept (CoSimResult.controller_log) and printed as fmpy does,
+        # on stderr: stdout carries results (smartwing validate's one JSON line per case)
         if status >= 1:
             text = message.decode("utf-8", "replace") if message else ""
             self.messages.append(text)
-            print(f"[{'WARNING' if status == 1 else 'ERROR'}] {text}")
+            print(f"[{'WARNING' if status == 1 else 'ERROR'}] {text}", file=sys.stderr)
 
     def start(self):
         """Instantiate (with a logger that keeps the warnings and errors) and enter

@@ -183,11 +183,13 @@ def test_warning_category_is_declared_and_accepted(default_build):
 
 def test_timing_class_and_step_are_a_warning_that_cosim_prints(default_build, capsys):
     """The timing class and the step designed for, at fmi2Warning (shown without debug
-    logging), printed by smartwing's cosimulate."""
+    logging), printed by smartwing's cosimulate on stderr (its stdout is for results:
+    smartwing validate prints one JSON line per case there)."""
     r = cosimulate(default_build, 0.05, 2e-3, master="jacobi", record=("roll_rate",))
     assert _only_the_timing_line(r.controller_log), r.controller_log
     assert "jacobi design for h = 0.002 s" in r.controller_log[0]
-    assert "[WARNING]" in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert "[WARNING]" in printed.err and "[WARNING]" not in printed.out
 
 
 def test_every_health_change_is_a_warning(default_build):
