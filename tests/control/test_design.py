@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from builder.control import design as dsg
+from builder.control import report as rpt
 from builder.errors import ModelError
 from validation.common import wing_design
 
@@ -76,8 +77,8 @@ def test_margins_closed_form():
 
 def test_design_report_is_json_and_consistent(paper, tmp_path):
     cfg, model, des = paper
-    rep = dsg.design_report(cfg, model, des)
-    pj, pt = dsg.write_report(rep, tmp_path)
+    rep = rpt.design_report(cfg, model, des)
+    pj, pt = rpt.write_report(rep, tmp_path)
     back = json.loads(pj.read_text())
     assert back["roll"]["trim_voltage_V"] == pytest.approx(des.reduced.trim_voltage)
     assert back["voltage_limit_V"] == pytest.approx(15e3)
