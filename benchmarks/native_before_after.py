@@ -43,29 +43,12 @@ def _slave(fmu: Path, name: str):
     return s, unzip
 
 
-def controller_steps(fmus: Path, h: float) -> tuple[float, float]:
-    s, unzip = _slave(fmus / "smartwing_controller.fmu", "c")
-    try:
-        t0 = time.perf_counter()
-        s.doStep(0.0, h)
-        first = time.perf_counter() - t0
-        later = []
-        for k in range(1, 300):
-            t0 = time.perf_counter()
-            s.doStep(k * h, h)
-            later.append(time.perf_counter() - t0)
-        s.terminate()
-        s.freeInstance()
-    finally:
-        shutil.rmtree(unzip, ignore_errors=True)
-    return first, float(np.median(later))
-
-
-def plant_step(fmus: Path, h: float = 1e-3) -> float:
-    s, unzip = _slave(fmus / "smartwing_plant.fmu", "p")
+def _step_times(fmu: Path, name: str, h: float, steps: int) -> list[float]:
+    """Wall time [s] of each of `steps` doSteps of h on a fresh instance of fmu."""
+    s, unzip = _slave(fmu, name)
     try:
         times = []
-        for k in range(2000):
+        for k in range(steps):
             t0 = time.perf_counter()
             s.doStep(k * h, h)
             times.append(time.perf_counter() - t0)
@@ -73,7 +56,18 @@ def plant_step(fmus: Path, h: float = 1e-3) -> float:
         s.freeInstance()
     finally:
         shutil.rmtree(unzip, ignore_errors=True)
-    return float(np.median(times[100:]))
+    return times
+
+
+def controller_steps(fmus: Path, h: float) -> tuple[float, float]:
+    """(the first doStep: the in-FMU design, the median of the next 299) [s]."""
+    times = _step_times(fmus / "smartwing_controller.fmu", "c", h, 300)
+    return times[0], float(np.median(times[1:]))
+
+
+def plant_step(fmus: Path, h: float = 1e-3) -> float:
+    """The median plant doStep [s] after 100 steps of warm-up."""
+    return float(np.median(_step_times(fmus / "smartwing_plant.fmu", "p", h, 2000)[100:]))
 
 
 def cosim_rate(fmus: Path, stop: float = 20.0, h: float = 1e-3) -> float:

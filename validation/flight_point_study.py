@@ -84,23 +84,13 @@ def _designed(cfg, des, spec: dict, h: float):
 
 
 def _family(cfg, model):
-    """[(label, truth plant, SensorModel)] of the 14 perturbed wings and the 4 neighbours."""
+    """[(label, truth plant, SensorModel, kind)] of the 14 perturbed wings and the 4 neighbours."""
     from builder.aero.aeroelastic import build_aeroelastic
     from builder.control.design import truth_and_design
     from builder.control.parametric import flight_condition
     from builder.control.sensors import sensor_model
-    from validation.cases.parametric_robustness import perturbations
-    out, cache = [], {}
-    for label, pcfg, sens in perturbations(cfg, False):
-        if id(pcfg) not in cache:
-            pmodel = model if pcfg is cfg else build_aeroelastic(pcfg)
-            cache[id(pcfg)] = (pmodel, truth_and_design(pcfg, pmodel)[0])
-        pmodel, plant = cache[id(pcfg)]
-        scfg = pcfg if sens is None or "specs" not in sens else dataclasses.replace(pcfg, sensors=sens["specs"])
-        sm = sensor_model(scfg, pmodel)
-        if sens is not None and "gain" in sens:
-            sm = dataclasses.replace(sm, gain=np.full(len(sm.specs), sens["gain"]))
-        out.append((label, plant, sm, "family"))
+    from validation.cases.parametric_robustness import perturbed_plants
+    out = [(label, plant, sm, "family") for label, plant, sm in perturbed_plants(cfg, model)]
     M, z = cfg.flight.mach, cfg.flight.altitude
     for label, (m2, z2) in (("altitude +1 km", (M, z + 1000.0)), ("altitude -1 km", (M, z - 1000.0)),
                             ("Mach +0.05", (M + 0.05, z)), ("Mach -0.05", (M - 0.05, z))):
@@ -111,15 +101,9 @@ def _family(cfg, model):
 
 
 def altitude_point(altitude: float, progress=print) -> dict:
-    from builder import config
-    from builder.aero.aeroelastic import build_aeroelastic
-    from builder.control.design import design_controller
     from builder.control.estimator import truth_stability
-    from builder.control.parametric import flight_condition, flutter_boundary, parametric_model
-    base = config.load_default()
-    cfg = dataclasses.replace(base, flight=flight_condition(base.flight.mach, altitude))
-    model = build_aeroelastic(cfg)
-    des = design_controller(cfg, model)
+    from builder.control.parametric import flutter_boundary, parametric_model
+    cfg, model, des = _at(altitude)
     h = cfg.fmu.step_size
     q_F = flutter_boundary(parametric_model(model, des.truth_plant), cfg.flight)[0]
     growth = float(np.linalg.eigvals(des.reduced.state_matrices()[0]).real.max())

@@ -87,12 +87,10 @@ def perturbations(cfg, fast: bool):
     return out
 
 
-def run(fast: bool = False) -> CaseResult:
-    cfg, model, des = wing_design(False)
-    h = cfg.fmu.step_size
-    loops = {m: loop_for(cfg, des, h, m) for m in ("gauss-seidel", "jacobi")}
-    target = alpha_for(TARGET_DB, TARGET_DEG)
-    rows, worst_rho = [], 0.0
+def perturbed_plants(cfg, model, fast: bool = False):
+    """(label, truth plant, SensorModel) of each perturbation of cfg (model: cfg's own
+    aeroelastic model, reused where a perturbation leaves the wing as it is): each perturbed
+    wing a full rebuild with its own truth plant; the sensor changes on the nominal wing."""
     cache = {}
     for label, pcfg, sens in perturbations(cfg, fast):
         key = id(pcfg)
@@ -105,6 +103,16 @@ def run(fast: bool = False) -> CaseResult:
                           dataclasses.replace(pcfg, sensors=sens["specs"]), pmodel)
         if sens is not None and "gain" in sens:
             sm = dataclasses.replace(sm, gain=np.full(len(sm.specs), sens["gain"]))
+        yield label, plant, sm
+
+
+def run(fast: bool = False) -> CaseResult:
+    cfg, model, des = wing_design(False)
+    h = cfg.fmu.step_size
+    loops = {m: loop_for(cfg, des, h, m) for m in ("gauss-seidel", "jacobi")}
+    target = alpha_for(TARGET_DB, TARGET_DEG)
+    rows, worst_rho = [], 0.0
+    for label, plant, sm in perturbed_plants(cfg, model, fast):
         row = {"perturbation": label}
         for m, (loop, est) in loops.items():
             rho = truth_stability(plant, sm, est, loop, des.reduced)["spectral_radius"]

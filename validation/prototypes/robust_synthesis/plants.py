@@ -5,10 +5,9 @@ HERE = _Path(__file__).resolve().parent
 ROOT = HERE.parents[2]
 DATA = _Path(_os.environ.get("SMARTWING_PROTO_DATA", HERE / "data"))
 import dataclasses, pickle, sys, time
-import numpy as np
 sys.path.insert(0, str(ROOT))
 from validation.common import wing_design
-from validation.cases.parametric_robustness import perturbations
+from validation.cases.parametric_robustness import perturbed_plants
 from builder.aero.aeroelastic import build_aeroelastic
 from builder.control.design import truth_and_design
 from builder.control.sensors import sensor_model
@@ -27,17 +26,7 @@ else:
     des = design_controller(cfg, model)
 print("design", time.time() - t0, flush=True)
 out = {"cfg": cfg, "des": des, "plants": []}
-cache = {}
-for label, pcfg, sens in perturbations(cfg, False):
-    key = id(pcfg)
-    if key not in cache:
-        pmodel = model if pcfg is cfg else build_aeroelastic(pcfg)
-        plant, _, _ = truth_and_design(pcfg, pmodel)
-        cache[key] = (pmodel, plant)
-    pmodel, plant = cache[key]
-    sm = sensor_model(pcfg if sens is None or "specs" not in sens else dataclasses.replace(pcfg, sensors=sens["specs"]), pmodel)
-    if sens is not None and "gain" in sens:
-        sm = dataclasses.replace(sm, gain=np.full(len(sm.specs), sens["gain"]))
+for label, plant, sm in perturbed_plants(cfg, model):
     out["plants"].append((label, plant, sm))
     print(label, time.time() - t0, flush=True)
 # altitude +-1 km, mach +-0.05
