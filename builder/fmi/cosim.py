@@ -116,6 +116,24 @@ class CoSimResult:
         return path
 
 
+@dataclass(frozen=True)
+class LoopContext:
+    """What an injector (cosimulate's injector) sees of the loop: the two _Instances (their
+    .t is the time of the call being made), the step and the number of steps; inputs: the
+    controller's connected input scalars, in the order of the buffer cin that its set call
+    sends (a view of the plant's outputs just read); volts: the voltage scalars, in the
+    order of v, the buffer that the controller's get fills and the plant's set sends."""
+
+    plant: "_Instance"
+    ctrl: "_Instance"
+    step_size: float
+    steps: int
+    inputs: tuple
+    cin: np.ndarray
+    volts: tuple
+    v: np.ndarray
+
+
 def _check_run(stop_time: float, step_size: float) -> None:
     if not (np.isfinite(step_size) and step_size > 0):
         raise ValueError(f"step_size: {step_size} s given, a finite number > 0 required")
@@ -292,7 +310,8 @@ class _Instance:
 def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_rate_command: float | None = None,
                plant_parameters: dict | None = None, compensate_feedthrough: bool = True,
                record: tuple[str, ...] | None = None, master: str = "gauss-seidel",
-               noise_seed: int | None = None, trajectory=None) -> CoSimResult:
+               noise_seed: int | None = None, trajectory=None, injector=None,
+               watch_divergence: bool = True) -> CoSimResult:
     """Co-simulate the plant and controller FMUs in fmu_dir (module docstring).
 
     roll_rate_command [rad/s] (None: the controller's start value, the design rate);
@@ -306,7 +325,13 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
     outputs at t_k); None: ideal sensors.  trajectory: a builder.fmi.trajectory.FlightPath
     driving the plant's inputs mach and altitude (the path at t_k set before the plant's
     step from t_k, held over it; at t = 0 in Initialization Mode); the result then has
-    the columns mach and altitude (the values held over each step).  A run that diverges
+    the columns mach and altitude (the values held over each step).  injector: a test aid
+    (builder.fmi.faults.Injector): its wrap(ops, LoopContext) returns the loop's raw calls
+    wrapped, to corrupt a connection or a doStep from a fault's step on; None: the calls as
+    they are.  watch_divergence: False lifts the bounds of the roll rate and the tip
+    deflection (a fault-injection run that measures the controller's own checks past the
+    point where the master would stop; a roll rate that is not finite still stops it).
+    A run that diverges
     raises CoSimulationDiverged, one whose FMI call fails CoSimulationError, each with
     .result: the run up to the last complete sample."""
     if master not in ORDERINGS:
@@ -371,12 +396,18 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
             command = float(roll_rate_command)
         else:
             command = float(ctrl.vars["roll_rate_command"].start)
-        bound = DIVERGENCE_FACTOR * max(abs(command), 1e-3)
+        bound = DIVERGENCE_FACTOR * max(abs(command), 1e-3) if watch_divergence else np.finfo(float).max
+        if not watch_divergence:
+            itip = []
         ctrl.call("setBoolean", [ctrl.vars["compensate_feedthrough"].valueReference], [bool(compensate_feedthrough)])
         for inst in (plant, ctrl):
             inst.call("exitInitializationMode")
         ops = (plant.reals(order, y_buf)[0], ctrl.reals(linked, cin_buf)[1], ctrl.reals(volt, v_buf)[0],
                plant.reals(volt, v_buf)[1], ctrl.stepper(step_size), plant.stepper(step_size))
+        if injector is not None:
+            ops = injector.wrap(ops, LoopContext(plant, ctrl, step_size, steps, tuple(
+                e for n in linked for e in plant.elements(n)), np.ctypeslib.as_array(cin_buf), tuple(volt_scalars),
+                v_np))
         t0 = _time.perf_counter()
         try:
             _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip,
