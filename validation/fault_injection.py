@@ -378,7 +378,9 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     rows, spread_rows = study(args.fmus), spread(args.fmus)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "faults.json").write_text(json.dumps({"fault_at_s": FAULT_AT_S, "stop_s": STOP_S, "step_s": STEP_S,
+    guid = json.loads((args.fmus / "build_summary.json").read_text()).get("guid", {})
+    (args.out / "faults.json").write_text(json.dumps({"guid": guid, "fault_at_s": FAULT_AT_S, "stop_s": STOP_S,
+                                                      "step_s": STEP_S,
                                                       "noise_seed": NOISE_SEED, "target_s": TARGET_S, "rows": rows,
                                                       "seeds": spread_rows},
                                                      indent=1) + "\n")
