@@ -198,6 +198,10 @@ class ControlSpec:
                                   exactly over the hold, for [fmu] step_size and master);
                                   "continuous": the paper's continuous-time law, sampled
     feedback, estimator, process_noise : the sensor-feedback controller (builder.control.estimator)
+    input_noise                 : white noise on the voltages in the Kalman filter's model,
+                                  Q_c += q_u B B^T [V^2/Hz] (loop-transfer recovery at the plant
+                                  input, Doyle and Stein 1979: the filter stops trusting the
+                                  modelled actuation; 0: none)
     roll_rate_weight            : a weight on the roll rate deviation itself, dP^2 [(rad/s)^-2],
                                   added to the paper's cost (0: the paper's)
     modal_energy_weight         : a weight on the design modes' energy, |lambda_i| chi_i^2 + chi_i'^2
@@ -220,6 +224,7 @@ class ControlSpec:
     feedback: str = "sensors"
     estimator: str = "kalman"
     process_noise: float = 1e-4
+    input_noise: float = 0.0
     roll_rate_weight: float = 0.0
     modal_energy_weight: float = 0.0
     gain_margin_floor_db: float = 6.0

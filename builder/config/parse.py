@@ -442,7 +442,8 @@ def _parse_reduction(r: dict, problems: list[Problem]) -> ReductionSpec:
 def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
     d = ControlSpec()
     keys = ("roll_weight", "modal_velocity_weight", "modal_acceleration_weight", "voltage_weight", "field_limit")
-    extra = ("roll_rate_weight", "modal_energy_weight", "gain_margin_floor_db", "phase_margin_floor_deg")
+    extra = ("roll_rate_weight", "modal_energy_weight", "gain_margin_floor_db", "phase_margin_floor_deg",
+             "input_noise")
     _unknown_keys(c, "control", keys + ("law", "feedback", "estimator", "process_noise") + extra, problems)
     units = {"roll_weight": "(rad/s^2)^-2", "modal_velocity_weight": "s^2", "modal_acceleration_weight": "s^4",
              "voltage_weight": "V^-2", "field_limit": "V/m"}
@@ -463,9 +464,14 @@ def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
               unit="(kg^0.5 m/s^2)^2/Hz")
     more = {}
     for k, unit, hi in (("roll_rate_weight", "(rad/s)^-2", 1e12), ("modal_energy_weight", "J^-1", 1e12),
-                        ("gain_margin_floor_db", "dB", 20.0), ("phase_margin_floor_deg", "deg", 89.0)):
+                        ("gain_margin_floor_db", "dB", 20.0), ("phase_margin_floor_deg", "deg", 89.0),
+                        ("input_noise", "V^2/Hz", 1e6)):
         v = _num(c, k, "control", problems, default=getattr(d, k), lo=0.0, hi=hi, unit=unit)
         more[k] = v if v is not None else getattr(d, k)
+    if more["input_noise"] and (estimator or d.estimator) != "kalman":
+        problems.append(Problem("control.input_noise", more["input_noise"],
+                                "0 unless estimator = 'kalman' (the modal and identity estimators have no "
+                                "voltage-noise model)"))
     return ControlSpec(**vals, law=law or d.law, feedback=feedback or d.feedback, estimator=estimator or d.estimator,
                        process_noise=qw if qw is not None else d.process_noise, **more)
 

@@ -289,11 +289,11 @@ def plant_system(plant: ReducedModel, sensors: SensorModel | None, est: Estimato
 
 
 def make_estimator(kind: str, plant: ReducedModel, design: ReducedModel, sensors: SensorModel, h: float,
-                   process_noise: float) -> Estimator:
+                   process_noise: float, input_noise: float = 0.0) -> Estimator:
     if kind == "identity":
         return identity_estimator(design, h)
     if kind == "kalman":
-        return kalman_filter(plant, sensors, h, process_noise)
+        return kalman_filter(plant, sensors, h, process_noise, input_noise=input_noise)
     if kind == "modal":
         return modal_filter(design, sensors, h, process_noise)
     raise ValueError(f"estimator: {kind!r}; one of 'kalman', 'modal', 'identity'")
