@@ -206,7 +206,8 @@ def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, t
     est = obs = None
     if cfg.control.feedback == "sensors":
         obs = check_observable(red, sensors, h)
-        est = make_estimator(cfg.control.estimator, plant, red, sensors, h, cfg.control.process_noise)
+        est = make_estimator(cfg.control.estimator, plant, red, sensors, h, cfg.control.process_noise,
+                             input_noise=cfg.control.input_noise)
     return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap, plant, sensors, est,
                             truth_stability(plant, sensors, est, loop, red), obs, Qx, steps or None)
 
@@ -263,7 +264,7 @@ def _design_digest(cfg: WingConfig, des: ControllerDesign) -> str:
     for a in arrays:
         d.update(np.ascontiguousarray(a).tobytes())
     c = cfg.control
-    d.update(repr((cfg.fmu.step_size, c.law, c.estimator, c.process_noise, cfg.sensors)).encode())
+    d.update(repr((cfg.fmu.step_size, c.law, c.estimator, c.process_noise, c.input_noise, cfg.sensors)).encode())
     return d.hexdigest()
 
 
@@ -273,7 +274,7 @@ def estimator_at(cfg: WingConfig, des: ControllerDesign, h: float) -> Estimator 
     if des.estimator is None:
         return None
     return make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
-                          cfg.control.process_noise)
+                          cfg.control.process_noise, input_noise=cfg.control.input_noise)
 
 
 def loop_for(cfg: WingConfig, des: ControllerDesign, h: float, timing: str, est: Estimator | None = None):
@@ -320,9 +321,10 @@ def _robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
         r = truth_margins(des.ladder[-1], des.sensors, est, loop, des.reduced)
         margins[m], responses[m] = r["margins"], r["response"]
         bound = r["bound_alpha_one_electrode"]
-    # the floors hold at the host's connections (the voltage inputs, the gyro); the actuation
-    # break is reported beside them
-    worst = min(v["alpha"] for per in margins.values() for k, v in per.items() if not k.startswith("actuation"))
+    # the floors hold at every break: the host's connections (the voltage inputs, the gyro) and
+    # the actuation (after the voltage the plant reports as V_held: the wing's own piezo
+    # effectiveness, issue 31 item 2e)
+    worst = min(v["alpha"] for per in margins.values() for v in per.values())
     return {"step_size_s": h, "ladder": ladder,
             "ladder_stable": bool(all(r[m] < 1.0 for r in ladder for m in MASTERS)),
             "largest_plant_modes": des.ladder[-1].n_modes, "margins": margins,
@@ -345,6 +347,16 @@ def robustness_summary(r: dict) -> list[str]:
                  f"{'met' if r['margins_above_floors'] else 'NOT MET'} (worst alpha {r['worst_alpha']:.3f}); "
                  f"no controller exceeds alpha {r['bound_alpha_one_electrode']:.3f} at an electrode at this step "
                  "(the flutter pair's unstable poles)")
+    fam = r.get("wing_family")
+    if fam:
+        for name, what in (("family", "wing family (projected: stiffness, mass +-5 %, actuation +-10 %, damping "
+                                      "0.05/0.5 %, sensors moved +-5 mm, gains +-5 %)"),
+                           ("neighbourhood", "flight neighbourhood (altitude +-1 km, Mach +-0.05)")):
+            if fam.get(name):
+                w = fam[f"{name}_worst"]
+                n_ok = sum(row[m] < 1.0 for row in fam[name] for m in MASTERS)
+                lines.append(f"  {name:<13} {what}: {n_ok}/{2 * len(fam[name])} loops stable, worst "
+                             f"{w['spectral_radius']:.6f} ({w['plant']}, {w['timing']})")
     return lines
 
 
@@ -418,7 +430,7 @@ def noise_tradeoff(cfg: WingConfig, des: ControllerDesign) -> dict:
         c = replace(cfg.control, roll_rate_weight=wP, process_noise=q)
         Qx = state_weight(replace(cfg, control=c), red)
         loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, cfg.fmu.master, Qx)
-        est = make_estimator(cfg.control.estimator, plant, red, des.sensors, h, q)
+        est = make_estimator(cfg.control.estimator, plant, red, des.sensors, h, q, input_noise=c.input_noise)
         nr = noise_response(plant, des.sensors, est, loop, red)
         x = run_loop(plant, des.sensors, est, loop, red, x0, steps)["x"]
         return {"roll_rate_weight": wP, "process_noise": q, "roll_rate_std_rad_per_s": nr["roll_rate_std_rad_per_s"],

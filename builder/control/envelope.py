@@ -85,7 +85,8 @@ def design_point(cfg: WingConfig, par: ParametricModel, sensors: SensorModel, ma
     Qx = state_weight(cfg, design)
     rss = rss_lqr(A, B, Q, R, Qx)
     h = cfg.fmu.step_size
-    est = make_estimator(cfg.control.estimator, plant, design, sensors, h, cfg.control.process_noise)
+    est = make_estimator(cfg.control.estimator, plant, design, sensors, h, cfg.control.process_noise,
+                         input_noise=cfg.control.input_noise)
     floor = alpha_for(cfg.control.gain_margin_floor_db, cfg.control.phase_margin_floor_deg)
     row = {"mach": float(mach), "altitude_m": float(altitude), "dynamic_pressure_Pa": fl.dynamic_pressure,
            "theta_K_Pa": float(flight_parameters(fl)[0]), "trim_voltage_V": float(design.trim_voltage),
@@ -97,7 +98,7 @@ def design_point(cfg: WingConfig, par: ParametricModel, sensors: SensorModel, ma
         row[f"spectral_radius_{m}"] = float(rho)
         if rho < 1.0:
             r = truth_margins(truth, sensors, est, loop, design, points=MAP_FREQUENCY_POINTS)
-            alpha = min(v["alpha"] for k, v in r["margins"].items() if not k.startswith("actuation"))
+            alpha = min(v["alpha"] for v in r["margins"].values())     # every break, as the build
         else:
             alpha = 0.0
         row[f"alpha_{m}"] = float(alpha)

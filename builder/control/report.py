@@ -16,6 +16,7 @@ from ..errors import ModelError
 from .design import (REPORT_MANOEUVRE_S, REPORT_MODE_AMPLITUDE, ControllerDesign, Spillover, closed_loop_response, mode_start, multiloop_margins,
                      noise_tradeoff, return_difference, robustness, robustness_summary, roll_start)
 from .estimator import truth_stability
+from .family import family_stability
 from .sampled import simulate
 
 # ----------------------------------------------------------------------------------
@@ -87,6 +88,8 @@ def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDe
         rep["robustness"] = {k: v for k, v in rob.items() if not k.startswith("_")}
         rep["checks"]["largest_truth_plant_stable"] = bool(rob["ladder_stable"])
         rep["checks"]["disk_margins_above_floors"] = bool(rob["margins_above_floors"])
+        rep["robustness"]["wing_family"] = family_report(cfg, model, design)
+        rep["checks"]["wing_family_stable"] = bool(rep["robustness"]["wing_family"]["family_stable"])
         rep["noise_tradeoff"] = noise_tradeoff(cfg, design)
     if spill is not None:
         ld = spill.least_damped
@@ -96,6 +99,19 @@ def design_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDe
                                                          if spill.open_loop.size else None)}
         rep["checks"]["full_order_closed_loop_stable"] = spill.stable
     return rep
+
+
+def family_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDesign) -> dict:
+    """The loop at [fmu] step_size, both timing classes, on the projected wing family and the
+    flight neighbourhood (builder.control.family; the full rebuilds are validation case
+    parametric_robustness)."""
+    from .design import estimator_at, loop_for
+    h = cfg.fmu.step_size
+    est = estimator_at(cfg, design, h)
+    loops = {m: loop_for(cfg, design, h, m, est) for m in ("gauss-seidel", "jacobi")}
+    out = family_stability(cfg, model, design.truth_plant, design.sensors, design.reduced, loops)
+    out["step_size_s"] = h
+    return out
 
 
 def sampled_report(design: ControllerDesign) -> dict:

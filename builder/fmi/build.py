@@ -17,7 +17,7 @@ from pathlib import Path
 
 from .. import __version__
 from ..aero.aeroelastic import build_aeroelastic
-from ..config import WingConfig
+from ..config import MASTERS, WingConfig
 from ..control.design import (ControllerDesign, design_controller, plot_margins, plot_noise_tradeoff, robustness,
                                served_steps_map)
 from ..control.report import design_report, failed_checks, report_summary
@@ -191,7 +191,8 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                "stability_map": des.stability,
                "robustness": ({"ladder": rep["robustness"]["ladder"], "worst_disk_alpha": rep["robustness"]["worst_alpha"],
                                "margins": rep["robustness"]["margins"], "floors": rep["robustness"]["floors"],
-                               "bound_alpha_one_electrode": rep["robustness"]["bound_alpha_one_electrode"]}
+                               "bound_alpha_one_electrode": rep["robustness"]["bound_alpha_one_electrode"],
+                               "wing_family": rep["robustness"].get("wing_family")}
                               if "robustness" in rep else None),
                "acceleration_loop": loop,
                "closed_loop_max_real_per_s": rep["poles"]["closed_loop_max_real_per_s"],
@@ -304,9 +305,20 @@ def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, all
             f"at [fmu] step_size = {loop.h:g} s under the {m} timing class has spectral radius {rho:.6f}. No FMU "
             "written; try a lower [[sensors]] cutoff_hz or higher filter_order (the low-passes gain-stabilise the "
             "modes the estimator does not model), or a smaller [control] process_noise")
+    fam = (rob or {}).get("wing_family")
+    if fam and not fam["family_stable"] and not allow_failed_checks:
+        w = fam["family_worst"]
+        bad = [f"{row['plant']} ({m} {row[m]:.5f})" for row in fam["family"] for m in ("gauss-seidel", "jacobi")
+               if row[m] >= 1.0]
+        raise DesignCheckError(
+            f"the controller does not hold the wing family at [fmu] step_size = {loop.h:g} s: unstable on "
+            f"{', '.join(bad)}; worst {w['plant']} under the {w['timing']} timing class, spectral radius "
+            f"{w['spectral_radius']:.6f} (the design's plant perturbed by projection, builder.control.family). No FMU "
+            "written; change the design ([control] weights, process_noise, input_noise) or the flight point "
+            "(smartwing build --allow-failed-checks writes them anyway)")
     if rob and not rob["margins_above_floors"] and not allow_failed_checks:
-        worst = min(((m, k, v) for m, per in rob["margins"].items() for k, v in per.items()
-                     if not k.startswith("actuation")), key=lambda t: t[2]["alpha"])
+        worst = min(((m, k, v) for m, per in rob["margins"].items() for k, v in per.items()),
+                    key=lambda t: t[2]["alpha"])
         m, k, v = worst
         fl = rob["floors"]
         raise DesignCheckError(
@@ -318,7 +330,7 @@ def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, all
             "No FMU written; lower the floors in [control], or change the design (smartwing build "
             "--allow-failed-checks writes them anyway)")
     failed = [k for k in failed_checks(rep) if k not in ("truth_plant_stable", "largest_truth_plant_stable",
-                                                           "disk_margins_above_floors")]
+                                                           "disk_margins_above_floors", "wing_family_stable")]
     if failed and not allow_failed_checks:
         peak = max(rep["sampled"]["manoeuvre"]["peak_voltage_V"], rep["sampled"]["mode_decay"]["peak_voltage_V"])
         detail = {"peak_voltage_within_limit": f"peak {peak:.1f} V > limit {des.voltage_limit:.1f} V"}
@@ -367,12 +379,20 @@ def summary_text(s: dict) -> str:
         lines.append(f"  richer wing  truth plants of {', '.join(str(r['modes']) for r in lad)} modes (to "
                      f"{lad[-1]['highest_frequency_Hz']:.0f} Hz): spectral radius up to "
                      f"{max(max(r['gauss-seidel'], r['jacobi']) for r in lad):.6f} at h = {s['step_size_s'] * 1e3:g} ms")
-        worst = min(((m, k, v) for m, per in rb["margins"].items() for k, v in per.items()
-                     if not k.startswith("actuation")), key=lambda t: t[2]["alpha"])
+        worst = min(((m, k, v) for m, per in rb["margins"].items() for k, v in per.items()),
+                    key=lambda t: t[2]["alpha"])
         lines.append(f"  margins      worst disk margin {worst[2]['gain_margin_dB']:.2f} dB / "
                      f"{worst[2]['phase_margin_deg']:.1f} deg ({worst[1].replace('_', ' ')}, {worst[0]} class; floors "
                      f"{rb['floors']['gain_margin_dB']:g} dB / {rb['floors']['phase_margin_deg']:g} deg) (margins.png, "
                      "noise_tradeoff.png)")
+        fam = rb.get("wing_family")
+        for name, what in (("family", "perturbed wing"), ("neighbourhood", "flight +-1 km, Mach +-0.05")):
+            if fam and fam.get(name):
+                w = fam[f"{name}_worst"]
+                n_ok = sum(row[m] < 1.0 for row in fam[name] for m in MASTERS)
+                lines.append(f"  {'wing family' if name == 'family' else 'neighbours':<12} {what} ({len(fam[name])}, "
+                             f"projected) x 2 classes: {n_ok}/{2 * len(fam[name])} stable, worst spectral radius "
+                             f"{w['spectral_radius']:.6f} ({w['plant']}, {w['timing']})")
     if s["failed_checks"]:
         lines.append(f"  WARNING      failed design checks (written with --allow-failed-checks): "
                      f"{', '.join(s['failed_checks'])}")
