@@ -151,8 +151,12 @@ def test_reduction_control_and_damping_defaults():
     c = cfg.control
     assert (c.feedback, c.estimator, cfg.fmu.plant_modes) == ("sensors", "kalman", 0)
     assert [s.kind for s in cfg.sensors].count("accelerometer") == 10 and cfg.sensors[0].kind == "gyro"
-    assert (c.roll_weight, c.modal_velocity_weight, c.modal_acceleration_weight, c.voltage_weight) == (1, 1, 1, 1e-3)
-    assert (c.roll_rate_weight, c.modal_energy_weight, c.process_noise) == (1e4, 3e5, 1e-10)
+    assert (c.roll_weight, c.modal_velocity_weight, c.modal_acceleration_weight, c.voltage_weight) == (1, 1, 1, 0.0282)
+    assert (c.roll_rate_weight, c.modal_energy_weight, c.process_noise, c.input_noise) == (2.08e4, 7.08e6, 6.5e-8, 0.1)
+    assert (cfg.flight.mach, cfg.flight.altitude) == (2.0, 40200.0)          # 1.2 q_F (docs/model.md)
+    old = config.load(config.shipped_case("wing_30km")).control              # the stressed case keeps the old design
+    assert (old.voltage_weight, old.process_noise, old.input_noise) == (1e-3, 1e-10, 0.0)
+    assert config.ControlSpec().input_noise == 0.0
     assert (c.gain_margin_floor_db, c.phase_margin_floor_deg) == (3.0, 20.0)        # the case file's, below the targets
     assert (config.ControlSpec().gain_margin_floor_db, config.ControlSpec().phase_margin_floor_deg) == (6.0, 45.0)
     assert [(s.filter, s.filter_order, s.cutoff_hz) for s in cfg.sensors[:2]] == [("butterworth", 2, 30.0),
@@ -187,6 +191,8 @@ def test_reduction_control_and_damping_defaults():
     ("control", "modal_energy_weight", float("inf"), "finite"),
     ("control", "gain_margin_floor_db", 25.0, "20"),
     ("control", "phase_margin_floor_deg", 95.0, "89"),
+    ("control", "input_noise", -0.1, "[0,"),
+    ("control", "input_noise", float("nan"), "finite"),
 ])
 def test_bad_reduction_control_damping(default_dict, table, key, value, words):
     default_dict.setdefault(table, {})[key] = value
@@ -194,6 +200,12 @@ def test_bad_reduction_control_damping(default_dict, table, key, value, words):
         default_dict["damping"]["ratio"] = 0.01
     (p,) = only_field(problems_of(default_dict), f"{table}.{key}")
     assert words in p.allowed
+
+
+def test_input_noise_needs_the_kalman_filter(default_dict):
+    default_dict.setdefault("control", {}).update({"estimator": "modal", "input_noise": 0.1})
+    (p,) = only_field(problems_of(default_dict), "control.input_noise")
+    assert "estimator = 'kalman'" in p.allowed
 
 
 def test_step_size_must_lie_in_the_served_steps(default_dict):

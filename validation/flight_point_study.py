@@ -64,15 +64,24 @@ DESIGNS = {
 process noise, the filter's input noise q_u [V^2/Hz] and the decay rates [1/s]."""
 
 
+BASE_CONTROL = {"voltage_weight": 1e-3, "roll_rate_weight": 1e4, "modal_energy_weight": 3e5, "process_noise": 1e-10}
+"""The weights and process noise that DESIGNS' "nominal" and multipliers refer to: the case
+file's of 2026-12-20 (the design of Mach 2, 30 km; builder/data/wing_30km.toml), fixed here
+so that the study reproduces whatever the default case holds.  The default case since then
+is "retune_a" at 40.2 km."""
+
+
 def _designed(cfg, des, spec: dict, h: float):
-    """{master: (SampledLoop, Estimator)} of one DESIGNS entry on the design of cfg."""
+    """{master: (SampledLoop, Estimator)} of one DESIGNS entry on the design model of cfg."""
     from builder.control.design import state_weight, weights
     from builder.control.estimator import kalman_filter
     from builder.control.sampled import sampled_design
-    c = cfg.control
-    ctl = dataclasses.replace(c, voltage_weight=c.voltage_weight * spec.get("voltage_weight_x", 1.0),
-                              modal_energy_weight=c.modal_energy_weight * spec.get("modal_energy_weight_x", 1.0),
-                              roll_rate_weight=c.roll_rate_weight * spec.get("roll_rate_weight_x", 1.0))
+    b = BASE_CONTROL
+    ctl = dataclasses.replace(cfg.control, voltage_weight=b["voltage_weight"] * spec.get("voltage_weight_x", 1.0),
+                              modal_energy_weight=b["modal_energy_weight"] * spec.get("modal_energy_weight_x", 1.0),
+                              roll_rate_weight=b["roll_rate_weight"] * spec.get("roll_rate_weight_x", 1.0),
+                              process_noise=b["process_noise"], input_noise=0.0)
+    c = ctl
     tuned = dataclasses.replace(cfg, control=ctl)
     A, B = des.reduced.state_matrices()
     Q, R = weights(tuned, des.reduced)
@@ -151,7 +160,8 @@ def _at(altitude: float):
     from builder.control.design import design_controller
     from builder.control.parametric import flight_condition
     base = config.load_default()
-    cfg = dataclasses.replace(base, flight=flight_condition(base.flight.mach, altitude))
+    cfg = dataclasses.replace(base, flight=flight_condition(base.flight.mach, altitude),
+                              control=dataclasses.replace(base.control, **BASE_CONTROL, input_noise=0.0))
     model = build_aeroelastic(cfg)
     return cfg, model, design_controller(cfg, model)
 
@@ -179,7 +189,7 @@ def ltr_sweep(altitude: float, progress=print) -> list:
     cfg, model, des = _at(altitude)
     family = [f for f in _family(cfg, model) if f[3] == "family"]
     rows = []
-    for q in (cfg.control.process_noise, 1e-7):
+    for q in (BASE_CONTROL["process_noise"], 1e-7):
         for qu in LTR_INPUT_NOISE:
             loops = _designed(cfg, des, {"process_noise": q, "input_noise": qu}, cfg.fmu.step_size)
             rho = [truth_stability(p, sm, est, loop, des.reduced)["spectral_radius"]

@@ -49,7 +49,9 @@ def small_map():
     from builder.control.parametric import parametric_model
     from builder.study.cluster import dask_mapper
     cfg = config.load_default()
-    cfg = replace(cfg, envelope=replace(cfg.envelope, grid=(2, 2), map_margin=0.0))
+    # corners at the reference altitude (the [flight] point, 40.2 km) and at 46 km
+    cfg = replace(cfg, envelope=replace(cfg.envelope, altitude=(cfg.flight.altitude, 46000.0), grid=(2, 2),
+                                        map_margin=0.0))
     model = build_aeroelastic(cfg)
     des = design_controller(cfg, model)
     par = parametric_model(model, des.plant)
@@ -60,7 +62,7 @@ def small_map():
 
 
 def test_the_reference_point_of_the_map_is_the_builds_own_design(small_map):
-    """At the reference (Mach 2, 30 km) the map re-reduces the wing inside the basis
+    """At the reference (Mach 2, 40.2 km) the map re-reduces the wing inside the basis
     (ParametricModel.reduced_at) and designs as the build does: the loop on the same
     30-mode truth plant must have the build's spectral radius.  The two paths differ by
     the eigenvectors' scaling and sign only, at round-off, but the loop's slowest
@@ -69,7 +71,7 @@ def test_the_reference_point_of_the_map_is_the_builds_own_design(small_map):
     as the square root of a perturbation: round-off of 1e-12 moves rho by about 1e-6
     (measured 3.9e-6).  Tolerance 1e-4: 4 % of the loop's distance to 1 (0.0027)."""
     cfg, des, serial, _, _ = small_map
-    row = next(r for r in serial["rows"] if r["mach"] == 2.0 and r["altitude_m"] == 30000.0)
+    row = next(r for r in serial["rows"] if r["mach"] == 2.0 and r["altitude_m"] == cfg.flight.altitude)
     assert row["truth_modes"] == des.plant.n_modes == 30
     assert row[f"spectral_radius_{des.loop.master}"] == pytest.approx(des.truth["spectral_radius"], abs=1e-4)
     assert row["trim_voltage_V"] == pytest.approx(des.reduced.trim_voltage, rel=1e-9)
@@ -79,12 +81,13 @@ def test_above_the_flutter_boundary_every_corner_holds_and_the_open_loop_is_stab
     """At 46 km the dynamic pressure (0.24-0.37 kPa) is below the flutter q of full rebuilds
     (0.47-0.65 kPa over Mach 1.6-2.0, validation case envelope_plant): the open loop is
     stable there, and the frozen-point designs hold with margins above the floors; at
-    30 km the open loop grows (the paper's unstable case)."""
+    the reference altitude, 40.2 km, below the flutter altitudes (40.7-41.6 km), the open
+    loop grows (the paper's unstable case)."""
     _, _, serial, _, _ = small_map
     rows = {(r["mach"], r["altitude_m"]): r for r in serial["rows"]}
     for m in (1.6, 2.0):
         assert rows[(m, 46000.0)]["open_loop_growth_per_s"] < 0
-        assert rows[(m, 30000.0)]["open_loop_growth_per_s"] > 0
+        assert rows[(m, 40200.0)]["open_loop_growth_per_s"] > 0
         assert rows[(m, 46000.0)]["holds"], rows[(m, 46000.0)]
         assert min(rows[(m, 46000.0)][f"alpha_{k}"] for k in ("gauss-seidel", "jacobi")) >= \
             serial["floors"]["alpha"]

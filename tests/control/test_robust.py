@@ -91,7 +91,10 @@ def test_margins_never_beat_the_bound_of_the_unstable_poles():
         loop, est = loop_for(cfg, des, h, "gauss-seidel")
         r = truth_margins(des.ladder[-1], des.sensors, est, loop, des.reduced, points=800)
         bound = r["bound_alpha_one_electrode"]
-        assert bound == pytest.approx(1 / (np.exp(2 * 80.63 * h) - 0.5), rel=1e-3)
+        # the closed form with the fluttering pair's growth of the ladder's largest plant
+        # (15.16 1/s at the default point; 1e-3: the pair's growth to 4 digits)
+        sigma = np.linalg.eigvals(des.ladder[-1].state_matrices()[0]).real.max()
+        assert bound == pytest.approx(1 / (np.exp(2 * sigma * h) - 0.5), rel=1e-3)
         assert max(r["margins"]["electrode_1"]["alpha"], r["margins"]["electrode_2"]["alpha"]) <= bound
 
 

@@ -62,7 +62,7 @@ def test_modes_decay_from_an_initial_disturbance():
     for i in (1, 2):
         chi = r[f"chi[{i}]"]
         assert chi[0] == 1e-5
-        assert np.max(np.abs(chi[late])) < 0.5 * 1e-5   # mode_decay's criterion (open loop grows e^(80.6 t))
+        assert np.max(np.abs(chi[late])) < 0.5 * 1e-5   # mode_decay's criterion (open loop grows e^(15.2 t))
 
 
 def test_converges_to_the_continuous_closed_loop_at_first_order(default_design, tmp_path):
