@@ -106,25 +106,25 @@ def test_a_path_held_at_the_reference_is_the_run_without_a_path(build, request):
 
 
 def test_the_one_point_controller_fails_off_its_design_point(default_build):
-    """Measured, not wished: the controller of today is designed for Mach 2, 30 km; 30 m
-    higher its loop on the 30-mode truth plant has spectral radius 1.022 (docs/model.md,
-    "Flight envelope"), and a climb of 500 m over 4 s stops the run inside its first
-    second (the controller's health check or the divergence bound).  The run carries the
-    samples up to the stop, with the path the plant was given."""
+    """Measured, not wished: the controller of today is designed for Mach 2, 40.2 km and
+    holds 1 km either way along a 4 s path (docs/model.md, "Flight envelope"), but not a
+    descent of 4 km in 4 s: the run stops at 1.62 s, near 38.6 km (the controller's health
+    check, then the divergence bound), before the path's end.  The run carries the samples
+    up to the stop, with the path the plant was given."""
     from builder.fmi.cosim import CoSimulationError, cosimulate
-    p = flight_path([0.0, 4.0], [2.0, 2.0], [30000.0, 30500.0])
+    p = flight_path([0.0, 4.0], [2.0, 2.0], [40200.0, 36200.0])
     with pytest.raises(CoSimulationError) as exc:
         cosimulate(default_build, 4.0, 1e-3, trajectory=p)
     run = exc.value.result
-    assert run is not None and 0.0 < run.time[-1] < 1.0
-    np.testing.assert_allclose(run["altitude"], 30000.0 + 125.0 * run.time, rtol=1e-12)
+    assert run is not None and 0.0 < run.time[-1] < 4.0
+    np.testing.assert_allclose(run["altitude"], 40200.0 - 1000.0 * run.time, rtol=1e-12)
 
 
 def test_cli_flies_the_shipped_dive_and_reports_where_it_stopped(default_build, tmp_path, capsys):
     code = cli.main(["cosim", str(default_build), "--trajectory", str(DIVE), "--plot", "--out", str(tmp_path)])
     out = capsys.readouterr().out
     assert code == 1
-    assert "dive_through_flutter.csv: 2 knots over 20 s" in out and "one design, at Mach 2, 30 km" in out
+    assert "dive_through_flutter.csv: 2 knots over 20 s" in out and "one design, at Mach 2, 40.2 km" in out
     assert "STOPPED" in out and "at Mach 1.7" in out
     assert (tmp_path / "cosim_trajectory.csv").is_file() and (tmp_path / "cosim_trajectory.png").is_file()
     head = (tmp_path / "cosim_trajectory.csv").read_text().splitlines()[0]
@@ -145,7 +145,7 @@ def test_the_build_summary_states_the_envelope_and_the_plants_flutter_altitude(d
     import json
     env = json.loads((default_build / "build_summary.json").read_text())["envelope"]
     assert env["mach"] == [1.6, 2.0] and env["altitude_m"] == [30000.0, 46000.0]
-    assert env["reference"] == {"mach": 2.0, "altitude_m": 30000.0}
+    assert env["reference"] == {"mach": 2.0, "altitude_m": 40200.0}
     f = env["flutter_altitude_m"]
     assert f["mach"][0] == 1.6 and f["mach"][-1] == 2.0
     assert f["altitude_m"][0] == pytest.approx(40675.0, abs=100.0)
