@@ -13,6 +13,14 @@ passes between the FMUs; the FMUs themselves are not changed:
 * the host's doStep of the controller at the fault's step: ``repeat_step`` (called twice
   with the same time), ``double_step`` (a step of 2 h), ``missed_step`` (not called).
 
+A Kick (``Injector(fault, kick=Kick(...))``) disturbs the wing after the fault, as
+flight does: the master adds value [V] to a voltage the controller set (target V[1])
+over duration_s from at_s, so that the plant holds it and reports it in V_held.  The
+filter takes V_held as the voltages held, so the kick is a known input to it (as a
+commanded manoeuvre is): the roll and the modes respond, the filter predicts the
+response, and a sensor that does not follow it shows.  Without one, a frozen or dead
+sensor in a steady hold reads what the live sensor would (nothing to tell them apart).
+
 It also records, after every doStep of the controller, its ``health`` and
 ``innovation_ratio`` (the arrays health and innovation, indexed by the doStep's step k,
 t_k = k h) and the steps whose doStep the controller refused (fmi2Error).  A refused
@@ -64,14 +72,33 @@ class Fault:
             raise ValueError(f"value: {self.value} given, a finite number required")
 
 
+@dataclass(frozen=True)
+class Kick:
+    """A disturbance after the fault (module docstring): value [V] added to the voltage
+    target over the steps of [at_s, at_s + duration_s)."""
+
+    at_s: float
+    target: str = "V[1]"
+    value: float = 0.0
+    duration_s: float = 0.01
+
+    def __post_init__(self):
+        if not (np.isfinite(self.at_s) and self.at_s > 0):
+            raise ValueError(f"at_s: {self.at_s} s given, a finite time > 0 required")
+        if not (np.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"duration_s: {self.duration_s} s given, a finite time > 0 required")
+        if not np.isfinite(self.value):
+            raise ValueError(f"value: {self.value} given, a finite number required")
+
+
 class Injector:
-    """One fault in one run (module docstring).  After the run: health (steps + 1,) int
+    """One fault in one run (module docstring), with an optional kick after it.  After the run: health (steps + 1,) int
     (-1 where no doStep reported), innovation (steps + 1,), refused: the steps k whose
     doStep(t_k) the controller refused, log_start: the number of controller messages
     logged before the fault's doStep, k_fault."""
 
-    def __init__(self, fault: Fault, carry_on: bool = False):
-        self.fault, self.carry_on = fault, carry_on
+    def __init__(self, fault: Fault, carry_on: bool = False, kick: Kick | None = None):
+        self.fault, self.carry_on, self.kick = fault, carry_on, kick
         self.health = self.innovation = None
         self.refused: list[int] = []
         self.log_start = None
@@ -96,6 +123,8 @@ class Injector:
             plant_step = self._stepped_plant(plant_step, ctx)
         else:
             ctrl_step = self._host(ctrl_step, ctx)
+        if self.kick is not None:
+            set_v = self._kicked(set_v, ctx)
         return get_y, set_cin, get_v, set_v, self._watched(ctrl_step, ctx), plant_step
 
     def _k(self, t: float) -> int:
@@ -124,6 +153,25 @@ class Injector:
                           "gain": buf[i] * value}[kind]
             return setter()
         return corrupted_set
+
+    def _kicked(self, set_v, ctx):
+        """set_v with the kick added to its target over the kick's steps (before a voltage
+        fault acts: a disconnected electrode stays at 0 V)."""
+        kick = self.kick
+        if kick.target not in ctx.volts:
+            raise ValueError(f"kick target: {kick.target!r} is not a voltage {list(ctx.volts)}")
+        i, k0 = ctx.volts.index(kick.target), self._k(kick.at_s)
+        k1 = k0 + max(1, self._k(kick.duration_s))
+        if k1 > ctx.steps:
+            raise ValueError(f"kick at_s: {kick.at_s} s given, a kick that ends before the run's end "
+                             f"({ctx.steps * ctx.step_size:g} s) required")
+        buf, plant = ctx.v, ctx.plant
+
+        def kicked_set():
+            if k0 <= self._k(plant.t) < k1:
+                buf[i] += kick.value
+            return set_v()
+        return kicked_set
 
     def _stepped_plant(self, plant_step, ctx):
         """plant_step with the plant input target set to start + value before the fault's step."""
