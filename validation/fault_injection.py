@@ -10,7 +10,17 @@ where cosimulate would stop: the bounds are lifted here, so that the controller'
 checks are measured past them); the cause the controller's log names (its first warning
 or error from the fault's doStep on); what it does after, in a conformant host (which
 stops at fmi2Error) and in one that carries on past it.  TARGET_S: a fault is caught
-when health >= 1 or a refused doStep comes within it.
+when health >= 1 or a refused doStep comes within it.  A row is tolerated when the run
+reaches STOP_S with no doStep refused and the roll rate stays within TOLERANCE of the
+command over the last TAIL_S; a flight condition (or no fault) that is tolerated needs
+no alarm (held by the design).
+
+At FAULT_AT_S the roll is steady and the modes have decayed: a frozen or dead sensor then
+reads what the live one would, and nothing in the signals can tell them apart.  The
+'kicked' rows disturb the wing KICK_AFTER_S after the fault, as flight does (KICK: a
+voltage pulse on an electrode that the master adds to the controller's voltage, so the
+plant holds it and reports it in V_held; builder.fmi.faults.Kick), with a row of the kick
+alone (no fault) to show that the kick raises nothing by itself.
 
     PYTHONPATH=. .venv/bin/python -m validation.fault_injection [--fmus fmus] [--out docs]
 
@@ -43,18 +53,31 @@ MID_WINDOW_S = 3.05
 """A fault half-way through the controller's 0.1 s innovation window (FAULT_AT_S is on its edge)."""
 TAIL_S = 0.5
 """The roll rate after a fault is reported over the run's last TAIL_S."""
+TOLERANCE = 0.02
+"""Tolerated: the roll rate within this fraction of the command over the last TAIL_S."""
+KICK_AFTER_S = 0.1
+KICK = {"target": "V[1]", "value": 300.0, "duration_s": 0.01}
+"""The kick of the 'kicked' rows, KICK_AFTER_S after the fault: +300 V on electrode 1 for
+10 ms (the trim is 45 V, the field limit 15 kV), a roll excursion of about 3 % and tip
+deflections of 0.5 mm on the sound wing; 100 V moves the filter's prediction of the
+frozen accelerometer by about its noise std at a sample, the least its frozen-sensor
+check can see."""
+KICKED = ("none", "acc_frozen", "acc_dead", "altitude_minus_1km")
+"""The faults that are run kicked too ('none': the kick alone)."""
 
 
 @dataclass(frozen=True)
 class Case:
     """One fault run: key (unique, for the tests and the JSON), what (the table's words),
-    fault (builder.fmi.faults.Fault), master, seed: of the sensor noise (None: ideal sensors)."""
+    fault (builder.fmi.faults.Fault), master, seed: of the sensor noise (None: ideal sensors),
+    kick: a builder.fmi.faults.Kick after the fault (None: the wing left in its steady roll)."""
 
     key: str
     what: str
     fault: object
     master: str = "gauss-seidel"
     seed: int | None = NOISE_SEED
+    kick: object = None
 
 
 def sensor_ports(fmu_dir: Path) -> tuple[str, str]:
@@ -79,20 +102,45 @@ def faults(fmu_dir: Path, t: float = FAULT_AT_S) -> list[tuple]:
               ("acc_sign", f"{acc} sign flipped", Fault("gain", t, acc, -1.0)),
               ("electrode_1", "electrode 1 disconnected (V[1] = 0 V to the plant)", Fault("constant", t, "V[1]", 0.0)),
               ("altitude_1km", "plant altitude +1 km", Fault("plant_step", t, "altitude", 1000.0)),
-              ("altitude_100m", "plant altitude +100 m", Fault("plant_step", t, "altitude", 100.0)),
+              ("altitude_minus_1km", "plant altitude -1 km", Fault("plant_step", t, "altitude", -1000.0)),
+              ("altitude_minus_2km", "plant altitude -2 km", Fault("plant_step", t, "altitude", -2000.0)),
               ("mach", "plant Mach -0.1", Fault("plant_step", t, "mach", -0.1)),
+              ("mach_edge", "plant Mach -0.4 (to the envelope's edge)", Fault("plant_step", t, "mach", -0.4)),
               ("repeat_step", "host repeats a doStep (same time twice)", Fault("repeat_step", t)),
               ("double_step", "host steps 2 h once", Fault("double_step", t)),
               ("missed_step", "host skips one doStep", Fault("missed_step", t))]
     return faults
 
 
+FLIGHT_KEYS = ("altitude", "mach", "none")
+"""Faults whose key starts so are a flight condition (or none): tolerated, they need no alarm."""
+
+
+def kick(t: float = FAULT_AT_S):
+    """The Kick KICK_AFTER_S after a fault at t."""
+    from builder.fmi.faults import Kick
+    return Kick(round(t + KICK_AFTER_S, 9), **KICK)
+
+
+def kicked_faults(fmu_dir: Path, t: float = FAULT_AT_S) -> list[tuple]:
+    """(key, what, Fault, Kick) of the KICKED faults at t, each with the kick after it."""
+    from builder.fmi.faults import Fault
+    gyro, _ = sensor_ports(fmu_dir)
+    rows = {key: (what, fault) for key, what, fault in faults(fmu_dir, t)}
+    rows["none"] = ("no fault (the kick alone)", Fault("gain", t, gyro, 1.0))
+    words = f"kicked {KICK_AFTER_S:g} s after ({KICK['value']:g} V on {KICK['target']} for {KICK['duration_s'] * 1e3:g} ms)"
+    return [(f"{key}_kicked", f"{rows[key][0]}, {words}", rows[key][1], kick(t)) for key in KICKED]
+
+
 def cases(fmu_dir: Path) -> list[Case]:
-    """Every fault in both orderings; then, Gauss-Seidel: the sensor faults with ideal sensors
-    (what a steady roll leaves the sensors to tell) and the faults the innovation window
-    judges, half-way through a window."""
+    """Every fault in both orderings, the wing left in its steady roll; the KICKED faults in
+    both orderings, kicked after the fault; then, Gauss-Seidel: the sensor faults with ideal
+    sensors (what a steady roll leaves the sensors to tell) and the faults the innovation
+    window judges, half-way through a window."""
     rows = faults(fmu_dir)
     out = [Case(f"{key}/{m}", what, fault, m) for m in MASTERS for key, what, fault in rows]
+    out += [Case(f"{key}/{m}", what, fault, m, kick=k) for m in MASTERS
+            for key, what, fault, k in kicked_faults(fmu_dir)]
     out += [Case(f"{key}_ideal_sensors/gauss-seidel", f"{what}, ideal sensors", fault, seed=None)
             for key, what, fault in rows[:2]]
     out += [Case(f"{key}_mid_window/gauss-seidel", f"{what}, at {MID_WINDOW_S:g} s", fault)
@@ -105,7 +153,7 @@ def run(fmu_dir: Path, case: Case, carry_on: bool = False) -> dict:
     the stop's message ('' if the run reached STOP_S)."""
     from builder.fmi.cosim import CoSimulationError, cosimulate
     from builder.fmi.faults import Injector
-    injector = Injector(case.fault, carry_on=carry_on)
+    injector = Injector(case.fault, carry_on=carry_on, kick=case.kick)
     try:
         result = cosimulate(fmu_dir, STOP_S, STEP_S, master=case.master, noise_seed=case.seed,
                             record=("roll_rate", "tip_w_le", "tip_w_te"), injector=injector, watch_divergence=False)
@@ -151,7 +199,10 @@ def measure(fmu_dir: Path, case: Case, carry_on: bool = False) -> dict:
            "end_health": int(seen[-1]) if seen.size else -1,
            "innovation_ratio_peak": _peak(inj.innovation[k_f:]),
            "messages": after_fault[:6], "stop": r["stop"]}
-    row["roll_rate_tail"] = _tail(res) if not r["stop"] or carry_on else None
+    row["roll_rate_tail"] = _tail(res, _command(fmu_dir)) if not r["stop"] or carry_on else None
+    tail = row["roll_rate_tail"]
+    row["tolerated"] = bool(tail is not None and not refused and tail["max_error"] <= TOLERANCE)
+    row["alarm_needed"] = not (row["tolerated"] and case.key.startswith(FLIGHT_KEYS))
     flagged = [x for x in (row["health_1_s"], row["refused_s"]) if x is not None]
     row["flagged_s"] = min(flagged) if flagged else None
     row["meets_target"] = row["flagged_s"] is not None and row["flagged_s"] <= TARGET_S
@@ -168,12 +219,14 @@ def _peak(values: np.ndarray) -> float | None:
     return float(f"{finite.max():.3g}") if finite.size else None
 
 
-def _tail(res) -> dict | None:
-    """Mean and std of the roll rate over the run's last TAIL_S (None: the run ended early)."""
+def _tail(res, command: float) -> dict | None:
+    """Mean and std of the roll rate over the run's last TAIL_S and its largest error
+    |P - P_cmd| / |P_cmd| there (None: the run ended early)."""
     if res is None or len(res.time) == 0 or res.time[-1] < STOP_S - 1e-9:
         return None
     P = res["roll_rate"][res.time >= STOP_S - TAIL_S - 1e-9]
-    return {"mean": float(f"{P.mean():.4g}"), "std": float(f"{P.std():.3g}")}
+    return {"mean": float(f"{P.mean():.4g}"), "std": float(f"{P.std():.3g}"),
+            "max_error": float(f"{np.abs(P - command).max() / abs(command):.3g}")}
 
 
 def study(fmu_dir: Path) -> list[dict]:
@@ -182,7 +235,10 @@ def study(fmu_dir: Path) -> list[dict]:
     rows = []
     for case in cases(fmu_dir):
         row = {"key": case.key, "fault": case.what, "master": case.master, "noise_seed": case.seed,
-               "fault_at_s": case.fault.at_s, **measure(fmu_dir, case)}
+               "fault_at_s": case.fault.at_s,
+               "kick": None if case.kick is None else {"at_s": case.kick.at_s, "target": case.kick.target,
+                                                       "value": case.kick.value, "duration_s": case.kick.duration_s},
+               **measure(fmu_dir, case)}
         if row["refused_s"] is not None:
             row["carry_on"] = measure(fmu_dir, case, carry_on=True)
         rows.append(row)
@@ -190,15 +246,18 @@ def study(fmu_dir: Path) -> list[dict]:
 
 
 def spread(fmu_dir: Path) -> list[dict]:
-    """Each fault, Gauss-Seidel, with every seed of SPREAD_SEEDS: the range of the time to
-    the first flag and to the wing's departure."""
+    """Each fault (and each kicked one), Gauss-Seidel, with every seed of SPREAD_SEEDS: the
+    range of the time to the first flag and to the wing's departure, and how often it was
+    tolerated."""
     out = []
-    for key, what, fault in faults(fmu_dir):
-        runs = [measure(fmu_dir, Case(key, what, fault, seed=seed)) for seed in SPREAD_SEEDS]
+    rows = [(key, what, fault, None) for key, what, fault in faults(fmu_dir)] + kicked_faults(fmu_dir)
+    for key, what, fault, k in rows:
+        runs = [measure(fmu_dir, Case(key, what, fault, seed=seed, kick=k)) for seed in SPREAD_SEEDS]
         flagged = [r["flagged_s"] for r in runs]
         out.append({"key": key, "fault": what, "seeds": list(SPREAD_SEEDS), "flagged_s": flagged,
                     "departs_s": [r["departs_s"] for r in runs], "caught": [r["meets_target"] for r in runs],
-                    "before_departure": [_before_departure(r) for r in runs]})
+                    "before_departure": [_before_departure(r) for r in runs],
+                    "tolerated": [r["tolerated"] for r in runs], "alarm_needed": [r["alarm_needed"] for r in runs]})
     return out
 
 
@@ -237,7 +296,10 @@ def then_text(row: dict) -> str:
         return f"refuses the doStep (fmi2Error), health {row['end_health']}: a conformant host stops"
     if row["stop"]:
         return f"the run stops at {row['end_s']:.3f} s: {row['stop'][:80]}"
-    return "keeps flying: " + _flight(row)
+    if row["tolerated"]:
+        return f"keeps flying within {TOLERANCE:.0%} of the command: " + _flight(row)
+    return (f"runs on, not within {TOLERANCE:.0%} of the command (largest error "
+            f"{row['roll_rate_tail']['max_error']:.1%}): " + _flight(row))
 
 
 def carry_on_text(row: dict) -> str:
@@ -259,8 +321,10 @@ def carry_on_text(row: dict) -> str:
 
 def verdict(row: dict) -> str:
     """Caught within TARGET_S or not, with the figure; whether the wing departed first."""
-    if row["flagged_s"] is None:
-        text = "no: never flagged"
+    if row["flagged_s"] is None and not row["alarm_needed"]:
+        text = "none needed: held (no alarm)"
+    elif row["flagged_s"] is None:
+        text = "no: never flagged" + (" (silent: the wing flies on)" if row["tolerated"] else "")
     elif not row["meets_target"]:
         text = f"no: flagged after {row['flagged_s']:.3f} s"
     else:
@@ -290,11 +354,11 @@ def spread_table(rows: list[dict]) -> list[str]:
     seeds = ", ".join(map(str, SPREAD_SEEDS))
     lines = [f"| fault (gauss-seidel, seeds {seeds}) | first flag | wing departs (before the run stops) | caught within "
              "0.5 s | flagged no later "
-             "than the departure |", "| --- | --- | --- | --- | --- |"]
+             f"than the departure | flies on within {TOLERANCE:.0%} |", "| --- | --- | --- | --- | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['fault']} | {_range(r['flagged_s'])} | {_range(r['departs_s'])} | "
                      f"{sum(r['caught'])} of {len(r['caught'])} | {sum(r['before_departure'])} of "
-                     f"{len(r['before_departure'])} |")
+                     f"{len(r['before_departure'])} | {sum(r['tolerated'])} of {len(r['tolerated'])} |")
     return lines
 
 
@@ -308,8 +372,11 @@ def _range(values: list) -> str:
 
 def markdown(rows: list[dict], spread_rows: list[dict], fmu_dir: Path) -> str:
     summary = json.loads((Path(fmu_dir) / "build_summary.json").read_text())
-    caught = [r for r in rows if r["meets_target"]]
-    first = [r for r in rows if _before_departure(r)]
+    need = [r for r in rows if r["alarm_needed"]]
+    caught = [r for r in need if r["meets_target"]]
+    first = [r for r in caught if _before_departure(r)]
+    held = [r for r in rows if not r["alarm_needed"]]
+    silent = [r for r in need if r["flagged_s"] is None and r["tolerated"]]
     head = [
         "# Faults caught (issue 33 item 3)", "",
         "Generated by `validation/fault_injection.py` (do not edit by hand); reproduce with", "",
@@ -318,7 +385,12 @@ def markdown(rows: list[dict], spread_rows: list[dict], fmu_dir: Path) -> str:
         f"`{summary.get('guid', {}).get('controller')}`. Each fault is injected by the master "
         "(`builder.fmi.faults`, a test aid: the FMUs are not changed) at "
         f"t = {FAULT_AT_S:g} s into the roll manoeuvre from rest, h = {STEP_S * 1e3:g} ms, with the configured sensor "
-        f"noise (seed {NOISE_SEED}) unless 'ideal sensors', run to {STOP_S:g} s.", "",
+        f"noise (seed {NOISE_SEED}) unless 'ideal sensors', run to {STOP_S:g} s. At {FAULT_AT_S:g} s the roll is steady "
+        "and the modes have decayed (a steady hold); the rows 'kicked' disturb the wing "
+        f"{KICK_AFTER_S:g} s after the fault, as flight does: the master adds {KICK['value']:g} V to the controller's "
+        f"voltage {KICK['target']} for {KICK['duration_s'] * 1e3:g} ms (the trim is 45 V), which the plant holds and "
+        "reports in V_held, a roll excursion of about 3 % on the sound wing ('no fault (the kick alone)': nothing "
+        "flagged).", "",
         "Times are from the fault to the first doStep(t_k) (t_k - t_fault; 0 = the doStep that read the first faulty "
         "sample or made the faulty call) that reports health 1 / health 2, that the controller refuses (fmi2Error), "
         "and to the wing's departure: the roll rate beyond 10 x the command or a tip deflection beyond 1 m, where "
@@ -327,9 +399,14 @@ def markdown(rows: list[dict], spread_rows: list[dict], fmu_dir: Path) -> str:
         "'cause': the controller's first warning or error from the fault's doStep on, its finding without the call "
         "prefix and the list of likely causes (whole in `faults.json`). 'then': what it does after, in a conformant "
         "host, which stops at fmi2Error; the next column: in a host that logs fmi2Error and carries on (not "
-        "conformant; one C++ engine does). Caught: health >= 1 or a refused doStep within 0.5 s.", "",
-        f"{len(caught)} of {len(rows)} rows caught within 0.5 s; {len(first)} of them flagged no later than the wing "
-        "departed.", ""]
+        "conformant; one C++ engine does). Caught: health >= 1 or a refused doStep within 0.5 s. Held: a flight "
+        f"condition (or no fault) with which the run reaches {STOP_S:g} s, nothing refused, the roll rate within "
+        f"{TOLERANCE:.0%} of the command over the last {TAIL_S:g} s: no alarm is needed.", "",
+        "Times of the 'kicked' rows are from the fault too: the kick comes "
+        f"{KICK_AFTER_S:.3f} s after it.", "",
+        f"{len(caught)} of the {len(need)} rows that need an alarm caught within 0.5 s; {len(first)} of them flagged no "
+        f"later than the wing departed; {len(silent)} silent (never flagged, the wing flies on within "
+        f"{TOLERANCE:.0%}); {len(held)} rows held by the design (no alarm needed).", ""]
     spread_head = ["", "The Gauss-Seidel faults with other noise seeds (how much the times depend on the noise):", ""]
     return "\n".join(head + table(rows) + spread_head + spread_table(spread_rows) + notes(rows)) + "\n"
 
@@ -341,10 +418,42 @@ def notes(rows: list[dict]) -> list[str]:
     host = [r for r in rows if r["key"].split("/")[0] in ("repeat_step", "double_step", "missed_step")]
     host_health = sorted({r["end_health"] for r in host} | {r["carry_on"]["end_health"] for r in host if
                                                             r.get("carry_on")})
-    missed = [r["fault"] + f" ({r['master']})" for r in rows if not r["meets_target"]]
+    def named(r):
+        return r["fault"] + f" ({r['master']}" + ("" if r["noise_seed"] is not None else ", ideal sensors") + ")"
+    need = [r for r in rows if r["alarm_needed"] and not r["meets_target"]]
+    silent = [named(r) for r in need if r["flagged_s"] is None and r["tolerated"]]
+    missed = [named(r) + (f": flagged {r['flagged_s']:.3f} s" if r["flagged_s"] is not None else ": never flagged")
+              for r in need if not (r["flagged_s"] is None and r["tolerated"])]
+    held = [named(r) + f": {r['roll_rate_tail']['mean']:.4g} +- {r['roll_rate_tail']['std']:.2g} rad/s"
+            for r in rows if not r["alarm_needed"]]
+    kicked = [r for r in rows if r["kick"] is not None and r["key"].split("/")[0] != "none_kicked"]
     return [
         "", "## Reading the tables", "",
-        "* **Not caught within 0.5 s:** " + ("; ".join(missed) if missed else "none of the rows") + ".",
+        "* **Not caught within 0.5 s** (the wing does not fly on within the tolerance, or is flagged late): "
+        + ("; ".join(missed) if missed else "none of the rows") + ".",
+        "* **Silent** (never flagged while the wing flies on within the tolerance): "
+        + ("; ".join(silent) if silent else "none of the rows") + ".",
+        "* **Held by the design** (no alarm needed; the roll over the last 0.5 s): "
+        + ("; ".join(held) if held else "none of the rows") + ".",
+        "* **Why a frozen or dead sensor in a steady hold is not seen:** at 3 s the roll rate is steady and the modes "
+        "have decayed, so every accelerometer's true signal is constant: y dP/dt = 0 in a steady roll and the elastic "
+        "part has died out, so it is 0 up to the sensor's noise (gravity is excluded). A sensor frozen at its sample "
+        "or dead at 0 then reads what the live sensor reads, less its noise, and the filter's prediction of it "
+        "does not move either: the fault changes nothing the wing does or the other sensors see, so no check on the "
+        "signals can tell it (it is unobservable while the wing is quiet, not a missed threshold). The one trace "
+        "left is the missing noise; the controller's frozen-sensor check does not use that alone, because a sound "
+        "noise-free loop repeats its values exactly too (docs/model.md, \"Health\"): it asks that the prediction "
+        "move by more than the sensor's noise while the value repeats, which the wing's own wander (the noise that "
+        "the other sensors feed into the estimate) does in some seeds and not in others (the seed table). The loop "
+        "itself does not notice: it flies on within the tolerance on the other ten sensors. The 'ideal sensors' rows "
+        "are the noise-free hold: there the frozen and the live value are the same to the last bit.",
+        "* **The kicked rows** make the faults observable as flight does: the kick moves the roll and the modes, the "
+        "filter (which takes V_held as the voltages held) predicts the sensors' response, and a sensor that does "
+        "not follow is flagged: "
+        + "; ".join(f"{named(r)}: health 1 {_s(r['health_1_s'])}, health 2 {_s(r['health_2_s'])} after the fault"
+                    for r in kicked)
+        + f" (the kick {KICK_AFTER_S:g} s after the fault; at -1 km the kick starts the unstable loop's growth from a "
+        "larger amplitude). The same kick on the sound wing raises nothing.",
         "* **Caught, but after the wing departed** (the loop diverges faster than the check that sees it): "
         + ("; ".join(late) if late else "none") + ". The seed table says how often.",
         "* **The host's faults** are refused at the call with fmi2Error naming the argument and the value the "
@@ -355,11 +464,6 @@ def notes(rows: list[dict]) -> list[str]:
         "* **The innovation window:** the controller judges its innovations over 0.1 s windows from t = 0, at each "
         "window's end. A fault at 3 s is on a window's edge; the rows 'at 3.05 s' put it half-way through one, judged "
         "with half a window of faulty samples.",
-        "* **What the sensors cannot tell:** a frozen or dead sensor reads what a live one would while the wing's "
-        "response at its point does not change (a converged, noise-free hold; docs/model.md, \"Health\"), and is not "
-        "flagged then. The 'ideal sensors' rows measure whether the steady roll at 3 s is such a hold for this "
-        "controller: a sensor stuck at its value changes the loop (its innovation no longer follows the wing), and "
-        "where that loop is unstable the fault shows itself as it grows.",
         "* **Not injected:** an electrode that fails after the plant's voltage sense (the plant FMU reports in "
         "V_held the voltage it held, so a disconnected electrode shows 0 there); drift and scale-factor errors "
         "(docs/model.md, \"Limits of validity\": the sensor model has none).",
