@@ -1,8 +1,11 @@
 """Faults caught (issue 33 item 3): faults of validation/fault_injection.py, injected by the
-master (builder.fmi.faults, a test aid) into the committed pair at t = 3 s, 1 ms, with the
-configured sensor noise (seed 33), each flagged within 0.5 s: health >= 1 with a cause in
-the controller's log.  Where the measured figure misses that, the test is an
-xfail(strict=True) that says what was measured (docs/faults.md has every row).
+master (builder.fmi.faults, a test aid) into the committed pair at t = 3 s of the steady
+roll, 1 ms, with the configured sensor noise (seed 33); the 'kicked' ones with a 300 V,
+10 ms pulse on electrode 1 0.1 s after the fault.  The target: flagged within 0.5 s,
+health >= 1 (or a refused doStep) with a cause in the controller's log.  Where the
+measured figure misses it, the test is an xfail(strict=True) that says what was measured;
+where the wing flies on within 2 % of the command (a fault it tolerates, a flight
+condition the design holds), a test asserts that (docs/faults.md has every row).
 """
 
 from __future__ import annotations
@@ -11,14 +14,16 @@ import numpy as np
 import pytest
 
 from builder.fmi.cosim import cosimulate
-from builder.fmi.faults import Fault, Injector
+from builder.fmi.faults import Fault, Injector, Kick
 from committed import FMUS
-from validation.fault_injection import STEP_S, TARGET_S, Case, faults, measure
+from validation.fault_injection import STEP_S, TARGET_S, TOLERANCE, Case, faults, kicked_faults, measure
 
 
 def _case(key: str, master: str = "gauss-seidel") -> Case:
-    """The fault `key` of the study, in master."""
+    """The fault `key` of the study (a key ending in _kicked: with the kick), in master."""
     found = [Case(f"{k}/{master}", what, fault, master) for k, what, fault in faults(FMUS) if k == key]
+    found += [Case(f"{k}/{master}", what, fault, master, kick=kick) for k, what, fault, kick in kicked_faults(FMUS)
+              if k == key]
     assert found, key
     return found[0]
 
@@ -29,30 +34,108 @@ def _assert_health_flagged(row: dict) -> None:
     assert row["messages"] and row["messages"][0].strip(), row["messages"]
 
 
+def _assert_flies_on(row: dict) -> None:
+    """The run reaches its end, nothing refused, the roll rate within TOLERANCE of the
+    command over the last 0.5 s."""
+    assert not row["stop"] and row["refused_s"] is None, (row["stop"], row["refused_s"])
+    tail = row["roll_rate_tail"]
+    assert tail is not None and tail["max_error"] <= TOLERANCE, tail
+    assert row["tolerated"]
+
+
 @pytest.mark.parametrize("key, master", [("gyro_bias", "gauss-seidel"), ("gyro_sign", "jacobi"),
-                                         ("acc_sign", "gauss-seidel"), ("acc_dead", "jacobi"),
-                                         ("acc_frozen", "jacobi"), ("electrode_1", "gauss-seidel"),
-                                         ("altitude_1km", "gauss-seidel"), ("altitude_1km", "jacobi"),
-                                         ("mach", "gauss-seidel")])
+                                         ("acc_sign", "gauss-seidel"), ("electrode_1", "gauss-seidel"),
+                                         ("electrode_1", "jacobi"), ("altitude_minus_2km", "gauss-seidel"),
+                                         ("altitude_minus_2km", "jacobi"), ("acc_frozen_kicked", "gauss-seidel"),
+                                         ("acc_frozen_kicked", "jacobi"), ("acc_dead_kicked", "gauss-seidel")])
 def test_fault_raises_health_within_half_a_second(key, master):
+    """Measured (seed 33): gyro bias and sign 0.099 s (the innovation window's end), the
+    accelerometer's sign 0.499 s (Gauss-Seidel), electrode 1 0.399 s (V_held matches no
+    voltage the controller set), altitude -2 km 0.499 s, the frozen / dead accelerometer
+    kicked 0.103 / 0.104 s (3-4 ms after the kick: the frozen-sensor check)."""
     _assert_health_flagged(measure(FMUS, _case(key, master)))
 
 
-def test_altitude_step_is_failed_and_refused():
-    """The LQG trusts its model: 1 km above its design point the estimate leaves its
-    physical range (measured 0.061 s after the step), health 2, and the doStep is refused."""
-    row = measure(FMUS, _case("altitude_1km"))
+@pytest.mark.parametrize("master", ["gauss-seidel", "jacobi"])
+def test_two_km_below_the_design_point_is_failed_before_the_wing_departs(master):
+    """The design does not hold altitude -2 km: health 2 at 0.499 s (the innovations 54 / 90
+    times their variance), the wing departs at 0.650 / 0.637 s and the estimate leaves its
+    physical range, refused at 0.703 / 0.646 s (Gauss-Seidel / Jacobi)."""
+    row = measure(FMUS, _case("altitude_minus_2km", master))
     assert row["health_2_s"] is not None and row["health_2_s"] <= TARGET_S, row["health_2_s"]
-    assert row["refused_s"] == row["health_2_s"] and "physical range" in row["messages"][-1], row["messages"]
+    assert row["departs_s"] is not None and row["health_2_s"] < row["departs_s"], (row["health_2_s"], row["departs_s"])
+    assert row["refused_s"] is not None and "physical range" in row["messages"][-1], row["messages"]
 
 
-def test_a_biased_gyro_is_failed_and_the_controller_keeps_flying():
-    """+0.1 rad/s on the gyro: health 2 at the end of the innovation window (measured
-    0.099 s), and no doStep refused to the end of the run (measured: the roll holds at
-    1.48 +- 0.12 rad/s; the model and the accelerometers outvote the gyro)."""
+def test_the_kicked_frozen_accelerometer_names_a_frozen_sensor():
+    row = measure(FMUS, _case("acc_frozen_kicked"))
+    assert "repeated the same value" in row["messages"][0] and "frozen sensor" in row["messages"][0], row["messages"]
+    assert row["health_1_s"] > 0.1, row["health_1_s"]       # not before the kick (at 0.1 s): nothing to see there
+
+
+def test_a_biased_gyro_is_suspect_and_the_controller_keeps_flying():
+    """+0.1 rad/s on the gyro: health 1 at the end of the innovation window (measured
+    0.099 s, the innovations 6.9 times their variance, under the failed limit 25), no doStep
+    refused to the end of the run; the roll follows the biased gyro in part (measured
+    1.408 rad/s over the last 0.5 s, 6 % below the command)."""
     row = measure(FMUS, _case("gyro_bias"))
-    assert row["health_2_s"] is not None and row["health_2_s"] <= TARGET_S, row["health_2_s"]
-    assert row["refused_s"] is None and not row["stop"], (row["refused_s"], row["stop"])
+    assert row["health_1_s"] is not None and row["health_1_s"] <= TARGET_S, row["health_1_s"]
+    assert row["refused_s"] is None and not row["stop"] and row["roll_rate_tail"] is not None, row
+
+
+@pytest.mark.parametrize("key, master", [("acc_frozen", "gauss-seidel"), ("acc_frozen", "jacobi"),
+                                         ("acc_dead", "gauss-seidel"), ("acc_dead", "jacobi")])
+def test_a_frozen_or_dead_accelerometer_in_the_steady_roll_is_tolerated(key, master):
+    """Measured: 1.499-1.5 +- 0.0008 rad/s over the last 0.5 s, largest error 0.21 %: the
+    loop flies on the other ten sensors."""
+    _assert_flies_on(measure(FMUS, _case(key, master)))
+
+
+@pytest.mark.xfail(strict=True, reason="measured (seed 33): a frozen or dead accelerometer in the steady roll at 3 s "
+                   "is never flagged, health 0 to 4.5 s (silent): the roll is steady and the modes have decayed, so "
+                   "the stuck value is what the live sensor reads less its noise, and the filter's prediction of it "
+                   "does not move (unobservable while the wing is quiet; the dead one is flagged at 0.050 s in seeds "
+                   "1, 2, 4, 5 and the kicked rows at 0.103-0.104 s)")
+@pytest.mark.parametrize("key", ["acc_frozen", "acc_dead"])
+def test_a_stuck_accelerometer_in_the_steady_roll_is_flagged(key):
+    _assert_health_flagged(measure(FMUS, _case(key)))
+
+
+@pytest.mark.parametrize("key, master", [("altitude_1km", "gauss-seidel"), ("altitude_1km", "jacobi"),
+                                         ("mach", "gauss-seidel"), ("none_kicked", "gauss-seidel"),
+                                         ("none_kicked", "jacobi")])
+def test_a_held_condition_needs_no_alarm(key, master):
+    """The design holds altitude +1 km (1.5 +- 0.0009 rad/s) and Mach -0.1 (1.493 rad/s);
+    the kick alone (no fault) moves the roll by about 3 % and raises nothing: health 0 from
+    the fault (or kick) on, the wing within 2 % of the command."""
+    row = measure(FMUS, _case(key, master))
+    assert row["flagged_s"] is None and row["end_health"] == 0, (row["flagged_s"], row["messages"][:2])
+    _assert_flies_on(row)
+    assert not row["alarm_needed"]
+
+
+@pytest.mark.xfail(strict=True, reason="measured (seed 33): altitude -1 km is not held (spectral radius 1.0073 at "
+                   "1 ms) but diverges slowly: health 1 at 1.199 s (Gauss-Seidel), 1.099 s (Jacobi), 0.899-1.199 s "
+                   "over seeds 33, 1-5; kicked 0.1 s after the fault, 0.599 s, the wing departing at 1.131 s")
+@pytest.mark.parametrize("key, master", [("altitude_minus_1km", "gauss-seidel"), ("altitude_minus_1km", "jacobi"),
+                                         ("altitude_minus_1km_kicked", "gauss-seidel")])
+def test_one_km_below_the_design_point_is_flagged_within_half_a_second(key, master):
+    _assert_health_flagged(measure(FMUS, _case(key, master)))
+
+
+@pytest.mark.xfail(strict=True, reason="measured (seed 33): the accelerometer's sign flipped, Jacobi: health 1 at "
+                   "0.599 s (the innovations 15 times their variance at the window's end); Gauss-Seidel 0.499 s, "
+                   "0.499-0.699 s over seeds 33, 1-5")
+def test_a_sign_flipped_accelerometer_is_flagged_within_half_a_second_in_jacobi():
+    _assert_health_flagged(measure(FMUS, _case("acc_sign", "jacobi")))
+
+
+@pytest.mark.xfail(strict=True, reason="measured (seed 33): Mach -0.4 (to the envelope's edge, 1.6) is stable, health "
+                   "0 to 4.5 s, but the roll settles 1.9-2.1 % below the command (1.471 rad/s, largest error 2.08 % "
+                   "over the last 0.5 s): neither held within 2 % nor flagged")
+def test_mach_at_the_envelope_edge_is_held_or_flagged():
+    row = measure(FMUS, _case("mach_edge"))
+    assert row["tolerated"] or (row["flagged_s"] is not None and row["flagged_s"] <= TARGET_S), row
 
 
 @pytest.mark.parametrize("key, names", [("repeat_step", "currentCommunicationPoint"),
@@ -68,18 +151,10 @@ def test_a_faulty_host_is_refused_at_once(key, names):
 
 @pytest.mark.xfail(strict=True, reason="measured: the controller refuses the host's wrong doStep (fmi2Error) at once but "
                    "leaves health at 0; a host that carries on past fmi2Error sees health 0 while every later doStep "
-                   "is refused and the wing departs (0.124 s after a step of 2 h)")
+                   "is refused and the wing departs (0.721 s after a step of 2 h)")
 @pytest.mark.parametrize("key", ["repeat_step", "double_step", "missed_step"])
 def test_a_faulty_host_raises_health(key):
     _assert_health_flagged(measure(FMUS, _case(key)))
-
-
-@pytest.mark.xfail(strict=True, reason="measured: a frozen accelerometer, Gauss-Seidel, seed 33: the wing departs 0.041 s "
-                   "after the fault (roll rate beyond 15 rad/s), the controller's frozen-sensor check says health 1 "
-                   "at 0.050 s (it needs 0.05 s of repeats); caught within 0.5 s, but after the departure")
-def test_a_frozen_accelerometer_is_flagged_before_the_wing_departs():
-    row = measure(FMUS, _case("acc_frozen"))
-    assert row["health_1_s"] is not None and row["departs_s"] is not None and row["health_1_s"] <= row["departs_s"], row
 
 
 def test_an_identity_fault_leaves_the_run_unchanged():
@@ -92,8 +167,20 @@ def test_an_identity_fault_leaves_the_run_unchanged():
     assert np.all(inj.health[:-1] == 0) and inj.refused == []
 
 
+def test_the_kick_is_added_to_the_voltage_the_plant_holds():
+    """The kick adds its value to V[1] over its steps and nothing elsewhere."""
+    kw = dict(stop_time=0.3, step_size=1e-3, record=("roll_rate",))
+    plain = cosimulate(FMUS, injector=Injector(Fault("gain", 0.1, "sensor_roll_rate", 1.0)), **kw)
+    inj = Injector(Fault("gain", 0.1, "sensor_roll_rate", 1.0), kick=Kick(0.2, "V[1]", 300.0, 0.01))
+    kicked = cosimulate(FMUS, injector=inj, **kw)
+    v1 = kicked.names.index("V[1]")
+    assert np.array_equal(kicked.values[:200], plain.values[:200])
+    assert kicked.values[200, v1] - plain.values[200, v1] == pytest.approx(300.0)
+    assert not np.allclose(kicked["roll_rate"][201:], plain["roll_rate"][201:])
+
+
 def test_the_study_is_deterministic():
-    case = _case("acc_sign", "jacobi")
+    case = _case("acc_frozen_kicked", "jacobi")
     assert measure(FMUS, case) == measure(FMUS, case)
 
 
@@ -106,9 +193,19 @@ def test_a_bad_fault_names_its_field(kw, field):
         Fault(**kw)
 
 
+@pytest.mark.parametrize("kw, field", [(dict(at_s=-1.0), "at_s"), (dict(at_s=1.0, duration_s=0.0), "duration_s"),
+                                       (dict(at_s=1.0, value=float("inf")), "value")])
+def test_a_bad_kick_names_its_field(kw, field):
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        Kick(**kw)
+
+
 def test_a_target_that_is_not_connected_is_named():
     with pytest.raises(Exception, match="target: 'sensor_nowhere'"):
         cosimulate(FMUS, 0.01, 1e-3, injector=Injector(Fault("bias", 0.005, "sensor_nowhere", 1.0)))
+    with pytest.raises(Exception, match="kick target: 'roll_rate_command'"):
+        cosimulate(FMUS, 0.01, 1e-3, injector=Injector(Fault("bias", 0.005, "sensor_roll_rate", 0.0),
+                                                        kick=Kick(0.005, "roll_rate_command", 1.0)))
 
 
 def test_docs_faults_is_of_the_committed_pair():
