@@ -172,18 +172,97 @@ def _fingerprint(model: AeroelasticModel) -> str:
 _CACHE: dict = {}
 _CACHE_SIZE = 4
 
+DISK_CACHE_MIN_MODES = 100
+"""Reductions of at least this many modes (the truth-plant ladder's: about 400 modes, 35 to
+55 s on the default wing) are also kept on disk, content-addressed (reduction_cache_path),
+so that a build of a wing reduced before (by any process) reads its reduction back."""
+DISK_CACHE_ENTRIES = 6
+"""The newest reductions kept on disk (about 95 MB each on the default wing)."""
+REDUCTION_REVISION = "1"
+"""Part of the disk cache's key: bump it with any change to the arithmetic of _modal_reduction."""
+
+
+def reduction_cache_key(model: AeroelasticModel, n_modes: int, static_correction: bool) -> str:
+    """The content address of a reduction: the model's fingerprint, the request, this
+    module's REDUCTION_REVISION and everything else that sets the rounding of the result
+    (numpy, scipy, the sparse backend that factorises K + K_A, the BLAS threads in effect),
+    so that a hit is the result a fresh computation in this process gives, bit for bit."""
+    import hashlib
+
+    import scipy
+    from threadpoolctl import threadpool_info
+
+    from ..fe.solvers import available_backend
+    blas = sorted((i.get("internal_api", ""), i.get("version", ""), i.get("num_threads", 0)) for i in threadpool_info())
+    parts = (_fingerprint(model), int(n_modes), bool(static_correction), REDUCTION_REVISION, np.__version__,
+             scipy.__version__, available_backend(None, model.n_free), blas)
+    return hashlib.blake2b(repr(parts).encode(), digest_size=16).hexdigest()
+
+
+def reduction_cache_path(key: str):
+    """The file of the reduction with this key ($SMARTWING_CACHE/reduction/<key>.npz), None
+    when the cache is off."""
+    from ..config.cache import cache_root
+    root = cache_root()
+    return None if root is None else root / "reduction" / f"{key}.npz"
+
+
+_FIELDS = ("eigenvalues", "stiffness", "damping", "input", "right", "left", "static_residual", "roll_a",
+           "roll_input", "trim_voltage", "roll_pattern", "roll_rate")
+
+
+def _store(path, red: ReducedModel) -> None:
+    """Write red to path atomically (a concurrent build never reads half a file) and keep the
+    DISK_CACHE_ENTRIES newest files; a cache that cannot be written only costs time."""
+    import os
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        part = path.with_name(f"{path.stem}.{os.getpid()}.part.npz")
+        np.savez(part, electrode_names=np.array(red.electrode_names), **{f: getattr(red, f) for f in _FIELDS})
+        os.replace(part, path)
+        old = sorted(path.parent.glob("*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
+        for p in old[DISK_CACHE_ENTRIES:]:
+            if ".part" not in p.name:
+                p.unlink(missing_ok=True)
+    except OSError:
+        pass
+
+
+def _load(path) -> ReducedModel | None:
+    """The reduction stored at path, None when there is none (or it cannot be read)."""
+    if path is None or not path.is_file():
+        return None
+    try:
+        with np.load(path) as z:
+            v = {f: z[f] for f in _FIELDS}
+            names = tuple(str(e) for e in z["electrode_names"])
+    except (OSError, ValueError, KeyError):
+        return None
+    for f in ("roll_a", "trim_voltage", "roll_rate"):
+        v[f] = float(v[f])
+    path.touch()                                     # the newest use: kept longest
+    return ReducedModel(electrode_names=names, **v)
+
 
 def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
                     static_correction: bool = True, progress=None) -> ReducedModel:
     """Reduce an AeroelasticModel to n_modes real modal coordinates (see module docstring).
     progress: callable(message) for the factorisation of a large model (solvers.factorize).
     The result is cached per process (the last few, by the model's fingerprint): a
-    reduction of a few hundred modes for the truth-plant ladder costs about 45 s on the
-    default wing, and a build and its checks ask for the same one."""
+    reduction of a few hundred modes for the truth-plant ladder costs 35 to 55 s on the
+    default wing, and a build and its checks ask for the same one.  Those of at least
+    DISK_CACHE_MIN_MODES modes are also cached on disk (reduction_cache_key: the same
+    bytes as a fresh computation; SMARTWING_CACHE=off disables it)."""
     key = (_fingerprint(model), int(n_modes), bool(static_correction))
     if key in _CACHE:
         return _CACHE[key]
-    red = _modal_reduction(model, n_modes, static_correction, progress)
+    path = reduction_cache_path(reduction_cache_key(model, n_modes, static_correction)) \
+        if n_modes >= DISK_CACHE_MIN_MODES else None
+    red = _load(path)
+    if red is None:
+        red = _modal_reduction(model, n_modes, static_correction, progress)
+        if path is not None:
+            _store(path, red)
     if len(_CACHE) >= _CACHE_SIZE:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = red

@@ -15,6 +15,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from ..config.cache import CACHE_ENV, cache_root  # noqa: F401  (CACHE_ENV: the variable's name, public here)
 from ..errors import SmartwingError
 from .fmi3 import PLATFORMS3, host_platform_tuple
 
@@ -147,8 +148,6 @@ def compile_native(kind: str, model_identifier: str, platform: str, compiler: li
     return raw
 
 
-CACHE_ENV = "SMARTWING_CACHE"
-
 
 @functools.lru_cache(maxsize=8)
 def _compiler_version(compiler: tuple[str, ...]) -> str | None:
@@ -166,10 +165,9 @@ def _binary_cache(cmd: list[str], files: dict[str, bytes], compiler: list[str]) 
     it is a function of the sources, the FMI headers, the command line and the compiler,
     all hashed into the key (the compiler by its own --version text).  The cache lives
     in $SMARTWING_CACHE or ~/.cache/smartwing-fmu/native; SMARTWING_CACHE=off disables it."""
-    root = os.environ.get(CACHE_ENV)
-    if root == "off":
+    base = cache_root()
+    if base is None:
         return None
-    base = Path(root) if root else Path.home() / ".cache" / "smartwing-fmu"
     version = _compiler_version(tuple(compiler))
     if version is None:
         return None

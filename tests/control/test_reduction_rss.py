@@ -89,3 +89,32 @@ def test_reduction_is_reproducible():
     a, b = modal_reduction(model, 4), modal_reduction(model, 4)
     np.testing.assert_array_equal(a.right, b.right)
     np.testing.assert_array_equal(a.stiffness, b.stiffness)
+
+
+def test_disk_cache_returns_the_reduction_bit_for_bit(tmp_path, monkeypatch):
+    """The content-addressed disk cache of the large reductions (builder.control.reduction):
+    a hit in a fresh process (the per-process cache cleared) gives the very arrays of the
+    computation; the key changes with the request and with REDUCTION_REVISION;
+    SMARTWING_CACHE=off writes nothing."""
+    from builder.control import reduction
+    model = build_aeroelastic(config.load_paper_mesh())
+    monkeypatch.setenv("SMARTWING_CACHE", str(tmp_path))
+    monkeypatch.setattr(reduction, "DISK_CACHE_MIN_MODES", 1)
+    monkeypatch.setattr(reduction, "_CACHE", {})
+    fresh = modal_reduction(model, 6)
+    files = list((tmp_path / "reduction").glob("*.npz"))
+    assert len(files) == 1
+    reduction._CACHE.clear()
+    monkeypatch.setattr(reduction, "_modal_reduction", lambda *a: pytest.fail("recomputed despite the cache"))
+    hit = modal_reduction(model, 6)
+    assert hit is not fresh
+    for f in reduction._FIELDS:
+        a, b = np.asarray(getattr(fresh, f)), np.asarray(getattr(hit, f))
+        assert a.dtype == b.dtype and np.array_equal(a, b), f
+    assert hit.electrode_names == fresh.electrode_names
+    key = reduction.reduction_cache_key(model, 6, True)
+    assert key != reduction.reduction_cache_key(model, 8, True) != reduction.reduction_cache_key(model, 6, False)
+    monkeypatch.setattr(reduction, "REDUCTION_REVISION", "test")
+    assert reduction.reduction_cache_key(model, 6, True) != key
+    monkeypatch.setenv("SMARTWING_CACHE", "off")
+    assert reduction.reduction_cache_path(key) is None
