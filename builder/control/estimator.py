@@ -374,17 +374,31 @@ def sampled_loop_matrix(Ap, Bp, Ae, Xi_x, Xi_u, Kc, K_u, h: float, master: str) 
                       np.hstack([Z((m, nx + ne_x + m)), np.eye(m)]), U])
 
 
+EIGVALS_MARGIN = 1e-9
+"""truth_stability decomposes fully (eigenvectors) when the eigenvalues alone give a spectral
+radius of at least 1 - EIGVALS_MARGIN: 20 times the largest difference between the two LAPACK
+paths (dgeev with and without vectors) measured on the default wing's truth loops, 5e-11
+(the ladder's four plants, 12 steps of the served range, both classes; the dominant
+eigenvalues sit in clusters, so their round-off is larger than eps)."""
+
+
 def truth_stability(plant: ReducedModel, sensors: SensorModel | None, est: Estimator | None, loop: SampledLoop,
                     design: ReducedModel) -> dict:
     """Spectral radius of truth_closed_loop and its unstable eigenvalues [multiplier |z|,
     growth ln|z| / h 1/s, frequency arg(z) / (2 pi h) Hz], each named by the truth plant's
-    mode that dominates its eigenvector (largest |chi_i| omega_i + |chi_i'|)."""
+    mode that dominates its eigenvector (largest |chi_i| omega_i + |chi_i'|).  The
+    eigenvectors are computed only when the loop is unstable or within EIGVALS_MARGIN of it
+    (the eigenvalues alone cost about 40 % of the full decomposition; within the margin the
+    verdict and the radius are those of the full decomposition, as before)."""
     M = truth_closed_loop(plant, sensors, est, loop, design)
-    z, V = np.linalg.eig(M)
+    z = np.linalg.eigvals(M)
     rho = float(np.abs(z).max())
     h, n_p = loop.h, plant.n_modes
     omega = 2 * np.pi * plant.frequencies_hz
     unstable = []
+    if rho >= 1.0 - EIGVALS_MARGIN:
+        z, V = np.linalg.eig(M)
+        rho = float(np.abs(z).max())
     for k in sorted(np.flatnonzero(np.abs(z) >= 1.0), key=lambda k: -abs(z[k])):
         if z[k].imag < 0:
             continue

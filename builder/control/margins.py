@@ -123,7 +123,7 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
     """(nf, ns, m) P(z) = C (zI - Phi)^-1 Gamma + D z^-1 of the ZOH of x' = A x + B u at step h,
     from the eigendecomposition A = V diag(lambda) V^-1 (a plant of hundreds of modes:
     Phi = V e^{lambda h} V^-1, Gamma = V diag((e^{lambda h} - 1)/lambda) V^-1 B)."""
-    lam, V = np.linalg.eig(A)
+    lam, V = _eig_memo(A)
     VB = np.linalg.solve(V, B)
     small = np.abs(lam * h) < 1e-8
     gam = np.where(small, h, (np.exp(lam * h) - 1.0) / np.where(small, 1.0, lam))
@@ -132,6 +132,23 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
     z = np.exp(2j * np.pi * freq_hz * h)
     return np.einsum("ik,fk,kj->fij", CV, 1.0 / (z[:, None] - mu[None, :]), gam[:, None] * VB) + \
         D[None] / z[:, None, None]
+
+
+_EIG_MEMO: dict = {}
+
+
+def _eig_memo(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.linalg.eig(A), remembered for the last two matrices (by their bytes): the margins
+    of both timing classes evaluate the same truth plant on two grids each."""
+    from .sampled import _digest
+    key = _digest(A)
+    if key not in _EIG_MEMO:
+        if len(_EIG_MEMO) >= 2:
+            _EIG_MEMO.pop(next(iter(_EIG_MEMO)))
+        lam, V = np.linalg.eig(A)
+        lam.flags.writeable = V.flags.writeable = False
+        _EIG_MEMO[key] = (lam, V)
+    return _EIG_MEMO[key]
 
 
 def controller_response(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray, h: float,
@@ -164,23 +181,29 @@ def frequency_grid(h: float, pole_sets=(), points: int = 2500) -> np.ndarray:
     return np.unique(np.concatenate(f))
 
 
+def sigma_max_2x2(a, b, c, d) -> np.ndarray:
+    """The largest singular value of [[a, b], [c, d]] (complex arrays, broadcast), closed form
+    without cancellation: the largest eigenvalue of the Hermitian M^H M = [[p, r], [r*, q]],
+
+        sigma_max^2 = (p + q)/2 + sqrt(((p - q)/2)^2 + |r|^2),
+        p = |a|^2 + |c|^2,  q = |b|^2 + |d|^2,  r = conj(a) b + conj(c) d
+
+    (a sum of non-negative terms: relative error of a few eps, as the SVD's)."""
+    p = np.abs(a) ** 2 + np.abs(c) ** 2
+    q = np.abs(b) ** 2 + np.abs(d) ** 2
+    r = np.conj(a) * b + np.conj(c) * d
+    return np.sqrt(0.5 * (p + q) + np.hypot(0.5 * (p - q), np.abs(r)))
+
+
 def _mu_upper(M: np.ndarray, grid=np.linspace(-8.0, 8.0, 161)) -> np.ndarray:
     """(nf,) min over diagonal scalings of sigma_max(D M D^-1): the mu upper bound for
-    independent complex perturbations per loop (2 loops: one scale on a log grid, refined
-    by golden section; more: the unscaled sigma_max)."""
-    s = np.linalg.norm(M, 2, axis=(1, 2))
+    independent complex perturbations per loop (2 loops: the scale d on a log grid of
+    ln d, sigma_max in closed form, sigma_max_2x2; more: the unscaled sigma_max)."""
     if M.shape[1] != 2:
-        return s
-    best, arg = s.copy(), np.zeros(M.shape[0])
-    for ld in grid:
-        d = np.exp(ld)
-        Ms = M.copy()
-        Ms[:, 0, 1] *= 1 / d
-        Ms[:, 1, 0] *= d
-        v = np.linalg.norm(Ms, 2, axis=(1, 2))
-        better = v < best
-        best[better], arg[better] = v[better], ld
-    return best
+        return np.linalg.norm(M, 2, axis=(1, 2))
+    d = np.exp(np.concatenate([[0.0], grid]))[:, None]          # d = 1: the unscaled norm
+    v = sigma_max_2x2(M[None, :, 0, 0], M[None, :, 0, 1] / d, M[None, :, 1, 0] * d, M[None, :, 1, 1])
+    return v.min(axis=0)
 
 
 def disk_margins(resp: LoopResponse, gyro: int | None = None, refine: int = 5) -> dict:

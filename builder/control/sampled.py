@@ -141,11 +141,44 @@ def expm(Z: np.ndarray) -> np.ndarray:
     return la.expm(Zb) * scale[:, None] / scale[None, :]
 
 
+ZOH_MEMO_STATES = 200
+"""zoh of systems of at least this many states (the truth plants, 60 to 800 modes) is
+remembered (the last ZOH_MEMO_SIZE, by the bytes of A, B and h): a build asks for the same
+truth plant's hold at the same step once per timing class and check."""
+ZOH_MEMO_SIZE = 8
+_ZOH_MEMO: dict = {}
+
+
+def _digest(*arrays) -> bytes:
+    import hashlib
+    d = hashlib.blake2b(digest_size=16)
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        d.update(repr((a.shape, a.dtype.str)).encode())
+        d.update(a.tobytes())
+    return d.digest()
+
+
 def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """(Phi, Gamma) of the exact zero-order hold of x' = A x + B u over a step h [s]:
-    [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] h) (discretise without the cost)."""
+    [[Phi, Gamma], [0, I]] = expm([[A, B], [0, 0]] h) (discretise without the cost).
+    Systems of ZOH_MEMO_STATES states or more: remembered, returned read-only (the same
+    bytes as a fresh computation)."""
     if not (np.isfinite(h) and h > 0):
         raise ValueError(f"h: {h} s given, a finite step > 0 required")
+    if A.shape[0] < ZOH_MEMO_STATES:
+        return _zoh(A, B, h)
+    key = (_digest(A, B), float(h))
+    if key not in _ZOH_MEMO:
+        if len(_ZOH_MEMO) >= ZOH_MEMO_SIZE:
+            _ZOH_MEMO.pop(next(iter(_ZOH_MEMO)))
+        Phi, Gam = _zoh(A, B, h)
+        Phi.flags.writeable = Gam.flags.writeable = False
+        _ZOH_MEMO[key] = (Phi, Gam)
+    return _ZOH_MEMO[key]
+
+
+def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     n, m = B.shape
     Z = np.zeros((n + m, n + m))
     Z[:n, :n], Z[:n, n:] = A * h, B * h

@@ -1,0 +1,112 @@
+"""The build's faster numerical paths against the exact ones they replace (issue 32, item 1):
+each agrees with its reference within the tolerance stated, or gives the same bytes.
+
+* sigma_max_2x2 (closed form) against LAPACK's SVD (np.linalg.norm(., 2)): a few eps;
+* _mu_upper (closed form, vectorised over the scalings) against the loop over the
+  scalings with the SVD it replaces: 1e-13 relative;
+* zoh's memory of the large systems: the same bytes as a fresh hold, read-only;
+* truth_stability's eigenvalues-only path against the full decomposition: 1e-9 (the margin
+  at which it decomposes fully, EIGVALS_MARGIN), and the full path, with the modes named,
+  for an unstable loop.
+"""
+
+import numpy as np
+import pytest
+
+from builder.control import estimator, sampled
+from builder.control.margins import _mu_upper, sigma_max_2x2
+
+
+def _stack(rng, n):
+    return rng.standard_normal((n, 2, 2)) + 1j * rng.standard_normal((n, 2, 2))
+
+
+def test_sigma_max_closed_form_equals_the_svd():
+    rng = np.random.default_rng(0)
+    M = _stack(rng, 2000)
+    # the cases that cancel in the textbook formula: near-isotropic (scaled unitary) and rank one
+    Q = np.linalg.qr(_stack(rng, 200))[0] * rng.uniform(1e-3, 1e3, (200, 1, 1))
+    Q[:, 1] *= 1 + 1e-9
+    u, v = _stack(rng, 200)[:, :, :1], _stack(rng, 200)[:, :1, :]
+    for S in (M, Q, u @ v, 1e-150 * M, 1e150 * M):
+        ref = np.linalg.norm(S, 2, axis=(1, 2))
+        got = sigma_max_2x2(S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1])
+        np.testing.assert_allclose(got, ref, rtol=8 * np.finfo(float).eps, atol=0)
+
+
+def _mu_upper_svd(M, grid=np.linspace(-8.0, 8.0, 161)):
+    """The previous implementation: the SVD of every scaled matrix, one scaling at a time."""
+    best = np.linalg.norm(M, 2, axis=(1, 2))
+    for ld in grid:
+        d = np.exp(ld)
+        Ms = M.copy()
+        Ms[:, 0, 1] *= 1 / d
+        Ms[:, 1, 0] *= d
+        best = np.minimum(best, np.linalg.norm(Ms, 2, axis=(1, 2)))
+    return best
+
+
+def test_mu_upper_equals_the_svd_loop():
+    rng = np.random.default_rng(1)
+    M = _stack(rng, 500)
+    M[:, 0, 1] *= 1e3                                  # badly scaled: the optimum at ln d ~ 3.5
+    np.testing.assert_allclose(_mu_upper(M), _mu_upper_svd(M), rtol=1e-13, atol=0)
+    M3 = rng.standard_normal((20, 3, 3))
+    np.testing.assert_array_equal(_mu_upper(M3), np.linalg.norm(M3, 2, axis=(1, 2)))
+
+
+def test_zoh_memory_gives_the_bytes_of_a_fresh_hold(monkeypatch):
+    monkeypatch.setattr(sampled, "_ZOH_MEMO", {})
+    rng = np.random.default_rng(2)
+    n = sampled.ZOH_MEMO_STATES
+    A, B = rng.standard_normal((n, n)) / np.sqrt(n) - np.eye(n), rng.standard_normal((n, 2))
+    fresh = sampled._zoh(A, B, 1e-3)
+    first, again = sampled.zoh(A, B, 1e-3), sampled.zoh(A.copy(), B.copy(), 1e-3)
+    assert again[0] is first[0]                       # remembered by content, not identity
+    for a, b in zip(first, fresh):
+        assert np.array_equal(a, b) and not a.flags.writeable
+    other = sampled.zoh(A, B, 2e-3)
+    assert not np.array_equal(other[0], first[0])
+    small = sampled.zoh(A[:10, :10], B[:10], 1e-3)    # small systems: not remembered, writeable
+    assert small[0].flags.writeable and len(sampled._ZOH_MEMO) == 2
+
+
+class _Plant:
+    """The parts of a ReducedModel that truth_stability reads (n modes, their frequencies)."""
+
+    def __init__(self, n):
+        self.n_modes, self.frequencies_hz = n, np.linspace(1.0, 10.0, n)
+        self.eigenvalues = (2 * np.pi * self.frequencies_hz) ** 2 + 0j
+
+
+def _loop_with_radius(rho, n=40, seed=3):
+    rng = np.random.default_rng(seed)
+    z = rho * np.exp(1j * rng.uniform(0, np.pi, n // 2)) * rng.uniform(0.3, 1.0, n // 2)
+    z[0] = rho * np.exp(0.3j)
+    D = np.zeros((n, n))
+    for k, zk in enumerate(z):                        # real 2 x 2 blocks of conjugate pairs
+        D[2 * k:2 * k + 2, 2 * k:2 * k + 2] = [[zk.real, zk.imag], [-zk.imag, zk.real]]
+    V = rng.standard_normal((n, n)) + 3 * np.eye(n)
+    return V @ D @ np.linalg.inv(V)
+
+
+@pytest.mark.parametrize("rho", [0.7, 0.999999, 1.0 - 1e-10, 1.02])
+def test_truth_stability_eigenvalues_only_path(monkeypatch, rho):
+    M = _loop_with_radius(rho)
+    monkeypatch.setattr(estimator, "truth_closed_loop", lambda *a: M)
+    monkeypatch.setattr(estimator, "mode_label", lambda plant, i: f"mode {i}")
+    loop = type("Loop", (), {"h": 1e-3})()
+    design = type("Design", (), {"n_modes": 5})()
+    calls = []
+    eig = np.linalg.eig
+    monkeypatch.setattr(np.linalg, "eig", lambda A: calls.append(1) or eig(A))
+    r = estimator.truth_stability(_Plant(19), None, None, loop, design)
+    exact = float(np.abs(eig(M)[0]).max())
+    assert r["spectral_radius"] == pytest.approx(exact, rel=1e-12, abs=0)
+    assert r["stable"] == (rho < 1.0)
+    assert bool(calls) == (rho >= 1.0 - estimator.EIGVALS_MARGIN)   # vectors only near or past 1
+    if rho < 1.0 - estimator.EIGVALS_MARGIN:
+        assert r["unstable"] == []
+    if rho > 1.0:
+        assert r["unstable"] and r["unstable"][0]["multiplier"] == pytest.approx(rho, rel=1e-12)
+        assert r["unstable"][0]["mode"].startswith("mode ")
