@@ -3,7 +3,8 @@
 The undamped aeroelastic operator M^-1 (K + K_A) (Eq 97) is not symmetric: its
 eigenvectors are not orthogonal and, past the flutter coalescence, come in complex
 pairs.  The n_r lowest right eigenvectors T ((K + K_A) t = lambda M t) and left ones L
-((K + K_A)^T l = lambda M l) come from shift-invert Arnoldi about 0; a complex pair
+((K + K_A)^T l = lambda M l) come from shift-invert Arnoldi about 0 (ARPACK; the few hundred
+of the truth-plant ladder from the block Arnoldi of builder.fe.block_arnoldi); a complex pair
 lambda = alpha +- i beta, t = t_r +- i t_i is replaced by the real pair (t_r, t_i), which
 spans the same invariant subspace and gives a 2 x 2 block [[alpha, beta], [-beta, alpha]]
 in Lambda.  The left basis is then normalised so that L^T M T = I (biorthogonal pair,
@@ -178,7 +179,7 @@ DISK_CACHE_MIN_MODES = 100
 so that a build of a wing reduced before (by any process) reads its reduction back."""
 DISK_CACHE_ENTRIES = 6
 """The newest reductions kept on disk (about 95 MB each on the default wing)."""
-REDUCTION_REVISION = "1"
+REDUCTION_REVISION = "2"
 """Part of the disk cache's key: bump it with any change to the arithmetic of _modal_reduction."""
 
 
@@ -269,6 +270,29 @@ def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
     return red
 
 
+BLOCK_ARNOLDI_MODES = 100
+"""Reductions of at least this many modes (the truth-plant ladder's) on models of at least
+BLOCK_ARNOLDI_DOF unknowns take their eigenpairs from the shift-invert block Arnoldi
+(builder.fe.block_arnoldi), the smaller ones from ARPACK as before."""
+BLOCK_ARNOLDI_DOF = 4000
+
+
+def lowest_eigenpairs(A, M, k: int, lu, v0: np.ndarray, transpose: bool = False):
+    """(lambda, vectors) of the k eigenpairs A x = lambda M x nearest 0 (A = K + K_A, or its
+    transpose with transpose=True; lu: the factors of K + K_A).  Large requests
+    (BLOCK_ARNOLDI_MODES, BLOCK_ARNOLDI_DOF): the block Arnoldi, whose Ritz pairs meet
+    ||OP x - theta x|| <= 1e-13 |theta| (OP = A^-1 M, theta = 1/lambda), ARPACK (start v0) when it
+    does not converge; else ARPACK's shift-invert Arnoldi about 0."""
+    from ..fe.block_arnoldi import NotConverged, shift_invert_eigs
+    n = A.shape[0]
+    if k >= BLOCK_ARNOLDI_MODES and n >= BLOCK_ARNOLDI_DOF:
+        try:
+            return shift_invert_eigs(lambda B: lu.solve(B, transpose=transpose), M, n, k)
+        except NotConverged:
+            pass
+    return spla.eigs(A, k=k, M=M, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator(transpose=transpose))
+
+
 def _modal_reduction(model: AeroelasticModel, n_modes: int, static_correction: bool, progress) -> ReducedModel:
     nf = model.n_free
     if not (1 <= n_modes <= min(MAX_MODES, nf - 2)):
@@ -280,8 +304,8 @@ def _modal_reduction(model: AeroelasticModel, n_modes: int, static_correction: b
     # One LU of K + K_A serves the right run (OPinv = (K + K_A)^-1), the left run
     # (transposed solves with the same factors) and the static correction.
     lu = factorize(KA, label="K + K_A", progress=progress)
-    lam_r, vr = spla.eigs(KA, k=k, M=M, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator())
-    lam_l, vl = spla.eigs(KA.T.tocsc(), k=k, M=M, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator(transpose=True))
+    lam_r, vr = lowest_eigenpairs(KA, M, k, lu, v0)
+    lam_l, vl = lowest_eigenpairs(KA.T.tocsc(), M, k, lu, v0, transpose=True)
     lr, T = _real_basis(lam_r, vr)
     ll, L = _real_basis(lam_l, vl)
     if lr.size < n_modes or ll.size < n_modes:
