@@ -43,6 +43,7 @@ from .reduction import MAX_MODES, ReducedModel, modal_reduction
 from .rss import RSSDesign, rss_lqr
 from .sampled import SampledLoop, make_loop, stability_map
 from .sensors import SensorModel, check_observable, sensor_model
+from .threads import map_checks
 from ..fe.solvers import factorize
 
 
@@ -229,11 +230,14 @@ def served_steps_map(cfg: WingConfig, des: ControllerDesign, steps: tuple[float,
     # checked on the plant FMU's truth plant, on which the ladder's richer wings spill over
     sensor_loop = des.estimator is not None and not des.estimator.ideal
     plant = des.ladder[-1] if des.ladder and sensor_loop else des.truth_plant
-    for h in grid:
+
+    def point(h: float) -> dict:
         est = estimator_at(cfg, des, h)
+        return {m: truth_stability(plant, des.sensors, est, loop_for(cfg, des, h, m, est)[0],
+                                   des.reduced)["spectral_radius"] for m in rho}
+    for row in map_checks(point, grid):                  # the steps side by side (builder.control.threads)
         for m in rho:
-            loop, _ = loop_for(cfg, des, h, m, est)
-            rho[m].append(truth_stability(plant, des.sensors, est, loop, des.reduced)["spectral_radius"])
+            rho[m].append(row[m])
     worst = max(max(r) for r in rho.values())
     return {"grid_s": grid, "spectral_radius": rho, "worst": worst, "stable": worst < 1.0,
             "plant_modes": plant.n_modes}
@@ -308,14 +312,16 @@ def robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
 def _robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
     from .estimator import truth_margins
     h = cfg.fmu.step_size
-    ladder, margins, responses = [], {}, {}
+    margins, responses = {}, {}
     est = estimator_at(cfg, des, h)                                 # one filter serves both classes
     loops = {m: loop_for(cfg, des, h, m, est) for m in MASTERS}
-    for plant in des.ladder:
+
+    def rung(plant: ReducedModel) -> dict:
         row = {"modes": plant.n_modes, "highest_frequency_Hz": float(plant.frequencies_hz.max())}
         for m, (loop, est) in loops.items():
             row[m] = float(truth_stability(plant, des.sensors, est, loop, des.reduced)["spectral_radius"])
-        ladder.append(row)
+        return row
+    ladder = map_checks(rung, des.ladder[::-1])[::-1]    # the largest first: the threads finish together
     for m, (loop, est) in loops.items():
         r = truth_margins(des.ladder[-1], des.sensors, est, loop, des.reduced)
         margins[m], responses[m] = r["margins"], r["response"]

@@ -140,15 +140,18 @@ _EIG_MEMO: dict = {}
 def _eig_memo(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """np.linalg.eig(A), remembered for the last two matrices (by their bytes): the margins
     of both timing classes evaluate the same truth plant on two grids each."""
-    from .sampled import _digest
+    from .sampled import _MEMO_LOCK, _digest
     key = _digest(A)
-    if key not in _EIG_MEMO:
-        if len(_EIG_MEMO) >= 2:
-            _EIG_MEMO.pop(next(iter(_EIG_MEMO)))
-        lam, V = np.linalg.eig(A)
-        lam.flags.writeable = V.flags.writeable = False
-        _EIG_MEMO[key] = (lam, V)
-    return _EIG_MEMO[key]
+    hit = _EIG_MEMO.get(key)
+    if hit is None:
+        hit = np.linalg.eig(A)
+        for a in hit:
+            a.flags.writeable = False
+        with _MEMO_LOCK:
+            while len(_EIG_MEMO) >= 2:
+                _EIG_MEMO.pop(next(iter(_EIG_MEMO)))
+            _EIG_MEMO[key] = hit
+    return hit
 
 
 def controller_response(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray, h: float,

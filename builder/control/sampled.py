@@ -44,6 +44,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import threading
+
 import numpy as np
 import scipy.linalg as la
 
@@ -147,6 +149,7 @@ remembered (the last ZOH_MEMO_SIZE, by the bytes of A, B and h): a build asks fo
 truth plant's hold at the same step once per timing class and check."""
 ZOH_MEMO_SIZE = 8
 _ZOH_MEMO: dict = {}
+_MEMO_LOCK = threading.Lock()
 
 
 def _digest(*arrays) -> bytes:
@@ -169,13 +172,16 @@ def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]
     if A.shape[0] < ZOH_MEMO_STATES:
         return _zoh(A, B, h)
     key = (_digest(A, B), float(h))
-    if key not in _ZOH_MEMO:
-        if len(_ZOH_MEMO) >= ZOH_MEMO_SIZE:
-            _ZOH_MEMO.pop(next(iter(_ZOH_MEMO)))
-        Phi, Gam = _zoh(A, B, h)
-        Phi.flags.writeable = Gam.flags.writeable = False
-        _ZOH_MEMO[key] = (Phi, Gam)
-    return _ZOH_MEMO[key]
+    hit = _ZOH_MEMO.get(key)
+    if hit is None:
+        hit = _zoh(A, B, h)
+        for a in hit:
+            a.flags.writeable = False
+        with _MEMO_LOCK:                              # the checks' threads (builder.control.threads)
+            while len(_ZOH_MEMO) >= ZOH_MEMO_SIZE:
+                _ZOH_MEMO.pop(next(iter(_ZOH_MEMO)))
+            _ZOH_MEMO[key] = hit
+    return hit
 
 
 def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:

@@ -110,3 +110,25 @@ def test_truth_stability_eigenvalues_only_path(monkeypatch, rho):
     if rho > 1.0:
         assert r["unstable"] and r["unstable"][0]["multiplier"] == pytest.approx(rho, rel=1e-12)
         assert r["unstable"][0]["mode"].startswith("mode ")
+
+
+def test_served_steps_map_is_the_same_on_one_thread_or_two(monkeypatch):
+    """builder.control.threads: the served-steps map's points side by side give the same
+    bytes, in the same order, as one after the other (each point single-threaded and
+    deterministic)."""
+    from builder import config
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.control.design import design_controller, served_steps_map
+    from builder.control.threads import THREADS_ENV, map_checks
+    cfg = config.load_paper_mesh()
+    des = design_controller(cfg, build_aeroelastic(cfg))
+    out = {}
+    for n in ("1", "2"):
+        monkeypatch.setenv(THREADS_ENV, n)
+        out[n] = served_steps_map(cfg, des, (5e-4, 1e-2))
+    assert out["1"] == out["2"]
+    monkeypatch.setenv(THREADS_ENV, "2")
+    mats = [np.random.default_rng(i).standard_normal((60, 60)) for i in range(5)]
+    got = map_checks(np.linalg.eigvals, mats)
+    for a, b in zip(got, mats):
+        assert np.array_equal(a, np.linalg.eigvals(b))
