@@ -157,7 +157,36 @@ def _eig_memo(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def controller_response(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray, h: float,
                         freq_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(G_y (nf, m, ns), G_u (nf, m, m)) of x^_k = Ae x^_{k-1} + Ly y_k + Bh u_{k-1},
-    c_k = -K x^_k - Ku c_{k-1} (direct solves: the controller has some hundred states)."""
+    c_k = -K x^_k - Ku c_{k-1}:
+
+        G(z) = -(I + Ku/z)^-1 K (I - Ae/z)^-1 [Ly, Bh],   G_y = G[:, :ns],  G_u = G[:, ns:] / z,
+
+    for every frequency at once through the complex Schur form of the balanced recursion
+    D^-1 Ae D = Q T Q^H (D: Parlett-Reinsch powers of 2, for the filter states' scales of 1e-6
+    to 1e3; unitary Q, upper triangular T, computed once): K (I - Ae/z)^-1 = Z Q^H D^-1 with
+    Z (I - T/z) = K D Q, the m rows of Z by forward substitution over the columns j,
+
+        Z[:, j] = (KQ[:, j] + (1/z) sum_{i<j} Z[:, i] T[i, j]) / (1 - T[j, j]/z)
+
+    (unitary reduction and a triangular solve: backward stable, as the direct solve per
+    frequency, controller_response_direct, which it replaces)."""
+    import scipy.linalg as la
+    Ab, (d, _) = la.matrix_balance(Ae, permute=False, separate=True)
+    T, Q = la.schur(Ab.astype(complex), output="complex")
+    z = np.exp(2j * np.pi * freq_hz * h)
+    n, ns, m = Ae.shape[0], Ly.shape[1], K.shape[0]
+    KQ, iz = (K * d[None, :]) @ Q, 1.0 / z
+    Z = np.empty((z.size, m, n), complex)
+    for j in range(n):
+        Z[:, :, j] = (KQ[None, :, j] + iz[:, None] * (Z[:, :, :j] @ T[:j, j])) / (1.0 - T[j, j] * iz)[:, None]
+    KX = Z @ (Q.conj().T @ (np.hstack([Ly, Bh]) / d[:, None]))
+    G = -np.linalg.solve(np.eye(m)[None] + Ku[None] * iz[:, None, None], KX)
+    return G[:, :, :ns], G[:, :, ns:] * iz[:, None, None]
+
+
+def controller_response_direct(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray,
+                               h: float, freq_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """controller_response by one direct solve of I - Ae/z per frequency (the reference)."""
     z = np.exp(2j * np.pi * freq_hz * h)
     n, m = Ae.shape[0], K.shape[0]
     rhs = np.hstack([Ly, Bh]).astype(complex)

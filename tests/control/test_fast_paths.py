@@ -132,3 +132,32 @@ def test_served_steps_map_is_the_same_on_one_thread_or_two(monkeypatch):
     got = map_checks(np.linalg.eigvals, mats)
     for a, b in zip(got, mats):
         assert np.array_equal(a, np.linalg.eigvals(b))
+
+
+def _recursion(seed, n=40, ns=5, m=2, spread=0.0):
+    """A stable controller recursion (spectral radius 0.9); spread > 0: its states scaled over
+    10^(-spread) to 10^(spread), as the sensors' low-pass states scale the estimator's."""
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((n, n))
+    A *= 0.9 / np.abs(np.linalg.eigvals(A)).max()
+    s = 10.0 ** np.linspace(-spread, spread, n)
+    return (A * s[:, None] / s[None, :], rng.standard_normal((n, ns)) * s[:, None], rng.standard_normal((n, m)) * s[:, None],
+            rng.standard_normal((m, n)) / s[None, :], 0.1 * rng.standard_normal((m, m)))
+
+
+@pytest.mark.parametrize("spread", [0.0, 4.5])
+def test_controller_response_equals_the_direct_solves(spread):
+    """controller_response (one balanced complex Schur form, forward substitution for every
+    frequency) against the direct solve per frequency of the balanced recursion (the
+    reference: on the default wing the unbalanced direct solve itself is off by 4e-8, the
+    balanced one and the Schur path agree to 8e-11): 1e-10 of each frequency's largest entry."""
+    import scipy.linalg as la
+    from builder.control.margins import controller_response, controller_response_direct
+    Ae, Ly, Bh, K, Ku = _recursion(5, spread=spread)
+    f = np.geomspace(1e-2, 499.0, 300)
+    Ab, (d, _) = la.matrix_balance(Ae, permute=False, separate=True)
+    ref = controller_response_direct(Ab, Ly / d[:, None], Bh / d[:, None], K * d[None, :], Ku, 1e-3, f)
+    got = controller_response(Ae, Ly, Bh, K, Ku, 1e-3, f)
+    for a, b in zip(ref, got):
+        scale = np.abs(a).max(axis=(1, 2), keepdims=True)
+        assert np.all(np.abs(b - a) <= 1e-10 * scale)
