@@ -158,7 +158,7 @@ def truth_and_design(cfg: WingConfig, model: AeroelasticModel, progress=None,
     mode below PLANT_MODES_BELOW_HZ and at least PLANT_MODES_FACTOR times the design's; a
     complex pair is never cut (one more coordinate).  ladder: also the truth plants of
     PLANT_MODES_LADDER and every mode below TRUTH_MODES_BELOW_HZ, from the same reduction
-    (a few hundred modes: about 45 s on the default wing, cached per process), else ()."""
+    (a few hundred modes: about 26 s of CPU on the default wing, cached per process and on disk), else ()."""
     n, sc = cfg.reduction.n_modes, cfg.reduction.static_correction
     want = cfg.fmu.plant_modes
     if ladder:

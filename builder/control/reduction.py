@@ -174,9 +174,9 @@ _CACHE: dict = {}
 _CACHE_SIZE = 4
 
 DISK_CACHE_MIN_MODES = 100
-"""Reductions of at least this many modes (the truth-plant ladder's: about 400 modes, 35 to
-55 s on the default wing) are also kept on disk, content-addressed (reduction_cache_path),
-so that a build of a wing reduced before (by any process) reads its reduction back."""
+"""Reductions of at least this many modes (the truth-plant ladder's: about 400 modes, 26 s of
+CPU on the default wing) are also kept on disk, content-addressed (reduction_cache_path),
+so that a build of a wing reduced before (by any process) reads its reduction back (0.8 s)."""
 DISK_CACHE_ENTRIES = 6
 """The newest reductions kept on disk (about 95 MB each on the default wing)."""
 REDUCTION_REVISION = "2"
@@ -250,8 +250,8 @@ def modal_reduction(model: AeroelasticModel, n_modes: int = DEFAULT_MODES,
     """Reduce an AeroelasticModel to n_modes real modal coordinates (see module docstring).
     progress: callable(message) for the factorisation of a large model (solvers.factorize).
     The result is cached per process (the last few, by the model's fingerprint): a
-    reduction of a few hundred modes for the truth-plant ladder costs 35 to 55 s on the
-    default wing, and a build and its checks ask for the same one.  Those of at least
+    reduction of a few hundred modes for the truth-plant ladder costs about 26 s of CPU on
+    the default wing, and a build and its checks ask for the same one.  Those of at least
     DISK_CACHE_MIN_MODES modes are also cached on disk (reduction_cache_key: the same
     bytes as a fresh computation; SMARTWING_CACHE=off disables it)."""
     key = (_fingerprint(model), int(n_modes), bool(static_correction))
