@@ -123,7 +123,7 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
     """(nf, ns, m) P(z) = C (zI - Phi)^-1 Gamma + D z^-1 of the ZOH of x' = A x + B u at step h,
     from the eigendecomposition A = V diag(lambda) V^-1 (a plant of hundreds of modes:
     Phi = V e^{lambda h} V^-1, Gamma = V diag((e^{lambda h} - 1)/lambda) V^-1 B)."""
-    lam, V = np.linalg.eig(A)
+    lam, V = _eig_memo(A)
     VB = np.linalg.solve(V, B)
     small = np.abs(lam * h) < 1e-8
     gam = np.where(small, h, (np.exp(lam * h) - 1.0) / np.where(small, 1.0, lam))
@@ -134,10 +134,59 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
         D[None] / z[:, None, None]
 
 
+_EIG_MEMO: dict = {}
+
+
+def _eig_memo(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.linalg.eig(A), remembered for the last two matrices (by their bytes): the margins
+    of both timing classes evaluate the same truth plant on two grids each."""
+    from .sampled import _MEMO_LOCK, _digest
+    key = _digest(A)
+    hit = _EIG_MEMO.get(key)
+    if hit is None:
+        hit = np.linalg.eig(A)
+        for a in hit:
+            a.flags.writeable = False
+        with _MEMO_LOCK:
+            while len(_EIG_MEMO) >= 2:
+                _EIG_MEMO.pop(next(iter(_EIG_MEMO)))
+            _EIG_MEMO[key] = hit
+    return hit
+
+
 def controller_response(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray, h: float,
                         freq_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(G_y (nf, m, ns), G_u (nf, m, m)) of x^_k = Ae x^_{k-1} + Ly y_k + Bh u_{k-1},
-    c_k = -K x^_k - Ku c_{k-1} (direct solves: the controller has some hundred states)."""
+    c_k = -K x^_k - Ku c_{k-1}:
+
+        G(z) = -(I + Ku/z)^-1 K (I - Ae/z)^-1 [Ly, Bh],   G_y = G[:, :ns],  G_u = G[:, ns:] / z,
+
+    for every frequency at once through the complex Schur form of the balanced recursion
+    D^-1 Ae D = Q T Q^H (D: Parlett-Reinsch powers of 2, for the filter states' scales of 1e-6
+    to 1e3; unitary Q, upper triangular T, computed once): K (I - Ae/z)^-1 = Z Q^H D^-1 with
+    Z (I - T/z) = K D Q, the m rows of Z by forward substitution over the columns j,
+
+        Z[:, j] = (KQ[:, j] + (1/z) sum_{i<j} Z[:, i] T[i, j]) / (1 - T[j, j]/z)
+
+    (unitary reduction and a triangular solve: backward stable, as the direct solve per
+    frequency, controller_response_direct, which it replaces)."""
+    import scipy.linalg as la
+    Ab, (d, _) = la.matrix_balance(Ae, permute=False, separate=True)
+    T, Q = la.schur(Ab.astype(complex), output="complex")
+    z = np.exp(2j * np.pi * freq_hz * h)
+    n, ns, m = Ae.shape[0], Ly.shape[1], K.shape[0]
+    KQ, iz = (K * d[None, :]) @ Q, 1.0 / z
+    Z = np.empty((z.size, m, n), complex)
+    for j in range(n):
+        Z[:, :, j] = (KQ[None, :, j] + iz[:, None] * (Z[:, :, :j] @ T[:j, j])) / (1.0 - T[j, j] * iz)[:, None]
+    KX = Z @ (Q.conj().T @ (np.hstack([Ly, Bh]) / d[:, None]))
+    G = -np.linalg.solve(np.eye(m)[None] + Ku[None] * iz[:, None, None], KX)
+    return G[:, :, :ns], G[:, :, ns:] * iz[:, None, None]
+
+
+def controller_response_direct(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray,
+                               h: float, freq_hz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """controller_response by one direct solve of I - Ae/z per frequency (the reference)."""
     z = np.exp(2j * np.pi * freq_hz * h)
     n, m = Ae.shape[0], K.shape[0]
     rhs = np.hstack([Ly, Bh]).astype(complex)
@@ -164,23 +213,29 @@ def frequency_grid(h: float, pole_sets=(), points: int = 2500) -> np.ndarray:
     return np.unique(np.concatenate(f))
 
 
+def sigma_max_2x2(a, b, c, d) -> np.ndarray:
+    """The largest singular value of [[a, b], [c, d]] (complex arrays, broadcast), closed form
+    without cancellation: the largest eigenvalue of the Hermitian M^H M = [[p, r], [r*, q]],
+
+        sigma_max^2 = (p + q)/2 + sqrt(((p - q)/2)^2 + |r|^2),
+        p = |a|^2 + |c|^2,  q = |b|^2 + |d|^2,  r = conj(a) b + conj(c) d
+
+    (a sum of non-negative terms: relative error of a few eps, as the SVD's)."""
+    p = np.abs(a) ** 2 + np.abs(c) ** 2
+    q = np.abs(b) ** 2 + np.abs(d) ** 2
+    r = np.conj(a) * b + np.conj(c) * d
+    return np.sqrt(0.5 * (p + q) + np.hypot(0.5 * (p - q), np.abs(r)))
+
+
 def _mu_upper(M: np.ndarray, grid=np.linspace(-8.0, 8.0, 161)) -> np.ndarray:
     """(nf,) min over diagonal scalings of sigma_max(D M D^-1): the mu upper bound for
-    independent complex perturbations per loop (2 loops: one scale on a log grid, refined
-    by golden section; more: the unscaled sigma_max)."""
-    s = np.linalg.norm(M, 2, axis=(1, 2))
+    independent complex perturbations per loop (2 loops: the scale d on a log grid of
+    ln d, sigma_max in closed form, sigma_max_2x2; more: the unscaled sigma_max)."""
     if M.shape[1] != 2:
-        return s
-    best, arg = s.copy(), np.zeros(M.shape[0])
-    for ld in grid:
-        d = np.exp(ld)
-        Ms = M.copy()
-        Ms[:, 0, 1] *= 1 / d
-        Ms[:, 1, 0] *= d
-        v = np.linalg.norm(Ms, 2, axis=(1, 2))
-        better = v < best
-        best[better], arg[better] = v[better], ld
-    return best
+        return np.linalg.norm(M, 2, axis=(1, 2))
+    d = np.exp(np.concatenate([[0.0], grid]))[:, None]          # d = 1: the unscaled norm
+    v = sigma_max_2x2(M[None, :, 0, 0], M[None, :, 0, 1] / d, M[None, :, 1, 0] * d, M[None, :, 1, 1])
+    return v.min(axis=0)
 
 
 def disk_margins(resp: LoopResponse, gyro: int | None = None, refine: int = 5) -> dict:
