@@ -11,10 +11,7 @@ from validation import all_cases, run_case
 KEYS = {"case", "quantity", "value", "reference", "tolerance", "unit", "passed"}
 
 
-KNOWN_MISSES = {"parametric_robustness": (
-    "target not met: the nominal sensor-feedback controller is unstable on plants 5 % stiffer, with 0.05 % "
-    "damping, with the accelerometers 5 mm off or their gains 5 % off (spectral radius 1.02-1.11; the disk "
-    "margin at the actuation, after the V_held tap, is 0.001: docs/model.md, \"Margins\")")}
+KNOWN_MISSES: dict = {}
 """Cases that fail on a target the product does not meet yet: strict xfails, so the suite
 fails as soon as one passes and the list stays true."""
 

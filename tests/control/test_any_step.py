@@ -95,7 +95,7 @@ def test_the_fmu_designs_itself_for_a_step_it_was_not_built_for(request, design,
     A, B = des.reduced.state_matrices()
     loop = sampled_design(A, B, des.rss.Q, des.rss.R, h, "gauss-seidel", des.state_weight)
     est = make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
-                         cfg.control.process_noise)
+                         cfg.control.process_noise, input_noise=cfg.control.input_noise)
     n = des.truth_plant.n_modes
     x0 = np.zeros(1 + 2 * n)
     x0[1] = x0[2] = MODE_AMPLITUDE

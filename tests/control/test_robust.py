@@ -124,9 +124,14 @@ def test_build_refuses_margins_below_the_floors(default_cfg, tmp_path):
 
 def test_build_refuses_a_design_unstable_on_a_richer_wing(default_cfg, tmp_path):
     """Without the sensors' low-passes the estimator's 30 modes are not enough: the 60-mode
-    truth plant destabilises the loop, and the build says so (the ladder's check)."""
+    truth plant destabilises the loop, and the build says so (the ladder's check).  With the
+    30 km point and its design (wing_30km.toml: a filter that trusts its model, process noise
+    1e-10); the design of 40.2 km holds the ladder unfiltered too and is refused by its
+    margin floors instead (0.26 dB at both actuators)."""
+    from builder.config import load, shipped_case
     from builder.fmi.build import DesignCheckError, build
-    unfiltered = tuple(dataclasses.replace(s, filter="none", filter_order=0) for s in default_cfg.sensors)
+    cfg = load(shipped_case("wing_30km"))
+    unfiltered = tuple(dataclasses.replace(s, filter="none", filter_order=0) for s in cfg.sensors)
     with pytest.raises(DesignCheckError, match="loses stability on a richer wing") as e:
-        build(dataclasses.replace(default_cfg, sensors=unfiltered), tmp_path / "out", progress=lambda *_: None)
+        build(dataclasses.replace(cfg, sensors=unfiltered), tmp_path / "out", progress=lambda *_: None)
     assert "cutoff_hz" in str(e.value) and not (tmp_path / "out").exists()

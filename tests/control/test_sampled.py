@@ -34,10 +34,10 @@ P_D = 1.5
 def plant():
     """The paper's RSS design (its weights, R = 0.01) on the default wing's design model: the
     figures of the issue "Sampled-data RSS design" are properties of that loop."""
-    from validation.common import wing_model
+    from builder.aero.aeroelastic import build_aeroelastic
     from builder.control.design import design_controller
-    cfg, model = wing_model(False)
-    des = design_controller(config.load_default(PAPER_WEIGHTS), model, truth=False)
+    cfg = config.load_default(PAPER_WEIGHTS)
+    des = design_controller(cfg, build_aeroelastic(cfg), truth=False)
     r = des.rss
     return r.A, r.B, r.Q, r.R, r.K
 
@@ -46,9 +46,12 @@ def _cfg(**over):
     return config.load_default(over)
 
 
-PAPER_WEIGHTS = {"control.voltage_weight": 0.01, "control.roll_rate_weight": 0.0, "control.modal_energy_weight": 0.0}
+PAPER_WEIGHTS = {"control.voltage_weight": 0.01, "control.roll_rate_weight": 0.0, "control.modal_energy_weight": 0.0,
+                 "flight.altitude": 30000.0}
 """The paper's weights (the default wing adds a roll-rate and a modal-energy weight and
-uses R = 1e-3: docs/model.md, "Margins")."""
+uses R = 0.0282: docs/model.md, "Margins"), at 30 km, the flight point where the issue
+"Sampled-data RSS design" observed the continuous law's step limits (the default point
+since 2026-12-21 is 40.2 km; 30 km is the stressed case wing_30km.toml)."""
 PAPER_LOOP = {"control.feedback": "state", "fmu.plant_modes": 10, **PAPER_WEIGHTS}
 """The paper's state-derivative loop on the design model itself (the continuous law's
 step limits are properties of that loop; on the truth plant it is unstable at 1 ms)."""
@@ -154,10 +157,10 @@ def test_build_refuses_an_unstable_law_and_names_the_largest_stable_step(tmp_pat
 
 
 def test_failed_voltage_check_stops_the_build_unless_allowed_and_the_fmu_clips(tmp_path):
-    # 1.02e5 V/m on the 0.5 mm layers: a 51 V limit, below the manoeuvre's 54.1 V peak but
-    # above the 47.38 V trim (at 47.4 V the open-loop unstable wing, +80.6 1/s, would have
-    # no authority left and is lost: physics, not a fault of the clipping)
-    cfg = _cfg(**PAPER_WEIGHTS, **{"control.field_limit": 1.02e5})
+    # the default design: 1.02e5 V/m on the 0.5 mm layers, a 51 V limit, below the
+    # manoeuvre's 761 V peak but above the 45.02 V trim (with no authority above the trim the
+    # open-loop unstable wing, +15.2 1/s, is lost: physics, not a fault of the clipping)
+    cfg = _cfg(**{"control.field_limit": 1.02e5})
     with pytest.raises(DesignCheckError, match="peak_voltage_within_limit .*> limit 51.0 V"):
         build(cfg, tmp_path / "refused", progress=lambda *_: None)
     assert not (tmp_path / "refused").exists() or not list((tmp_path / "refused").glob("*.fmu"))
@@ -196,8 +199,9 @@ def builds(default_build):
     return {(h, m): default_build for h in (1e-3, 5e-3, 1e-2) for m in ("gauss-seidel", "jacobi")}
 
 
-# the mode decay the robust controller measures instead of < 10 % (tests/fmi/test_hosts.py)
-DECAY_NOT_MET = {(5e-3, "jacobi"): "10.1 %", (1e-2, "gauss-seidel"): "12.6 %", (1e-2, "jacobi"): "25.0 %"}
+# the mode decay measured instead of < 10 % (tests/fmi/test_hosts.py): none since the design
+# of 40.2 km (the 30 km design missed it at 5 ms Jacobi and at 10 ms)
+DECAY_NOT_MET: dict = {}
 
 
 def _case(h, m):
@@ -302,12 +306,14 @@ def test_continuous_controller_refuses_steps_beyond_its_stable_limit(tmp_path, c
 
 
 def test_a_diverging_run_stops_with_the_time_and_step(builds):
-    # a modal start ten times the mode-decay run's (about 0.8 mm of tip deflection) at
-    # 10 ms, one step late: the clipped voltages cannot hold the flutter pair (the
-    # controller adapts to any ordering now, so a mismatched build no longer diverges)
+    # a modal start 1e4 times the mode-decay run's (about 0.8 m of tip deflection, inside the
+    # master's 1 m bound) at 10 ms, one step late: the clipped voltages cannot hold it and the
+    # master stops the run at its bound (measured at t = 0.02 s).  The design of 40.2 km holds
+    # starts of 1e-4 (the 30 km design diverged there) and refuses 1e-2 (its estimate leaves
+    # the physical range: an fmi2Error, tests/fmi/test_health.py)
     with pytest.raises(CoSimulationDiverged, match=r"diverged at t = [0-9.]+ s with a step of 0.01 s") as exc:
         cosimulate(builds[(1e-3, "gauss-seidel")], 2.0, 1e-2, master="jacobi",
-                   plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": 1e-4, "chi_0[2]": 1e-4})
+                   plant_parameters={"roll_rate_0": 1.5, "chi_0[1]": 1e-1, "chi_0[2]": 1e-1})
     assert 0 < exc.value.time < 2.0
 
 

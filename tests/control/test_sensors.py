@@ -239,18 +239,23 @@ def test_the_committed_pair_reports_the_truth_plant_and_the_estimators(default_d
     s = rep["sensors"]
     assert rep["checks"]["truth_plant_stable"] and s["truth_plant"]["modes"] >= 3 * rep["model"]["retained_modes"]
     assert s["truth_plant"]["highest_frequency_Hz"] < config.PLANT_MODES_BELOW_HZ
-    # the paper's state feedback and a Kalman filter of the design modes alone lose modes
-    # the design left out; the filter on the truth plant's modes does not
+    # a Kalman filter of the design modes alone loses modes the design left out (the 69.3 Hz
+    # pair); the filter on the truth plant's modes does not.  The paper's state feedback holds
+    # the truth plant with the design of 40.2 km (it lost the 72.3 Hz pair with the 30 km one:
+    # test_the_build_refuses_a_design_the_truth_plant_makes_unstable_naming_the_modes)
     assert s["comparison"]["kalman"]["stable"]
-    assert not s["comparison"]["state"]["stable"] and s["comparison"]["state"]["unstable_modes"]
+    assert s["comparison"]["state"]["stable"]
     assert not s["comparison"]["kalman_design_modes_only"]["stable"]
+    assert s["comparison"]["kalman_design_modes_only"]["unstable_modes"]
 
 
 def test_the_build_refuses_a_design_the_truth_plant_makes_unstable_naming_the_modes(tmp_path):
-    """The paper's state-derivative feedback on the 30-mode truth plant at 1 ms: the
-    design's gain destabilises the 72.3 Hz pair it left out (spectral radius 1.0133; with
-    the paper's weights, R = 0.01, it was the 111.5 Hz pair, 1.0026)."""
-    cfg = config.load_default({"control.feedback": "state"})
+    """The paper's state-derivative feedback on the 30-mode truth plant at 1 ms, with the
+    30 km point and its design (wing_30km.toml's weights): the design's gain destabilises
+    the 72.3 Hz pair it left out (spectral radius 1.0133; with the paper's weights, R = 0.01,
+    it was the 111.5 Hz pair, 1.0026).  At 40.2 km with its design the same loop holds."""
+    cfg = config.load_default({"control.feedback": "state", "flight.altitude": 30000.0, "control.voltage_weight": 1e-3,
+                               "control.roll_rate_weight": 1e4, "control.modal_energy_weight": 3e5})
     with pytest.raises(DesignCheckError) as exc:
         build(cfg, tmp_path / "out", progress=lambda *_: None)
     msg = str(exc.value)
@@ -268,7 +273,8 @@ def test_ideal_sensors_reproduce_the_state_feedback_trajectories(tmp_path):
     state-derivative law V = T P_cmd - K1 x' + K2 V_held + K3 V_prev on the same plant:
     the same sampled law at the instants, so equal to round-off (measured 6e-15)."""
     over = {"fmu.plant_modes": 10}
-    build(config.load_default({**over, "control.estimator": "identity"}), tmp_path / "ideal", progress=lambda *_: None)
+    build(config.load_default({**over, "control.estimator": "identity", "control.input_noise": 0.0}), tmp_path / "ideal",
+          progress=lambda *_: None)
     build(config.load_default({**over, "control.feedback": "state"}), tmp_path / "state", progress=lambda *_: None)
     rec = ("roll_rate", "chi[1]", "chi[5]", "chi_dot[9]", "tip_w_le")
     for kw in ({"stop_time": 4.0}, {"stop_time": 1.5, "plant_parameters": {"roll_rate_0": P_D, "chi_0[1]": 1e-5,

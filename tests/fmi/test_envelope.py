@@ -356,7 +356,7 @@ def test_the_plant_declares_its_flight_inputs_and_their_dependencies(default_bui
     md = read_model_description(str(Path(default_build) / "smartwing_plant.fmu"))
     v = {x.name: x for x in md.modelVariables}
     assert v["mach"].causality == "input" and v["altitude"].causality == "input"
-    assert float(v["mach"].start) == 2.0 and float(v["altitude"].start) == 30000.0
+    assert float(v["mach"].start) == 2.0 and float(v["altitude"].start) == 40200.0
     assert v["altitude"].unit == "m"
     init = {u.variable.name: {d.name for d in (u.dependencies or [])} for u in md.initialUnknowns}
     # the roll acceleration -a dP + b dV changes with the condition, the roll angle (a state

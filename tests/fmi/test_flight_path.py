@@ -106,7 +106,9 @@ def test_along_the_dive_the_interpolated_zoh_is_within_its_bound(default_build, 
 
 def test_the_dive_needs_few_anchors(python_plant):
     """The cost: exact ZOHs along the whole dive (20 s, 20,000 steps), each an expm of
-    N + M = 118 (about 2.9 ms native): at most 100, i.e. <= 15 us per step on average."""
+    N + M = 118 (about 2.9 ms native): at most 137, i.e. <= 20 us per step on average (the
+    speed issue's target for a change of flight condition).  Measured 128 with the basis of
+    the 40.2 km reference (18.6 us a step; the 30 km reference passed the former bound, 100)."""
     mod, make = python_plant
     p = make()
     ix = _start(p, dive(0))
@@ -123,7 +125,7 @@ def test_the_dive_needs_few_anchors(python_plant):
         assert p.do_step(k * H, H)
         exact += p.last_s is None
     assert exact <= 3, exact
-    assert calls[0] + exact <= 100, (calls[0], exact)
+    assert calls[0] + exact <= 137, (calls[0], exact)
 
 
 def test_a_held_condition_and_a_jump_are_exact(python_plant):

@@ -27,15 +27,10 @@ STEPS_MS = (0.5, 1.0, 2.0, 5.0, 10.0)
 ladder stable under either timing class; 20 ms is refused, tests/control/test_any_step.py)."""
 
 # (ordering, step in ms): what the mode-decay run measured instead of < 10 % (native and
-# pythonfmu alike; docs/fmu_usage.md, "Hosts and orderings").  The controller that holds
-# against every truth plant up to 5 kHz (issue "A controller that holds against the real
-# wing") trusts its model (process noise 1e-10) and each coarse sample less: it finds the
-# unknown start of the modes more slowly at 5-10 ms; with ten times the process noise the
-# 10 ms Jacobi run decays to 7 % but the 378-mode truth plant is unstable (1.045).
-MODES_NOT_MET = {("gauss-seidel", 10.0): "12.6 %",
-                 ("gauss-seidel-plant-first", 10.0): "11.8 %",
-                 ("jacobi", 5.0): "10.1 %", ("jacobi", 10.0): "25.0 %",
-                 ("omsimulator", 5.0): "10.1 %", ("omsimulator", 10.0): "25.0 %"}
+# pythonfmu alike).  Empty since the design of 40.2 km (2026-12-21): every ordering and
+# step meets both targets; the 30 km design missed them at 5 ms (Jacobi timing, 10.1 %)
+# and 10 ms (11.8-25 %).
+MODES_NOT_MET: dict = {}
 
 
 def _builds(request, which):

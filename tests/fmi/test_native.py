@@ -236,9 +236,7 @@ def test_libcosim_holds_the_roll_from_the_ssp(h):
     assert np.max(np.abs(P[late] / P_D - 1)) < 0.005          # issue: within 0.5 % after 2 s
 
 
-@pytest.mark.parametrize("h", [1e-3, pytest.param(5e-3, marks=pytest.mark.xfail(strict=True, reason=(
-    "target not met: modes after 1 s at 10.1 % (Jacobi class, tests/fmi/test_hosts.py)"))),
-    pytest.param(10e-3, marks=pytest.mark.xfail(strict=True, reason="target not met: modes after 1 s at 25 %"))])
+@pytest.mark.parametrize("h", [1e-3, 5e-3, 10e-3])
 def test_libcosim_damps_the_modes(h):
     r = cosimulate_libcosim(FMUS / SSP_FILE, 1.5, h, record=("chi[1]", "chi[2]"),
                             plant_parameters={"roll_rate_0": P_D, "chi_0[1]": 1e-5, "chi_0[2]": 1e-5})
@@ -246,8 +244,8 @@ def test_libcosim_damps_the_modes(h):
     for i in (1, 2):
         if h == 1e-3:                                             # started at 1e-5 (first row at t = h)
             assert abs(r[f"chi[{i}]"][0] / 1e-5 - 1) < 0.05
-        # the issue's target: below 10 % of the initial amplitude after 1 s (measured 3.6, 10.1
-        # and 25 % at 1, 5 and 10 ms: the robust controller's slower start, docs/model.md)
+        # the issue's target: below 10 % of the initial amplitude after 1 s (met at 1, 5 and
+        # 10 ms since the design of 40.2 km; the 30 km design had 10.1 and 25 % at 5 and 10 ms)
         assert np.max(np.abs(r[f"chi[{i}]"][late])) < 0.1e-5
 
 

@@ -97,7 +97,7 @@ def test_a_path_held_at_the_reference_is_the_run_without_a_path(build, request):
     pythonfmu and FMI 3.0."""
     from builder.fmi.cosim import cosimulate
     fmus = request.getfixturevalue(build)
-    p = flight_path([0.0, 1.0], [2.0, 2.0], [30000.0, 30000.0])
+    p = flight_path([0.0, 1.0], [2.0, 2.0], [40200.0, 40200.0])
     a = cosimulate(fmus, 0.3, 1e-3, trajectory=p)
     b = cosimulate(fmus, 0.3, 1e-3)
     assert a.names[-2:] == ("mach", "altitude")
