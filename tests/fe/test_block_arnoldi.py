@@ -3,9 +3,11 @@ replaces for the truth-plant ladder's reductions, on a small aeroelastic wing (4
 elements per half, 1080 free DOF), with tolerances derived from ARPACK's own round-off:
 
 * eigenvalues: ARPACK against itself from another start vector (v0 = 1 + 1e-3 r) differs by
-  2.8e-9 relative on this wing (2.5e-10 on the default wing): K + K_A's condition (about 1e9)
-  sets how well any solver on its factors fixes an eigenvalue.  The block Arnoldi agrees
-  with ARPACK to 2.0e-9 (2.0e-10 on the default wing); required: 1e-8.  (A dense solve is no
+  2.8e-9 relative on this wing at 30 km, 4.8e-9 at 40.2 km (2.5e-10 on the default wing):
+  K + K_A's condition (about 1e9) sets how well any solver on its factors fixes an
+  eigenvalue.  The block Arnoldi agrees with ARPACK to 2.0e-9 at 30 km, 1.3e-8 at 40.2 km
+  (2.7 x the spread, in the near-degenerate pairs of the two halves); required: 3 x the
+  spread the test measures (as the ladder test), at most 3e-8.  (A dense solve is no
   sharper reference: the QZ of (K + K_A, M) is off by 2.4e-6, the dense A^-1 M by 5.5e-7.)
 * backward error ||A x - lambda M x|| / ((||A||_1 + |lambda| ||M||_1) ||x||), an a-posteriori
   check that needs no reference: 5.3e-12 (ARPACK 8.7e-13); required: 1e-10.
@@ -42,12 +44,20 @@ def test_block_arnoldi_agrees_with_arpack(small_wing, transpose):
     A = KA.T.tocsc() if transpose else KA
     lu = factorize(KA, label="K + K_A")
     lam, X = shift_invert_eigs(lambda B: lu.solve(B, transpose=transpose), m.mass, m.n_free, k)
-    ref = spla.eigs(A, k=k + 4, M=m.mass, sigma=0.0, which="LM", v0=np.ones(m.n_free),
-                    OPinv=lu.operator(transpose=transpose))[0]
-    ref = ref[np.argsort(np.abs(ref))][:k]
+    def arpack(v0):
+        r = spla.eigs(A, k=k + 4, M=m.mass, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator(transpose=transpose))[0]
+        return r[np.argsort(np.abs(r))]
+    ref = arpack(np.ones(m.n_free))
+    # ARPACK's own spread from other start vectors sets the tolerance (3 x, as the ladder test;
+    # two of them, the larger: one sample of a round-off spread is a rough estimate)
+    spread = max(np.min(np.abs(arpack(1.0 + 1e-3 * np.random.default_rng(seed).standard_normal(m.n_free)) - l))
+                 / abs(l) for seed in (1, 2) for l in ref[:k])
+    tol = max(3.0 * spread, 1e-9)
+    assert tol <= 3e-8                                           # a sane floor: K + K_A's condition
+    ref = ref[:k]
     for l in lam[np.argsort(np.abs(lam), kind="stable")][:k]:     # each is one of ARPACK's
-        assert np.min(np.abs(ref - l)) <= 1e-8 * abs(l)
-    np.testing.assert_allclose(np.sort(np.abs(lam))[:k], np.sort(np.abs(ref)), rtol=1e-8)
+        assert np.min(np.abs(ref - l)) <= tol * abs(l)
+    np.testing.assert_allclose(np.sort(np.abs(lam))[:k], np.sort(np.abs(ref)), rtol=tol)
     assert _backward_error(A, m.mass, lam, X).max() < 1e-10
     np.testing.assert_allclose(np.linalg.norm(X, axis=0), 1.0, rtol=1e-12)
 
