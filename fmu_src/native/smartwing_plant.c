@@ -454,6 +454,22 @@ void smw_model_outputs(smw_model *m, double *values, int phase)
     }
 }
 
+/* E = expm([[A B c] h; 0]) of the current A, B, c (the augmented matrix of the ZOH with the
+   constant term c): its first N rows are [Phi Gamma]. */
+static int augmented_expm(smw_model *m, double h)
+{
+    const size_t N = m->N, K = N + m->M;
+    size_t i, j;
+    memset(m->Z, 0, K * K * sizeof(double));
+    for (i = 0; i < N; i++) {
+        for (j = 0; j < N; j++) m->Z[i * K + j] = m->A[i * N + j] * h;
+        for (j = 0; j < m->ne; j++) m->Z[i * K + N + j] = m->B[i * m->ne + j] * h;
+        m->Z[i * K + N + m->ne] = m->c[i] * h;
+    }
+    if (smw_expm(K, m->Z, m->E, m->work, m->piv)) return 1;
+    return 0;
+}
+
 /* (Phi, Gamma) for step h: from the cache, or expm of the augmented matrix. */
 static int discretise(smw_model *m, double h, const double **Phi, const double **Gam)
 {
@@ -468,13 +484,7 @@ static int discretise(smw_model *m, double h, const double **Phi, const double *
         }
     }
     dynamics(m);
-    memset(m->Z, 0, K * K * sizeof(double));
-    for (i = 0; i < N; i++) {
-        for (j = 0; j < N; j++) m->Z[i * K + j] = m->A[i * N + j] * h;
-        for (j = 0; j < m->ne; j++) m->Z[i * K + N + j] = m->B[i * m->ne + j] * h;
-        m->Z[i * K + N + m->ne] = m->c[i] * h;
-    }
-    if (smw_expm(K, m->Z, m->E, m->work, m->piv)) return 1;
+    if (augmented_expm(m, h)) return 1;
     k = m->cache_next;
     m->cache_next = (m->cache_next + 1) % CACHE;
     if (m->cache_n < CACHE) m->cache_n++;
@@ -514,19 +524,12 @@ static int zoh_at(smw_model *m, double mach, double z, double h, double *out)
 {
     const size_t N = m->N, K = N + m->M;
     double phi[TERMS];
-    size_t i, j;
     flight_basis(m, mach, z, phi);
     combine(m, T_A, phi);
     combine(m, T_B, phi);
     combine(m, T_C, phi);
     m->dyn_dirty = 1;            /* A, B, c are the anchor's now */
-    memset(m->Z, 0, K * K * sizeof(double));
-    for (i = 0; i < N; i++) {
-        for (j = 0; j < N; j++) m->Z[i * K + j] = m->A[i * N + j] * h;
-        for (j = 0; j < m->ne; j++) m->Z[i * K + N + j] = m->B[i * m->ne + j] * h;
-        m->Z[i * K + N + m->ne] = m->c[i] * h;
-    }
-    if (smw_expm(K, m->Z, m->E, m->work, m->piv)) return 1;
+    if (augmented_expm(m, h)) return 1;
     memcpy(out, m->E, N * K * sizeof(double));
     return 0;
 }
