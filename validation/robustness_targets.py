@@ -48,17 +48,18 @@ MARGIN_TARGET = (6.0, 45.0)
 
 def _lagged_loop(plant, sensors, est, loop, design, tau: float) -> np.ndarray:
     """truth_closed_loop with a first-order lag tau [s] on every voltage between the
-    controller and the plant: x_p' = A x_p + B v, v' = (u - v) / tau; the sensors read
-    C x_p + D v (v the voltage the wing sees)."""
-    from builder.control.estimator import estimator_gain, plant_system, sampled_loop_matrix
+    controller and the plant: the plant's SensorSystem augmented with the lag states,
+    x_p' = A x_p + B v, v' = (u - v) / tau, the sensors reading C x_p + D v (v the voltage
+    the wing sees), closed by sensor_loop_matrix."""
+    from builder.control.estimator import estimator_gain, plant_system, sensor_loop_matrix
     s = plant_system(plant, sensors, est)
     n, m = s.A.shape[0], s.B.shape[1]
-    A = np.block([[s.A, s.B], [np.zeros((m, n)), -np.eye(m) / tau]])
-    B = np.vstack([np.zeros((n, m)), np.eye(m) / tau])
-    C = np.hstack([s.C, s.D])
+    lagged = dataclasses.replace(s, A=np.block([[s.A, s.B], [np.zeros((m, n)), -np.eye(m) / tau]]),
+                                 B=np.vstack([np.zeros((n, m)), np.eye(m) / tau]), C=np.hstack([s.C, s.D]),
+                                 D=np.zeros_like(s.D))
     Ae, Ly, Bh = est.recursion()
     Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
-    return sampled_loop_matrix(A, B, Ae, Ly @ C, Bh, Kc, loop.K_u, loop.h, loop.master)
+    return sensor_loop_matrix(lagged, Ae, Ly, Bh, Kc, loop.K_u, loop.h, loop.master)
 
 
 def _rho(M) -> float:
@@ -79,24 +80,12 @@ def _steady_roll_error(plant, sensors, est, loop, design, dV: np.ndarray) -> flo
     return float(abs(x[0]) / plant.roll_rate)
 
 
-def _manoeuvre(plant, sensors, est, loop, design, des) -> dict:
-    from builder.control.design import REPORT_MODE_AMPLITUDE
-    from builder.control.estimator import run_loop
-    h = loop.h
-    n = 1 + 2 * plant.n_modes
-    x0 = np.zeros(n)
-    x0[0] = -plant.roll_rate
-    steps = int(round(4.0 / h))
-    r = run_loop(plant, sensors, est, loop, design, x0, steps)
-    t = np.arange(steps + 1) * h
-    V_trim = design.trim_voltage * design.roll_pattern
-    xm = np.zeros(n)
-    xm[1:3] = REPORT_MODE_AMPLITUDE
-    rm = run_loop(plant, sensors, est, loop, design, xm, int(round(1.2 / h)))
-    tm = np.arange(rm["x"].shape[0]) * h
-    return {"roll_error_after_2s": float(np.abs(r["x"][t >= 2.0, 0]).max() / plant.roll_rate),
-            "modes_after_1s": [float(np.abs(rm["x"][tm >= 1.0, 1 + i]).max() / REPORT_MODE_AMPLITUDE) for i in (0, 1)],
-            "peak_voltage_V": float(max(np.abs(r["u"] + V_trim).max(), np.abs(rm["u"] + V_trim).max()))}
+def _manoeuvre(plant, sensors, est, loop, design) -> dict:
+    """Target f on a truth plant: builder.control.report.truth_manoeuvre's roll and mode decay."""
+    from builder.control.report import truth_manoeuvre
+    roll, modes = truth_manoeuvre(plant, sensors, est, loop, design)
+    return {"roll_error_after_2s": roll["max_rate_deviation_after_2s"], "modes_after_1s": modes["envelope_after_1s"],
+            "peak_voltage_V": max(roll["peak_voltage_V"], modes["peak_voltage_V"])}
 
 
 def measure(progress=print) -> dict:
@@ -129,7 +118,7 @@ def measure(progress=print) -> dict:
             for label, plant, sm, kind in fam:
                 rho = truth_stability(plant, sm, est, loop, des.reduced)["spectral_radius"]
                 (a if kind == "family" else b)[key][m][label] = rho
-            f.setdefault(key, {})[m] = _manoeuvre(des.truth_plant, des.sensors, est, loop, des.reduced, des)
+            f.setdefault(key, {})[m] = _manoeuvre(des.truth_plant, des.sensors, est, loop, des.reduced)
         progress(f"  {key}: family worst {max(v for per in a[key].values() for v in per.values()):.6f}, "
                  f"neighbourhood worst {max(v for per in b[key].values() for v in per.values()):.6f}")
     out["a_family"], out["b_neighbourhood"], out["f_manoeuvre"] = a, b, f

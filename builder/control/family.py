@@ -86,14 +86,18 @@ def perturbed_plant(param: ParametricModel, plant: ReducedModel, kind: str, valu
     raise ValueError(f"kind: {kind!r}; one of 'stiffness', 'mass', 'damping', 'actuation'")
 
 
+def moved_specs(cfg: WingConfig, shift: float) -> tuple:
+    """The case's [[sensors]] with every accelerometer moved by `shift` [m] in x and outboard
+    in y, clipped to the wing (the other kinds as they are)."""
+    return tuple(dataclasses.replace(s, x=min(max(s.x + shift, 0.0), cfg.geometry.chord),
+                                     y=float(np.clip(s.y + np.sign(s.y) * shift, -cfg.geometry.semi_span,
+                                                     cfg.geometry.semi_span)))
+                 if s.kind == "accelerometer" else s for s in cfg.sensors)
+
+
 def moved_sensors(cfg: WingConfig, model, shift: float) -> SensorModel:
-    """The case's sensors with every accelerometer moved by `shift` [m] in x and outboard in
-    y (clipped to the wing), rows taken on the nominal wing."""
-    moved = tuple(dataclasses.replace(s, x=min(max(s.x + shift, 0.0), cfg.geometry.chord),
-                                      y=float(np.clip(s.y + np.sign(s.y) * shift, -cfg.geometry.semi_span,
-                                                      cfg.geometry.semi_span)))
-                  if s.kind == "accelerometer" else s for s in cfg.sensors)
-    return sensor_model(dataclasses.replace(cfg, sensors=moved), model)
+    """The SensorModel of moved_specs, rows taken on the nominal wing `model`."""
+    return sensor_model(dataclasses.replace(cfg, sensors=moved_specs(cfg, shift)), model)
 
 
 def projected_family(cfg: WingConfig, model, param: ParametricModel, plant: ReducedModel,

@@ -13,7 +13,8 @@ import numpy as np
 from ..aero.aeroelastic import AeroelasticModel
 from ..config import WingConfig
 from ..errors import ModelError
-from .design import (REPORT_MANOEUVRE_S, REPORT_MODE_AMPLITUDE, ControllerDesign, Spillover, closed_loop_response, mode_start, multiloop_margins,
+from .design import (REPORT_MANOEUVRE_S, REPORT_MODE_AMPLITUDE, ControllerDesign, Spillover, closed_loop_response, estimator_at,
+                     loop_for, mode_start, multiloop_margins,
                      noise_tradeoff, return_difference, robustness, robustness_summary, roll_start)
 from .estimator import truth_stability
 from .family import family_stability
@@ -105,7 +106,6 @@ def family_report(cfg: WingConfig, model: AeroelasticModel, design: ControllerDe
     """The loop at [fmu] step_size, both timing classes, on the projected wing family and the
     flight neighbourhood (builder.control.family; the full rebuilds are validation case
     parametric_robustness)."""
-    from .design import estimator_at, loop_for
     h = cfg.fmu.step_size
     est = estimator_at(cfg, design, h)
     loops = {m: loop_for(cfg, design, h, m, est) for m in ("gauss-seidel", "jacobi")}
@@ -182,7 +182,6 @@ def sensor_report(design: ControllerDesign) -> dict:
     observability of the design modes, the estimator's steady error of the roll rate, the
     truth-plant loop (spectral radius, unstable modes), the estimator comparison and,
     with sensors, the noise-free manoeuvre and mode decay on the truth plant."""
-    from .estimator import run_loop
     sensors, plant, loop, est = design.sensors, design.truth_plant, design.loop, design.estimator
     h = loop.h
     rep = {"feedback": design.feedback,
@@ -205,26 +204,34 @@ def sensor_report(design: ControllerDesign) -> dict:
                             "process_noise": est.process_noise,
                             "roll_rate_error_std_rad_per_s": float(np.sqrt(est.error_covariance[0, 0]))}
         rep["noise_response"] = noise_response(plant, sensors, est, loop, design.reduced)
-        n_p = plant.n_modes
-        steps = int(round(REPORT_MANOEUVRE_S / h))
-        x0 = np.zeros(1 + 2 * n_p)
-        x0[0] = -red.roll_rate
-        roll = run_loop(plant, sensors, est, loop, red, x0, steps)
-        x0m = np.zeros(1 + 2 * n_p)
-        x0m[1:3] = REPORT_MODE_AMPLITUDE
-        modes = run_loop(plant, sensors, est, loop, red, x0m, int(round(1.2 / h)))
-        t = np.arange(steps + 1) * h
-        tm = np.arange(modes["x"].shape[0]) * h
-        V_trim = red.trim_voltage * red.roll_pattern
-        rep["truth_manoeuvre"] = {
-            "max_rate_deviation_after_2s": float(np.max(np.abs((roll["x"][t >= 2.0, 0] + red.roll_rate)
-                                                               / red.roll_rate - 1))),
-            "peak_voltage_V": float(np.abs(roll["u"] + V_trim).max())}
-        rep["truth_mode_decay"] = {
-            "envelope_after_1s": [float(np.abs(modes["x"][tm >= 1.0, 1 + i]).max() / REPORT_MODE_AMPLITUDE)
-                                  for i in (0, 1)],
-            "peak_voltage_V": float(np.abs(modes["u"] + V_trim).max())}
+        rep["truth_manoeuvre"], rep["truth_mode_decay"] = truth_manoeuvre(plant, sensors, est, loop, red)
     return rep
+
+
+def truth_manoeuvre(plant, sensors, est, loop, design_model) -> tuple[dict, dict]:
+    """The noise-free manoeuvre on a truth plant as the FMUs run it (run_loop): the roll from
+    rest over REPORT_MANOEUVRE_S (max |P/P_d - 1| after 2 s, peak voltage) and the mode decay
+    from chi_1 = chi_2 = REPORT_MODE_AMPLITUDE at the trimmed roll over 1.2 s (each mode's
+    envelope after 1 s against its start, peak voltage)."""
+    from .estimator import run_loop
+    h, red = loop.h, design_model
+    n = 1 + 2 * plant.n_modes
+    steps = int(round(REPORT_MANOEUVRE_S / h))
+    x0 = np.zeros(n)
+    x0[0] = -red.roll_rate
+    roll = run_loop(plant, sensors, est, loop, red, x0, steps)
+    x0m = np.zeros(n)
+    x0m[1:3] = REPORT_MODE_AMPLITUDE
+    modes = run_loop(plant, sensors, est, loop, red, x0m, int(round(1.2 / h)))
+    t = np.arange(steps + 1) * h
+    tm = np.arange(modes["x"].shape[0]) * h
+    V_trim = red.trim_voltage * red.roll_pattern
+    return ({"max_rate_deviation_after_2s": float(np.max(np.abs((roll["x"][t >= 2.0, 0] + red.roll_rate)
+                                                                / red.roll_rate - 1))),
+             "peak_voltage_V": float(np.abs(roll["u"] + V_trim).max())},
+            {"envelope_after_1s": [float(np.abs(modes["x"][tm >= 1.0, 1 + i]).max() / REPORT_MODE_AMPLITUDE)
+                                   for i in (0, 1)],
+             "peak_voltage_V": float(np.abs(modes["u"] + V_trim).max())})
 
 
 def failed_checks(rep: dict) -> list[str]:

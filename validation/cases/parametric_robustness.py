@@ -33,6 +33,7 @@ import numpy as np
 from builder.aero.aeroelastic import build_aeroelastic
 from builder.control.design import design_controller, loop_for, truth_and_design
 from builder.control.estimator import truth_margins, truth_stability
+from builder.control.family import moved_specs
 from builder.control.margins import alpha_for
 from builder.control.sensors import sensor_model
 
@@ -75,11 +76,7 @@ def perturbations(cfg, fast: bool):
         out.append((f"damping {100 * r:g} %", dataclasses.replace(cfg, damping=dataclasses.replace(
             cfg.damping, ratio=r)), None))
     for dx in (5e-3, -5e-3):
-        moved = tuple(dataclasses.replace(s, x=min(max(s.x + dx, 0.0), cfg.geometry.chord),
-                                          y=float(np.clip(s.y + np.sign(s.y) * dx, -cfg.geometry.semi_span,
-                                                          cfg.geometry.semi_span)))
-                      if s.kind == "accelerometer" else s for s in cfg.sensors)
-        out.append((f"sensors moved {dx * 1e3:+g} mm", cfg, {"specs": moved}))
+        out.append((f"sensors moved {dx * 1e3:+g} mm", cfg, {"specs": moved_specs(cfg, dx)}))
     for g in (1.05, 0.95):
         out.append((f"sensor gains x {g:g}", cfg, {"gain": g}))
     if fast:
