@@ -193,6 +193,12 @@ def test_reduction_control_and_damping_defaults():
     ("control", "phase_margin_floor_deg", 95.0, "89"),
     ("control", "input_noise", -0.1, "[0,"),
     ("control", "input_noise", float("nan"), "finite"),
+    ("control", "modal_energy_scale", [1.0] * 9, "9 values given"),
+    ("control", "modal_energy_scale", [0.0], "(0, 1e6]"),
+    ("control", "modal_energy_scale", 2.0, "a list of"),
+    ("control", "process_noise_scale", [1.0] * 10, "10 values given"),
+    ("control", "process_noise_scale", [float("inf")], "(0, 1e6]"),
+    ("control", "process_noise_scale", [True] * 5, "a list of"),
 ])
 def test_bad_reduction_control_damping(default_dict, table, key, value, words):
     default_dict.setdefault(table, {})[key] = value

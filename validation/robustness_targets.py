@@ -26,6 +26,7 @@ g. the roll-rate noise at 1 ms with the configured sensor noise (<= 2 % of the c
    the voltages' noise.
 
     python -m validation.robustness_targets          # validation/report/robustness_targets.json; ~15 min on a busy 2-core VM
+    python -m validation.robustness_targets --case FILE --out FILE.json   # another case file (a candidate design)
 """
 
 from __future__ import annotations
@@ -88,7 +89,7 @@ def _manoeuvre(plant, sensors, est, loop, design) -> dict:
             "peak_voltage_V": max(roll["peak_voltage_V"], modes["peak_voltage_V"])}
 
 
-def measure(progress=print) -> dict:
+def measure(progress=print, case=None) -> dict:
     from builder import config
     from builder.aero.aeroelastic import build_aeroelastic
     from builder.control.design import design_controller, loop_for, robustness, truth_and_design
@@ -97,7 +98,7 @@ def measure(progress=print) -> dict:
     from builder.control.sensors import sensor_model
     from validation.flight_point_study import _family
     t0 = time.time()
-    cfg = config.load_default()
+    cfg = config.load_default() if case is None else config.load(case)
     model = build_aeroelastic(cfg)
     des = design_controller(cfg, model, ladder=True)
     progress(f"design and ladder {time.time() - t0:.0f} s")
@@ -186,9 +187,16 @@ def measure(progress=print) -> dict:
 
 
 def main(argv=None) -> int:
-    out = measure()
-    OUT.write_text(json.dumps(out, indent=1) + "\n")
-    print(f"wrote {OUT} ({out['wall_time_s']:.0f} s)")
+    import argparse
+    ap = argparse.ArgumentParser(prog="python -m validation.robustness_targets")
+    ap.add_argument("--case", default=None, help="a wing case file (default: the default wing)")
+    ap.add_argument("--out", default=str(OUT), help=f"the JSON written (default {OUT})")
+    a = ap.parse_args(argv)
+    out = measure(case=a.case)
+    if a.case is not None:
+        out["command"] += f" --case {a.case}"
+    Path(a.out).write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {a.out} ({out['wall_time_s']:.0f} s)")
     return 0
 
 

@@ -209,6 +209,14 @@ class ControlSpec:
                                   paper's cost (0: the paper's); raises the loop gain where
                                   the paper's minimum-energy weights leave the disk margin at
                                   about 0.6 (docs/model.md, "Margins")
+    modal_energy_scale          : () or one factor per design mode (n_modes values > 0): the
+                                  modal-energy weight of mode i is modal_energy_weight x
+                                  modal_energy_scale[i] (the multi-model synthesis's structured
+                                  weights, validation/multimodel_synthesis.py; (): all 1)
+    process_noise_scale         : () or 1 + n_modes factors > 0: the Kalman filter's process
+                                  noise on the roll acceleration and on each design mode's
+                                  acceleration is process_noise x the factor (the modes of the
+                                  truth plant above the design's keep process_noise; (): all 1)
     gain_margin_floor_db, phase_margin_floor_deg : the build refuses a design whose disk
                                   margins (balanced, skew 0) on the largest truth plant, at the
                                   design step under either timing class, are below these
@@ -229,6 +237,8 @@ class ControlSpec:
     modal_energy_weight: float = 0.0
     gain_margin_floor_db: float = 6.0
     phase_margin_floor_deg: float = 45.0
+    modal_energy_scale: tuple = ()
+    process_noise_scale: tuple = ()
 
 
 LAWS = ("sampled", "continuous")

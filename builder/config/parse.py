@@ -219,7 +219,7 @@ def from_dict(data: dict, source: str = "<dict>") -> WingConfig:
     aero = _parse_aero(_table(data, "aero", problems), problems)
     roll = _parse_roll(_table(data, "roll", problems), [e for e in electrodes if e.grounded is False], problems)
     reduction = _parse_reduction(_table(data, "reduction", problems), problems)
-    control = _parse_control(_table(data, "control", problems), problems)
+    control = _parse_control(_table(data, "control", problems), problems, reduction.n_modes)
     damping = _parse_damping(_table(data, "damping", problems), problems)
     fmu = _parse_fmu(_table(data, "fmu", problems), problems)
     if reduction is not None and fmu.plant_modes and fmu.plant_modes < reduction.n_modes:
@@ -439,11 +439,27 @@ def _parse_reduction(r: dict, problems: list[Problem]) -> ReductionSpec:
     return ReductionSpec(n if n is not None else d.n_modes, sc)
 
 
-def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
+def _factors(c: dict, key: str, count: int, what: str, problems: list[Problem]) -> tuple:
+    """() or `count` finite factors in (0, 1e6] of [control] key (one per `what`)."""
+    if key not in c:
+        return ()
+    v = c[key]
+    ok = (isinstance(v, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
+          and all(math.isfinite(x) and 0.0 < x <= 1e6 for x in v))
+    if not ok:
+        problems.append(Problem(f"control.{key}", v, f"a list of {count} factors in (0, 1e6] ({what}) is required"))
+        return ()
+    if len(v) != count:
+        problems.append(Problem(f"control.{key}", v, f"{len(v)} values given; {count} required ({what})"))
+        return ()
+    return tuple(float(x) for x in v)
+
+
+def _parse_control(c: dict, problems: list[Problem], n_modes: int = 10) -> ControlSpec:
     d = ControlSpec()
     keys = ("roll_weight", "modal_velocity_weight", "modal_acceleration_weight", "voltage_weight", "field_limit")
     extra = ("roll_rate_weight", "modal_energy_weight", "gain_margin_floor_db", "phase_margin_floor_deg",
-             "input_noise")
+             "input_noise", "modal_energy_scale", "process_noise_scale")
     _unknown_keys(c, "control", keys + ("law", "feedback", "estimator", "process_noise") + extra, problems)
     units = {"roll_weight": "(rad/s^2)^-2", "modal_velocity_weight": "s^2", "modal_acceleration_weight": "s^4",
              "voltage_weight": "V^-2", "field_limit": "V/m"}
@@ -472,6 +488,10 @@ def _parse_control(c: dict, problems: list[Problem]) -> ControlSpec:
         problems.append(Problem("control.input_noise", more["input_noise"],
                                 "0 unless estimator = 'kalman' (the modal and identity estimators have no "
                                 "voltage-noise model)"))
+    more["modal_energy_scale"] = _factors(c, "modal_energy_scale", n_modes,
+                                          "one per design mode, [reduction] n_modes", problems)
+    more["process_noise_scale"] = _factors(c, "process_noise_scale", n_modes + 1,
+                                           "the roll, then one per design mode: 1 + [reduction] n_modes", problems)
     return ControlSpec(**vals, law=law or d.law, feedback=feedback or d.feedback, estimator=estimator or d.estimator,
                        process_noise=qw if qw is not None else d.process_noise, **more)
 

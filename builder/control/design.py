@@ -120,8 +120,20 @@ def state_weight(cfg: WingConfig, reduced: ReducedModel) -> np.ndarray:
     The paper's weights alone are the minimum-energy design: they mirror the flutter pair and
     leave the disk margin at about 0.6 (docs/model.md, "Margins")."""
     c, n = cfg.control, reduced.n_modes
-    return np.diag(np.concatenate([[c.roll_rate_weight], c.modal_energy_weight * np.abs(reduced.eigenvalues),
-                                   np.full(n, c.modal_energy_weight)]))
+    w = c.modal_energy_weight * design_mode_factors(c.modal_energy_scale, n, "modal_energy_scale")
+    return np.diag(np.concatenate([[c.roll_rate_weight], w * np.abs(reduced.eigenvalues), w]))
+
+
+def design_mode_factors(scale: tuple, n: int, field: str, lead: int = 0) -> np.ndarray:
+    """(lead + n,) the [control] factors `field` (module docstring of builder.config.case), all 1
+    when none are given; ModelError when their number is not the design model's (a complex
+    pair that [reduction] n_modes cuts is completed: one more mode)."""
+    if not scale:
+        return np.ones(lead + n)
+    if len(scale) != lead + n:
+        raise ModelError(f"control.{field}: {len(scale)} factors given; the design model has {n} modes, so "
+                         f"{lead + n} are required")
+    return np.asarray(scale, dtype=float)
 
 
 PLANT_PROBE_MODES = 34
@@ -207,8 +219,7 @@ def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, t
     est = obs = None
     if cfg.control.feedback == "sensors":
         obs = check_observable(red, sensors, h)
-        est = make_estimator(cfg.control.estimator, plant, red, sensors, h, cfg.control.process_noise,
-                             input_noise=cfg.control.input_noise)
+        est = case_estimator(cfg, plant, red, sensors, h)
     return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap, plant, sensors, est,
                             truth_stability(plant, sensors, est, loop, red), obs, Qx, steps or None)
 
@@ -268,7 +279,8 @@ def _design_digest(cfg: WingConfig, des: ControllerDesign) -> str:
     for a in arrays:
         d.update(np.ascontiguousarray(a).tobytes())
     c = cfg.control
-    d.update(repr((cfg.fmu.step_size, c.law, c.estimator, c.process_noise, c.input_noise, cfg.sensors)).encode())
+    d.update(repr((cfg.fmu.step_size, c.law, c.estimator, c.process_noise, c.input_noise, c.modal_energy_scale,
+                   c.process_noise_scale, cfg.sensors)).encode())
     return d.hexdigest()
 
 
@@ -277,8 +289,18 @@ def estimator_at(cfg: WingConfig, des: ControllerDesign, h: float) -> Estimator 
     None for state feedback."""
     if des.estimator is None:
         return None
-    return make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
-                          cfg.control.process_noise, input_noise=cfg.control.input_noise)
+    return case_estimator(cfg, des.truth_plant, des.reduced, des.sensors, h)
+
+
+def case_estimator(cfg: WingConfig, plant: ReducedModel, design: ReducedModel, sensors: SensorModel, h: float,
+                   process_noise: float | None = None) -> Estimator:
+    """The estimator of [control] (estimator, process_noise, input_noise, process_noise_scale) on
+    the truth plant `plant` for the design model `design` at step h: the one path of the
+    build, the envelope map and the noise trade-off (process_noise: another q than the case's)."""
+    c = cfg.control
+    scale = design_mode_factors(c.process_noise_scale, design.n_modes, "process_noise_scale", lead=1)
+    return make_estimator(c.estimator, plant, design, sensors, h, c.process_noise if process_noise is None
+                          else process_noise, input_noise=c.input_noise, noise_scale=scale)
 
 
 def loop_for(cfg: WingConfig, des: ControllerDesign, h: float, timing: str, est: Estimator | None = None):
@@ -436,7 +458,7 @@ def noise_tradeoff(cfg: WingConfig, des: ControllerDesign) -> dict:
         c = replace(cfg.control, roll_rate_weight=wP, process_noise=q)
         Qx = state_weight(replace(cfg, control=c), red)
         loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, cfg.fmu.master, Qx)
-        est = make_estimator(cfg.control.estimator, plant, red, des.sensors, h, q, input_noise=c.input_noise)
+        est = case_estimator(cfg, plant, red, des.sensors, h, process_noise=q)
         nr = noise_response(plant, des.sensors, est, loop, red)
         x = run_loop(plant, des.sensors, est, loop, red, x0, steps)["x"]
         return {"roll_rate_weight": wP, "process_noise": q, "roll_rate_std_rad_per_s": nr["roll_rate_std_rad_per_s"],

@@ -28,8 +28,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..config import MASTERS, EnvelopeSpec, WingConfig
-from .design import _whole, state_weight, weights
-from .estimator import make_estimator, truth_margins, truth_stability
+from .design import _whole, case_estimator, state_weight, weights
+from .estimator import truth_margins, truth_stability
 from .margins import alpha_for
 from .parametric import ParametricModel, flight_condition, flight_parameters, flutter_boundary
 from .rss import rss_lqr
@@ -85,8 +85,7 @@ def design_point(cfg: WingConfig, par: ParametricModel, sensors: SensorModel, ma
     Qx = state_weight(cfg, design)
     rss = rss_lqr(A, B, Q, R, Qx)
     h = cfg.fmu.step_size
-    est = make_estimator(cfg.control.estimator, plant, design, sensors, h, cfg.control.process_noise,
-                         input_noise=cfg.control.input_noise)
+    est = case_estimator(cfg, plant, design, sensors, h)
     floor = alpha_for(cfg.control.gain_margin_floor_db, cfg.control.phase_margin_floor_deg)
     row = {"mach": float(mach), "altitude_m": float(altitude), "dynamic_pressure_Pa": fl.dynamic_pressure,
            "theta_K_Pa": float(flight_parameters(fl)[0]), "trim_voltage_V": float(design.trim_voltage),

@@ -102,16 +102,23 @@ class Estimator:
         return ILC @ self.Phi, self.L, ILC @ self.Gamma - self.L @ self.D
 
 
-def process_intensity(system: SensorSystem, n: int, q: float, sensors: SensorModel) -> np.ndarray:
+def process_intensity(system: SensorSystem, n: int, q: float, sensors: SensorModel, scale=()) -> np.ndarray:
     """Q_c (N, N) of the filter's model: white roll and modal accelerations of PSD q
-    (module docstring) and each filtered sensor's white noise through its low-pass,
-    B_noise diag(N_i^2 / 2) B_noise^T (a density N_i one-sided: the intensity N_i^2 / 2 whose
-    average over a hold h has the variance N_i^2 / (2 h) of the sampled noise)."""
+    (module docstring), the roll's and the first len(scale) - 1 modes' times the factors of
+    `scale` ([control] process_noise_scale: the roll, then the design modes), and each
+    filtered sensor's white noise through its low-pass, B_noise diag(N_i^2 / 2) B_noise^T (a
+    density N_i one-sided: the intensity N_i^2 / 2 whose average over a hold h has the
+    variance N_i^2 / (2 h) of the sampled noise)."""
     nx = system.n_states
     G = np.zeros((nx, 1 + n))
     G[0, 0] = 1.0
     G[1 + n:1 + 2 * n, 1:] = np.eye(n)
-    Qc = q * (G @ G.T) + system.B_noise @ np.diag(sensors.noise_density ** 2 / 2.0) @ system.B_noise.T
+    f = np.ones(1 + n)
+    if len(scale):
+        if len(scale) > 1 + n:
+            raise ValueError(f"process_noise_scale: {len(scale)} factors for a filter model of {n} modes")
+        f[:len(scale)] = scale
+    Qc = q * ((G * f) @ G.T) + system.B_noise @ np.diag(sensors.noise_density ** 2 / 2.0) @ system.B_noise.T
     return 0.5 * (Qc + Qc.T)
 
 
@@ -199,20 +206,21 @@ def _noise_cov(density: np.ndarray, std: np.ndarray, h: float) -> np.ndarray:
 
 
 def kalman_filter(model: ReducedModel, sensors: SensorModel, h: float, process_noise: float,
-                  decay_rate: float = 0.0, input_noise: float = 0.0) -> Estimator:
+                  decay_rate: float = 0.0, input_noise: float = 0.0, noise_scale=()) -> Estimator:
     """The steady-state Kalman filter on every mode of `model` and the sensors' low-passes
     (module docstring).  decay_rate sigma [1/s] >= 0: every error eigenvalue inside
     |z| < exp(-sigma h) (_kalman_gain's prescribed degree of stability; 0: the plain filter);
     input_noise q_u [V^2/Hz] >= 0: white noise of intensity q_u on the voltages added to the
     model's process noise, Q_c += q_u B B^T (loop-transfer recovery at the plant input, Doyle
-    and Stein 1979; 0: none)."""
+    and Stein 1979; 0: none); noise_scale: process_intensity's factors on the roll and the
+    design modes ([control] process_noise_scale)."""
     if not (decay_rate >= 0.0 and np.isfinite(decay_rate)):
         raise ValueError(f"decay_rate: {decay_rate} 1/s given; a finite value >= 0 required")
     if not (input_noise >= 0.0 and np.isfinite(input_noise)):
         raise ValueError(f"input_noise: {input_noise} V^2/Hz given; a finite value >= 0 required")
     system = sensor_system(model, sensors)
     Phi, Gam = zoh(system.A, system.B, h)
-    Qc = process_intensity(system, model.n_modes, process_noise, sensors)
+    Qc = process_intensity(system, model.n_modes, process_noise, sensors, noise_scale)
     if input_noise:
         Qc = Qc + input_noise * (system.B @ system.B.T)
     density, std = sample_noise(sensors)
@@ -223,7 +231,8 @@ def kalman_filter(model: ReducedModel, sensors: SensorModel, h: float, process_n
                      process_noise, prior_covariance=P0, process_intensity=Qc, sample_noise=(density, std))
 
 
-def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_noise: float) -> Estimator:
+def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_noise: float,
+                 noise_scale=()) -> Estimator:
     """Spatial modal filter + Kalman filter of the design modes (module docstring)."""
     n = design.n_modes
     acc = np.flatnonzero(sensors.accelerometers)
@@ -246,7 +255,7 @@ def modal_filter(design: ReducedModel, sensors: SensorModel, h: float, process_n
     density, std = sample_noise(sensors)
     R = _noise_cov(density, std, h)
     Rz = M @ R @ M.T
-    Qc = process_intensity(system, n, process_noise, sensors)
+    Qc = process_intensity(system, n, process_noise, sensors, noise_scale)
     Lz, Pf = _kalman_gain(Phi, M @ C, _process_noise(system.A, Qc, h), 0.5 * (Rz + Rz.T))
     J, P0 = _first_prior(design, system, C, R)
     return Estimator("modal", n, h, Phi, Gam, C, D, off, Lz @ M, J, Pf, process_noise, prior_covariance=P0,
@@ -289,13 +298,13 @@ def plant_system(plant: ReducedModel, sensors: SensorModel | None, est: Estimato
 
 
 def make_estimator(kind: str, plant: ReducedModel, design: ReducedModel, sensors: SensorModel, h: float,
-                   process_noise: float, input_noise: float = 0.0) -> Estimator:
+                   process_noise: float, input_noise: float = 0.0, noise_scale=()) -> Estimator:
     if kind == "identity":
         return identity_estimator(design, h)
     if kind == "kalman":
-        return kalman_filter(plant, sensors, h, process_noise, input_noise=input_noise)
+        return kalman_filter(plant, sensors, h, process_noise, input_noise=input_noise, noise_scale=noise_scale)
     if kind == "modal":
-        return modal_filter(design, sensors, h, process_noise)
+        return modal_filter(design, sensors, h, process_noise, noise_scale)
     raise ValueError(f"estimator: {kind!r}; one of 'kalman', 'modal', 'identity'")
 
 

@@ -22,7 +22,8 @@ import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
 
-from builder.control.estimator import kalman_filter, make_estimator, run_loop
+from builder.control.design import case_estimator
+from builder.control.estimator import kalman_filter, run_loop
 from builder.control.sampled import sampled_design
 from builder.fmi.cosim import MODE_AMPLITUDE, cosimulate
 from builder.fmi.interface import CONTROLLER_FILE
@@ -94,8 +95,7 @@ def test_the_fmu_designs_itself_for_a_step_it_was_not_built_for(request, design,
     fmus = request.getfixturevalue("default_build" if backend == "native" else "python_build")
     A, B = des.reduced.state_matrices()
     loop = sampled_design(A, B, des.rss.Q, des.rss.R, h, "gauss-seidel", des.state_weight)
-    est = make_estimator(cfg.control.estimator, des.truth_plant, des.reduced, des.sensors, h,
-                         cfg.control.process_noise, input_noise=cfg.control.input_noise)
+    est = case_estimator(cfg, des.truth_plant, des.reduced, des.sensors, h)
     n = des.truth_plant.n_modes
     x0 = np.zeros(1 + 2 * n)
     x0[1] = x0[2] = MODE_AMPLITUDE

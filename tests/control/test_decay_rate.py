@@ -80,3 +80,32 @@ def test_bad_design_knobs_are_refused_by_name(field, value):
     cfg, _, des = wing_design(False)
     with pytest.raises(ValueError, match=field):
         kalman_filter(des.truth_plant, des.sensors, 1e-3, 1e-10, **{field: value})
+
+
+def test_structured_weights_are_the_scalar_weights_where_they_agree():
+    """[control] modal_energy_scale and process_noise_scale (the multi-model synthesis's
+    structured weights): all factors c is the scalar weight times c, exactly (the same
+    matrices in the same order), and a factor on one mode changes that mode's entries only."""
+    import dataclasses
+    from builder.control.design import case_estimator, state_weight
+    from validation.common import wing_design
+    cfg, _, des = wing_design(False)
+    n, h = des.reduced.n_modes, cfg.fmu.step_size
+    c = cfg.control
+    scaled = dataclasses.replace(cfg, control=dataclasses.replace(c, modal_energy_scale=(2.0,) * n,
+                                                                  process_noise_scale=(3.0,) * (n + 1)))
+    scalar = dataclasses.replace(cfg, control=dataclasses.replace(c, modal_energy_weight=2.0 * c.modal_energy_weight))
+    assert np.array_equal(state_weight(scaled, des.reduced), state_weight(scalar, des.reduced))
+    one = dataclasses.replace(cfg, control=dataclasses.replace(
+        c, modal_energy_scale=(1.0,) * (n - 1) + (5.0,), process_noise_scale=(1.0,) * n + (7.0,)))
+    d = np.diag(state_weight(one, des.reduced)) / np.diag(state_weight(cfg, des.reduced))
+    want = np.ones(1 + 2 * n)
+    want[[n, 2 * n]] = 5.0
+    np.testing.assert_allclose(d, want, rtol=1e-15)
+    q0 = case_estimator(cfg, des.truth_plant, des.reduced, des.sensors, h).process_intensity
+    q1 = case_estimator(one, des.truth_plant, des.reduced, des.sensors, h).process_intensity
+    ne = des.truth_plant.n_modes
+    diff = np.argwhere(q1 != q0)
+    # the process noise of mode n sits on chi'_n: state 1 + ne + n - 1; the sensors' terms are untouched
+    assert {tuple(i) for i in diff} == {(ne + n, ne + n)}
+    assert q1[ne + n, ne + n] - q0[ne + n, ne + n] == pytest.approx(6.0 * c.process_noise, rel=1e-12)
