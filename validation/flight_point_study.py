@@ -24,6 +24,7 @@ that trusts one model reaches.
 
     python -m validation.flight_point_study     # validation/report/flight_point_study.{json,png}; ~24 min on a busy 2-core VM
     python -m validation.flight_point_study --plot-only    # the figure again from the JSON
+    python -m validation.flight_point_study --margins      # the actuation-margin panel (flight_point_margins.json; ~3 min)
     python -m validation.flight_point_study --regulator-margin [ALT]   # the regulator's own return difference
     python -m validation.flight_point_study --ltr [ALT]    # loop-transfer recovery on the 14 wings (default 36.5 km)
 """
@@ -149,6 +150,38 @@ def altitude_point(altitude: float, progress=print) -> dict:
     return row
 
 
+MARGINS_OUT = OUT / "flight_point_margins.json"
+
+
+def margin_curve(altitudes=ALTITUDES, progress=print) -> list:
+    """The disk margins of every DESIGNS entry on the nominal truth plant at each altitude
+    (1 ms, both classes; builder.control.estimator.truth_margins): the smallest over every
+    break and the actuation's (both electrodes at once), the worst class.  No family
+    rebuilds: about 30 s an altitude."""
+    from builder.control.estimator import truth_margins
+    from builder.control.parametric import flutter_boundary, parametric_model
+    rows = []
+    for z in altitudes:
+        cfg, model, des = _at(z)
+        q_F = flutter_boundary(parametric_model(model, des.truth_plant), cfg.flight)[0]
+        row = {"altitude_m": z, "q_over_q_F": cfg.flight.dynamic_pressure / q_F, "designs": {}}
+        for name, spec in DESIGNS.items():
+            try:
+                loops = _designed(cfg, des, spec, cfg.fmu.step_size)
+            except ArithmeticError as exc:
+                row["designs"][name] = {"error": str(exc)}
+                continue
+            mm = {m: truth_margins(des.truth_plant, des.sensors, est, loop, des.reduced)["margins"]
+                  for m, (loop, est) in loops.items()}
+            worst = min(((m, k, v["alpha"]) for m, d in mm.items() for k, v in d.items()), key=lambda t: t[2])
+            row["designs"][name] = {"alpha_min": worst[2], "alpha_min_break": f"{worst[1]} / {worst[0]}",
+                                    "alpha_actuation_all": min(d["actuation_all"]["alpha"] for d in mm.values())}
+        progress(f"  {z / 1e3:g} km: " + ", ".join(f"{n} {d.get('alpha_actuation_all', float('nan')):.3f}"
+                                                 for n, d in row["designs"].items()))
+        rows.append(row)
+    return sorted(rows, key=lambda r: r["q_over_q_F"])
+
+
 LTR_INPUT_NOISE = (1e-2, 1.0, 1e2)
 """q_u [V^2/Hz] of the loop-transfer-recovery sweep (--ltr): the filter's process noise
 q_u B B^T on the voltages, with the case file's process noise and 1e-7."""
@@ -200,12 +233,14 @@ def ltr_sweep(altitude: float, progress=print) -> list:
     return rows
 
 
-def plot(rows: list, path) -> None:
+def plot(rows: list, path, margins: list | None = None) -> None:
+    """The two panels of the radius and the stable count against q / q_F; with `margins`
+    (margin_curve's rows) a third: the actuation margin of the designs."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     x = [r["q_over_q_F"] for r in rows]
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, ax = plt.subplots(1, 3 if margins else 2, figsize=(16 if margins else 11, 4.2))
     for key, style, lab in (("nominal", "o-", "nominal LQG (case file)"),):
         ax[0].plot(x, [r["designs"][key]["family_worst"] for r in rows], style, label=lab)
     ax[0].plot(x, [r["designs"][r["best_retune"]]["family_worst"] for r in rows], "s-",
@@ -227,6 +262,29 @@ def plot(rows: list, path) -> None:
     ax[1].set_ylabel("stable loops of 28 (14 wings x 2 timing classes)")
     ax[1].set_title("Stable members of the family")
     ax[1].legend(fontsize=7)
+    if margins:
+        xm = [r["q_over_q_F"] for r in margins]
+        best = {r["altitude_m"]: r["best_retune"] for r in rows}
+        ax[2].plot(xm, [r["designs"]["nominal"].get("alpha_actuation_all", np.nan) for r in margins], "o-",
+                   label="nominal LQG (30 km case file)")
+        ax[2].plot(xm, [r["designs"].get(best.get(r["altitude_m"], "retune_a"), {}).get("alpha_actuation_all", np.nan)
+                        for r in margins], "s-", label="best LQG retune (as the left panel)")
+        ax[2].plot(xm, [r["designs"]["retune_a"].get("alpha_actuation_all", np.nan) for r in margins], "^:",
+                   label="retune_a (the shipped design at 40.2 km)")
+        synth = OUT / "multimodel_synthesis.json"
+        at = [r for r in margins if r["altitude_m"] == 40200.0]
+        if synth.exists() and at:
+            a = json.loads(synth.read_text())["best"]["alpha"]
+            ax[2].plot([at[0]["q_over_q_F"]], [min(v for k, v in a.items() if k.startswith("actuation_all/"))], "*",
+                       ms=12, color="C3", label="multi-model synthesis (validation/multimodel_synthesis.py)")
+        from builder.control.margins import alpha_for
+        for db, deg, ls, lab in ((6.0, 45.0, "-", "6 dB / 45 deg (MIL-F-9490D)"), (3.0, 20.0, "--", "3 dB / 20 deg (the build's floor)")):
+            ax[2].axhline(alpha_for(db, deg), color="k", lw=0.8, ls=ls, label=lab)
+        ax[2].set_xlabel("q / q_F")
+        ax[2].set_ylabel("disk margin alpha, both actuators at once, worst class")
+        ax[2].set_title("Actuation margin (nominal truth plant, 1 ms)")
+        ax[2].set_ylim(0.0, 0.9)
+        ax[2].legend(fontsize=7, loc="center right")
     from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
     for a in ax:
         a.set_xscale("log")
@@ -247,8 +305,17 @@ def main(argv=None) -> int:
         out = regulator_return_difference(z) if argv[0] == "--regulator-margin" else ltr_sweep(z)
         print(json.dumps(out, indent=1))
         return 0
+    if argv[:1] == ["--margins"]:                   # the actuation-margin curve (third panel)
+        t0 = time.perf_counter()
+        rows = margin_curve()
+        MARGINS_OUT.write_text(json.dumps({"command": "python -m validation.flight_point_study --margins",
+                                           "step_s": 1e-3, "points": rows,
+                                           "wall_time_s": time.perf_counter() - t0}, indent=1) + "\n")
+        argv = ["--plot-only"]
     if argv[:1] == ["--plot-only"]:                 # redraw the figure from the JSON
-        plot(json.loads((OUT / "flight_point_study.json").read_text())["points"], OUT / "flight_point_study.png")
+        margins = json.loads(MARGINS_OUT.read_text())["points"] if MARGINS_OUT.exists() else None
+        plot(json.loads((OUT / "flight_point_study.json").read_text())["points"], OUT / "flight_point_study.png",
+             margins)
         return 0
     alts = tuple(float(a) for a in argv) or ALTITUDES
     t0 = time.perf_counter()
@@ -261,7 +328,8 @@ def main(argv=None) -> int:
     (OUT / "flight_point_study.json").write_text(json.dumps(
         {"command": "python -m validation.flight_point_study", "step_size_s": 1e-3, "designs": DESIGNS,
          "points": rows, "wall_time_s": time.perf_counter() - t0}, indent=1))
-    plot(rows, OUT / "flight_point_study.png")
+    plot(rows, OUT / "flight_point_study.png", json.loads(MARGINS_OUT.read_text())["points"]
+         if MARGINS_OUT.exists() else None)
     print(f"wrote {OUT / 'flight_point_study.json'} and .png in {time.perf_counter() - t0:.0f} s")
     return 0
 

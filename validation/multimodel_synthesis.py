@@ -20,7 +20,7 @@ and chosen against the family of wings, not one member:
 The objective is that of a flight-control engineer clearing the design against a family
 (a worst case, non-smooth):
 
-    f(theta) = - min(alpha_min, 1.2) + 300 sum_members max(0, rho_member - RADIUS_CEILING)
+    f(theta) = - min(alpha_min, 1.2) + 0.3 s sum_{members, steps} max(0, ln rho_member / h + 0.7 1/s)
 
 (--objective margin, the default), or with --objective radius the worst training plant under
 the build's margin floors ([control] gain_margin_floor_db, phase_margin_floor_deg as alpha_F):
@@ -30,7 +30,8 @@ the build's margin floors ([control] gain_margin_floor_db, phase_margin_floor_de
 alpha_min the smallest balanced disk margin at every break of the build's report (each
 electrode, both, the gyro, each actuation and both, builder.control.estimator.truth_margins)
 on the nominal truth plant at 1 ms under both timing classes; rho_member the spectral
-radius of the loop closed around each training plant, both classes.  The training plants
+radius of the loop closed around each training plant, both classes, at each training step h
+(the controller FMU's own design at h).  The training plants
 are the build's projected family (builder.control.family: stiffness and mass +-5 %,
 actuation +-10 %, damping 0.05 / 0.5 %, sensors moved +-5 mm, gains +-5 %) and, with
 --neighbourhood, the flight neighbourhood (altitude +-1 km, Mach +-0.05).  The optimiser is
@@ -42,7 +43,8 @@ FILE runs every target of item 2 on full FE rebuilds (the 14 perturbed wings, th
 neighbourhood, other meshes), the 378-mode ladder and every served step, none of which the
 synthesis sees.
 
-    python -m validation.multimodel_synthesis [--neighbourhood] [--iterations N] [--seed S] [--start JSON]
+    python -m validation.multimodel_synthesis [--neighbourhood] [--objective margin|radius] [--steps 0.5,1,2]
+                                              [--iterations N] [--seed S] [--start JSON]
         # validation/report/multimodel_synthesis.json and the [control] lines; ~1 s per evaluation,
         # 8 per iteration (about 7 min for 50 iterations on one core)
 """
@@ -61,11 +63,15 @@ import numpy as np
 OUT = Path(__file__).resolve().parent / "report" / "multimodel_synthesis.json"
 STEP_S = 1e-3
 MASTERS = ("gauss-seidel", "jacobi")
-RADIUS_CEILING = 0.9993
-"""The training plants' largest allowed spectral radius at 1 ms (a decay of 0.7 1/s): below
-1 by the projection's own error against rebuilds (tests/control/test_family.py: 2.7e-5 1/s
-of Re s, i.e. 3e-8 of |z|) with room for the rebuilds' differences from the projection."""
-PENALTY = 300.0
+DECAY_FLOOR_PER_S = 0.7
+"""The slowest decay allowed on a training plant [1/s] (|z| <= exp(-0.7 h): 0.9993 at 1 ms):
+above 0 by far more than the projection's own error against rebuilds
+(tests/control/test_family.py: 2.7e-5 1/s of Re s), with room for the rebuilds' differences
+from the projection (0.9996 rebuilt against 0.9992 projected, stiffness x 0.95, in the first
+run)."""
+PENALTY = 0.3
+"""Weight of the decay deficit sum max(0, ln|z| / h + DECAY_FLOOR_PER_S) [s]: 0.3 s makes a
+deficit of 1 1/s cost as much as alpha 0.3."""
 ALPHA_CAP = 1.2
 """Margins above this (about 12 dB / 62 deg) earn nothing more: the objective then works on
 the weakest break only."""
@@ -124,29 +130,33 @@ def loops_of(cfg, des, control, h: float = STEP_S) -> dict:
 def score(theta, ctx, detail: bool = False):
     """f(theta) (module docstring); detail: (f, the figures)."""
     from builder.control.estimator import truth_closed_loop, truth_margins
-    cfg, des, members, objective, alpha_floor = ctx
+    cfg, des, members, objective, alpha_floor, steps = ctx
     n = des.reduced.n_modes
+    control = control_of(theta, cfg.control, n)
     try:
-        loops = loops_of(cfg, des, control_of(theta, cfg.control, n))
+        at = {h: loops_of(cfg, des, control, h) for h in sorted(set(steps) | {STEP_S})}
     except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:   # no stabilising Riccati solution
         return (1e3, {"error": str(exc)}) if detail else 1e3
-    rho = {(lab, m): float(np.abs(np.linalg.eigvals(truth_closed_loop(p, sm, est, loop, des.reduced))).max())
-           for lab, p, sm in members for m, (loop, est) in loops.items()}
+    rho = {(lab, m, h): float(np.abs(np.linalg.eigvals(truth_closed_loop(p, sm, est, loop, des.reduced))).max())
+           for h in steps for lab, p, sm in members for m, (loop, est) in at[h].items()}
+    growth = {k: float(np.log(r) / k[2]) for k, r in rho.items()}
+    loops = at[STEP_S]
     alpha = {}
     for m, (loop, est) in loops.items():
         for k, v in truth_margins(des.truth_plant, des.sensors, est, loop, des.reduced, points=700)["margins"].items():
             alpha[f"{k}/{m}"] = v["alpha"]
     a_min = min(alpha.values())
     if objective == "margin":
-        f = -min(a_min, ALPHA_CAP) + PENALTY * sum(max(0.0, r - RADIUS_CEILING) for r in rho.values())
-    else:      # "radius": the worst training plant, the build's margin floors as a constraint
-        f = max(rho.values()) + 10.0 * max(0.0, alpha_floor - a_min)
+        f = -min(a_min, ALPHA_CAP) + PENALTY * sum(max(0.0, g + DECAY_FLOOR_PER_S) for g in growth.values())
+    else:      # "radius": the slowest training loop [1/s], the build's margin floors as a constraint
+        f = max(growth.values()) + 30.0 * max(0.0, alpha_floor - a_min)
     if not detail:
         return f
-    worst = max(rho, key=rho.get)
+    worst = max(growth, key=growth.get)
     return f, {"alpha_min": a_min, "alpha_min_at": min(alpha, key=alpha.get), "alpha": alpha,
-               "worst_radius": rho[worst], "worst_member": f"{worst[0]} / {worst[1]}",
-               "radius": {f"{k[0]} / {k[1]}": v for k, v in rho.items()}}
+               "worst_radius": rho[worst], "worst_growth_per_s": growth[worst],
+               "worst_member": f"{worst[0]} / {worst[1]} / {worst[2] * 1e3:g} ms",
+               "radius": {f"{k[0]} / {k[1]} / {k[2] * 1e3:g} ms": v for k, v in rho.items()}}
 
 
 def evolve(theta, ctx, sigma: float, iterations: int, lam: int = 8, seed: int = 0, log=print):
@@ -196,6 +206,7 @@ def main(argv=None) -> int:
     ap.add_argument("--objective", choices=("margin", "radius"), default="margin",
                     help="margin: the smallest disk margin, the family held; radius: the worst plant, the floors held")
     ap.add_argument("--iterations", type=int, default=50)
+    ap.add_argument("--steps", default="1", help="training steps [ms], comma-separated (default 1)")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--sigma", type=float, default=0.3, help="first step of the search [decades]")
     ap.add_argument("--start", default=None, help="a JSON this script wrote: start from its theta")
@@ -207,8 +218,15 @@ def main(argv=None) -> int:
     cfg, des, fam, nb = setup(a.case)
     members = fam + (nb if a.neighbourhood else [])
     from builder.control.margins import alpha_for
+    try:
+        steps = tuple(float(v) * 1e-3 for v in a.steps.split(","))
+    except ValueError:
+        ap.error(f"--steps: {a.steps!r}; steps in ms, comma-separated, e.g. 0.5,1,2")
+    if not all(cfg.fmu.step_range[0] <= h <= cfg.fmu.step_range[1] for h in steps):
+        ap.error(f"--steps: {a.steps} ms; every step within [fmu] step_range = "
+                 f"[{cfg.fmu.step_range[0] * 1e3:g}, {cfg.fmu.step_range[1] * 1e3:g}] ms")
     ctx = (cfg, des, members, a.objective,
-           alpha_for(cfg.control.gain_margin_floor_db, cfg.control.phase_margin_floor_deg))
+           alpha_for(cfg.control.gain_margin_floor_db, cfg.control.phase_margin_floor_deg), steps)
     n = des.reduced.n_modes
     theta = np.asarray(json.loads(Path(a.start).read_text())["theta"]) if a.start else theta_of(cfg.control, n)
     start_f, start_detail = score(theta, ctx, detail=True)
@@ -217,7 +235,8 @@ def main(argv=None) -> int:
     f, detail = score(best, ctx, detail=True)
     control = control_of(best, cfg.control, n)
     out = {"command": "python -m validation.multimodel_synthesis " + " ".join(argv if argv is not None else sys.argv[1:]),
-           "step_s": STEP_S, "objective": a.objective, "training_plants": [lab for lab, *_ in members], "radius_ceiling": RADIUS_CEILING,
+           "step_s": STEP_S, "objective": a.objective, "training_plants": [lab for lab, *_ in members], "training_steps_s": list(steps),
+           "decay_floor_per_s": DECAY_FLOOR_PER_S,
            "start": {"f": start_f, **start_detail}, "best": {"f": f, **detail}, "theta": best.tolist(),
            "control": toml_lines(control), "history": history, "wall_time_s": time.perf_counter() - t0}
     Path(a.out).write_text(json.dumps(out, indent=1) + "\n")
