@@ -88,6 +88,8 @@ class SmartwingController(_common.TableSlave):
     SATURATED_SHARE = 0.5          # more of a window's steps clipped: suspect
     ROUNDOFF_STEP = 1e-6           # a step below this fraction of the run's: round-off, no sample
     VOTES = 1                      # steps whose V_held matches one candidate and not the other
+    ISOLATE_WINDOWS = 1            # consecutive suspect windows with the same one candidate: isolated
+    MAX_DROPPED = 1                # sensors the controller drops (one fault tolerated; a second is flagged)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -121,6 +123,9 @@ class SmartwingController(_common.TableSlave):
         self.in_ix = np.concatenate([self.m_ix, self.held_ix, self.V_ix])
         self.sat_ix, self.nsat_ix = names.index("saturated"), names.index("saturated_steps")
         self.health_ix = names.index("health")
+        self.dropped_ix = names.index("dropped_sensors")
+        # the sensor table's names (a port without its "sensor_" prefix)
+        self.table_names = [n[7:] if n.startswith("sensor_") else n for n in self.sensor_names]
         self.index_ix = names.index("sample_index")
         self.noisy = d["noise_density"] > 0 if self.est_kind in ("kalman", "modal") else np.zeros(self.m_ix.size, bool)
         self.designs = {}              # h -> {timing: gains}, the estimator (first doStep)
@@ -157,7 +162,29 @@ class SmartwingController(_common.TableSlave):
         S = est["innovation_cov"]
         out["est"] = est
         out["S_inv"] = np.linalg.inv(S) if S is not None else None
+        out["S_diag"] = est.get("S_diag")
         return out
+
+    def _filter_without(self, drop):
+        """The estimator on the sensors not in drop (bit mask), or None (no steady design)."""
+        est = _common.kalman_design(self.data, self.h_run, drop)
+        if est is None:
+            return None
+        est.update({k: self.data[k] for k in ("est_C", "est_D", "m_offset", "V_trim_d")})
+        return est
+
+    def _designed(self):
+        """The design of the run's step with the filter of the run's dropped sensors."""
+        des = self.designs[self.h_run]
+        if self.drop and self.est_kind in ("kalman", "modal"):
+            key = ("drop", self.drop)
+            if key not in des:
+                est = self._filter_without(self.drop)
+                if est is None:
+                    return None
+                des[key] = {"est": est, "S_inv": est["S_inv"], "S_diag": est["S_diag"]}
+            return {**des, **des[key]}
+        return des
 
     def reset_state(self):
         # Before the first step the output is the trim of the commanded rate, clipped.
@@ -166,6 +193,10 @@ class SmartwingController(_common.TableSlave):
         self.values[self.sat_ix] = float(np.any(np.abs(V) > self.V_limit))
         self.values[self.nsat_ix] = 0.0
         self.values[self.health_ix] = 0.0
+        self.values[self.dropped_ix] = 0.0
+        self.drop = 0                  # the sensors dropped (bit j: input j + 1)
+        self.cand = [0, 0]             # the isolation test's candidate (index + 1, 0: none), its windows running
+        self.wsum = np.zeros(self.m_ix.size)   # the window's sum of w_j^2 / (S^-1)_jj
         self.xhat = np.zeros(self.nx)
         self.first = np.array(1.0)
         self.h_run = 0.0
@@ -280,7 +311,9 @@ class SmartwingController(_common.TableSlave):
         elif abs(h - self.h_run) > 1e-9 * self.h_run:
             return (f"communicationStepSize = {h!r} s, but this run started with {self.h_run!r} s: the controller "
                     f"serves any fixed step in [{self.h_min:g}, {self.h_max:g}] s, not a step that changes")
-        des = self.designs[self.h_run]
+        des = self._designed()
+        if des is None:
+            return f"no steady Kalman filter without the dropped sensors for h = {h!r} s"
         v = self.values
         held = v[self.held_ix]
         if float(self.first) and not held.any() and not v[self.m_ix].any() and self.prev[0].any():
@@ -324,14 +357,61 @@ class SmartwingController(_common.TableSlave):
         if xi is not None:
             self.xhat, self.first = xi, np.array(0.0)
             v[self.est_ix] = xi[0] + self.P_design
-        self._monitor(innov, des["S_inv"], sat)
+        self._monitor(innov, des["S_inv"], des.get("S_diag"), sat)
         return ""
 
-    def _monitor(self, innov, S_inv, sat):
+    def _dropped_names(self):
+        return ", ".join(n for j, n in enumerate(self.table_names) if j < 32 and (self.drop >> j) & 1)
+
+    def _active(self):
+        return sum(1 for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1))
+
+    def _isolate(self, j, why):
+        """Fault isolation found sensor j faulty: drop it from the estimator and re-design the
+        filter on the others (health = 1), or, where that is not allowed (a second fault, or a
+        sensor without which a design mode is unobservable), health 2 naming it.  True if dropped."""
+        t = self.time
+        name = self.table_names[j]
+        if j >= 32 or (self.drop >> j) & 1:
+            return False
+        if self._active() + self.MAX_DROPPED <= self.m_ix.size:
+            self._flag(2, "second-fault", f"t = {t:g} s: a second sensor fault: sensor {name} ({why}), after sensor "
+                       f"{self._dropped_names()} was dropped; it is not dropped (the controller tolerates one sensor "
+                       "fault): the loop has failed")
+            return False
+        if self.data["drop_blind"][j] != 0.0:
+            self._flag(2, "blind-drop", f"t = {t:g} s: sensor {name} is isolated as faulty ({why}), but without it a "
+                       "design mode is unobservable (the build's drop test, docs/faults.md): it is not dropped; the "
+                       "loop has failed")
+            return False
+        drop = self.drop | (1 << j)
+        est = self._filter_without(drop)
+        if est is None:
+            self._flag(2, "blind-drop", f"t = {t:g} s: sensor {name} is isolated as faulty ({why}), but the filter "
+                       "without it has no steady design (the Riccati equation did not converge): it is not dropped; "
+                       "the loop has failed")
+            return False
+        self.designs[self.h_run][("drop", drop)] = {"est": est, "S_inv": est["S_inv"], "S_diag": est["S_diag"]}
+        self.drop = drop
+        self.values[self.dropped_ix] = float(drop)
+        self.values[self.health_ix] = 1.0
+        self.warned.add("isolated")
+        self.window = [0.0, 0, 0]
+        self.cand = [0, 0]
+        self.wsum = np.zeros(self.m_ix.size)
+        self.log(f"{self.instance_name}: t = {t:g} s: sensor {name} isolated as faulty ({why}): dropped from the "
+                 f"estimator, the filter re-designed on the other {self._active()} sensors; the loop flies on them "
+                 "(health = 1)", Fmi2Status.warning)
+        return True
+
+    def _monitor(self, innov, S_inv, S_diag, sat):
         """The windowed checks of the module docstring."""
         w = self.window
         if innov is not None and S_inv is not None:
-            w[0] += float(innov @ S_inv @ innov)
+            wv = S_inv @ innov
+            w[0] += float(innov @ wv)
+            if S_diag is not None:
+                self.wsum = self.wsum + wv * wv * S_diag
         w[1] += 1
         w[2] += int(sat)
         # a sensor with noise that repeats its value exactly while the filter's prediction of it
@@ -339,7 +419,8 @@ class SmartwingController(_common.TableSlave):
         # moved.  A converged, noise-free loop repeats its values with the prediction still; where
         # the wing is at rest a frozen sensor cannot be told from the signals.
         m = self.values[self.m_ix]
-        live = self.noisy & (innov is not None)
+        live = self.noisy & (innov is not None) & ~np.array([j < 32 and bool((self.drop >> j) & 1)
+                                                               for j in range(m.size)])
         same = (m == self.last_m) & live
         nu = innov if innov is not None else np.zeros(m.size)
         self.repeats = np.where(same, self.repeats + 1, 0)
@@ -351,21 +432,44 @@ class SmartwingController(_common.TableSlave):
             if innov is not None else np.zeros(m.size)
         frozen = np.flatnonzero((self.repeats >= self.FROZEN_STEPS) & (self.repeats * self.h_run >= self.FROZEN_S) &
                                 (self.moved > sd))
-        if frozen.size:
-            j = int(frozen[0])
-            self._flag(1, "frozen", f"sensor input {self.sensor_names[j]} has repeated the same value for "
-                       f"{int(self.repeats[j])} steps while the filter's prediction of it moved by "
-                       f"{float(self.moved[j]):.3g} (its noise std at a sample: {float(sd[j]):.3g}; a frozen sensor)")
+        for j in (int(k) for k in frozen):
+            why = (f"it has repeated the same value for {int(self.repeats[j])} steps while the filter's prediction "
+                   f"of it moved by {float(self.moved[j]):.3g}, its noise std at a sample {float(sd[j]):.3g}: frozen")
+            if not self._isolate(j, why):
+                self._flag(1, "frozen", f"sensor {self.table_names[j]}: {why}")
+        w = self.window
         n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
         if w[1] >= n_win:
-            nis = w[0] / (w[1] * max(1, self.m_ix.size))
+            na = self._active()
+            nis = w[0] / (w[1] * max(1, na))
             if self.nx:
                 self.values[self.nis_ix] = nis
             lim = self.data["nis_limits"]
             # the first window is the filter's settling from its first prior (an unknown start of
             # the wing gives innovations far above the steady prediction): reported, not judged
             settling = self.steps + 1 <= w[1]
-            if settling:
+            isolated = False
+            # fault isolation (docs/faults.md, "Fault tolerance"): in a suspect window, the sensors j
+            # whose exclusion leaves the others consistent (the others' NIS, sum (nu' S^-1 nu - w_j^2 /
+            # (S^-1)_jj), per step and sensor within nis_limits[0]); one such sensor ISOLATE_WINDOWS
+            # windows running is isolated
+            if not settling and self.est_kind in ("kalman", "modal") and self.nx and nis > lim[0] and na >= 2:
+                cands = [(j, (w[0] - float(self.wsum[j])) / (w[1] * (na - 1.0))) for j in range(self.m_ix.size)
+                         if not (j < 32 and (self.drop >> j) & 1)]
+                cands = [(j, e) for j, e in cands if e <= lim[0]]
+                if len(cands) == 1 and self.cand[0] == cands[0][0] + 1:
+                    self.cand[1] += 1
+                else:
+                    self.cand = [cands[0][0] + 1, 1] if len(cands) == 1 else [0, 0]
+                if len(cands) == 1 and self.cand[1] >= self.ISOLATE_WINDOWS:
+                    j, rest = cands[0]
+                    isolated = self._isolate(j, f"the innovations {nis:.3g} times their predicted variance over the "
+                                                f"last {w[1]} steps, those of the other sensors {rest:.3g} (limit "
+                                                f"{lim[0]:g})")
+            elif not settling:
+                self.cand = [0, 0]
+            w = self.window
+            if settling or isolated:
                 pass
             elif S_inv is not None and nis > lim[1]:
                 self._flag(2, "nis2", f"t = {self.time:g} s: the innovations are {nis:.3g} times their predicted "
@@ -377,6 +481,7 @@ class SmartwingController(_common.TableSlave):
                 self._flag(1, "sat", f"t = {self.time:g} s: the voltage was clipped in {w[2]} of the last {w[1]} steps")
             self.nis_last = nis
             self.window = [0.0, 0, 0]
+            self.wsum = np.zeros(self.m_ix.size)
 
     def update_outputs(self):
         pass            # the outputs change only in fmi2DoStep (sampled law)
@@ -386,8 +491,9 @@ class SmartwingController(_common.TableSlave):
     def run_state(self):
         return np.concatenate([[self.h_run, self.TIMINGS.index(self.timing), float(self.timing_found),
                                 self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
-                                self.nis_last, self.steps, self.still], self.prev[0], self.prev[1], self.last_held,
-                               self.last_m, self.repeats, self.innov0, self.moved])
+                                self.nis_last, self.steps, self.still, self.drop, *self.cand], self.prev[0],
+                               self.prev[1], self.last_held, self.last_m, self.repeats, self.innov0, self.moved,
+                               self.wsum])
 
     @run_state.setter
     def run_state(self, x):
@@ -401,7 +507,9 @@ class SmartwingController(_common.TableSlave):
         self.nis_last = float(x[9])
         self.steps = int(x[10])
         self.still = int(x[11])
-        o = 12
+        self.drop = int(x[12])
+        self.cand = [int(x[13]), int(x[14])]
+        o = 15
         self.prev = [x[o:o + ne].copy(), x[o + ne:o + 2 * ne].copy()]
         self.last_held = x[o + 2 * ne:o + 3 * ne].copy()
         o += 3 * ne
@@ -409,3 +517,4 @@ class SmartwingController(_common.TableSlave):
         self.repeats = x[o + nm:o + 2 * nm].astype(int)
         self.innov0 = x[o + 2 * nm:o + 3 * nm].copy()
         self.moved = x[o + 3 * nm:o + 4 * nm].copy()
+        self.wsum = x[o + 4 * nm:o + 5 * nm].copy()

@@ -230,13 +230,20 @@ def process_noise(A, Qc, h):
     return 0.5 * (Qd + Qd.T)
 
 
-def kalman_design(d, h):
+def kalman_design(d, h, drop=0):
     """The estimator at step h from the controller data d (builder.control.estimator):
     Phi, Gamma (exact ZOH), L (steady Kalman gain, on the sensors through M), J (first
     prior: the wing at rest at the sample, covariance P0), J_ahead (the wing at rest one
     step before the sample, Phi P0 Phi': a master that steps the plant first) and S (the
-    innovations' predicted covariance C P C' + R); None if the Riccati equation fails."""
+    innovations' predicted covariance C P C' + R); None if the Riccati equation fails.
+    drop: the sensors dropped by the fault isolation (bit j: input j + 1): the filter on the
+    others (M their selection; the dropped columns of L zero), and S_inv (S^-1 of the active
+    sensors, zero rows and columns for the dropped) with S_diag = 1 / (S^-1)_jj (0 dropped)."""
     A, B, C, M = d["est_A"], d["est_B"], d["est_C"], d["est_M"]
+    nm = C.shape[0]
+    act = np.array([j for j in range(nm) if not (j < 32 and (drop >> j) & 1)], dtype=int)
+    if drop:
+        M = np.eye(nm)[act]
     Phi, Gam = zoh(A, B, h)
     var = d["sample_noise_density"] ** 2 / (2.0 * h) + d["sample_noise_std"] ** 2
     R = np.diag(np.maximum(var, 1e-12 * max(float(var.max()), 1e-30)))
@@ -250,8 +257,12 @@ def kalman_design(d, h):
     P1 = Phi @ P0 @ Phi.T          # the same wing one step after rest: a sample one step ahead
     J1 = np.linalg.solve(C @ P1 @ C.T + R, C @ P1).T
     S = C @ P @ C.T + R
+    S_inv, S_diag = np.zeros((nm, nm)), np.zeros(nm)
+    Sa = np.linalg.solve(S[np.ix_(act, act)], np.eye(act.size))
+    S_inv[np.ix_(act, act)] = Sa
+    S_diag[act] = 1.0 / np.diag(Sa)
     return {"est_Phi": Phi, "est_Gamma": Gam, "est_L": Lz @ M, "est_J": J, "est_J_ahead": J1,
-            "innovation_cov": 0.5 * (S + S.T)}
+            "innovation_cov": 0.5 * (S + S.T), "S_inv": S_inv, "S_diag": S_diag}
 
 
 def law_gains(d, K_x, K_u):

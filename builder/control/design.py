@@ -42,7 +42,7 @@ from .estimator import Estimator, make_estimator, truth_stability
 from .reduction import MAX_MODES, ReducedModel, modal_reduction
 from .rss import RSSDesign, rss_lqr
 from .sampled import SampledLoop, make_loop, stability_map
-from .sensors import SensorModel, check_observable, sensor_model
+from .sensors import SensorModel, check_observable, drop_one_observability, sensor_model
 from .threads import map_checks
 from ..fe.solvers import factorize
 
@@ -66,6 +66,9 @@ class ControllerDesign:
     truth          : builder.control.estimator.truth_stability of the loop the FMUs run, with the
                      truth plant: spectral radius and the unstable modes by name
     observability  : builder.control.sensors.observability of the design model (sensors mode)
+    drop_one       : builder.control.sensors.drop_one_observability: for each sensor, the design
+                     modes the others cannot see (the controller's fault isolation drops no such
+                     sensor; sensors mode)
     state_weight   : (1 + 2 n_r, 1 + 2 n_r) Qx, the weight on x = [dP, chi, chi'] added to the
                      paper's cost of the sampled law ([control] roll_rate_weight, modal_energy_weight)
     ladder         : the truth plants of the stability ladder (ReducedModel, growing mode
@@ -85,6 +88,7 @@ class ControllerDesign:
     observability: list | None = None
     state_weight: np.ndarray | None = None
     ladder: tuple | None = None
+    drop_one: list | None = None
 
     @property
     def feedback(self) -> str:
@@ -204,13 +208,14 @@ def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, t
     if not truth:
         return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap, state_weight=Qx)
     sensors = sensor_model(cfg, model)
-    est = obs = None
+    est = obs = drop = None
     if cfg.control.feedback == "sensors":
         obs = check_observable(red, sensors, h)
+        drop = drop_one_observability(red, sensors, h)
         est = make_estimator(cfg.control.estimator, plant, red, sensors, h, cfg.control.process_noise,
                              input_noise=cfg.control.input_noise)
     return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap, plant, sensors, est,
-                            truth_stability(plant, sensors, est, loop, red), obs, Qx, steps or None)
+                            truth_stability(plant, sensors, est, loop, red), obs, Qx, steps or None, drop)
 
 
 SERVED_MAP_POINTS = 12

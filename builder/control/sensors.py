@@ -174,6 +174,36 @@ def check_observable(red: ReducedModel, sensors: SensorModel, h: float) -> list[
     return obs
 
 
+def without(sensors: SensorModel, index: int) -> SensorModel:
+    """The sensors less the one at index (a sensor dropped by the controller's fault isolation)."""
+    keep = [k for k in range(len(sensors.specs)) if k != index]
+    return SensorModel(tuple(sensors.specs[k] for k in keep), sensors.surface_rows[keep],
+                       None if sensors.gain is None else np.asarray(sensors.gain)[keep])
+
+
+def drop_one_observability(red: ReducedModel, sensors: SensorModel, h: float) -> list[dict]:
+    """For each sensor, the PBH test of the design model on the other sensors (the layout
+    after the controller's fault isolation drops that one; docs/faults.md, "Fault
+    tolerance"): {sensor, blind (the design modes the others cannot see, OBSERVABILITY_TOL),
+    least_seen_mode, least_seen (relative to the best-seen mode of the same test, as
+    observability)}.  A sensor with blind modes is not droppable:
+    the controller flags its fault (health 2) instead of dropping it."""
+    full = observability(red, sensors, h)
+    out = []
+    for k, sp in enumerate(sensors.specs):
+        rest = without(sensors, k)
+        if not rest.specs:
+            out.append({"sensor": sp.name, "blind": [o["mode"] for o in full], "least_seen_mode": None,
+                        "least_seen": 0.0})
+            continue
+        obs = observability(red, rest, h)
+        blind = sorted({o["mode"] for o in obs if o["seen"] < OBSERVABILITY_TOL})
+        worst = min(obs, key=lambda o: o["seen"])
+        out.append({"sensor": sp.name, "blind": blind, "least_seen_mode": worst["mode"],
+                    "least_seen": float(worst["seen"])})
+    return out
+
+
 # ----------------------------------------------------------------------------------
 # Sensor dynamics: each sensor's anti-aliasing low-pass (issue "A controller that holds
 # against the real wing", item 1; docs/model.md, "Sensor dynamics")

@@ -126,6 +126,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
         m_names = ["roll_rate"] + [f"chi[{i + 1}]" for i in range(nr)] + [f"chi_dot[{i + 1}]" for i in range(nr)]
     else:
         m_names = [sensor_port(sp.name) for sp in ctrl_sensors]
+    ctrl = {**ctrl, "drop_blind": drop_blind(des, len(m_names), ctrl_sensors is not None and not ideal)}
     ctrl_native = {**ctrl, "vr_cmd": value_references(cv, ["roll_rate_command"]),
                    "vr_m": value_references(cv, m_names),
                    "vr_held": value_references(cv, [f"V_held[{j + 1}]" for j in range(ne)]),
@@ -134,6 +135,7 @@ def fmu_data(cfg: WingConfig, model: AeroelasticModel, des: ControllerDesign,
                    "vr_saturated": value_references(cv, ["saturated"]),
                    "vr_saturated_steps": value_references(cv, ["saturated_steps"]),
                    "vr_health": value_references(cv, ["health"]),
+                   "vr_dropped": value_references(cv, ["dropped_sensors"]),
                    "vr_sample_index": value_references(cv, [SAMPLE_INDEX]),
                    "vr_nis": (value_references(cv, ["innovation_ratio"]) if ctrl_sensors is not None
                               else np.zeros(1)),
@@ -348,6 +350,16 @@ def controller_law(des: ControllerDesign, B: np.ndarray, trim_per_rate: np.ndarr
            "V_limit": np.array([des.voltage_limit]), "law": loop.law, "master": loop.master}
     out = {**out, **estimator_law(des, trim_per_rate, len(g["K1"][0]) if des.estimator is None else None)}
     return {**out, **design_inputs(des, served_steps(des, step_range))}
+
+
+def drop_blind(des: ControllerDesign, nm: int, sensors: bool) -> np.ndarray:
+    """(nm,) 1 for each sensor without which a design mode is unobservable (des.drop_one: the
+    controller's fault isolation flags its fault instead of dropping it), 0 for the others
+    (all 0 without sensors: nothing is dropped)."""
+    out = np.zeros(nm)
+    if sensors and des.drop_one is not None:
+        out[:] = [1.0 if d["blind"] else 0.0 for d in des.drop_one]
+    return out
 
 
 def served_steps(des: ControllerDesign, step_range) -> tuple[float, float]:

@@ -7,7 +7,8 @@ passes between the FMUs; the FMUs themselves are not changed:
 
 * a connection, plant to controller (a sensor value, V_held) or controller to plant (a
   voltage): ``freeze`` (the value of the fault's sample, held), ``constant`` (value),
-  ``bias`` (+ value), ``gain`` (x value; -1 a sign flip);
+  ``bias`` (+ value), ``gain`` (x value; -1 a sign flip), ``noise`` (+ white noise of std
+  value, from a generator seeded with NOISE_FAULT_SEED: a sensor gone noisy);
 * the plant's flight condition: ``plant_step`` sets the plant input target (``altitude``,
   ``mach``) to its start value + value from the fault's step on (held);
 * the host's doStep of the controller at the fault's step: ``repeat_step`` (called twice
@@ -21,8 +22,9 @@ commanded manoeuvre is): the roll and the modes respond, the filter predicts the
 response, and a sensor that does not follow it shows.  Without one, a frozen or dead
 sensor in a steady hold reads what the live sensor would (nothing to tell them apart).
 
-It also records, after every doStep of the controller, its ``health`` and
-``innovation_ratio`` (the arrays health and innovation, indexed by the doStep's step k,
+It also records, after every doStep of the controller, its ``health``, ``dropped_sensors``
+(where it has that output: the sensors its fault isolation dropped) and
+``innovation_ratio`` (the arrays health, dropped and innovation, indexed by the doStep's step k,
 t_k = k h) and the steps whose doStep the controller refused (fmi2Error).  A refused
 doStep ends the run (CoSimulationError, as in a conformant host) unless carry_on: then
 the injector hides the refusal from the loop and the run goes on, as a host that logs
@@ -41,9 +43,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-CONNECTION_KINDS = ("freeze", "constant", "bias", "gain")
+CONNECTION_KINDS = ("freeze", "constant", "bias", "gain", "noise")
 HOST_KINDS = ("repeat_step", "double_step", "missed_step")
 FAULT_KINDS = CONNECTION_KINDS + ("plant_step",) + HOST_KINDS
+NOISE_FAULT_SEED = 4
+"""The seed of a ``noise`` fault's generator (a run with it is repeatable)."""
 FMI_ERROR = 3
 """fmi2Error / fmi3Error: the status of a refused doStep."""
 
@@ -99,7 +103,7 @@ class Injector:
 
     def __init__(self, fault: Fault, carry_on: bool = False, kick: Kick | None = None):
         self.fault, self.carry_on, self.kick = fault, carry_on, kick
-        self.health = self.innovation = None
+        self.health = self.innovation = self.dropped = None
         self.refused: list[int] = []
         self.log_start = None
         self.k_fault = None
@@ -115,6 +119,7 @@ class Injector:
             raise ValueError(f"at_s: {self.fault.at_s} s given, a time before the run's end "
                              f"({ctx.steps * ctx.step_size:g} s) required")
         self.health = np.full(ctx.steps + 1, -1, dtype=int)
+        self.dropped = np.full(ctx.steps + 1, -1, dtype=int)
         self.innovation = np.full(ctx.steps + 1, np.nan)
         kind = self.fault.kind
         if kind in CONNECTION_KINDS:
@@ -144,13 +149,17 @@ class Injector:
         """setter with buf[i] corrupted from the fault's step on (receiver.t: the time of the
         sample or of the step the value is set for)."""
         kind, value, held = self.fault.kind, self.fault.value, []
+        rng = np.random.default_rng(NOISE_FAULT_SEED)
 
         def corrupted_set():
             if self._k(receiver.t) >= self.k_fault:
                 if not held:
                     held.append(float(buf[i]))
-                buf[i] = {"freeze": held[0], "constant": value, "bias": buf[i] + value,
-                          "gain": buf[i] * value}[kind]
+                if kind == "noise":
+                    buf[i] = buf[i] + value * rng.standard_normal()
+                else:
+                    buf[i] = {"freeze": held[0], "constant": value, "bias": buf[i] + value,
+                              "gain": buf[i] * value}[kind]
             return setter()
         return corrupted_set
 
@@ -206,6 +215,7 @@ class Injector:
         """ctrl_step that records health, the innovation ratio and a refusal after each doStep."""
         ctrl = ctx.ctrl
         get_health = _integer_getter(ctrl, "health")
+        get_dropped = _integer_getter(ctrl, "dropped_sensors")
         ratio = (ctypes.c_double * 1)()
         get_ratio = ctrl.reals(["innovation_ratio"], ratio)[0] if "innovation_ratio" in ctrl.vars else None
 
@@ -216,6 +226,8 @@ class Injector:
             status = ctrl_step(t)
             if get_health is not None:
                 self.health[k] = get_health()
+            if get_dropped is not None:
+                self.dropped[k] = get_dropped()
             if get_ratio is not None and get_ratio() <= 1:
                 self.innovation[k] = ratio[0]
             if status >= FMI_ERROR:

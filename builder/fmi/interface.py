@@ -219,6 +219,9 @@ def controller_variables(n_modes: int, electrodes: tuple[str, ...], trim_voltage
                         "0 ok, 1 suspect, 2 failed: the loop's self-check (innovations against their predicted "
                         "covariance, saturation, frozen sensors, the ordering found; docs/model.md, \"Health\")",
                         type="Integer"))
+    out.append(Variable("dropped_sensors", "output", "discrete", "1",
+                        "the sensors the controller's fault isolation dropped from its estimator, bit j - 1 for the "
+                        "j-th sensor input (0: none; docs/faults.md, \"Fault tolerance\")", type="Integer"))
     if sensors is not None:
         out.append(Variable("innovation_ratio", "output", "discrete", "1",
                             "mean normalised innovation squared of the estimator over the last health window (about "
@@ -426,6 +429,9 @@ MODEL_DATA = {
         "health_window": ("1", "window of the innovation test [s]"),
         "nis_limits": ("2", "mean NIS over a window above which health = 1, 2"),
         "vr_health": ("1", "value reference of health"),
+        "vr_dropped": ("1", "value reference of dropped_sensors"),
+        "drop_blind": ("nm", "1: without this sensor a design mode is unobservable (its fault is flagged, the sensor not "
+                             "dropped; builder.control.sensors.drop_one_observability)"),
         "vr_nis": ("1", "value reference of innovation_ratio (0: none, state feedback)"),
         "vr_sample_index": ("1", "value reference of the input sample_index"),
     },

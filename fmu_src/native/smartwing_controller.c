@@ -81,7 +81,10 @@ static const char *const TIMING[2] = {"gauss-seidel", "jacobi"};
    (ne each), the last sensor values, their repeat counts, the innovation at the last value's
    first sample and the largest change of the innovation since (nm each), x^ (nx) */
 enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_NWIN, R_NSAT, R_WARNED, R_STEPS,
-       R_STILL, R_HEAD };
+       R_STILL, R_DROP, R_CAND, R_CANDN, R_HEAD };
+/* R_DROP: the sensors dropped from the filter (bit j: sensor input j + 1); R_CAND, R_CANDN: the
+   fault-isolation test's candidate (sensor index + 1, 0: none) and the consecutive windows it
+   has been the one candidate */
 
 #define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
 #define FROZEN_STEPS 10.0        /* and at least this many steps, while the filter's prediction of it
@@ -90,6 +93,8 @@ enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_
 #define SATURATED_SHARE 0.5      /* more of a window's steps clipped: suspect */
 #define ROUNDOFF_STEP 1e-6       /* a step below this fraction of the run's: round-off, no sample */
 #define VOTES 1.0                /* steps whose V_held matches one candidate and not the other */
+#define ISOLATE_WINDOWS 1.0      /* consecutive suspect windows with the same one candidate: isolated */
+#define MAX_DROPPED 1            /* sensors the controller drops (one fault tolerated; a second is flagged) */
 
 struct smw_model {
     size_t ne, nm, nx, nd, nz;
@@ -98,14 +103,18 @@ struct smw_model {
     int kalman, sampled;
     const double *trim, *dA, *dB, *dQ, *dR, *dQx, *dAinv, *Kfix, *g_trim, *place, *fixed[8];
     const double *eA, *eB, *eQc, *eM, *noise, *snoise, *sstd, *P0, *C, *D, *offset, *V_trim, *P_design, *bound;
-    const double *fPhi, *fGamma, *fL, *fJ, *health_window, *nis_lim;
+    const double *fPhi, *fGamma, *fL, *fJ, *health_window, *nis_lim, *drop_blind;
+    const char **sensor_name;    /* the sensor table's name of each input m (its port without "sensor_") */
+    char *names_buf;
+    double designed_drop;        /* the R_DROP the filter was designed for */
+    double *w, *Sdiag;           /* S^-1 nu (nm); 1 / (S^-1)_jj of each active sensor (0 dropped) */
     double V_limit, h_min, h_max;
     Timed timed[2];
     double *Phi, *Gamma, *L, *J, *J1, *S_inv;  /* J1: the first prior of a sample one step ahead */
     double designed_h;
     double *V_new, *xp, *xi, *innov, *du, *sv;
     double *state;               /* STATE_SIZE(m) */
-    size_t vr_cmd, vr_comp, vr_sat, vr_nsat, vr_est, vr_health, vr_nis, vr_index, *vr_m, *vr_held, *vr_V;
+    size_t vr_cmd, vr_comp, vr_sat, vr_nsat, vr_est, vr_health, vr_nis, vr_index, vr_dropped, *vr_m, *vr_held, *vr_V;
 };
 
 static void free_timed(smw_model *m)
@@ -143,6 +152,10 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
     a->free_fn(m->vr_m);
     a->free_fn(m->vr_held);
     a->free_fn(m->vr_V);
+    a->free_fn(m->w);
+    a->free_fn(m->Sdiag);
+    a->free_fn((void *)m->sensor_name);
+    a->free_fn(m->names_buf);
     a->free_fn(m);
 }
 
@@ -153,6 +166,37 @@ static double *zeros(smw_model *m, size_t n) { return (double *)m->a.calloc_fn(n
         size_t r_ = (r), c_ = (c);                                                    \
         if (!((dst) = smw_data_matrix(d, name, &r_, &c_, err, len))) goto fail;       \
     } while (0)
+
+/* m->sensor_name[j]: the name of input m[j] in var_names, without its "sensor_" prefix (the
+   sensor table's name) */
+static int sensor_names(smw_model *m, const smw_data *d, size_t nv, char *err, size_t len)
+{
+    const char *names = smw_data_text(d, "var_names");
+    size_t i, j, k = 0, n;
+    char **start;
+    if (!names) {
+        snprintf(err, len, "model data: no text var_names");
+        return 1;
+    }
+    n = strlen(names);
+    if (!(m->names_buf = (char *)m->a.calloc_fn(n + 1, 1)) ||
+        !(start = (char **)m->a.calloc_fn(nv ? nv : 1, sizeof(char *)))) {
+        snprintf(err, len, "out of memory");
+        return 1;
+    }
+    memcpy(m->names_buf, names, n + 1);
+    for (i = 0; i < nv; i++) {
+        start[i] = m->names_buf + k;
+        while (m->names_buf[k] && m->names_buf[k] != '\n') k++;
+        if (m->names_buf[k]) m->names_buf[k++] = '\0';
+    }
+    for (j = 0; j < m->nm; j++) {
+        const char *s = start[m->vr_m[j]];
+        m->sensor_name[j] = strncmp(s, "sensor_", 7) == 0 ? s + 7 : s;
+    }
+    m->a.free_fn(start);
+    return 0;
+}
 
 int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc *a, char *err, size_t len)
 {
@@ -255,12 +299,14 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->S_inv = zeros(m, nm * nm);
     m->V_new = zeros(m, ne), m->xp = zeros(m, nx), m->xi = zeros(m, nx), m->innov = zeros(m, nm);
     m->du = zeros(m, ne), m->sv = zeros(m, nm);
-    m->state = zeros(m, R_HEAD + 3 * ne + 4 * nm + nx);
+    m->state = zeros(m, R_HEAD + 3 * ne + 5 * nm + nx);
+    m->w = zeros(m, nm), m->Sdiag = zeros(m, nm);
+    m->sensor_name = (const char **)a->calloc_fn(nm, sizeof(char *));
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
     m->vr_held = (size_t *)a->calloc_fn(ne, sizeof(size_t));
     m->vr_V = (size_t *)a->calloc_fn(ne, sizeof(size_t));
     if (!m->Phi || !m->Gamma || !m->L || !m->J || !m->J1 || !m->S_inv || !m->V_new || !m->xp || !m->xi || !m->innov || !m->du ||
-        !m->sv || !m->state || !m->vr_m || !m->vr_held || !m->vr_V)
+        !m->sv || !m->state || !m->vr_m || !m->vr_held || !m->vr_V || !m->w || !m->Sdiag || !m->sensor_name)
         goto oom;
     if (nx > 0 && (smw_data_vrs(d, "vr_estimate", 1, nv, &m->vr_est, err, len) ||
                    smw_data_vrs(d, "vr_nis", 1, nv, &m->vr_nis, err, len)))
@@ -272,8 +318,10 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
         smw_data_vrs(d, "vr_health", 1, nv, &m->vr_health, err, len) ||
         smw_data_vrs(d, "vr_sample_index", 1, nv, &m->vr_index, err, len) ||
         smw_data_vrs(d, "vr_m", nm, nv, m->vr_m, err, len) || smw_data_vrs(d, "vr_held", ne, nv, m->vr_held, err, len) ||
-        smw_data_vrs(d, "vr_V", ne, nv, m->vr_V, err, len))
+        smw_data_vrs(d, "vr_V", ne, nv, m->vr_V, err, len) || smw_data_vrs(d, "vr_dropped", 1, nv, &m->vr_dropped, err, len))
         goto fail;
+    MAT(m->drop_blind, "drop_blind", nm, 1);
+    if (sensor_names(m, d, nv, err, len)) goto fail;
     *out = m;
     return 0;
 oom:
@@ -463,10 +511,15 @@ static void law_gains(smw_model *m, const double *Kx, const double *Ku, Timed *t
     }
 }
 
-/* The steady Kalman filter at h (kalman_design in Python): Phi, Gamma, L, J, S^-1. */
-static int kalman_design(smw_model *m, double h)
+/* The steady Kalman filter at h (kalman_design in Python): Phi, Gamma, L, J, S^-1, on the sensors
+   not in drop (bit j: input j + 1 dropped: the filter on the others' rows, M their selection;
+   the dropped sensors' columns of L and rows and columns of S^-1 zero). */
+static int kalman_design(smw_model *m, double h, unsigned drop)
 {
-    const size_t nx = m->nx, ne = m->ne, nm = m->nm, nz = m->nz, k = nx + ne, z = 2 * nx;
+    const size_t nx = m->nx, ne = m->ne, nm = m->nm, nz = m->nz > nm ? m->nz : nm, k = nx + ne, z = 2 * nx;
+    size_t nzz = m->nz, na = 0, *act = (size_t *)m->a.calloc_fn(nm, sizeof(size_t));
+    double *Msel = zeros(m, nm * nm), *Sa = zeros(m, nm * nm), *Sai = zeros(m, nm * nm);
+    const double *Mz = m->eM;
     double *Z = zeros(m, (k > z ? k : z) * (k > z ? k : z)), *E = zeros(m, z * z > k * k ? z * z : k * k),
            *work = zeros(m, 6 * (z * z > k * k ? z * z : k * k) + (z > k ? z : k)), *Qd = zeros(m, nx * nx), *R = zeros(m, nm * nm),
            *Cz = zeros(m, nz * nx), *Rz = zeros(m, nz * nz), *MR = zeros(m, nz * nm), *P = zeros(m, nx * nx),
@@ -477,8 +530,15 @@ static int kalman_design(smw_model *m, double h)
     size_t i, j;
     double vmax = 0.0;
     int rc = 1;
-    if (!Z || !E || !work || !Qd || !R || !Cz || !Rz || !MR || !P || !PhiT || !CzT || !Sz || !Lz || !CP || !piv)
+    if (!Z || !E || !work || !Qd || !R || !Cz || !Rz || !MR || !P || !PhiT || !CzT || !Sz || !Lz || !CP || !piv ||
+        !act || !Msel || !Sa || !Sai)
         goto done;
+    for (j = 0; j < nm; j++)
+        if (!(j < 32 && (drop >> j) & 1u)) act[na++] = j;
+    if (drop) {                                          /* the others' selection */
+        for (i = 0; i < na; i++) Msel[i * nm + act[i]] = 1.0;
+        Mz = Msel, nzz = na;
+    }
     /* Phi, Gamma: expm([[A, B], [0, 0]] h) */
     for (i = 0; i < nx; i++) {
         for (j = 0; j < nx; j++) Z[i * k + j] = m->eA[i * nx + j] * h;
@@ -516,25 +576,25 @@ static int kalman_design(smw_model *m, double h)
                      fl = 1e-12 * (vmax > 1e-30 ? vmax : 1e-30);
         R[i * nm + i] = v > fl ? v : fl;
     }
-    smw_matmul(nz, nm, nx, m->eM, m->C, Cz);
-    smw_matmul(nz, nm, nm, m->eM, R, MR);
-    smw_matmul_nt(nz, nm, nz, MR, m->eM, Rz);
-    for (i = 0; i < nz; i++)
-        for (j = i + 1; j < nz; j++) Rz[i * nz + j] = Rz[j * nz + i] = 0.5 * (Rz[i * nz + j] + Rz[j * nz + i]);
+    smw_matmul(nzz, nm, nx, Mz, m->C, Cz);
+    smw_matmul(nzz, nm, nm, Mz, R, MR);
+    smw_matmul_nt(nzz, nm, nzz, MR, Mz, Rz);
+    for (i = 0; i < nzz; i++)
+        for (j = i + 1; j < nzz; j++) Rz[i * nzz + j] = Rz[j * nzz + i] = 0.5 * (Rz[i * nzz + j] + Rz[j * nzz + i]);
     /* P = dare(Phi', Cz', Qd, Rz) */
     for (i = 0; i < nx; i++)
         for (j = 0; j < nx; j++) PhiT[i * nx + j] = m->Phi[j * nx + i];
     for (i = 0; i < nx; i++)
-        for (j = 0; j < nz; j++) CzT[i * nz + j] = Cz[j * nx + i];
-    if (smw_dare(nx, nz, PhiT, CzT, Qd, Rz, NULL, P, &m->a)) goto done;
+        for (j = 0; j < nzz; j++) CzT[i * nzz + j] = Cz[j * nx + i];
+    if (smw_dare(nx, nzz, PhiT, CzT, Qd, Rz, NULL, P, &m->a)) goto done;
     /* Lz = (Cz P Cz' + Rz)^-1 (Cz P) transposed; L = Lz M */
-    smw_matmul(nz, nx, nx, Cz, P, CP);
-    smw_matmul_nt(nz, nx, nz, CP, Cz, Sz);
-    for (i = 0; i < nz * nz; i++) Sz[i] += Rz[i];
-    if (smw_solve(nz, nx, Sz, CP, piv)) goto done;
+    smw_matmul(nzz, nx, nx, Cz, P, CP);
+    smw_matmul_nt(nzz, nx, nzz, CP, Cz, Sz);
+    for (i = 0; i < nzz * nzz; i++) Sz[i] += Rz[i];
+    if (smw_solve(nzz, nx, Sz, CP, piv)) goto done;
     for (i = 0; i < nx; i++)
-        for (j = 0; j < nz; j++) Lz[i * nz + j] = CP[j * nx + i];
-    smw_matmul(nx, nz, nm, Lz, m->eM, m->L);
+        for (j = 0; j < nzz; j++) Lz[i * nzz + j] = CP[j * nx + i];
+    smw_matmul(nx, nzz, nm, Lz, Mz, m->L);
     /* J = (C P0 C' + R)^-1 (C P0) transposed */
     smw_matmul(nm, nx, nx, m->C, m->P0, CP);
     smw_matmul_nt(nm, nx, nm, CP, m->C, Sz);
@@ -542,13 +602,22 @@ static int kalman_design(smw_model *m, double h)
     if (smw_solve(nm, nx, Sz, CP, piv)) goto done;
     for (i = 0; i < nx; i++)
         for (j = 0; j < nm; j++) m->J[i * nm + j] = CP[j * nx + i];
-    /* S^-1, S = C P C' + R: the innovations' predicted covariance */
+    /* S^-1 of the active sensors, S = C P C' + R: the innovations' predicted covariance; and
+       1 / (S^-1)_jj, the scale of the isolation test's w_j = (S^-1 nu)_j */
     smw_matmul(nm, nx, nx, m->C, P, CP);
     smw_matmul_nt(nm, nx, nm, CP, m->C, Sz);
     for (i = 0; i < nm * nm; i++) Sz[i] += R[i];
+    for (i = 0; i < na; i++) {
+        for (j = 0; j < na; j++) Sa[i * na + j] = Sz[act[i] * nm + act[j]];
+        Sai[i * na + i] = 1.0;
+    }
+    if (smw_solve(na, na, Sa, Sai, piv)) goto done;
     memset(m->S_inv, 0, nm * nm * sizeof(double));
-    for (i = 0; i < nm; i++) m->S_inv[i * nm + i] = 1.0;
-    if (smw_solve(nm, nm, Sz, m->S_inv, piv)) goto done;
+    memset(m->Sdiag, 0, nm * sizeof(double));
+    for (i = 0; i < na; i++) {
+        for (j = 0; j < na; j++) m->S_inv[act[i] * nm + act[j]] = Sai[i * na + j];
+        m->Sdiag[act[i]] = 1.0 / Sai[i * na + i];
+    }
     /* J1 = (C P1 C' + R)^-1 (C P1) transposed, P1 = Phi P0 Phi' (at rest one step before) */
     smw_matmul(nx, nx, nx, m->Phi, m->P0, PhiT);                                   /* Phi P0 */
     smw_matmul_nt(nx, nx, nx, PhiT, m->Phi, P);                                    /* P1 (P: scratch, after S) */
@@ -563,6 +632,7 @@ done:
     m->a.free_fn(Z), m->a.free_fn(E), m->a.free_fn(work), m->a.free_fn(Qd), m->a.free_fn(R), m->a.free_fn(Cz);
     m->a.free_fn(Rz), m->a.free_fn(MR), m->a.free_fn(P), m->a.free_fn(PhiT), m->a.free_fn(CzT);
     m->a.free_fn(Sz), m->a.free_fn(Lz), m->a.free_fn(CP), m->a.free_fn(piv);
+    m->a.free_fn(act), m->a.free_fn(Msel), m->a.free_fn(Sa), m->a.free_fn(Sai);
     return rc;
 }
 
@@ -601,7 +671,7 @@ static int design(smw_model *m, double h, char *err, size_t len)
         }
     }
     if (m->nx > 0 && m->kalman) {
-        if (kalman_design(m, h)) {
+        if (kalman_design(m, h, 0u)) {
             snprintf(err, len, "no steady Kalman filter for h = %.17g s (the Riccati equation did not converge)", h);
             goto done;
         }
@@ -614,6 +684,7 @@ static int design(smw_model *m, double h, char *err, size_t len)
         for (i = 0; i < m->nm * m->nm; i++) m->S_inv[i] = 0.0;
     }
     m->designed_h = h;
+    m->designed_drop = 0.0;
     rc = 0;
 done:
     m->a.free_fn(Kx), m->a.free_fn(Ku);
@@ -646,7 +717,8 @@ static int clip(double *v, double limit)
 #define INNOV0(m) ((m)->state + R_HEAD + 3 * (m)->ne + 2 * (m)->nm)
 #define MOVED(m) ((m)->state + R_HEAD + 3 * (m)->ne + 3 * (m)->nm)
 #define XHAT(m) ((m)->state + R_HEAD + 3 * (m)->ne + 4 * (m)->nm)
-#define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 4 * (m)->nm + (m)->nx)
+#define WSUM(m) ((m)->state + R_HEAD + 3 * (m)->ne + 4 * (m)->nm + (m)->nx)
+#define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 5 * (m)->nm + (m)->nx)
 
 void smw_model_start(smw_model *m, double *values)
 {
@@ -660,6 +732,7 @@ void smw_model_start(smw_model *m, double *values)
     values[m->vr_sat] = sat ? 1.0 : 0.0;
     values[m->vr_nsat] = 0.0;
     values[m->vr_health] = 0.0;
+    values[m->vr_dropped] = 0.0;
     memset(m->state, 0, STATE_SIZE(m) * sizeof(double));
     m->state[R_FIRST] = 1.0;                     /* the first step takes its prior from J */
     m->state[R_TIMING] = strcmp(m->timing0, "jacobi") == 0 ? JAC : GS;
@@ -702,6 +775,75 @@ static void note(smw_model *m, double *values, int level, unsigned bit, char *er
 
 static int estimate(smw_model *m, const double *values, int compensate);
 
+static unsigned dropped_mask(const smw_model *m) { return (unsigned)m->state[R_DROP]; }
+
+static int is_dropped(const smw_model *m, size_t j) { return j < 32 && (dropped_mask(m) >> j) & 1u; }
+
+static size_t n_active(const smw_model *m)
+{
+    size_t j, n = 0;
+    for (j = 0; j < m->nm; j++) n += !is_dropped(m, j);
+    return n;
+}
+
+/* The names of the dropped sensors into buf ("a, b"). */
+static void dropped_names(const smw_model *m, char *buf, size_t len)
+{
+    size_t j, used = 0;
+    buf[0] = '\0';
+    for (j = 0; j < m->nm; j++)
+        if (is_dropped(m, j) && used + 2 < len)
+            used += (size_t)snprintf(buf + used, len - used, "%s%s", used ? ", " : "", m->sensor_name[j]);
+}
+
+/* Fault isolation found sensor j faulty (why: the finding): drop it from the estimator and
+   re-design the filter on the others (health = 1), or, where that is not allowed (a second
+   fault, or a sensor without which a design mode is unobservable), health 2 naming it.
+   Returns 1 if it dropped the sensor. */
+static int isolate(smw_model *m, double *values, size_t j, double t, double h, char *err, size_t len, const char *why)
+{
+    char msg[SMW_MSG_LEN], names[SMW_MSG_LEN / 2];
+    const unsigned drop = dropped_mask(m) | (1u << j);
+    size_t n;
+    if (is_dropped(m, j) || j >= 32) return 0;
+    dropped_names(m, names, sizeof names);
+    if (n_active(m) + MAX_DROPPED <= m->nm) {
+        snprintf(msg, sizeof msg, "t = %g s: a second sensor fault: sensor %s (%s), after sensor %s was dropped; it is "
+                 "not dropped (the controller tolerates one sensor fault): the loop has failed", t + h,
+                 m->sensor_name[j], why, names);
+        note(m, values, 2, 256u, err, len, msg);
+        return 0;
+    }
+    if (m->drop_blind[j] != 0.0) {
+        snprintf(msg, sizeof msg, "t = %g s: sensor %s is isolated as faulty (%s), but without it a design mode is "
+                 "unobservable (the build's drop test, docs/faults.md): it is not dropped; the loop has failed", t + h,
+                 m->sensor_name[j], why);
+        note(m, values, 2, 512u, err, len, msg);
+        return 0;
+    }
+    if (kalman_design(m, h, drop)) {
+        snprintf(msg, sizeof msg, "t = %g s: sensor %s is isolated as faulty (%s), but the filter without it has no "
+                 "steady design (the Riccati equation did not converge): it is not dropped; the loop has failed",
+                 t + h, m->sensor_name[j], why);
+        kalman_design(m, h, dropped_mask(m));
+        note(m, values, 2, 512u, err, len, msg);
+        return 0;
+    }
+    m->state[R_DROP] = m->designed_drop = (double)drop;
+    values[m->vr_dropped] = (double)drop;
+    values[m->vr_health] = 1.0;
+    m->state[R_WARNED] = (double)((unsigned)m->state[R_WARNED] | 128u);
+    m->state[R_NIS] = m->state[R_NWIN] = m->state[R_NSAT] = 0.0;   /* the window restarts without it */
+    m->state[R_CAND] = m->state[R_CANDN] = 0.0;
+    for (n = 0; n < m->nm; n++) WSUM(m)[n] = 0.0;
+    n = n_active(m);
+    snprintf(msg, sizeof msg, "t = %g s: sensor %s isolated as faulty (%s): dropped from the estimator, the filter "
+             "re-designed on the other %lu sensors; the loop flies on them (health = 1)", t + h, m->sensor_name[j],
+             why, (unsigned long)n);
+    add_note(err, len, 'W', msg);
+    return 1;
+}
+
 static int step(smw_model *m, double *values, double t, double h, char *err, size_t len);
 
 int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t len)
@@ -739,6 +881,13 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         return 1;
     } else if (fabs(m->designed_h - h) > 1e-9 * h && design(m, h, err, len)) {  /* after fmi2SetFMUstate */
         return 1;
+    }
+    if (m->kalman && nx > 0 && m->designed_drop != m->state[R_DROP]) {      /* a state saved with another drop */
+        if (kalman_design(m, h, dropped_mask(m))) {
+            snprintf(err, len, "no steady Kalman filter without the dropped sensors for h = %.17g s", h);
+            return 1;
+        }
+        m->designed_drop = m->state[R_DROP];
     }
     /* a host that feeds zeros before it has propagated the plant: not a sample */
     if (m->state[R_FIRST] != 0.0) {
@@ -863,12 +1012,14 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         m->state[R_FIRST] = 0.0;
         memcpy(XHAT(m), m->xi, nx * sizeof(double));
         values[m->vr_est] = m->xi[0] + m->P_design[0];
-        if (m->kalman)                                       /* nu' S^-1 nu */
+        if (m->kalman) {                                     /* w = S^-1 nu, nu' w, the isolation test's w_j^2 / (S^-1)_jj */
+            for (i = 0; i < nm; i++) m->w[i] = 0.0;
+            smw_gemv(nm, nm, m->S_inv, m->innov, m->w, 1);
             for (i = 0; i < nm; i++) {
-                double s = 0.0;
-                for (j = 0; j < nm; j++) s += m->S_inv[i * nm + j] * m->innov[j];
-                nis += m->innov[i] * s;
+                nis += m->innov[i] * m->w[i];
+                WSUM(m)[i] += m->w[i] * m->w[i] * m->Sdiag[i];
             }
+        }
     }
     /* health: frozen sensors, then the window's innovations and saturation */
     /* a sensor with noise that repeats its value exactly while the filter's prediction of it
@@ -877,7 +1028,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
        is at rest a frozen sensor cannot be told from the signals. */
     for (j = 0; j < nm; j++) {
         const double y = values[m->vr_m[j]];
-        const int live = m->kalman && nx > 0 && m->noise[j] > 0.0;
+        const int live = m->kalman && nx > 0 && m->noise[j] > 0.0 && !is_dropped(m, j);
         if (live && y == LAST_M(m)[j]) {
             REPEATS(m)[j] += 1.0;
             MOVED(m)[j] = fmax(MOVED(m)[j], fabs(m->innov[j] - INNOV0(m)[j]));
@@ -889,10 +1040,13 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         if (live && REPEATS(m)[j] >= FROZEN_STEPS && REPEATS(m)[j] * h >= FROZEN_S) {
             const double sd = sqrt(m->snoise[j] * m->snoise[j] / (2.0 * h) + m->sstd[j] * m->sstd[j]);
             if (MOVED(m)[j] > sd) {
-                snprintf(msg, sizeof msg, "sensor input %lu has repeated the same value for %g steps while the "
-                         "filter's prediction of it moved by %.3g (its noise std at a sample: %.3g; a frozen sensor)",
-                         (unsigned long)j + 1, REPEATS(m)[j], MOVED(m)[j], sd);
-                note(m, values, 1, 4u, err, len, msg);
+                snprintf(msg, sizeof msg, "it has repeated the same value for %g steps while the filter's prediction "
+                         "of it moved by %.3g, its noise std at a sample %.3g: frozen", REPEATS(m)[j], MOVED(m)[j], sd);
+                if (!isolate(m, values, j, t, h, err, len, msg)) {
+                    char line[2 * SMW_MSG_LEN];
+                    snprintf(line, sizeof line, "sensor %s: %s", m->sensor_name[j], msg);
+                    note(m, values, 1, 4u, err, len, line);
+                }
             }
         }
     }
@@ -900,12 +1054,39 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
     m->state[R_NWIN] += 1.0;
     m->state[R_NSAT] += sat ? 1.0 : 0.0;
     if (m->state[R_NWIN] >= fmax(1.0, floor(m->health_window[0] / h + 0.5))) {
-        const double mean = m->state[R_NIS] / (m->state[R_NWIN] * (double)nm);
+        const double na = (double)n_active(m), nwin = m->state[R_NWIN];
+        const double mean = m->state[R_NIS] / (nwin * na);
         /* the first window is the filter's settling from its first prior (an unknown start of the
            wing gives innovations far above the steady prediction): it is reported, not judged */
         const int settling = m->state[R_STEPS] + 1.0 <= m->state[R_NWIN];
+        int isolated = 0;
         if (nx > 0) values[m->vr_nis] = mean;
-        if (settling) {
+        /* fault isolation (docs/faults.md, "Fault tolerance"): in a suspect window, the sensors j whose
+           exclusion leaves the others consistent, sum (nu' S^-1 nu - w_j^2 / (S^-1)_jj) over the window
+           (the others' NIS, exactly) per step and sensor within nis_limits[0]; one such sensor
+           ISOLATE_WINDOWS windows running is isolated */
+        if (!settling && m->kalman && nx > 0 && mean > m->nis_lim[0] && na >= 2.0) {
+            size_t count = 0, cand = 0;
+            double rest = 0.0;
+            for (j = 0; j < nm; j++) {
+                const double e = (m->state[R_NIS] - WSUM(m)[j]) / (nwin * (na - 1.0));
+                if (!is_dropped(m, j) && e <= m->nis_lim[0]) count++, cand = j, rest = e;
+            }
+            if (count == 1 && m->state[R_CAND] == (double)cand + 1.0) {
+                m->state[R_CANDN] += 1.0;
+            } else {
+                m->state[R_CAND] = count == 1 ? (double)cand + 1.0 : 0.0;
+                m->state[R_CANDN] = count == 1 ? 1.0 : 0.0;
+            }
+            if (count == 1 && m->state[R_CANDN] >= ISOLATE_WINDOWS) {
+                snprintf(msg, sizeof msg, "the innovations %.3g times their predicted variance over the last %g steps, "
+                         "those of the other sensors %.3g (limit %g)", mean, nwin, rest, m->nis_lim[0]);
+                isolated = isolate(m, values, cand, t, h, err, len, msg);
+            }
+        } else if (!settling) {
+            m->state[R_CAND] = m->state[R_CANDN] = 0.0;
+        }
+        if (settling || isolated) {
         } else if (m->kalman && mean > m->nis_lim[1]) {
             snprintf(msg, sizeof msg, "t = %g s: the innovations are %.3g times their predicted variance over the last "
                      "%g steps (limit %g): the loop has failed", t + h, mean, m->state[R_NWIN], m->nis_lim[1]);
@@ -921,6 +1102,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
             note(m, values, 1, 32u, err, len, msg);
         }
         m->state[R_NIS] = m->state[R_NWIN] = m->state[R_NSAT] = 0.0;
+        for (j = 0; j < nm; j++) WSUM(m)[j] = 0.0;
     }
     return 0;
 }
