@@ -81,10 +81,11 @@ static const char *const TIMING[2] = {"gauss-seidel", "jacobi"};
    (ne each), the last sensor values, their repeat counts, the innovation at the last value's
    first sample and the largest change of the innovation since (nm each), x^ (nx) */
 enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_NWIN, R_NSAT, R_WARNED, R_STEPS,
-       R_STILL, R_DROP, R_CAND, R_CANDN, R_HEAD };
+       R_STILL, R_DROP, R_CAND, R_CANDN, R_SUS, R_SUSC, R_HEAD };
 /* R_DROP: the sensors dropped from the filter (bit j: sensor input j + 1); R_CAND, R_CANDN: the
    fault-isolation test's candidate (sensor index + 1, 0: none) and the consecutive windows it
-   has been the one candidate */
+   has been the one candidate; R_SUS, R_SUSC: the per-step test's consecutive suspect steps and
+   their sensor (index + 1) */
 
 #define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
 #define FROZEN_STEPS 10.0        /* and at least this many steps, while the filter's prediction of it
@@ -95,6 +96,7 @@ enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_
 #define VOTES 1.0                /* steps whose V_held matches one candidate and not the other */
 #define ISOLATE_WINDOWS 1.0      /* consecutive suspect windows with the same one candidate: isolated */
 #define MAX_DROPPED 1            /* sensors the controller drops (one fault tolerated; a second is flagged) */
+#define PERSIST_STEPS 3          /* consecutive steps the per-step test names the same sensor: isolated */
 
 struct smw_model {
     size_t ne, nm, nx, nd, nz;
@@ -107,6 +109,7 @@ struct smw_model {
     const char **sensor_name;    /* the sensor table's name of each input m (its port without "sensor_") */
     char *names_buf;
     double designed_drop;        /* the R_DROP the filter was designed for */
+    int restarted;               /* a sensor dropped at this step: its window restarts after it */
     double *w, *Sdiag;           /* S^-1 nu (nm); 1 / (S^-1)_jj of each active sensor (0 dropped) */
     double V_limit, h_min, h_max;
     Timed timed[2];
@@ -299,7 +302,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->S_inv = zeros(m, nm * nm);
     m->V_new = zeros(m, ne), m->xp = zeros(m, nx), m->xi = zeros(m, nx), m->innov = zeros(m, nm);
     m->du = zeros(m, ne), m->sv = zeros(m, nm);
-    m->state = zeros(m, R_HEAD + 3 * ne + 5 * nm + nx);
+    m->state = zeros(m, R_HEAD + 3 * ne + 5 * nm + 2 * nx + PERSIST_STEPS * (nm + ne));
     m->w = zeros(m, nm), m->Sdiag = zeros(m, nm);
     m->sensor_name = (const char **)a->calloc_fn(nm, sizeof(char *));
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
@@ -718,7 +721,9 @@ static int clip(double *v, double limit)
 #define MOVED(m) ((m)->state + R_HEAD + 3 * (m)->ne + 3 * (m)->nm)
 #define XHAT(m) ((m)->state + R_HEAD + 3 * (m)->ne + 4 * (m)->nm)
 #define WSUM(m) ((m)->state + R_HEAD + 3 * (m)->ne + 4 * (m)->nm + (m)->nx)
-#define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 5 * (m)->nm + (m)->nx)
+#define SNAP(m) (WSUM(m) + (m)->nm)                 /* the prior x^- of the first suspect step (nx) */
+#define SUSBUF(m) (SNAP(m) + (m)->nx)               /* the suspect steps' y - offset (- D dV) and dV (nm + ne each) */
+#define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 5 * (m)->nm + 2 * (m)->nx + PERSIST_STEPS * ((m)->nm + (m)->ne))
 
 void smw_model_start(smw_model *m, double *values)
 {
@@ -800,7 +805,8 @@ static void dropped_names(const smw_model *m, char *buf, size_t len)
    re-design the filter on the others (health = 1), or, where that is not allowed (a second
    fault, or a sensor without which a design mode is unobservable), health 2 naming it.
    Returns 1 if it dropped the sensor. */
-static int isolate(smw_model *m, double *values, size_t j, double t, double h, char *err, size_t len, const char *why)
+static int isolate(smw_model *m, double *values, size_t j, double t, double h, char *err, size_t len, const char *why,
+                   size_t replay)
 {
     char msg[SMW_MSG_LEN], names[SMW_MSG_LEN / 2];
     const unsigned drop = dropped_mask(m) | (1u << j);
@@ -831,11 +837,36 @@ static int isolate(smw_model *m, double *values, size_t j, double t, double h, c
     }
     m->state[R_DROP] = m->designed_drop = (double)drop;
     values[m->vr_dropped] = (double)drop;
+    if (replay) {
+        /* the estimate of the filter without the sensor over the suspect steps: from the first one's
+           prior, the steps' samples again through the re-designed filter */
+        double *x = XHAT(m);
+        size_t k, i, q;
+        for (k = 0; k < replay; k++) {
+            const double *ys = SUSBUF(m) + k * (m->nm + m->ne), *dv = ys + m->nm;
+            if (k == 0) {
+                memcpy(m->xp, SNAP(m), m->nx * sizeof(double));
+            } else {
+                for (i = 0; i < m->nx; i++) m->xp[i] = 0.0;
+                smw_gemv(m->nx, m->nx, m->Phi, x, m->xp, 1);
+                smw_gemv(m->nx, m->ne, m->Gamma, dv, m->xp, 1);
+            }
+            memcpy(m->sv, ys, m->nm * sizeof(double));
+            smw_gemv(m->nm, m->nx, m->C, m->xp, m->sv, -1);
+            memcpy(x, m->xp, m->nx * sizeof(double));
+            smw_gemv(m->nx, m->nm, m->L, m->sv, x, 1);
+        }
+        for (q = 0; q < m->nx; q++)
+            if (!isfinite(x[q])) memcpy(x, m->xi, m->nx * sizeof(double));
+        values[m->vr_est] = x[0] + m->P_design[0];
+    }
+    m->state[R_SUS] = m->state[R_SUSC] = 0.0;
     values[m->vr_health] = 1.0;
     m->state[R_WARNED] = (double)((unsigned)m->state[R_WARNED] | 128u);
     m->state[R_NIS] = m->state[R_NWIN] = m->state[R_NSAT] = 0.0;   /* the window restarts without it */
     m->state[R_CAND] = m->state[R_CANDN] = 0.0;
     for (n = 0; n < m->nm; n++) WSUM(m)[n] = 0.0;
+    m->restarted = 1;
     n = n_active(m);
     snprintf(msg, sizeof msg, "t = %g s: sensor %s isolated as faulty (%s): dropped from the estimator, the filter "
              "re-designed on the other %lu sensors; the loop flies on them (health = 1)", t + h, m->sensor_name[j],
@@ -845,6 +876,52 @@ static int isolate(smw_model *m, double *values, size_t j, double t, double h, c
 }
 
 static int step(smw_model *m, double *values, double t, double h, char *err, size_t len);
+
+/* The per-step test (docs/faults.md, "Fault tolerance"): Baarda's w-test on this step's
+   innovation, t_j = w_j^2 / (S^-1)_jj, w = S^-1 nu (the single-sensor fault that best explains
+   nu): the largest t_j above nis_limits[1] (a 5-sigma w) at a step where the others' NIS,
+   nu' S^-1 nu - t_j, is within nis_limits[0] per sensor, and the same sensor's largest and above it
+   PERSIST_STEPS steps running, is isolated, and the estimate of those steps replayed without it (x^ from before them).  Not in
+   the first window (the filter's settling) nor on the first sample. */
+static void gross_error(smw_model *m, double *values, double nis, int comp, double t, double h, char *err, size_t len)
+{
+    const size_t nm = m->nm, ne = m->ne;
+    const double na = (double)n_active(m);
+    size_t j, best = 0, k;
+    double tb = -1.0, *slot;
+    char msg[SMW_MSG_LEN];
+    if (m->state[R_FIRST] != 0.0 || m->state[R_STEPS] + 1.0 < fmax(1.0, floor(m->health_window[0] / h + 0.5)) ||
+        na < 2.0)
+        return;
+    for (j = 0; j < nm; j++) {
+        const double tj = m->w[j] * m->w[j] * m->Sdiag[j];
+        if (!is_dropped(m, j) && tj > tb) tb = tj, best = j;
+    }
+    /* a run starts where the others' innovations are consistent (the estimate not yet corrupted by
+       the suspect sensor), and goes on while the same sensor's w-test stays above the limit (its
+       fault, taken into the estimate at the run's first step, then spreads to the others' innovations) */
+    if (m->state[R_SUSC] == (double)best + 1.0 && tb > m->nis_lim[1]) {
+    } else if (tb > m->nis_lim[1] && nis - tb <= m->nis_lim[0] * (na - 1.0)) {
+        m->state[R_SUS] = 0.0, m->state[R_SUSC] = (double)best + 1.0;   /* a new run: this step's prior */
+        memcpy(SNAP(m), m->xp, m->nx * sizeof(double));
+    } else {
+        m->state[R_SUS] = m->state[R_SUSC] = 0.0;
+        return;
+    }
+    k = (size_t)m->state[R_SUS];
+    slot = SUSBUF(m) + k * (nm + ne);
+    for (j = 0; j < nm; j++) slot[j] = values[m->vr_m[j]] - m->offset[j];
+    if (comp) smw_gemv(nm, ne, m->D, m->du, slot, -1);
+    memcpy(slot + nm, m->du, ne * sizeof(double));
+    m->state[R_SUS] += 1.0;
+    if (m->state[R_SUS] >= PERSIST_STEPS) {
+        snprintf(msg, sizeof msg, "its innovation above %g times its predicted variance in %d steps running (w-test; "
+                 "%.3g at the last), the other sensors' within %g at the first", m->nis_lim[1], PERSIST_STEPS, tb,
+                 m->nis_lim[0]);
+        isolate(m, values, best, t, h, err, len, msg, PERSIST_STEPS);
+        m->state[R_SUS] = m->state[R_SUSC] = 0.0;
+    }
+}
 
 int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t len)
 {
@@ -906,6 +983,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
        the run's header is restored on every failure below */
     memcpy(saved, m->state, sizeof saved);
     saved_health = values[m->vr_health];
+    m->restarted = 0;
     /* the timing class from V_held: the output of one step ago (held from t_k) or of two */
     for (j = 0; j < ne; j++) tol = fmax(tol, fabs(values[m->vr_held[j]]));
     tol *= 1e-9;
@@ -1019,6 +1097,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
                 nis += m->innov[i] * m->w[i];
                 WSUM(m)[i] += m->w[i] * m->w[i] * m->Sdiag[i];
             }
+            gross_error(m, values, nis, comp, t, h, err, len);
         }
     }
     /* health: frozen sensors, then the window's innovations and saturation */
@@ -1042,7 +1121,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
             if (MOVED(m)[j] > sd) {
                 snprintf(msg, sizeof msg, "it has repeated the same value for %g steps while the filter's prediction "
                          "of it moved by %.3g, its noise std at a sample %.3g: frozen", REPEATS(m)[j], MOVED(m)[j], sd);
-                if (!isolate(m, values, j, t, h, err, len, msg)) {
+                if (!isolate(m, values, j, t, h, err, len, msg, 0)) {
                     char line[2 * SMW_MSG_LEN];
                     snprintf(line, sizeof line, "sensor %s: %s", m->sensor_name[j], msg);
                     note(m, values, 1, 4u, err, len, line);
@@ -1050,9 +1129,11 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
             }
         }
     }
-    m->state[R_NIS] += nis;
-    m->state[R_NWIN] += 1.0;
-    m->state[R_NSAT] += sat ? 1.0 : 0.0;
+    if (!m->restarted) {                     /* a window restarted by a drop at this step starts after it */
+        m->state[R_NIS] += nis;
+        m->state[R_NWIN] += 1.0;
+        m->state[R_NSAT] += sat ? 1.0 : 0.0;
+    }
     if (m->state[R_NWIN] >= fmax(1.0, floor(m->health_window[0] / h + 0.5))) {
         const double na = (double)n_active(m), nwin = m->state[R_NWIN];
         const double mean = m->state[R_NIS] / (nwin * na);
@@ -1061,16 +1142,16 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         const int settling = m->state[R_STEPS] + 1.0 <= m->state[R_NWIN];
         int isolated = 0;
         if (nx > 0) values[m->vr_nis] = mean;
-        /* fault isolation (docs/faults.md, "Fault tolerance"): in a suspect window, the sensors j whose
-           exclusion leaves the others consistent, sum (nu' S^-1 nu - w_j^2 / (S^-1)_jj) over the window
-           (the others' NIS, exactly) per step and sensor within nis_limits[0]; one such sensor
-           ISOLATE_WINDOWS windows running is isolated */
-        if (!settling && m->kalman && nx > 0 && mean > m->nis_lim[0] && na >= 2.0) {
+        /* the window's test (docs/faults.md, "Fault tolerance"): the sensors j whose own w-test over the
+           window, sum w_j^2 / (S^-1)_jj per step, is above nis_limits[0] while the others' NIS,
+           sum (nu' S^-1 nu - w_j^2 / (S^-1)_jj) (exactly the NIS of the others), per step and sensor is
+           within it; one such sensor ISOLATE_WINDOWS windows running is isolated */
+        if (!settling && m->kalman && nx > 0 && na >= 2.0) {
             size_t count = 0, cand = 0;
-            double rest = 0.0;
+            double rest = 0.0, own = 0.0;
             for (j = 0; j < nm; j++) {
-                const double e = (m->state[R_NIS] - WSUM(m)[j]) / (nwin * (na - 1.0));
-                if (!is_dropped(m, j) && e <= m->nis_lim[0]) count++, cand = j, rest = e;
+                const double e = (m->state[R_NIS] - WSUM(m)[j]) / (nwin * (na - 1.0)), o = WSUM(m)[j] / nwin;
+                if (!is_dropped(m, j) && o > m->nis_lim[0] && e <= m->nis_lim[0]) count++, cand = j, rest = e, own = o;
             }
             if (count == 1 && m->state[R_CAND] == (double)cand + 1.0) {
                 m->state[R_CANDN] += 1.0;
@@ -1079,9 +1160,9 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
                 m->state[R_CANDN] = count == 1 ? 1.0 : 0.0;
             }
             if (count == 1 && m->state[R_CANDN] >= ISOLATE_WINDOWS) {
-                snprintf(msg, sizeof msg, "the innovations %.3g times their predicted variance over the last %g steps, "
-                         "those of the other sensors %.3g (limit %g)", mean, nwin, rest, m->nis_lim[0]);
-                isolated = isolate(m, values, cand, t, h, err, len, msg);
+                snprintf(msg, sizeof msg, "its innovations %.3g times their predicted variance over the last %g "
+                         "steps (w-test), those of the other sensors %.3g (limit %g)", own, nwin, rest, m->nis_lim[0]);
+                isolated = isolate(m, values, cand, t, h, err, len, msg, 0);
             }
         } else if (!settling) {
             m->state[R_CAND] = m->state[R_CANDN] = 0.0;
