@@ -90,6 +90,7 @@ class SmartwingController(_common.TableSlave):
     VOTES = 1                      # steps whose V_held matches one candidate and not the other
     ISOLATE_WINDOWS = 1            # consecutive suspect windows with the same one candidate: isolated
     MAX_DROPPED = 1                # sensors the controller drops (one fault tolerated; a second is flagged)
+    PERSIST_STEPS = 3              # consecutive steps the per-step test names the same sensor: isolated
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -197,6 +198,10 @@ class SmartwingController(_common.TableSlave):
         self.drop = 0                  # the sensors dropped (bit j: input j + 1)
         self.cand = [0, 0]             # the isolation test's candidate (index + 1, 0: none), its windows running
         self.wsum = np.zeros(self.m_ix.size)   # the window's sum of w_j^2 / (S^-1)_jj
+        self.sus = [0, 0]              # the per-step test's consecutive suspect steps, their sensor (index + 1)
+        self.snap = np.zeros(self.nx)  # the prior of the run's first suspect step
+        self.susbuf = np.zeros((self.PERSIST_STEPS, self.m_ix.size + self.V_ix.size))   # y - offset (- D dV), dV
+        self.restarted = False
         self.xhat = np.zeros(self.nx)
         self.first = np.array(1.0)
         self.h_run = 0.0
@@ -285,6 +290,7 @@ class SmartwingController(_common.TableSlave):
         else:
             xp = est["est_Phi"] @ self.xhat + est["est_Gamma"] @ du
         innov = y - est["est_C"] @ xp - (est["est_D"] @ du if compensate else 0.0)
+        self._xp, self._du, self._ys = xp, du, y - (est["est_D"] @ du if compensate else 0.0)
         return xp + est["est_L"] @ innov, innov
 
     def advance(self, t, h):
@@ -312,6 +318,7 @@ class SmartwingController(_common.TableSlave):
             return (f"communicationStepSize = {h!r} s, but this run started with {self.h_run!r} s: the controller "
                     f"serves any fixed step in [{self.h_min:g}, {self.h_max:g}] s, not a step that changes")
         des = self._designed()
+        self._des = des
         if des is None:
             return f"no steady Kalman filter without the dropped sensors for h = {h!r} s"
         v = self.values
@@ -357,6 +364,7 @@ class SmartwingController(_common.TableSlave):
         if xi is not None:
             self.xhat, self.first = xi, np.array(0.0)
             v[self.est_ix] = xi[0] + self.P_design
+        self.restarted = False
         self._monitor(innov, des["S_inv"], des.get("S_diag"), sat)
         return ""
 
@@ -366,7 +374,41 @@ class SmartwingController(_common.TableSlave):
     def _active(self):
         return sum(1 for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1))
 
-    def _isolate(self, j, why):
+    def _gross_error(self, wv, nis):
+        """The per-step test (docs/faults.md, "Fault tolerance"; gross_error in the native runtime):
+        Baarda's w-test t_j = w_j^2 / (S^-1)_jj, w = S^-1 nu: the largest t_j above nis_limits[1] at a
+        step where the others' NIS, nu' S^-1 nu - t_j, is within nis_limits[0] per sensor, and the same
+        sensor's largest and above it PERSIST_STEPS steps running, is isolated, with the estimate of
+        those steps replayed without it.  Not in the first window (the filter's settling)."""
+        na = self._active()
+        n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
+        if self.steps + 1 < n_win or na < 2:
+            return
+        lim = self.data["nis_limits"]
+        S_diag = self._des["S_diag"]
+        t = np.where(np.array([not (j < 32 and (self.drop >> j) & 1) for j in range(wv.size)]), wv * wv * S_diag, -1.0)
+        best = int(np.argmax(t))
+        tb = float(t[best])
+        if self.sus[1] == best + 1 and tb > lim[1]:
+            pass
+        elif tb > lim[1] and nis - tb <= lim[0] * (na - 1.0):
+            self.sus = [0, best + 1]
+            self.snap = self._xp.copy()
+        else:
+            self.sus = [0, 0]
+            return
+        k = self.sus[0]
+        nm = self.m_ix.size
+        self.susbuf[k, :nm] = self._ys
+        self.susbuf[k, nm:] = self._du
+        self.sus[0] += 1
+        if self.sus[0] >= self.PERSIST_STEPS:
+            self._isolate(best, f"its innovation above {lim[1]:g} times its predicted variance in {self.PERSIST_STEPS} "
+                                f"steps running (w-test; {tb:.3g} at the last), the other sensors' within {lim[0]:g} "
+                                "at the first", replay=self.PERSIST_STEPS)
+            self.sus = [0, 0]
+
+    def _isolate(self, j, why, replay=0):
         """Fault isolation found sensor j faulty: drop it from the estimator and re-design the
         filter on the others (health = 1), or, where that is not allowed (a second fault, or a
         sensor without which a design mode is unobservable), health 2 naming it.  True if dropped."""
@@ -394,6 +436,20 @@ class SmartwingController(_common.TableSlave):
         self.designs[self.h_run][("drop", drop)] = {"est": est, "S_inv": est["S_inv"], "S_diag": est["S_diag"]}
         self.drop = drop
         self.values[self.dropped_ix] = float(drop)
+        if replay:
+            # the estimate of the filter without the sensor over the suspect steps: from the first
+            # one's prior, the steps' samples again through the re-designed filter
+            nm = self.m_ix.size
+            x = self.xhat
+            for k in range(replay):
+                ys, dv = self.susbuf[k, :nm], self.susbuf[k, nm:]
+                xp = self.snap.copy() if k == 0 else est["est_Phi"] @ x + est["est_Gamma"] @ dv
+                x = xp + est["est_L"] @ (ys - est["est_C"] @ xp)
+            if np.all(np.isfinite(x)):
+                self.xhat = x
+                self.values[self.est_ix] = x[0] + self.P_design
+        self.sus = [0, 0]
+        self.restarted = True
         self.values[self.health_ix] = 1.0
         self.warned.add("isolated")
         self.window = [0.0, 0, 0]
@@ -406,14 +462,13 @@ class SmartwingController(_common.TableSlave):
 
     def _monitor(self, innov, S_inv, S_diag, sat):
         """The windowed checks of the module docstring."""
-        w = self.window
+        nis_k = 0.0
         if innov is not None and S_inv is not None:
             wv = S_inv @ innov
-            w[0] += float(innov @ wv)
+            nis_k = float(innov @ wv)
             if S_diag is not None:
                 self.wsum = self.wsum + wv * wv * S_diag
-        w[1] += 1
-        w[2] += int(sat)
+                self._gross_error(wv, nis_k)
         # a sensor with noise that repeats its value exactly while the filter's prediction of it
         # (y - innovation) moved by more than its noise std at a sample: a live sensor would have
         # moved.  A converged, noise-free loop repeats its values with the prediction still; where
@@ -438,6 +493,10 @@ class SmartwingController(_common.TableSlave):
             if not self._isolate(j, why):
                 self._flag(1, "frozen", f"sensor {self.table_names[j]}: {why}")
         w = self.window
+        if not self.restarted:         # a window restarted by a drop at this step starts after it
+            w[0] += nis_k
+            w[1] += 1
+            w[2] += int(sat)
         n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
         if w[1] >= n_win:
             na = self._active()
@@ -449,23 +508,23 @@ class SmartwingController(_common.TableSlave):
             # the wing gives innovations far above the steady prediction): reported, not judged
             settling = self.steps + 1 <= w[1]
             isolated = False
-            # fault isolation (docs/faults.md, "Fault tolerance"): in a suspect window, the sensors j
-            # whose exclusion leaves the others consistent (the others' NIS, sum (nu' S^-1 nu - w_j^2 /
-            # (S^-1)_jj), per step and sensor within nis_limits[0]); one such sensor ISOLATE_WINDOWS
-            # windows running is isolated
-            if not settling and self.est_kind in ("kalman", "modal") and self.nx and nis > lim[0] and na >= 2:
-                cands = [(j, (w[0] - float(self.wsum[j])) / (w[1] * (na - 1.0))) for j in range(self.m_ix.size)
-                         if not (j < 32 and (self.drop >> j) & 1)]
-                cands = [(j, e) for j, e in cands if e <= lim[0]]
+            # the window's test (docs/faults.md, "Fault tolerance"): the sensors j whose own w-test over
+            # the window (sum w_j^2 / (S^-1)_jj per step) is above nis_limits[0] while the others' NIS (sum
+            # (nu' S^-1 nu - w_j^2 / (S^-1)_jj), exactly) per step and sensor is within it; one such
+            # sensor ISOLATE_WINDOWS windows running is isolated
+            if not settling and self.est_kind in ("kalman", "modal") and self.nx and na >= 2:
+                cands = [(j, (w[0] - float(self.wsum[j])) / (w[1] * (na - 1.0)), float(self.wsum[j]) / w[1])
+                         for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1)]
+                cands = [(j, e, o) for j, e, o in cands if o > lim[0] and e <= lim[0]]
                 if len(cands) == 1 and self.cand[0] == cands[0][0] + 1:
                     self.cand[1] += 1
                 else:
                     self.cand = [cands[0][0] + 1, 1] if len(cands) == 1 else [0, 0]
                 if len(cands) == 1 and self.cand[1] >= self.ISOLATE_WINDOWS:
-                    j, rest = cands[0]
-                    isolated = self._isolate(j, f"the innovations {nis:.3g} times their predicted variance over the "
-                                                f"last {w[1]} steps, those of the other sensors {rest:.3g} (limit "
-                                                f"{lim[0]:g})")
+                    j, rest, own = cands[0]
+                    isolated = self._isolate(j, f"its innovations {own:.3g} times their predicted variance over the "
+                                                f"last {w[1]} steps (w-test), those of the other sensors {rest:.3g} "
+                                                f"(limit {lim[0]:g})")
             elif not settling:
                 self.cand = [0, 0]
             w = self.window
@@ -491,9 +550,9 @@ class SmartwingController(_common.TableSlave):
     def run_state(self):
         return np.concatenate([[self.h_run, self.TIMINGS.index(self.timing), float(self.timing_found),
                                 self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
-                                self.nis_last, self.steps, self.still, self.drop, *self.cand], self.prev[0],
-                               self.prev[1], self.last_held, self.last_m, self.repeats, self.innov0, self.moved,
-                               self.wsum])
+                                self.nis_last, self.steps, self.still, self.drop, *self.cand, *self.sus],
+                               self.prev[0], self.prev[1], self.last_held, self.last_m, self.repeats, self.innov0,
+                               self.moved, self.wsum, self.snap, self.susbuf.ravel()])
 
     @run_state.setter
     def run_state(self, x):
@@ -509,7 +568,8 @@ class SmartwingController(_common.TableSlave):
         self.still = int(x[11])
         self.drop = int(x[12])
         self.cand = [int(x[13]), int(x[14])]
-        o = 15
+        self.sus = [int(x[15]), int(x[16])]
+        o = 17
         self.prev = [x[o:o + ne].copy(), x[o + ne:o + 2 * ne].copy()]
         self.last_held = x[o + 2 * ne:o + 3 * ne].copy()
         o += 3 * ne
@@ -518,3 +578,6 @@ class SmartwingController(_common.TableSlave):
         self.innov0 = x[o + 2 * nm:o + 3 * nm].copy()
         self.moved = x[o + 3 * nm:o + 4 * nm].copy()
         self.wsum = x[o + 4 * nm:o + 5 * nm].copy()
+        o += 5 * nm
+        self.snap = x[o:o + self.nx].copy()
+        self.susbuf = x[o + self.nx:o + self.nx + self.susbuf.size].reshape(self.susbuf.shape).copy()

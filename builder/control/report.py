@@ -197,6 +197,11 @@ def sensor_report(design: ControllerDesign) -> dict:
         roll = [o["seen"] for o in design.observability if o["mode"] == "roll rate dP"]
         rep["observability"] = {"least_seen_mode": worst["mode"], "least_seen": worst["seen"],
                                 "roll_rate_seen": roll[0] if roll else None}
+    if design.drop_one is not None:
+        # each sensor dropped (the controller's fault isolation): the design modes the others
+        # cannot see (docs/faults.md, "Fault tolerance"); those sensors are not droppable
+        rep["drop_one_sensor"] = {"per_sensor": design.drop_one,
+                                  "not_droppable": [d["sensor"] for d in design.drop_one if d["blind"]]}
     if est is not None:
         red = design.reduced
         from .estimator import noise_response
@@ -330,6 +335,13 @@ def sensor_summary(s: dict) -> list[str]:
         lines.append(f"  truth loop    max |P/P_d - 1| after 2 s {100 * m['max_rate_deviation_after_2s']:.3f} %, peak "
                      f"{m['peak_voltage_V']:.1f} V; modes after 1 s "
                      f"{', '.join(f'{100 * v:.2f} %' for v in d['envelope_after_1s'])} (noise-free)")
+        if "drop_one_sensor" in s:
+            nd = s["drop_one_sensor"]["not_droppable"]
+            least = min(s["drop_one_sensor"]["per_sensor"], key=lambda d: d["least_seen"])
+            lines.append(f"  drop one      fault isolation may drop any one sensor: " if not nd else
+                         f"  drop one      not droppable (a design mode unobservable without it): {', '.join(nd)}; ")
+            lines[-1] += (f"least-seen with one dropped: {least['least_seen_mode']} at {least['least_seen']:.2g} of "
+                          f"the best-seen, without {least['sensor']} (PBH, noise-weighted)")
         nr = s["noise_response"]
         lines.append(f"  sensor noise  steady std of the roll rate {nr['roll_rate_std_rad_per_s']:.3g} rad/s, of the "
                      f"voltages {', '.join(f'{v:.3g}' for v in nr['voltage_std_V'])} V (covariance of the truth loop)")

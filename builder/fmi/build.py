@@ -185,8 +185,11 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
                                if des.truth is not None else None),
                "sensors": ([{"name": sp.name, "kind": sp.kind, "unit": sp.unit, "port": sensor_port(sp.name),
                              "noise_input": f"noise_{sp.name}", "noise_density_per_sqrt_Hz": sp.noise_density,
-                             "noise_std_at_step": float(sd)}
-                            for sp, sd in zip(des.sensors.specs, des.sensors.noise_std(cfg.fmu.step_size))]
+                             "noise_std_at_step": float(sd),
+                             "droppable": (not des.drop_one[k]["blind"]) if des.drop_one is not None else None,
+                             "blind_without": des.drop_one[k]["blind"] if des.drop_one is not None else None}
+                            for k, (sp, sd) in enumerate(zip(des.sensors.specs,
+                                                             des.sensors.noise_std(cfg.fmu.step_size)))]
                            if des.sensors is not None else []),
                "stability_map": des.stability,
                "robustness": ({"ladder": rep["robustness"]["ladder"], "worst_disk_alpha": rep["robustness"]["worst_alpha"],
