@@ -88,7 +88,7 @@ class SmartwingController(_common.TableSlave):
     SATURATED_SHARE = 0.5          # more of a window's steps clipped: suspect
     ROUNDOFF_STEP = 1e-6           # a step below this fraction of the run's: round-off, no sample
     VOTES = 1                      # steps whose V_held matches one candidate and not the other
-    ISOLATE_WINDOWS = 1            # consecutive suspect windows with the same one candidate: isolated
+    ISOLATE_WINDOWS = 2            # consecutive windows with the same one candidate: isolated
     MAX_DROPPED = 1                # sensors the controller drops (one fault tolerated; a second is flagged)
     PERSIST_STEPS = 3              # consecutive steps the per-step test names the same sensor: isolated
 
@@ -201,6 +201,7 @@ class SmartwingController(_common.TableSlave):
         self.sus = [0, 0]              # the per-step test's consecutive suspect steps, their sensor (index + 1)
         self.snap = np.zeros(self.nx)  # the prior of the run's first suspect step
         self.susbuf = np.zeros((self.PERSIST_STEPS, self.m_ix.size + self.V_ix.size))   # y - offset (- D dV), dV
+        self.tprev = np.zeros(self.m_ix.size)      # the last step's w-test t_j
         self.restarted = False
         self.xhat = np.zeros(self.nx)
         self.first = np.array(1.0)
@@ -376,22 +377,36 @@ class SmartwingController(_common.TableSlave):
 
     def _gross_error(self, wv, nis):
         """The per-step test (docs/faults.md, "Fault tolerance"; gross_error in the native runtime):
-        Baarda's w-test t_j = w_j^2 / (S^-1)_jj, w = S^-1 nu: the largest t_j above nis_limits[1] at a
-        step where the others' NIS, nu' S^-1 nu - t_j, is within nis_limits[0] per sensor, and the same
-        sensor's largest and above it PERSIST_STEPS steps running, is isolated, with the estimate of
-        those steps replayed without it.  Not in the first window (the filter's settling)."""
+        Baarda's w-test t_j = w_j^2 / (S^-1)_jj, w = S^-1 nu: the largest t_j jumping from within
+        nis_limits[0] at the last step to above nis_limits[1] at a step where the others' NIS,
+        nu' S^-1 nu - t_j, is within nis_limits[0] per sensor, and the same sensor's largest and above
+        nis_limits[1] PERSIST_STEPS steps running, is isolated, with the estimate of those steps
+        replayed without it; a jump with the others out too is more than one fault (health 2).  Not
+        in the first window (the filter's settling)."""
         na = self._active()
         n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
-        if self.steps + 1 < n_win or na < 2:
-            return
         lim = self.data["nis_limits"]
         S_diag = self._des["S_diag"]
-        t = np.where(np.array([not (j < 32 and (self.drop >> j) & 1) for j in range(wv.size)]), wv * wv * S_diag, -1.0)
+        tj = wv * wv * S_diag
+        t = np.where(np.array([not (j < 32 and (self.drop >> j) & 1) for j in range(wv.size)]), tj, -1.0)
         best = int(np.argmax(t))
         tb = float(t[best])
+        before = float(self.tprev[best])
+        self.tprev = tj.copy()
+        if self.steps + 1 < n_win or na < 2:
+            return
+        if self.sus[1] != best + 1 and tb > lim[1] and before <= lim[0] and nis - tb > lim[0] * (na - 1.0):
+            # an abrupt jump that no one sensor explains (the others' NIS without the worst is out
+            # too): more than one sensor fault at once, or a cause common to them
+            self._flag(2, "multi", f"t = {self.time:g} s: the innovations jumped at one step, sensor "
+                       f"{self.table_names[best]}'s to {tb:.3g} times its predicted variance and the other sensors' to "
+                       f"{(nis - tb) / (na - 1.0):.3g} (limit {lim[0]:g}): more than one sensor has failed, or a cause "
+                       "common to them (a voltage, the plant); no sensor is isolated: the loop has failed")
+            self.sus = [0, 0]
+            return
         if self.sus[1] == best + 1 and tb > lim[1]:
             pass
-        elif tb > lim[1] and nis - tb <= lim[0] * (na - 1.0):
+        elif tb > lim[1] and before <= lim[0] and nis - tb <= lim[0] * (na - 1.0):
             self.sus = [0, best + 1]
             self.snap = self._xp.copy()
         else:
@@ -436,6 +451,7 @@ class SmartwingController(_common.TableSlave):
         self.designs[self.h_run][("drop", drop)] = {"est": est, "S_inv": est["S_inv"], "S_diag": est["S_diag"]}
         self.drop = drop
         self.values[self.dropped_ix] = float(drop)
+        self.values[self.health_ix] = max(1.0, float(self.values[self.health_ix]))   # a drop never lowers health
         if replay:
             # the estimate of the filter without the sensor over the suspect steps: from the first
             # one's prior, the steps' samples again through the re-designed filter
@@ -450,14 +466,13 @@ class SmartwingController(_common.TableSlave):
                 self.values[self.est_ix] = x[0] + self.P_design
         self.sus = [0, 0]
         self.restarted = True
-        self.values[self.health_ix] = 1.0
         self.warned.add("isolated")
         self.window = [0.0, 0, 0]
         self.cand = [0, 0]
         self.wsum = np.zeros(self.m_ix.size)
         self.log(f"{self.instance_name}: t = {t:g} s: sensor {name} isolated as faulty ({why}): dropped from the "
                  f"estimator, the filter re-designed on the other {self._active()} sensors; the loop flies on them "
-                 "(health = 1)", Fmi2Status.warning)
+                 f"(health = {int(self.values[self.health_ix])})", Fmi2Status.warning)
         return True
 
     def _monitor(self, innov, S_inv, S_diag, sat):
@@ -552,7 +567,7 @@ class SmartwingController(_common.TableSlave):
                                 self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
                                 self.nis_last, self.steps, self.still, self.drop, *self.cand, *self.sus],
                                self.prev[0], self.prev[1], self.last_held, self.last_m, self.repeats, self.innov0,
-                               self.moved, self.wsum, self.snap, self.susbuf.ravel()])
+                               self.moved, self.wsum, self.snap, self.susbuf.ravel(), self.tprev])
 
     @run_state.setter
     def run_state(self, x):
@@ -581,3 +596,5 @@ class SmartwingController(_common.TableSlave):
         o += 5 * nm
         self.snap = x[o:o + self.nx].copy()
         self.susbuf = x[o + self.nx:o + self.nx + self.susbuf.size].reshape(self.susbuf.shape).copy()
+        o += self.nx + self.susbuf.size
+        self.tprev = x[o:o + nm].copy()

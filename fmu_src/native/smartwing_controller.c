@@ -94,7 +94,7 @@ enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_
 #define SATURATED_SHARE 0.5      /* more of a window's steps clipped: suspect */
 #define ROUNDOFF_STEP 1e-6       /* a step below this fraction of the run's: round-off, no sample */
 #define VOTES 1.0                /* steps whose V_held matches one candidate and not the other */
-#define ISOLATE_WINDOWS 1.0      /* consecutive suspect windows with the same one candidate: isolated */
+#define ISOLATE_WINDOWS 2.0      /* consecutive windows with the same one candidate: isolated */
 #define MAX_DROPPED 1            /* sensors the controller drops (one fault tolerated; a second is flagged) */
 #define PERSIST_STEPS 3          /* consecutive steps the per-step test names the same sensor: isolated */
 
@@ -302,7 +302,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->S_inv = zeros(m, nm * nm);
     m->V_new = zeros(m, ne), m->xp = zeros(m, nx), m->xi = zeros(m, nx), m->innov = zeros(m, nm);
     m->du = zeros(m, ne), m->sv = zeros(m, nm);
-    m->state = zeros(m, R_HEAD + 3 * ne + 5 * nm + 2 * nx + PERSIST_STEPS * (nm + ne));
+    m->state = zeros(m, R_HEAD + 3 * ne + 6 * nm + 2 * nx + PERSIST_STEPS * (nm + ne));
     m->w = zeros(m, nm), m->Sdiag = zeros(m, nm);
     m->sensor_name = (const char **)a->calloc_fn(nm, sizeof(char *));
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
@@ -723,7 +723,8 @@ static int clip(double *v, double limit)
 #define WSUM(m) ((m)->state + R_HEAD + 3 * (m)->ne + 4 * (m)->nm + (m)->nx)
 #define SNAP(m) (WSUM(m) + (m)->nm)                 /* the prior x^- of the first suspect step (nx) */
 #define SUSBUF(m) (SNAP(m) + (m)->nx)               /* the suspect steps' y - offset (- D dV) and dV (nm + ne each) */
-#define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 5 * (m)->nm + 2 * (m)->nx + PERSIST_STEPS * ((m)->nm + (m)->ne))
+#define TPREV(m) (SUSBUF(m) + PERSIST_STEPS * ((m)->nm + (m)->ne))   /* the last step's w-test t_j (nm) */
+#define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 6 * (m)->nm + 2 * (m)->nx + PERSIST_STEPS * ((m)->nm + (m)->ne))
 
 void smw_model_start(smw_model *m, double *values)
 {
@@ -861,7 +862,7 @@ static int isolate(smw_model *m, double *values, size_t j, double t, double h, c
         values[m->vr_est] = x[0] + m->P_design[0];
     }
     m->state[R_SUS] = m->state[R_SUSC] = 0.0;
-    values[m->vr_health] = 1.0;
+    if (values[m->vr_health] < 1.0) values[m->vr_health] = 1.0;     /* a drop never lowers health */
     m->state[R_WARNED] = (double)((unsigned)m->state[R_WARNED] | 128u);
     m->state[R_NIS] = m->state[R_NWIN] = m->state[R_NSAT] = 0.0;   /* the window restarts without it */
     m->state[R_CAND] = m->state[R_CANDN] = 0.0;
@@ -869,8 +870,8 @@ static int isolate(smw_model *m, double *values, size_t j, double t, double h, c
     m->restarted = 1;
     n = n_active(m);
     snprintf(msg, sizeof msg, "t = %g s: sensor %s isolated as faulty (%s): dropped from the estimator, the filter "
-             "re-designed on the other %lu sensors; the loop flies on them (health = 1)", t + h, m->sensor_name[j],
-             why, (unsigned long)n);
+             "re-designed on the other %lu sensors; the loop flies on them (health = %d)", t + h, m->sensor_name[j],
+             why, (unsigned long)n, (int)values[m->vr_health]);
     add_note(err, len, 'W', msg);
     return 1;
 }
@@ -879,8 +880,10 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
 
 /* The per-step test (docs/faults.md, "Fault tolerance"): Baarda's w-test on this step's
    innovation, t_j = w_j^2 / (S^-1)_jj, w = S^-1 nu (the single-sensor fault that best explains
-   nu): the largest t_j above nis_limits[1] (a 5-sigma w) at a step where the others' NIS,
-   nu' S^-1 nu - t_j, is within nis_limits[0] per sensor, and the same sensor's largest and above it
+   nu): the largest t_j jumping from within nis_limits[0] at the last step to above nis_limits[1]
+   (a 5-sigma w) at a step where the others' NIS, nu' S^-1 nu - t_j, is within nis_limits[0] per
+   sensor (an abrupt fault of one sensor: a loop that drifts away from its model, a plant fault,
+   raises a sensor's t_j gradually), and the same sensor's largest and above nis_limits[1]
    PERSIST_STEPS steps running, is isolated, and the estimate of those steps replayed without it (x^ from before them).  Not in
    the first window (the filter's settling) nor on the first sample. */
 static void gross_error(smw_model *m, double *values, double nis, int comp, double t, double h, char *err, size_t len)
@@ -888,20 +891,33 @@ static void gross_error(smw_model *m, double *values, double nis, int comp, doub
     const size_t nm = m->nm, ne = m->ne;
     const double na = (double)n_active(m);
     size_t j, best = 0, k;
-    double tb = -1.0, *slot;
+    double tb = -1.0, before, *slot;
     char msg[SMW_MSG_LEN];
-    if (m->state[R_FIRST] != 0.0 || m->state[R_STEPS] + 1.0 < fmax(1.0, floor(m->health_window[0] / h + 0.5)) ||
-        na < 2.0)
-        return;
     for (j = 0; j < nm; j++) {
         const double tj = m->w[j] * m->w[j] * m->Sdiag[j];
         if (!is_dropped(m, j) && tj > tb) tb = tj, best = j;
     }
-    /* a run starts where the others' innovations are consistent (the estimate not yet corrupted by
-       the suspect sensor), and goes on while the same sensor's w-test stays above the limit (its
-       fault, taken into the estimate at the run's first step, then spreads to the others' innovations) */
+    before = TPREV(m)[best];
+    for (j = 0; j < nm; j++) TPREV(m)[j] = m->w[j] * m->w[j] * m->Sdiag[j];
+    if (m->state[R_STEPS] + 1.0 < fmax(1.0, floor(m->health_window[0] / h + 0.5)) || na < 2.0) return;
+    if (m->state[R_SUSC] != (double)best + 1.0 && tb > m->nis_lim[1] && before <= m->nis_lim[0] &&
+        nis - tb > m->nis_lim[0] * (na - 1.0)) {
+        /* an abrupt jump that no one sensor explains (the others' NIS without the worst is out too):
+           more than one sensor fault at once, or a cause common to them (a voltage, the plant) */
+        snprintf(msg, sizeof msg, "t = %g s: the innovations jumped at one step, sensor %s's to %.3g times its "
+                 "predicted variance and the other sensors' to %.3g (limit %g): more than one sensor has failed, or a "
+                 "cause common to them (a voltage, the plant); no sensor is isolated: the loop has failed", t + h,
+                 m->sensor_name[best], tb, (nis - tb) / (na - 1.0), m->nis_lim[0]);
+        note(m, values, 2, 1024u, err, len, msg);
+        m->state[R_SUS] = m->state[R_SUSC] = 0.0;
+        return;
+    }
+    /* a run starts where the sensor's w-test jumps and the others' innovations are consistent (the
+       estimate not yet corrupted by the suspect sensor), and goes on while the same sensor's w-test
+       stays above the limit (its fault, taken into the estimate at the run's first step, then spreads
+       to the others' innovations) */
     if (m->state[R_SUSC] == (double)best + 1.0 && tb > m->nis_lim[1]) {
-    } else if (tb > m->nis_lim[1] && nis - tb <= m->nis_lim[0] * (na - 1.0)) {
+    } else if (tb > m->nis_lim[1] && before <= m->nis_lim[0] && nis - tb <= m->nis_lim[0] * (na - 1.0)) {
         m->state[R_SUS] = 0.0, m->state[R_SUSC] = (double)best + 1.0;   /* a new run: this step's prior */
         memcpy(SNAP(m), m->xp, m->nx * sizeof(double));
     } else {
