@@ -68,8 +68,11 @@ def test_two_km_below_the_design_point_is_failed_before_the_wing_departs(master)
 
 
 def test_the_kicked_frozen_accelerometer_names_a_frozen_sensor():
+    """The frozen-sensor check names the sensor by its table name and isolates it (issue 33 item 4:
+    dropped from the estimator, health 1)."""
     row = measure(FMUS, _case("acc_frozen_kicked"))
-    assert "repeated the same value" in row["messages"][0] and "frozen sensor" in row["messages"][0], row["messages"]
+    first = row["messages"][0]
+    assert "repeated the same value" in first and "frozen" in first and "acc_le_tip_r isolated" in first, first
     assert row["health_1_s"] > 0.1, row["health_1_s"]       # not before the kick (at 0.1 s): nothing to see there
 
 

@@ -1,0 +1,164 @@
+"""Fault tolerance (issue 33 item 4): a single sensor fault is isolated by the controller, the
+sensor dropped from its estimator (the filter re-designed without it, in the FMU), health 1
+naming the sensor by its table name, and the wing flies on: the roll within 2 % of the
+command over the run's last 0.5 s and the modes excited by a kick 0.5 s after the fault
+decaying (max |chi_1|, |chi_2| over the last 0.5 s below 10 % of their peak after the kick).
+The committed pair, master-injected faults (validation/fault_tolerance.py; docs/faults.md,
+"Fault tolerance").  Two faults at once: flagged, never silent.  Where a fault cannot be
+isolated (an accelerometer's sign flipped in the steady hold), a strict xfail says what was
+measured and why.
+"""
+
+from __future__ import annotations
+
+import shutil
+import struct
+import zipfile
+
+import numpy as np
+import pytest
+
+from committed import FMUS
+from validation.fault_tolerance import (DECAY_LIMIT, TOLERANCE, Run, double_faults, measure, runs, sensors,
+                                        single_faults)
+
+SERVED = [("gauss-seidel", 1e-3), ("jacobi", 1e-3), ("gauss-seidel", 5e-3), ("jacobi", 5e-3)]
+ISOLATED = ["acc_frozen", "acc_dead", "acc_bias", "acc_noisy", "gyro_frozen", "gyro_dead", "gyro_sign", "gyro_bias",
+            "gyro_noisy"]
+
+
+def _run(key: str, master: str, h: float) -> Run:
+    found = [r for r in runs(FMUS, (master,), (h,)) if r.key.split("/")[0] == key]
+    assert found, key
+    return found[0]
+
+
+def _bit(name: str) -> int:
+    return 1 << [s["name"] for s in sensors(FMUS)].index(name)
+
+
+def _sensor(key: str) -> str:
+    return {k: name for k, _, _, name in single_faults(FMUS)}[key]
+
+
+def _assert_isolated_and_flying(row: dict, name: str) -> None:
+    assert row["pre_fault_health"] == 0, row
+    assert row["isolated_s"] is not None and row["named"] == [name], (row["isolated_s"], row["named"], row["messages"])
+    assert row["dropped_mask"] == _bit(name), row["dropped_mask"]
+    assert row["health_after_drop"] == [1] and row["end_health"] == 1, (row["health_after_drop"], row["messages"])
+    assert row["refused_s"] is None and not row["stop"], row["stop"]
+    assert row["roll_error_tail"] <= TOLERANCE, row["roll_error_tail"]
+    assert max(row["modes_tail_over_peak"]) <= DECAY_LIMIT, row["modes_tail_over_peak"]
+
+
+@pytest.mark.parametrize("master, h", SERVED, ids=[f"{m}-{h * 1e3:g}ms" for m, h in SERVED])
+@pytest.mark.parametrize("key", ISOLATED)
+def test_a_single_sensor_fault_is_isolated_and_the_wing_flies_on(key, master, h):
+    """Measured (seed 33): the gyro's abrupt faults isolated 2 ms (1 ms) / 10 ms (5 ms) after the
+    fault by the per-step test, noisy sensors 29-42 ms (1 ms) and 80-195 ms (5 ms), the
+    accelerometer's bias 0.199 s (1 ms, the window test) / 0.02 s (5 ms); a frozen or dead
+    sensor 3-5 ms after the kick (0.503-0.505 s; the frozen-sensor check, 0.05 s for the dead
+    accelerometer at 5 ms Jacobi). Then the roll within 0.08-0.16 % of the command and the
+    modes at 1-4 % of their post-kick peak."""
+    _assert_isolated_and_flying(measure(FMUS, _run(key, master, h)), _sensor(key))
+
+
+@pytest.mark.xfail(strict=True, reason="measured (seed 33): the accelerometer's sign flipped in the steady hold is not "
+                   "isolated: its true signal is its noise there, so the flip shows only through the loop it feeds, a "
+                   "slowly growing instability, which raises the innovations gradually and spreads to the other "
+                   "sensors as a plant that has left its model does (the isolation tests take only abrupt or "
+                   "window-consistent single-sensor misfits, so as not to blame the gyro for altitude -2 km): health 1 "
+                   "at 0.499 / 0.599 s, health 2 at 0.599 / 0.699 s, the estimate out of range (refused) at 1.468 / "
+                   "1.453 s (1 ms Gauss-Seidel / Jacobi); 5 ms: health 2 at 0.62 / 0.595 s")
+@pytest.mark.parametrize("master, h", SERVED, ids=[f"{m}-{h * 1e3:g}ms" for m, h in SERVED])
+def test_a_sign_flipped_accelerometer_is_isolated(master, h):
+    _assert_isolated_and_flying(measure(FMUS, _run("acc_sign", master, h)), _sensor("acc_sign"))
+
+
+@pytest.mark.parametrize("master, h", SERVED, ids=[f"{m}-{h * 1e3:g}ms" for m, h in SERVED])
+def test_the_kick_alone_drops_nothing(master, h):
+    row = measure(FMUS, _run("none", master, h))
+    assert row["isolated_s"] is None and row["dropped_mask"] == 0 and row["end_health"] == 0, row["messages"]
+    assert row["roll_error_tail"] <= TOLERANCE and max(row["modes_tail_over_peak"]) <= DECAY_LIMIT, row
+
+
+@pytest.mark.parametrize("key", [k for k, _, _ in double_faults(FMUS)])
+def test_two_simultaneous_faults_are_flagged_never_silent(key):
+    """Measured (seed 33, 1 ms Gauss-Seidel): two sign-flipped accelerometers health 2 at 0.399 s
+    (refused at 0.727 s); accelerometer and gyro biased together health 2 at once (a jump no one
+    sensor explains), then the accelerometer dropped at 0.299 s, health staying 2 (the roll 6 %
+    off: the gyro's bias remains); accelerometer and gyro flipped: the gyro dropped at 0.002 s,
+    health 2 at 0.402 s (a second fault), refused at 1.149 s."""
+    what = {k: fs for k, _, fs in double_faults(FMUS)}[key]
+    row = measure(FMUS, Run(f"{key}/gauss-seidel/1ms", key, what))
+    names = {s["port"]: s["name"] for s in sensors(FMUS)}
+    both = {names[f.target] for f in what}
+    assert row["pre_fault_health"] == 0
+    assert row["end_health"] == 2 or both <= set(row["named"]), (row["end_health"], row["named"], row["messages"])
+    assert row["health_1_s"] is not None and row["health_1_s"] <= 0.5, row["health_1_s"]
+    # never silent: no run ends off the command without health 2
+    if row["roll_error_tail"] is not None and row["roll_error_tail"] > TOLERANCE:
+        assert row["end_health"] == 2, row
+
+
+def _patched(raw: bytes, name: str, index: int, value: float) -> bytes:
+    """The data file raw with entry name's element index set to value."""
+    n, _ = struct.unpack_from("<II", raw, 8)
+    pos, out = 16, bytearray(raw)
+    for _ in range(n):
+        entry = raw[pos:pos + 32].rstrip(b"\0").decode()
+        kind, rows, cols, _ = struct.unpack_from("<IIII", raw, pos + 32)
+        pos += 48
+        if kind == 2:
+            pos += (rows + 7) // 8 * 8
+            continue
+        if entry == name:
+            struct.pack_into("<d", out, pos + 8 * index, value)
+            return bytes(out)
+        pos += 8 * rows * cols
+    raise KeyError(name)
+
+
+def test_a_sensor_whose_loss_is_unobservable_is_flagged_not_dropped(tmp_path):
+    """The committed layout can drop any one sensor (docs/faults.md); with the build's drop test
+    saying the first accelerometer may not be dropped (drop_blind set in the controller's data),
+    its fault is health 2 with the reason and the sensor stays in the estimator."""
+    fmus = tmp_path / "fmus"
+    shutil.copytree(FMUS, fmus)
+    path = fmus / "smartwing_controller.fmu"
+    with zipfile.ZipFile(FMUS / "smartwing_controller.fmu") as zin, zipfile.ZipFile(path, "w") as zout:
+        for item in zin.infolist():
+            data = zin.read(item.filename)
+            if item.filename == "resources/smartwing_data.bin":
+                data = _patched(data, "drop_blind", 1, 1.0)
+            zout.writestr(item, data)
+    row = measure(fmus, _run("acc_noisy", "gauss-seidel", 1e-3))
+    assert row["isolated_s"] is None and row["dropped_mask"] == 0, row
+    assert row["health_2_s"] is not None and row["health_2_s"] <= 0.5, row["health_2_s"]
+    assert any("acc_le_tip_r is isolated as faulty" in m and "unobservable" in m for m in row["messages"]), \
+        row["messages"]
+
+
+def test_the_build_reports_which_sensors_may_be_dropped():
+    """build_summary.json lists, per sensor, whether the fault isolation may drop it (no design
+    mode unobservable without it); the committed layout: every one."""
+    import json
+    summary = json.loads((FMUS / "build_summary.json").read_text())
+    assert all(s["droppable"] is True and s["blind_without"] == [] for s in summary["sensors"]), summary["sensors"]
+    report = json.loads((FMUS / "design_report.json").read_text())
+    drop = report["sensors"]["drop_one_sensor"]
+    assert drop["not_droppable"] == [] and len(drop["per_sensor"]) == len(summary["sensors"])
+
+
+def test_dropping_the_only_sensor_of_a_mode_is_found_unobservable():
+    """drop_one_observability on a layout of the gyro and one accelerometer: without the
+    accelerometer no elastic mode is seen (the gyro sees the roll only), so it is not droppable;
+    the gyro is (the accelerometer sees the roll through y_s dP')."""
+    from builder.control.sensors import SensorModel, drop_one_observability
+    from validation.common import wing_design
+    cfg, _, des = wing_design(True)
+    keep = [0, 1]
+    two = SensorModel(tuple(des.sensors.specs[k] for k in keep), des.sensors.surface_rows[keep])
+    out = drop_one_observability(des.reduced, two, cfg.fmu.step_size)
+    assert out[1]["sensor"] == two.specs[1].name and len(out[1]["blind"]) >= 1, out[1]
+    assert out[0]["blind"] == [], out[0]
