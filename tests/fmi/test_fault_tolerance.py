@@ -162,3 +162,15 @@ def test_dropping_the_only_sensor_of_a_mode_is_found_unobservable():
     out = drop_one_observability(des.reduced, two, cfg.fmu.step_size)
     assert out[1]["sensor"] == two.specs[1].name and len(out[1]["blind"]) >= 1, out[1]
     assert out[0]["blind"] == [], out[0]
+
+
+@pytest.mark.parametrize("key", ["gyro_sign", "acc_bias", "acc_frozen"])
+def test_the_two_runtimes_isolate_alike(python_build, key):
+    """The pythonfmu runtime isolates as the native one does (the per-step test with its replay,
+    the window test, the frozen-sensor check): the same step, health and figures (its log does
+    not reach this host, so the names are compared on the dropped_sensors output)."""
+    run = _run(key, "gauss-seidel", 1e-3)
+    native, python = measure(FMUS, run), measure(python_build, run)
+    for field in ("isolated_s", "dropped_mask", "health_1_s", "health_2_s", "health_after_drop", "end_health",
+                  "roll_error_tail", "modes_tail_over_peak"):
+        assert python[field] == native[field], (field, python[field], native[field])
