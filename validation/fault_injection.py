@@ -469,6 +469,16 @@ def notes(rows: list[dict]) -> list[str]:
         "(docs/model.md, \"Limits of validity\": the sensor model has none).",
         "* **Determinism:** times are step counts x h and the noise is seeded; the physical-range check compares the "
         "estimate with its bound at each step, and its message gives the margin at the step it fired.",
+        "", "## Fault tolerance", "",
+        "The controller isolates a single failed sensor (Baarda's w-test on its innovations, per step for abrupt "
+        "faults with a persistence of 3 steps and per 0.1 s window for the faults its filter absorbs; the "
+        "frozen-sensor check names its sensor), drops it from its estimator, re-designs the filter without it in the "
+        "FMU, reports health 1 naming it (output dropped_sensors: which) and flies on; a second fault, or one no "
+        "single sensor explains, is health 2 (docs/model.md, \"Fault tolerance: isolating and dropping a failed "
+        "sensor\"). The rows above where a sensor is named 'isolated as faulty' are such drops. Each fault kind on "
+        "the tip accelerometer and the gyro, at 1 and 5 ms in both timing classes, with the modes' decay after a "
+        "kick, two faults at once, the sensors the build found not droppable and the run-time cost: "
+        "docs/fault_tolerance.md (validation/fault_tolerance.py).",
     ]
 
 
