@@ -76,14 +76,17 @@ def test_the_kicked_frozen_accelerometer_names_a_frozen_sensor():
     assert row["health_1_s"] > 0.1, row["health_1_s"]       # not before the kick (at 0.1 s): nothing to see there
 
 
-def test_a_biased_gyro_is_suspect_and_the_controller_keeps_flying():
-    """+0.1 rad/s on the gyro: health 1 at the end of the innovation window (measured
-    0.099 s, the innovations 6.9 times their variance, under the failed limit 25), no doStep
-    refused to the end of the run; the roll follows the biased gyro in part (measured
-    1.408 rad/s over the last 0.5 s, 6 % below the command)."""
-    row = measure(FMUS, _case("gyro_bias"))
+@pytest.mark.parametrize("key, master", [("gyro_bias", "gauss-seidel"), ("gyro_bias", "jacobi"),
+                                         ("gyro_sign", "gauss-seidel"), ("gyro_sign", "jacobi")])
+def test_a_biased_or_flipped_gyro_is_isolated_and_the_controller_keeps_flying(key, master):
+    """+0.1 rad/s on the gyro, or its sign flipped: isolated by the per-step test 2 ms after the
+    fault (issue 33 item 4), health 1 naming roll_rate, the gyro dropped and the wing flying on
+    the accelerometers within 0.2 % of the command (before the isolation: the roll followed the
+    biased gyro to 6 % below the command; the flipped one was refused at 0.72 s)."""
+    row = measure(FMUS, _case(key, master))
     assert row["health_1_s"] is not None and row["health_1_s"] <= TARGET_S, row["health_1_s"]
-    assert row["refused_s"] is None and not row["stop"] and row["roll_rate_tail"] is not None, row
+    assert "roll_rate isolated" in row["messages"][0], row["messages"]
+    _assert_flies_on(row)
 
 
 @pytest.mark.parametrize("key, master", [("acc_frozen", "gauss-seidel"), ("acc_frozen", "jacobi"),
