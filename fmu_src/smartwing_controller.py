@@ -543,13 +543,17 @@ class SmartwingController(_common.TableSlave):
             elif not settling:
                 self.cand = [0, 0]
             w = self.window
+            # a sensor on trial in the per-step test (a run of suspect steps under way) is left out of
+            # the window's judgement: the others' NIS judges it, the sensor its run
+            judged = ((w[0] - float(self.wsum[self.sus[1] - 1])) / (w[1] * (na - 1.0))
+                      if self.sus[0] > 0 and na >= 2 else nis)
             if settling or isolated:
                 pass
-            elif S_inv is not None and nis > lim[1]:
-                self._flag(2, "nis2", f"t = {self.time:g} s: the innovations are {nis:.3g} times their predicted "
+            elif S_inv is not None and judged > lim[1]:
+                self._flag(2, "nis2", f"t = {self.time:g} s: the innovations are {judged:.3g} times their predicted "
                            f"variance over the last {w[1]} steps (limit {lim[1]:g}): the loop has failed")
-            elif S_inv is not None and nis > lim[0]:
-                self._flag(1, "nis1", f"t = {self.time:g} s: the innovations are {nis:.3g} times their predicted "
+            elif S_inv is not None and judged > lim[0]:
+                self._flag(1, "nis1", f"t = {self.time:g} s: the innovations are {judged:.3g} times their predicted "
                            f"variance over the last {w[1]} steps (limit {lim[0]:g})")
             if w[2] > self.SATURATED_SHARE * w[1]:
                 self._flag(1, "sat", f"t = {self.time:g} s: the voltage was clipped in {w[2]} of the last {w[1]} steps")

@@ -45,8 +45,9 @@ TAIL_S = 0.5
 TOLERANCE = 0.02
 DECAY_LIMIT = 0.10
 NOISE_SEED = 33
-MASTERS = ("gauss-seidel", "jacobi")
-STEPS_S = (1e-3, 5e-3)
+MASTERS = ("gauss-seidel", "jacobi", "gauss-seidel-plant-first", "omsimulator")
+STEPS_S = (0.5e-3, 1e-3, 5e-3, 10e-3)
+"""Every ordering of builder.fmi.cosim at the ends and inside of the served steps (0.5-10 ms)."""
 
 ACC_BIAS = 1.0
 """An accelerometer bias [m/s^2] (45 x its noise std at 1 ms, as the gyro's 0.1 rad/s)."""
@@ -109,7 +110,7 @@ def runs(fmu_dir: Path, masters=MASTERS, steps=STEPS_S) -> list[Run]:
         for m in masters:
             out.append(Run(f"none/{m}/{h * 1e3:g}ms", "no fault (the kick alone)", (), m, h))
             out += [Run(f"{k}/{m}/{h * 1e3:g}ms", what, (f,), m, h) for k, what, f, _ in single_faults(fmu_dir)]
-    out += [Run(f"{k}/gauss-seidel/1ms", what, fs) for k, what, fs in double_faults(fmu_dir)]
+    out += [Run(f"{k}/{m}/1ms", what, fs, m) for m in ("gauss-seidel", "jacobi") for k, what, fs in double_faults(fmu_dir)]
     return out
 
 
@@ -247,7 +248,10 @@ def table(rows: list[dict]) -> list[str]:
         modes = "-" if r["modes_tail_over_peak"] is None else ", ".join(f"{x:.1%}" for x in r["modes_tail_over_peak"])
         roll = "- (refused at " + _s(r["refused_s"]) + ")" if r["roll_error_tail"] is None else f"{r['roll_error_tail']:.2%}"
         health = "/".join(str(h) for h in r["health_after_drop"])
-        ok = "yes" if r["flies_on"] and r["modes_decay"] and r["end_health"] == 1 else "no"
+        if r["key"].startswith("none"):
+            ok = "yes (nothing dropped)" if r["flies_on"] and r["modes_decay"] and r["end_health"] == 0 else "no"
+        else:
+            ok = "yes" if r["flies_on"] and r["modes_decay"] and r["end_health"] == 1 and r["named"] else "no"
         lines.append(f"| {r['fault']} | {r['master']} | {r['step_ms']:g} ms | {_s(r['isolated_s'])} | "
                      f"{', '.join(r['named']) or '-'} | {health} (end {r['end_health']}) | {roll} | {modes} | {ok} |")
     return lines

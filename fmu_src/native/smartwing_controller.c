@@ -1183,14 +1183,18 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         } else if (!settling) {
             m->state[R_CAND] = m->state[R_CANDN] = 0.0;
         }
+        /* a sensor on trial in the per-step test (a run of suspect steps under way) is left out of the
+           window's judgement: the others' NIS judges it, the sensor its run */
+        const double judged = m->state[R_SUS] > 0.0 && na >= 2.0 ?
+            (m->state[R_NIS] - WSUM(m)[(size_t)m->state[R_SUSC] - 1]) / (nwin * (na - 1.0)) : mean;
         if (settling || isolated) {
-        } else if (m->kalman && mean > m->nis_lim[1]) {
+        } else if (m->kalman && judged > m->nis_lim[1]) {
             snprintf(msg, sizeof msg, "t = %g s: the innovations are %.3g times their predicted variance over the last "
-                     "%g steps (limit %g): the loop has failed", t + h, mean, m->state[R_NWIN], m->nis_lim[1]);
+                     "%g steps (limit %g): the loop has failed", t + h, judged, m->state[R_NWIN], m->nis_lim[1]);
             note(m, values, 2, 8u, err, len, msg);
-        } else if (m->kalman && mean > m->nis_lim[0]) {
+        } else if (m->kalman && judged > m->nis_lim[0]) {
             snprintf(msg, sizeof msg, "t = %g s: the innovations are %.3g times their predicted variance over the last "
-                     "%g steps (limit %g)", t + h, mean, m->state[R_NWIN], m->nis_lim[0]);
+                     "%g steps (limit %g)", t + h, judged, m->state[R_NWIN], m->nis_lim[0]);
             note(m, values, 1, 16u, err, len, msg);
         }
         if (m->state[R_NSAT] > SATURATED_SHARE * m->state[R_NWIN]) {
