@@ -22,7 +22,10 @@ from committed import FMUS
 from validation.fault_tolerance import (DECAY_LIMIT, TOLERANCE, Run, double_faults, measure, runs, sensors,
                                         single_faults)
 
-SERVED = [("gauss-seidel", 1e-3), ("jacobi", 1e-3), ("gauss-seidel", 5e-3), ("jacobi", 5e-3)]
+ORDERINGS = ("gauss-seidel", "jacobi", "gauss-seidel-plant-first", "omsimulator")
+SERVED = [(m, h) for h in (0.5e-3, 1e-3, 5e-3, 10e-3) for m in ORDERINGS]
+SIGN_ISOLATED = {(m, 10e-3) for m in ORDERINGS} | {("gauss-seidel-plant-first", 5e-3)}
+"""Where the accelerometer's sign flip is isolated (measured): at 10 ms, and 5 ms plant first."""
 ISOLATED = ["acc_frozen", "acc_dead", "acc_bias", "acc_noisy", "gyro_frozen", "gyro_dead", "gyro_sign", "gyro_bias",
             "gyro_noisy"]
 
@@ -54,23 +57,27 @@ def _assert_isolated_and_flying(row: dict, name: str) -> None:
 @pytest.mark.parametrize("master, h", SERVED, ids=[f"{m}-{h * 1e3:g}ms" for m, h in SERVED])
 @pytest.mark.parametrize("key", ISOLATED)
 def test_a_single_sensor_fault_is_isolated_and_the_wing_flies_on(key, master, h):
-    """Measured (seed 33): the gyro's abrupt faults isolated 2 ms (1 ms) / 10 ms (5 ms) after the
-    fault by the per-step test, noisy sensors 29-42 ms (1 ms) and 80-195 ms (5 ms), the
-    accelerometer's bias 0.199 s (1 ms, the window test) / 0.02 s (5 ms); a frozen or dead
-    sensor 3-5 ms after the kick (0.503-0.505 s; the frozen-sensor check, 0.05 s for the dead
-    accelerometer at 5 ms Jacobi). Then the roll within 0.08-0.16 % of the command and the
-    modes at 1-4 % of their post-kick peak."""
+    """Measured (seed 33; docs/fault_tolerance.md): the gyro's abrupt faults isolated 1-2 steps after
+    the fault by the per-step test, noisy sensors 0.008-0.195 s, the accelerometer's bias 0.001-0.199 s
+    (the per-step or the window test); a frozen or dead sensor 3-5 ms after the kick (0.503-0.51 s;
+    the frozen-sensor check; earlier at 10 ms and for the dead accelerometer at 5 ms Jacobi). Then
+    the roll within 0.06-0.35 % of the command and the modes at 1-4 % of their post-kick peak."""
     _assert_isolated_and_flying(measure(FMUS, _run(key, master, h)), _sensor(key))
 
 
-@pytest.mark.xfail(strict=True, reason="measured (seed 33): the accelerometer's sign flipped in the steady hold is not "
+SIGN_XFAIL = pytest.mark.xfail(strict=True, reason="measured (seed 33): the accelerometer's sign flipped in the steady hold is not "
                    "isolated: its true signal is its noise there, so the flip shows only through the loop it feeds, a "
                    "slowly growing instability, which raises the innovations gradually and spreads to the other "
                    "sensors as a plant that has left its model does (the isolation tests take only abrupt or "
                    "window-consistent single-sensor misfits, so as not to blame the gyro for altitude -2 km): health 1 "
                    "at 0.499 / 0.599 s, health 2 at 0.599 / 0.699 s, the estimate out of range (refused) at 1.468 / "
-                   "1.453 s (1 ms Gauss-Seidel / Jacobi); 5 ms: health 2 at 0.62 / 0.595 s")
-@pytest.mark.parametrize("master, h", SERVED, ids=[f"{m}-{h * 1e3:g}ms" for m, h in SERVED])
+                   "1.453 s (1 ms Gauss-Seidel / Jacobi); 0.5 ms: health 2 at 0.5995 s; 5 ms: health 2 at 0.595-0.62 s; "
+                   "isolated at 10 ms (0.28-0.44 s) and at 5 ms plant first")
+
+
+@pytest.mark.parametrize("master, h", [pytest.param(m, h, id=f"{m}-{h * 1e3:g}ms",
+                                                    marks=() if (m, h) in SIGN_ISOLATED else SIGN_XFAIL)
+                                       for m, h in SERVED])
 def test_a_sign_flipped_accelerometer_is_isolated(master, h):
     _assert_isolated_and_flying(measure(FMUS, _run("acc_sign", master, h)), _sensor("acc_sign"))
 
