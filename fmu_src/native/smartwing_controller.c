@@ -47,6 +47,15 @@
  * repeats its value exactly, a V_held matching none of the outputs: health 1 or 2 and one
  * warning naming the likely causes.  An estimate outside estimate_bound is fmi2Error.
  *
+ * Fault isolation (docs/model.md "Fault tolerance"): Baarda's w-test t_j = w_j^2 / (S^-1)_jj,
+ * w = S^-1 nu, per step (an abrupt jump of one sensor, PERSIST_STEPS steps running, the others
+ * consistent at its first) and per window (one sensor's mean above nis_limits[0], the others'
+ * within it, ISOLATE_WINDOWS windows running), and the frozen-sensor check, isolate one sensor:
+ * it is dropped (output dropped_sensors), the filter re-designed without it (kalman_design on the
+ * others' rows), the per-step run's estimate replayed, health 1 and a warning naming it; a
+ * second fault, a jump no one sensor explains, or a sensor without which a design mode is
+ * unobservable (drop_blind, from the build) is health 2.
+ *
  * Data (resources/smartwing_data.bin; every entry with its shape and meaning in
  * builder/fmi/interface.py, MODEL_DATA["controller"]): the design-step gains T, K1, K2, K3
  * and their _naive set (used as they are by the continuous law on state feedback), the
@@ -79,7 +88,9 @@ static const char *const TIMING[2] = {"gauss-seidel", "jacobi"};
 
 /* the run's state saved with the FMU state: a header, then c_k-1, c_k-2 and the last V_held
    (ne each), the last sensor values, their repeat counts, the innovation at the last value's
-   first sample and the largest change of the innovation since (nm each), x^ (nx) */
+   first sample and the largest change of the innovation since (nm each), x^ (nx), the fault
+   isolation's window sums of w_j^2 / (S^-1)_jj (nm), the prior of a suspect run's first step (nx),
+   the run's samples (PERSIST_STEPS x (nm + ne)) and the last step's w-test t_j (nm) */
 enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_NWIN, R_NSAT, R_WARNED, R_STEPS,
        R_STILL, R_DROP, R_CAND, R_CANDN, R_SUS, R_SUSC, R_HEAD };
 /* R_DROP: the sensors dropped from the filter (bit j: sensor input j + 1); R_CAND, R_CANDN: the
@@ -810,9 +821,10 @@ static int isolate(smw_model *m, double *values, size_t j, double t, double h, c
                    size_t replay)
 {
     char msg[SMW_MSG_LEN], names[SMW_MSG_LEN / 2];
-    const unsigned drop = dropped_mask(m) | (1u << j);
+    unsigned drop;
     size_t n;
-    if (is_dropped(m, j) || j >= 32) return 0;
+    if (j >= 32 || is_dropped(m, j)) return 0;
+    drop = dropped_mask(m) | (1u << j);
     dropped_names(m, names, sizeof names);
     if (n_active(m) + MAX_DROPPED <= m->nm) {
         snprintf(msg, sizeof msg, "t = %g s: a second sensor fault: sensor %s (%s), after sensor %s was dropped; it is "
