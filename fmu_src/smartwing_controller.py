@@ -88,6 +88,9 @@ class SmartwingController(_common.TableSlave):
     SATURATED_SHARE = 0.5          # more of a window's steps clipped: suspect
     ROUNDOFF_STEP = 1e-6           # a step below this fraction of the run's: round-off, no sample
     VOTES = 1                      # steps whose V_held matches one candidate and not the other
+    ISOLATE_WINDOWS = 2            # consecutive windows with the same one candidate: isolated
+    MAX_DROPPED = 1                # sensors the controller drops (one fault tolerated; a second is flagged)
+    PERSIST_STEPS = 3              # consecutive steps the per-step test names the same sensor: isolated
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -121,6 +124,9 @@ class SmartwingController(_common.TableSlave):
         self.in_ix = np.concatenate([self.m_ix, self.held_ix, self.V_ix])
         self.sat_ix, self.nsat_ix = names.index("saturated"), names.index("saturated_steps")
         self.health_ix = names.index("health")
+        self.dropped_ix = names.index("dropped_sensors")
+        # the sensor table's names (a port without its "sensor_" prefix)
+        self.table_names = [n[7:] if n.startswith("sensor_") else n for n in self.sensor_names]
         self.index_ix = names.index("sample_index")
         self.noisy = d["noise_density"] > 0 if self.est_kind in ("kalman", "modal") else np.zeros(self.m_ix.size, bool)
         self.designs = {}              # h -> {timing: gains}, the estimator (first doStep)
@@ -157,7 +163,29 @@ class SmartwingController(_common.TableSlave):
         S = est["innovation_cov"]
         out["est"] = est
         out["S_inv"] = np.linalg.inv(S) if S is not None else None
+        out["S_diag"] = est.get("S_diag")
         return out
+
+    def _filter_without(self, drop):
+        """The estimator on the sensors not in drop (bit mask), or None (no steady design)."""
+        est = _common.kalman_design(self.data, self.h_run, drop)
+        if est is None:
+            return None
+        est.update({k: self.data[k] for k in ("est_C", "est_D", "m_offset", "V_trim_d")})
+        return est
+
+    def _designed(self):
+        """The design of the run's step with the filter of the run's dropped sensors."""
+        des = self.designs[self.h_run]
+        if self.drop and self.est_kind in ("kalman", "modal"):
+            key = ("drop", self.drop)
+            if key not in des:
+                est = self._filter_without(self.drop)
+                if est is None:
+                    return None
+                des[key] = {"est": est, "S_inv": est["S_inv"], "S_diag": est["S_diag"]}
+            return {**des, **des[key]}
+        return des
 
     def reset_state(self):
         # Before the first step the output is the trim of the commanded rate, clipped.
@@ -166,6 +194,15 @@ class SmartwingController(_common.TableSlave):
         self.values[self.sat_ix] = float(np.any(np.abs(V) > self.V_limit))
         self.values[self.nsat_ix] = 0.0
         self.values[self.health_ix] = 0.0
+        self.values[self.dropped_ix] = 0.0
+        self.drop = 0                  # the sensors dropped (bit j: input j + 1)
+        self.cand = [0, 0]             # the isolation test's candidate (index + 1, 0: none), its windows running
+        self.wsum = np.zeros(self.m_ix.size)   # the window's sum of w_j^2 / (S^-1)_jj
+        self.sus = [0, 0]              # the per-step test's consecutive suspect steps, their sensor (index + 1)
+        self.snap = np.zeros(self.nx)  # the prior of the run's first suspect step
+        self.susbuf = np.zeros((self.PERSIST_STEPS, self.m_ix.size + self.V_ix.size))   # y - offset (- D dV), dV
+        self.tprev = np.zeros(self.m_ix.size)      # the last step's w-test t_j
+        self.restarted = False
         self.xhat = np.zeros(self.nx)
         self.first = np.array(1.0)
         self.h_run = 0.0
@@ -254,6 +291,7 @@ class SmartwingController(_common.TableSlave):
         else:
             xp = est["est_Phi"] @ self.xhat + est["est_Gamma"] @ du
         innov = y - est["est_C"] @ xp - (est["est_D"] @ du if compensate else 0.0)
+        self._xp, self._du, self._ys = xp, du, y - (est["est_D"] @ du if compensate else 0.0)
         return xp + est["est_L"] @ innov, innov
 
     def advance(self, t, h):
@@ -280,7 +318,10 @@ class SmartwingController(_common.TableSlave):
         elif abs(h - self.h_run) > 1e-9 * self.h_run:
             return (f"communicationStepSize = {h!r} s, but this run started with {self.h_run!r} s: the controller "
                     f"serves any fixed step in [{self.h_min:g}, {self.h_max:g}] s, not a step that changes")
-        des = self.designs[self.h_run]
+        des = self._designed()
+        self._des = des
+        if des is None:
+            return f"no steady Kalman filter without the dropped sensors for h = {h!r} s"
         v = self.values
         held = v[self.held_ix]
         if float(self.first) and not held.any() and not v[self.m_ix].any() and self.prev[0].any():
@@ -324,22 +365,132 @@ class SmartwingController(_common.TableSlave):
         if xi is not None:
             self.xhat, self.first = xi, np.array(0.0)
             v[self.est_ix] = xi[0] + self.P_design
-        self._monitor(innov, des["S_inv"], sat)
+        self.restarted = False
+        self._monitor(innov, des["S_inv"], des.get("S_diag"), sat)
         return ""
 
-    def _monitor(self, innov, S_inv, sat):
+    def _dropped_names(self):
+        return ", ".join(n for j, n in enumerate(self.table_names) if j < 32 and (self.drop >> j) & 1)
+
+    def _active(self):
+        return sum(1 for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1))
+
+    def _gross_error(self, wv, nis):
+        """The per-step test (docs/faults.md, "Fault tolerance"; gross_error in the native runtime):
+        Baarda's w-test t_j = w_j^2 / (S^-1)_jj, w = S^-1 nu: the largest t_j jumping from within
+        nis_limits[0] at the last step to above nis_limits[1] at a step where the others' NIS,
+        nu' S^-1 nu - t_j, is within nis_limits[0] per sensor, and the same sensor's largest and above
+        nis_limits[1] PERSIST_STEPS steps running, is isolated, with the estimate of those steps
+        replayed without it; a jump with the others out too is more than one fault (health 2).  Not
+        in the first window (the filter's settling)."""
+        na = self._active()
+        n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
+        lim = self.data["nis_limits"]
+        S_diag = self._des["S_diag"]
+        tj = wv * wv * S_diag
+        t = np.where(np.array([not (j < 32 and (self.drop >> j) & 1) for j in range(wv.size)]), tj, -1.0)
+        best = int(np.argmax(t))
+        tb = float(t[best])
+        before = float(self.tprev[best])
+        self.tprev = tj.copy()
+        if self.steps + 1 < n_win or na < 2:
+            return
+        if self.sus[1] != best + 1 and tb > lim[1] and before <= lim[0] and nis - tb > lim[0] * (na - 1.0):
+            # an abrupt jump that no one sensor explains (the others' NIS without the worst is out
+            # too): more than one sensor fault at once, or a cause common to them
+            self._flag(2, "multi", f"t = {self.time:g} s: the innovations jumped at one step, sensor "
+                       f"{self.table_names[best]}'s to {tb:.3g} times its predicted variance and the other sensors' to "
+                       f"{(nis - tb) / (na - 1.0):.3g} (limit {lim[0]:g}): more than one sensor has failed, or a cause "
+                       "common to them (a voltage, the plant); no sensor is isolated: the loop has failed")
+            self.sus = [0, 0]
+            return
+        if self.sus[1] == best + 1 and tb > lim[1]:
+            pass
+        elif tb > lim[1] and before <= lim[0] and nis - tb <= lim[0] * (na - 1.0):
+            self.sus = [0, best + 1]
+            self.snap = self._xp.copy()
+        else:
+            self.sus = [0, 0]
+            return
+        k = self.sus[0]
+        nm = self.m_ix.size
+        self.susbuf[k, :nm] = self._ys
+        self.susbuf[k, nm:] = self._du
+        self.sus[0] += 1
+        if self.sus[0] >= self.PERSIST_STEPS:
+            self._isolate(best, f"its innovation above {lim[1]:g} times its predicted variance in {self.PERSIST_STEPS} "
+                                f"steps running (w-test; {tb:.3g} at the last), the other sensors' within {lim[0]:g} "
+                                "at the first", replay=self.PERSIST_STEPS)
+            self.sus = [0, 0]
+
+    def _isolate(self, j, why, replay=0):
+        """Fault isolation found sensor j faulty: drop it from the estimator and re-design the
+        filter on the others (health = 1), or, where that is not allowed (a second fault, or a
+        sensor without which a design mode is unobservable), health 2 naming it.  True if dropped."""
+        t = self.time
+        name = self.table_names[j]
+        if j >= 32 or (self.drop >> j) & 1:
+            return False
+        if self._active() + self.MAX_DROPPED <= self.m_ix.size:
+            self._flag(2, "second-fault", f"t = {t:g} s: a second sensor fault: sensor {name} ({why}), after sensor "
+                       f"{self._dropped_names()} was dropped; it is not dropped (the controller tolerates one sensor "
+                       "fault): the loop has failed")
+            return False
+        if self.data["drop_blind"][j] != 0.0:
+            self._flag(2, "blind-drop", f"t = {t:g} s: sensor {name} is isolated as faulty ({why}), but without it a "
+                       "design mode is unobservable (the build's drop test, docs/faults.md): it is not dropped; the "
+                       "loop has failed")
+            return False
+        drop = self.drop | (1 << j)
+        est = self._filter_without(drop)
+        if est is None:
+            self._flag(2, "blind-drop", f"t = {t:g} s: sensor {name} is isolated as faulty ({why}), but the filter "
+                       "without it has no steady design (the Riccati equation did not converge): it is not dropped; "
+                       "the loop has failed")
+            return False
+        self.designs[self.h_run][("drop", drop)] = {"est": est, "S_inv": est["S_inv"], "S_diag": est["S_diag"]}
+        self.drop = drop
+        self.values[self.dropped_ix] = float(drop)
+        self.values[self.health_ix] = max(1.0, float(self.values[self.health_ix]))   # a drop never lowers health
+        if replay:
+            # the estimate of the filter without the sensor over the suspect steps: from the first
+            # one's prior, the steps' samples again through the re-designed filter
+            nm = self.m_ix.size
+            x = self.xhat
+            for k in range(replay):
+                ys, dv = self.susbuf[k, :nm], self.susbuf[k, nm:]
+                xp = self.snap.copy() if k == 0 else est["est_Phi"] @ x + est["est_Gamma"] @ dv
+                x = xp + est["est_L"] @ (ys - est["est_C"] @ xp)
+            if np.all(np.isfinite(x)):
+                self.xhat = x
+                self.values[self.est_ix] = x[0] + self.P_design
+        self.sus = [0, 0]
+        self.restarted = True
+        self.warned.add("isolated")
+        self.window = [0.0, 0, 0]
+        self.cand = [0, 0]
+        self.wsum = np.zeros(self.m_ix.size)
+        self.log(f"{self.instance_name}: t = {t:g} s: sensor {name} isolated as faulty ({why}): dropped from the "
+                 f"estimator, the filter re-designed on the other {self._active()} sensors; the loop flies on them "
+                 f"(health = {int(self.values[self.health_ix])})", Fmi2Status.warning)
+        return True
+
+    def _monitor(self, innov, S_inv, S_diag, sat):
         """The windowed checks of the module docstring."""
-        w = self.window
+        nis_k = 0.0
         if innov is not None and S_inv is not None:
-            w[0] += float(innov @ S_inv @ innov)
-        w[1] += 1
-        w[2] += int(sat)
+            wv = S_inv @ innov
+            nis_k = float(innov @ wv)
+            if S_diag is not None:
+                self.wsum = self.wsum + wv * wv * S_diag
+                self._gross_error(wv, nis_k)
         # a sensor with noise that repeats its value exactly while the filter's prediction of it
         # (y - innovation) moved by more than its noise std at a sample: a live sensor would have
         # moved.  A converged, noise-free loop repeats its values with the prediction still; where
         # the wing is at rest a frozen sensor cannot be told from the signals.
         m = self.values[self.m_ix]
-        live = self.noisy & (innov is not None)
+        live = self.noisy & (innov is not None) & ~np.array([j < 32 and bool((self.drop >> j) & 1)
+                                                               for j in range(m.size)])
         same = (m == self.last_m) & live
         nu = innov if innov is not None else np.zeros(m.size)
         self.repeats = np.where(same, self.repeats + 1, 0)
@@ -351,32 +502,64 @@ class SmartwingController(_common.TableSlave):
             if innov is not None else np.zeros(m.size)
         frozen = np.flatnonzero((self.repeats >= self.FROZEN_STEPS) & (self.repeats * self.h_run >= self.FROZEN_S) &
                                 (self.moved > sd))
-        if frozen.size:
-            j = int(frozen[0])
-            self._flag(1, "frozen", f"sensor input {self.sensor_names[j]} has repeated the same value for "
-                       f"{int(self.repeats[j])} steps while the filter's prediction of it moved by "
-                       f"{float(self.moved[j]):.3g} (its noise std at a sample: {float(sd[j]):.3g}; a frozen sensor)")
+        for j in (int(k) for k in frozen):
+            why = (f"it has repeated the same value for {int(self.repeats[j])} steps while the filter's prediction "
+                   f"of it moved by {float(self.moved[j]):.3g}, its noise std at a sample {float(sd[j]):.3g}: frozen")
+            if not self._isolate(j, why):
+                self._flag(1, "frozen", f"sensor {self.table_names[j]}: {why}")
+        w = self.window
+        if not self.restarted:         # a window restarted by a drop at this step starts after it
+            w[0] += nis_k
+            w[1] += 1
+            w[2] += int(sat)
         n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
         if w[1] >= n_win:
-            nis = w[0] / (w[1] * max(1, self.m_ix.size))
+            na = self._active()
+            nis = w[0] / (w[1] * max(1, na))
             if self.nx:
                 self.values[self.nis_ix] = nis
             lim = self.data["nis_limits"]
             # the first window is the filter's settling from its first prior (an unknown start of
             # the wing gives innovations far above the steady prediction): reported, not judged
             settling = self.steps + 1 <= w[1]
-            if settling:
+            isolated = False
+            # the window's test (docs/faults.md, "Fault tolerance"): the sensors j whose own w-test over
+            # the window (sum w_j^2 / (S^-1)_jj per step) is above nis_limits[0] while the others' NIS (sum
+            # (nu' S^-1 nu - w_j^2 / (S^-1)_jj), exactly) per step and sensor is within it; one such
+            # sensor ISOLATE_WINDOWS windows running is isolated
+            if not settling and self.est_kind in ("kalman", "modal") and self.nx and na >= 2:
+                cands = [(j, (w[0] - float(self.wsum[j])) / (w[1] * (na - 1.0)), float(self.wsum[j]) / w[1])
+                         for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1)]
+                cands = [(j, e, o) for j, e, o in cands if o > lim[0] and e <= lim[0]]
+                if len(cands) == 1 and self.cand[0] == cands[0][0] + 1:
+                    self.cand[1] += 1
+                else:
+                    self.cand = [cands[0][0] + 1, 1] if len(cands) == 1 else [0, 0]
+                if len(cands) == 1 and self.cand[1] >= self.ISOLATE_WINDOWS:
+                    j, rest, own = cands[0]
+                    isolated = self._isolate(j, f"its innovations {own:.3g} times their predicted variance over the "
+                                                f"last {w[1]} steps (w-test), those of the other sensors {rest:.3g} "
+                                                f"(limit {lim[0]:g})")
+            elif not settling:
+                self.cand = [0, 0]
+            w = self.window
+            # a sensor on trial in the per-step test (a run of suspect steps under way) is left out of
+            # the window's judgement: the others' NIS judges it, the sensor its run
+            judged = ((w[0] - float(self.wsum[self.sus[1] - 1])) / (w[1] * (na - 1.0))
+                      if self.sus[0] > 0 and na >= 2 else nis)
+            if settling or isolated:
                 pass
-            elif S_inv is not None and nis > lim[1]:
-                self._flag(2, "nis2", f"t = {self.time:g} s: the innovations are {nis:.3g} times their predicted "
+            elif S_inv is not None and judged > lim[1]:
+                self._flag(2, "nis2", f"t = {self.time:g} s: the innovations are {judged:.3g} times their predicted "
                            f"variance over the last {w[1]} steps (limit {lim[1]:g}): the loop has failed")
-            elif S_inv is not None and nis > lim[0]:
-                self._flag(1, "nis1", f"t = {self.time:g} s: the innovations are {nis:.3g} times their predicted "
+            elif S_inv is not None and judged > lim[0]:
+                self._flag(1, "nis1", f"t = {self.time:g} s: the innovations are {judged:.3g} times their predicted "
                            f"variance over the last {w[1]} steps (limit {lim[0]:g})")
             if w[2] > self.SATURATED_SHARE * w[1]:
                 self._flag(1, "sat", f"t = {self.time:g} s: the voltage was clipped in {w[2]} of the last {w[1]} steps")
             self.nis_last = nis
             self.window = [0.0, 0, 0]
+            self.wsum = np.zeros(self.m_ix.size)
 
     def update_outputs(self):
         pass            # the outputs change only in fmi2DoStep (sampled law)
@@ -386,8 +569,9 @@ class SmartwingController(_common.TableSlave):
     def run_state(self):
         return np.concatenate([[self.h_run, self.TIMINGS.index(self.timing), float(self.timing_found),
                                 self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
-                                self.nis_last, self.steps, self.still], self.prev[0], self.prev[1], self.last_held,
-                               self.last_m, self.repeats, self.innov0, self.moved])
+                                self.nis_last, self.steps, self.still, self.drop, *self.cand, *self.sus],
+                               self.prev[0], self.prev[1], self.last_held, self.last_m, self.repeats, self.innov0,
+                               self.moved, self.wsum, self.snap, self.susbuf.ravel(), self.tprev])
 
     @run_state.setter
     def run_state(self, x):
@@ -401,7 +585,10 @@ class SmartwingController(_common.TableSlave):
         self.nis_last = float(x[9])
         self.steps = int(x[10])
         self.still = int(x[11])
-        o = 12
+        self.drop = int(x[12])
+        self.cand = [int(x[13]), int(x[14])]
+        self.sus = [int(x[15]), int(x[16])]
+        o = 17
         self.prev = [x[o:o + ne].copy(), x[o + ne:o + 2 * ne].copy()]
         self.last_held = x[o + 2 * ne:o + 3 * ne].copy()
         o += 3 * ne
@@ -409,3 +596,9 @@ class SmartwingController(_common.TableSlave):
         self.repeats = x[o + nm:o + 2 * nm].astype(int)
         self.innov0 = x[o + 2 * nm:o + 3 * nm].copy()
         self.moved = x[o + 3 * nm:o + 4 * nm].copy()
+        self.wsum = x[o + 4 * nm:o + 5 * nm].copy()
+        o += 5 * nm
+        self.snap = x[o:o + self.nx].copy()
+        self.susbuf = x[o + self.nx:o + self.nx + self.susbuf.size].reshape(self.susbuf.shape).copy()
+        o += self.nx + self.susbuf.size
+        self.tprev = x[o:o + nm].copy()
