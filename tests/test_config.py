@@ -153,6 +153,7 @@ def test_reduction_control_and_damping_defaults():
     assert [s.kind for s in cfg.sensors].count("accelerometer") == 10 and cfg.sensors[0].kind == "gyro"
     assert (c.roll_weight, c.modal_velocity_weight, c.modal_acceleration_weight, c.voltage_weight) == (1, 1, 1, 0.0282)
     assert (c.roll_rate_weight, c.modal_energy_weight, c.process_noise, c.input_noise) == (2.08e4, 7.08e6, 6.5e-8, 0.1)
+    assert (c.modal_energy_scale, c.process_noise_scale) == ((), ())
     assert (cfg.flight.mach, cfg.flight.altitude) == (2.0, 40200.0)          # 1.2 q_F (docs/model.md)
     old = config.load(config.shipped_case("wing_30km")).control              # the stressed case keeps the old design
     assert (old.voltage_weight, old.process_noise, old.input_noise) == (1e-3, 1e-10, 0.0)

@@ -65,7 +65,8 @@ DESIGNS = {
 process noise, the filter's input noise q_u [V^2/Hz] and the decay rates [1/s]."""
 
 
-BASE_CONTROL = {"voltage_weight": 1e-3, "roll_rate_weight": 1e4, "modal_energy_weight": 3e5, "process_noise": 1e-10}
+BASE_CONTROL = {"voltage_weight": 1e-3, "roll_rate_weight": 1e4, "modal_energy_weight": 3e5, "process_noise": 1e-10,
+                "modal_energy_scale": (), "process_noise_scale": ()}
 """The weights and process noise that DESIGNS' "nominal" and multipliers refer to: the case
 file's of 2026-12-20 (the design of Mach 2, 30 km; builder/data/wing_30km.toml), fixed here
 so that the study reproduces whatever the default case holds.  The default case since then
@@ -276,7 +277,7 @@ def plot(rows: list, path, margins: list | None = None) -> None:
         if synth.exists() and at:
             a = json.loads(synth.read_text())["best"]["alpha"]
             ax[2].plot([at[0]["q_over_q_F"]], [min(v for k, v in a.items() if k.startswith("actuation_all/"))], "*",
-                       ms=12, color="C3", label="multi-model synthesis (validation/multimodel_synthesis.py)")
+                       ms=12, color="C3", label="multi-model synthesis (not shipped; validation/multimodel_synthesis.py)")
         from builder.control.margins import alpha_for
         for db, deg, ls, lab in ((6.0, 45.0, "-", "6 dB / 45 deg (MIL-F-9490D)"), (3.0, 20.0, "--", "3 dB / 20 deg (the build's floor)")):
             ax[2].axhline(alpha_for(db, deg), color="k", lw=0.8, ls=ls, label=lab)

@@ -8,12 +8,17 @@ structure the FMU designs at its first doStep (the sampled RSS-LQR and the stead
 filter, so every served step and both timing classes stay), but its weights are structured
 and chosen against the family of wings, not one member:
 
-    theta = log10 [ r, w_P, w_E,1..n, q_P, q_1..q_n, q_rest, q_u ]          (25 numbers, n = 10)
+    theta = log10 [ r, w_P, w_E,1..G, q_P, q_1..q_G, q_rest, q_u ]    (13 numbers: G = 4 clusters)
 
-    R = r I,  Qx = diag(w_P, w_E,i |lambda_i|, w_E,i)      (regulator; [control] voltage_weight,
+    R = r I,  Qx = diag(w_P, w_E,g(i) |lambda_i|, w_E,g(i))  (regulator; [control] voltage_weight,
                                                             roll_rate_weight, modal_energy_weight x
                                                             modal_energy_scale)
-    Q_c = G diag(q_P, q_1..q_n, q_rest ...) G^T + q_u B B^T + sensor noise
+    Q_c = G diag(q_P, q_g(1)..q_g(n), q_rest ...) G^T + q_u B B^T + sensor noise
+
+g(i) the cluster of design mode i (builder.control.design.mode_clusters: a complex pair and
+its near-twin of the other half share one factor, as [control] requires, since their real
+coordinates are a convention of the reduction; on the default wing the clusters are modes
+1-4, 5-6, 7-8 and 9-10).
                                                            (filter; process_noise x
                                                             process_noise_scale, input_noise)
 
@@ -94,25 +99,36 @@ def setup(case=None):
     return cfg, des, fam, nb
 
 
-def theta_of(control, n: int) -> np.ndarray:
-    """theta (module docstring) of a [control] table."""
+def theta_of(control, clusters: list) -> np.ndarray:
+    """theta (module docstring) of a [control] table (per-mode factors: each cluster's
+    geometric mean)."""
     c = control
+    n = sum(len(g) for g in clusters)
     wE = c.modal_energy_weight * (np.asarray(c.modal_energy_scale) if c.modal_energy_scale else np.ones(n))
     qs = c.process_noise * (np.asarray(c.process_noise_scale) if c.process_noise_scale else np.ones(n + 1))
-    return np.log10(np.concatenate([[c.voltage_weight, c.roll_rate_weight], wE, qs, [c.process_noise],
+    gm = lambda v: float(np.exp(np.mean(np.log(v))))      # noqa: E731
+    return np.log10(np.concatenate([[c.voltage_weight, c.roll_rate_weight], [gm(wE[g]) for g in clusters],
+                                    [qs[0]], [gm(qs[1 + np.asarray(g)]) for g in clusters], [c.process_noise],
                                     [max(c.input_noise, 1e-6)]]))
 
 
-def control_of(theta: np.ndarray, control, n: int):
+def control_of(theta: np.ndarray, control, clusters: list):
     """The [control] table of theta: modal_energy_weight the geometric mean of the w_E,i and
-    the scales about it; process_noise = q_rest and the roll's and design modes' as scales."""
+    the scales about it; process_noise = q_rest and the roll's and design modes' as scales
+    (one per mode, equal inside a cluster)."""
     t = 10 ** np.asarray(theta, float)
-    r, wP, wE, qs, q_rest, q_u = t[0], t[1], t[2:2 + n], t[2 + n:3 + 2 * n], t[3 + 2 * n], t[4 + 2 * n]
-    w0 = float(np.exp(np.mean(np.log(wE))))
+    G = len(clusters)
+    n = sum(len(g) for g in clusters)
+    r, wP, wEg, qP, qg, q_rest, q_u = t[0], t[1], t[2:2 + G], t[2 + G], t[3 + G:3 + 2 * G], t[3 + 2 * G], t[4 + 2 * G]
     sig = lambda v: float(f"{v:.4g}")          # noqa: E731  (4 figures: what the case file carries)
-    return dataclasses.replace(control, voltage_weight=sig(r), roll_rate_weight=sig(wP), modal_energy_weight=sig(w0),
+    wE, qs = np.empty(n), np.empty(n)
+    for k, g in enumerate(clusters):
+        wE[g], qs[g] = wEg[k], qg[k]
+    w0 = sig(np.exp(np.mean(np.log(wE))))
+    return dataclasses.replace(control, voltage_weight=sig(r), roll_rate_weight=sig(wP), modal_energy_weight=w0,
                                modal_energy_scale=tuple(sig(v / w0) for v in wE), process_noise=sig(q_rest),
-                               process_noise_scale=tuple(sig(v / q_rest) for v in qs), input_noise=sig(q_u))
+                               process_noise_scale=(sig(qP / sig(q_rest)),) + tuple(sig(v / sig(q_rest)) for v in qs),
+                               input_noise=sig(q_u))
 
 
 def loops_of(cfg, des, control, h: float = STEP_S) -> dict:
@@ -130,9 +146,8 @@ def loops_of(cfg, des, control, h: float = STEP_S) -> dict:
 def score(theta, ctx, detail: bool = False):
     """f(theta) (module docstring); detail: (f, the figures)."""
     from builder.control.estimator import truth_closed_loop, truth_margins
-    cfg, des, members, objective, alpha_floor, steps = ctx
-    n = des.reduced.n_modes
-    control = control_of(theta, cfg.control, n)
+    cfg, des, members, objective, alpha_floor, steps, clusters = ctx
+    control = control_of(theta, cfg.control, clusters)
     try:
         at = {h: loops_of(cfg, des, control, h) for h in sorted(set(steps) | {STEP_S})}
     except (ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:   # no stabilising Riccati solution
@@ -225,17 +240,19 @@ def main(argv=None) -> int:
     if not all(cfg.fmu.step_range[0] <= h <= cfg.fmu.step_range[1] for h in steps):
         ap.error(f"--steps: {a.steps} ms; every step within [fmu] step_range = "
                  f"[{cfg.fmu.step_range[0] * 1e3:g}, {cfg.fmu.step_range[1] * 1e3:g}] ms")
+    from builder.control.design import mode_clusters
+    clusters = mode_clusters(des.reduced)
     ctx = (cfg, des, members, a.objective,
-           alpha_for(cfg.control.gain_margin_floor_db, cfg.control.phase_margin_floor_deg), steps)
-    n = des.reduced.n_modes
-    theta = np.asarray(json.loads(Path(a.start).read_text())["theta"]) if a.start else theta_of(cfg.control, n)
+           alpha_for(cfg.control.gain_margin_floor_db, cfg.control.phase_margin_floor_deg), steps, clusters)
+    theta = np.asarray(json.loads(Path(a.start).read_text())["theta"]) if a.start else theta_of(cfg.control, clusters)
     start_f, start_detail = score(theta, ctx, detail=True)
     best, best_f, history = evolve(theta, ctx, a.sigma, a.iterations, seed=a.seed,
                                    log=lambda s: print(s, flush=True))
     f, detail = score(best, ctx, detail=True)
-    control = control_of(best, cfg.control, n)
+    control = control_of(best, cfg.control, clusters)
     out = {"command": "python -m validation.multimodel_synthesis " + " ".join(argv if argv is not None else sys.argv[1:]),
            "step_s": STEP_S, "objective": a.objective, "training_plants": [lab for lab, *_ in members], "training_steps_s": list(steps),
+           "mode_clusters": [[i + 1 for i in g] for g in clusters],
            "decay_floor_per_s": DECAY_FLOOR_PER_S,
            "start": {"f": start_f, **start_detail}, "best": {"f": f, **detail}, "theta": best.tolist(),
            "control": toml_lines(control), "history": history, "wall_time_s": time.perf_counter() - t0}

@@ -116,7 +116,7 @@ def weights(cfg: WingConfig, reduced: ReducedModel) -> tuple[np.ndarray, np.ndar
     return np.diag(q), c.voltage_weight * np.eye(len(reduced.electrode_names))
 
 
-def state_weight(cfg: WingConfig, reduced: ReducedModel) -> np.ndarray:
+def state_weight(cfg: WingConfig, reduced: ReducedModel, strict: bool = True) -> np.ndarray:
     """Qx = diag(w_P, w_E |lambda_i|, w_E) on x = [dP, chi, chi'], added to the paper's cost of
     the sampled law: w_P dP^2 (the roll rate itself, which the paper's weight on dP' leaves
     free) and w_E times the design modes' energy |lambda_i| chi_i^2 + chi_i'^2 (|lambda_i| =
@@ -124,20 +124,69 @@ def state_weight(cfg: WingConfig, reduced: ReducedModel) -> np.ndarray:
     The paper's weights alone are the minimum-energy design: they mirror the flutter pair and
     leave the disk margin at about 0.6 (docs/model.md, "Margins")."""
     c, n = cfg.control, reduced.n_modes
-    w = c.modal_energy_weight * design_mode_factors(c.modal_energy_scale, n, "modal_energy_scale")
+    w = c.modal_energy_weight * design_mode_factors(c.modal_energy_scale, reduced, "modal_energy_scale", strict=strict)
     return np.diag(np.concatenate([[c.roll_rate_weight], w * np.abs(reduced.eigenvalues), w]))
 
 
-def design_mode_factors(scale: tuple, n: int, field: str, lead: int = 0) -> np.ndarray:
+MODE_CLUSTER_GAP = 1e-3
+"""Relative gap |lambda_i - lambda_j| / |lambda_i| below which two design modes form one
+cluster (mode_clusters)."""
+
+
+def mode_clusters(reduced: ReducedModel, gap: float = MODE_CLUSTER_GAP) -> list[list[int]]:
+    """The design modes' clusters (0-based indices, in order): the two real coordinates of a
+    complex pair, and modes whose eigenvalues lie within `gap` of each other (the two halves'
+    twins of the whole wing: 4e-5 to 1.4e-4 apart on the default wing).  Inside a cluster the
+    real basis the reduction picks is a convention (a complex eigenvector's phase, a rotation
+    of near-twins), so a weight per coordinate would depend on it; one factor per cluster
+    does not."""
+    lam = np.asarray(reduced.eigenvalues)
+    n = lam.size
+    parent = list(range(n))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+    for i in range(n):
+        for j in range(i + 1, n):
+            near = abs(lam[i] - lam[j]) <= gap * max(abs(lam[i]), abs(lam[j]))
+            pair = lam[i].imag != 0.0 and abs(lam[i] - np.conj(lam[j])) <= gap * abs(lam[i])
+            if near or pair:
+                parent[root(j)] = root(i)
+    groups: dict = {}
+    for i in range(n):
+        groups.setdefault(root(i), []).append(i)
+    return sorted(groups.values())
+
+
+def design_mode_factors(scale: tuple, reduced: ReducedModel, field: str, lead: int = 0,
+                        strict: bool = True) -> np.ndarray:
     """(lead + n,) the [control] factors `field` (module docstring of builder.config.case), all 1
     when none are given; ModelError when their number is not the design model's (a complex
-    pair that [reduction] n_modes cuts is completed: one more mode)."""
+    pair that [reduction] n_modes cuts is completed: one more mode) or when they differ inside
+    a cluster of mode_clusters (a weight that would depend on the reduction's basis).
+    strict = False (the envelope map's frozen points away from the case's own, where modes
+    the case keeps apart may meet): a cluster whose factors differ takes their geometric
+    mean instead."""
+    n = reduced.n_modes
     if not scale:
         return np.ones(lead + n)
     if len(scale) != lead + n:
         raise ModelError(f"control.{field}: {len(scale)} factors given; the design model has {n} modes, so "
                          f"{lead + n} are required")
-    return np.asarray(scale, dtype=float)
+    f = np.asarray(scale, dtype=float)
+    for g in mode_clusters(reduced):
+        vals = f[lead + np.asarray(g)]
+        if np.any(vals != vals[0]) and not strict:
+            f[lead + np.asarray(g)] = np.exp(np.mean(np.log(vals)))
+        elif np.any(vals != vals[0]):
+            modes = ", ".join(str(i + 1) for i in g)
+            raise ModelError(f"control.{field}: design modes {modes} form one cluster (a complex pair or modes within "
+                             f"{MODE_CLUSTER_GAP:g} of each other: their real coordinates are a convention of the "
+                             f"reduction), and their factors differ ({', '.join(f'{v:g}' for v in vals)}); give them "
+                             f"one factor")
+    return f
 
 
 PLANT_PROBE_MODES = 34
@@ -198,13 +247,15 @@ def truth_and_design(cfg: WingConfig, model: AeroelasticModel, progress=None,
 
 
 def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, truth: bool = True,
-                      ladder: bool = False) -> ControllerDesign:
+                      ladder: bool = False, strict: bool = True) -> ControllerDesign:
     """Reduce the model and design the RSS-LQR from cfg.reduction and cfg.control, the
     estimator of [control] feedback = "sensors" from cfg.sensors, and the check of the loop
     with the truth plant ([fmu] plant_modes).  truth = False: the design model alone (the
     studies' designs; no estimator, no truth plant).  progress: callable(message) for the
     reduction's factorisation of a large model.  UnobservableError (a ModelError) when the
-    sensors cannot see a design mode."""
+    sensors cannot see a design mode.  strict = False (the studies' cases, designed away
+    from the case's flight point or wing): a mode cluster whose [control] factors differ
+    takes their mean (design_mode_factors) instead of being refused."""
     if truth:
         plant, red, steps = truth_and_design(cfg, model, progress, ladder)
     else:
@@ -212,7 +263,7 @@ def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, t
         plant, steps = None, ()
     A, B = red.state_matrices()
     Q, R = weights(cfg, red)
-    Qx = state_weight(cfg, red)
+    Qx = state_weight(cfg, red, strict)
     rss = rss_lqr(A, B, Q, R, Qx)
     h = cfg.fmu.step_size
     loop = make_loop(cfg.control.law, A, B, rss.Q, rss.R, rss.K, h, cfg.fmu.master, Qx)
@@ -224,7 +275,7 @@ def design_controller(cfg: WingConfig, model: AeroelasticModel, progress=None, t
     if cfg.control.feedback == "sensors":
         obs = check_observable(red, sensors, h)
         drop = drop_one_observability(red, sensors, h)
-        est = case_estimator(cfg, plant, red, sensors, h)
+        est = case_estimator(cfg, plant, red, sensors, h, strict=strict)
     return ControllerDesign(red, rss, cfg.voltage_limit, loop, smap, plant, sensors, est,
                             truth_stability(plant, sensors, est, loop, red), obs, Qx, steps or None, drop)
 
@@ -298,12 +349,12 @@ def estimator_at(cfg: WingConfig, des: ControllerDesign, h: float) -> Estimator 
 
 
 def case_estimator(cfg: WingConfig, plant: ReducedModel, design: ReducedModel, sensors: SensorModel, h: float,
-                   process_noise: float | None = None) -> Estimator:
+                   process_noise: float | None = None, strict: bool = True) -> Estimator:
     """The estimator of [control] (estimator, process_noise, input_noise, process_noise_scale) on
     the truth plant `plant` for the design model `design` at step h: the one path of the
     build, the envelope map and the noise trade-off (process_noise: another q than the case's)."""
     c = cfg.control
-    scale = design_mode_factors(c.process_noise_scale, design.n_modes, "process_noise_scale", lead=1)
+    scale = design_mode_factors(c.process_noise_scale, design, "process_noise_scale", lead=1, strict=strict)
     return make_estimator(c.estimator, plant, design, sensors, h, c.process_noise if process_noise is None
                           else process_noise, input_noise=c.input_noise, noise_scale=scale)
 

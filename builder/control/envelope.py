@@ -82,10 +82,12 @@ def design_point(cfg: WingConfig, par: ParametricModel, sensors: SensorModel, ma
     truth = full.leading(_whole(full, MAP_TRUTH_MODES))
     A, B = design.state_matrices()
     Q, R = weights(cfg, design)
-    Qx = state_weight(cfg, design)
+    # strict=False: away from the case's point two of its mode clusters may meet (a
+    # coalescence of modes 5-8 inside the envelope); the met cluster takes its factors' mean
+    Qx = state_weight(cfg, design, strict=False)
     rss = rss_lqr(A, B, Q, R, Qx)
     h = cfg.fmu.step_size
-    est = case_estimator(cfg, plant, design, sensors, h)
+    est = case_estimator(cfg, plant, design, sensors, h, strict=False)
     floor = alpha_for(cfg.control.gain_margin_floor_db, cfg.control.phase_margin_floor_deg)
     row = {"mach": float(mach), "altitude_m": float(altitude), "dynamic_pressure_Pa": fl.dynamic_pressure,
            "theta_K_Pa": float(flight_parameters(fl)[0]), "trim_voltage_V": float(design.trim_voltage),

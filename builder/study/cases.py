@@ -125,7 +125,7 @@ def _case_outputs(cfg: WingConfig, model, points: int) -> dict:
            "sampled_spectral_radius": math.nan, "peak_voltage_V": math.nan, "voltage_limit_V": cfg.voltage_limit,
            "design_checks_passed": False, "failed_checks": "", "design_error": ""}
     try:                             # a design that cannot be made is a result of the case, not its failure
-        des = design_controller(cfg, model, truth=False)     # the design model's loop (no truth plant)
+        des = design_controller(cfg, model, truth=False, strict=False)     # the design model's loop (no truth plant)
         rep = design_report(cfg, model, des)
     except SmartwingError as exc:
         out["design_error"] = f"{type(exc).__name__}: {exc}"[:2000]
@@ -205,7 +205,7 @@ def _cosim_outputs(cfg: WingConfig, model, nom: dict, controller_fmu: str) -> di
     from ..fmi.interface import CONTROLLER_FILE, PLANT_FILE, PLANT_NAME
     from ..fmi.package import build_native_fmu
     from ..fmi.toolchain import choose_backend
-    des = design_controller(cfg, model, truth=False)
+    des = design_controller(cfg, model, truth=False, strict=False)
     if des.reduced.n_modes != nom["n_modes"]:
         raise StudyError("cosimulate: the perturbed plant must keep the nominal number of modes")
     W = nom["filter"].T @ des.reduced.right

@@ -85,27 +85,54 @@ def test_bad_design_knobs_are_refused_by_name(field, value):
 def test_structured_weights_are_the_scalar_weights_where_they_agree():
     """[control] modal_energy_scale and process_noise_scale (the multi-model synthesis's
     structured weights): all factors c is the scalar weight times c, exactly (the same
-    matrices in the same order), and a factor on one mode changes that mode's entries only."""
+    matrices in the same order), and a factor on one cluster changes that cluster's entries
+    only."""
     import dataclasses
-    from builder.control.design import case_estimator, state_weight
+    from builder.control.design import case_estimator, mode_clusters, state_weight
     from validation.common import wing_design
     cfg, _, des = wing_design(False)
     n, h = des.reduced.n_modes, cfg.fmu.step_size
-    c = cfg.control
+    c = dataclasses.replace(cfg.control, modal_energy_scale=(), process_noise_scale=())
+    plain = dataclasses.replace(cfg, control=c)
     scaled = dataclasses.replace(cfg, control=dataclasses.replace(c, modal_energy_scale=(2.0,) * n,
                                                                   process_noise_scale=(3.0,) * (n + 1)))
     scalar = dataclasses.replace(cfg, control=dataclasses.replace(c, modal_energy_weight=2.0 * c.modal_energy_weight))
     assert np.array_equal(state_weight(scaled, des.reduced), state_weight(scalar, des.reduced))
-    one = dataclasses.replace(cfg, control=dataclasses.replace(
-        c, modal_energy_scale=(1.0,) * (n - 1) + (5.0,), process_noise_scale=(1.0,) * n + (7.0,)))
-    d = np.diag(state_weight(one, des.reduced)) / np.diag(state_weight(cfg, des.reduced))
+    last = mode_clusters(des.reduced)[-1]                      # the highest cluster: modes 9-10
+    assert last == [n - 2, n - 1]
+    f_e, f_q = np.ones(n), np.ones(n + 1)
+    f_e[last], f_q[[1 + i for i in last]] = 5.0, 7.0
+    one = dataclasses.replace(cfg, control=dataclasses.replace(c, modal_energy_scale=tuple(f_e),
+                                                               process_noise_scale=tuple(f_q)))
+    d = np.diag(state_weight(one, des.reduced)) / np.diag(state_weight(plain, des.reduced))
     want = np.ones(1 + 2 * n)
-    want[[n, 2 * n]] = 5.0
+    want[[1 + i for i in last] + [1 + n + i for i in last]] = 5.0
     np.testing.assert_allclose(d, want, rtol=1e-15)
-    q0 = case_estimator(cfg, des.truth_plant, des.reduced, des.sensors, h).process_intensity
+    q0 = case_estimator(plain, des.truth_plant, des.reduced, des.sensors, h).process_intensity
     q1 = case_estimator(one, des.truth_plant, des.reduced, des.sensors, h).process_intensity
     ne = des.truth_plant.n_modes
-    diff = np.argwhere(q1 != q0)
-    # the process noise of mode n sits on chi'_n: state 1 + ne + n - 1; the sensors' terms are untouched
-    assert {tuple(i) for i in diff} == {(ne + n, ne + n)}
-    assert q1[ne + n, ne + n] - q0[ne + n, ne + n] == pytest.approx(6.0 * c.process_noise, rel=1e-12)
+    # the process noise of design mode i sits on chi'_i: state 1 + ne + i; the sensors' terms are untouched
+    assert {tuple(i) for i in np.argwhere(q1 != q0)} == {(1 + ne + i, 1 + ne + i) for i in last}
+    for i in last:
+        assert q1[1 + ne + i, 1 + ne + i] - q0[1 + ne + i, 1 + ne + i] == pytest.approx(6.0 * c.process_noise,
+                                                                                         rel=1e-12)
+
+
+def test_factors_that_split_a_cluster_of_modes_are_refused_by_name():
+    """Modes 1-4 of the default wing are the two halves' flutter pairs (two complex pairs
+    1.4e-4 apart): their real coordinates are a convention of the reduction, so a weight
+    that differs between them would depend on it; the design refuses it and names them."""
+    import dataclasses
+    from builder.control.design import case_estimator, mode_clusters, state_weight
+    from builder.errors import ModelError
+    from validation.common import wing_design
+    cfg, _, des = wing_design(False)
+    n = des.reduced.n_modes
+    assert mode_clusters(des.reduced)[0] == [0, 1, 2, 3]
+    split = (1.0, 2.0) + (1.0,) * (n - 2)
+    bad = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, modal_energy_scale=split))
+    with pytest.raises(ModelError, match=r"control.modal_energy_scale: design modes 1, 2, 3, 4 form one cluster"):
+        state_weight(bad, des.reduced)
+    bad = dataclasses.replace(cfg, control=dataclasses.replace(cfg.control, process_noise_scale=(9.0,) + split))
+    with pytest.raises(ModelError, match=r"control.process_noise_scale: design modes 1, 2, 3, 4"):
+        case_estimator(bad, des.truth_plant, des.reduced, des.sensors, 1e-3)
