@@ -15,7 +15,7 @@ and chosen against the family of wings, not one member:
                                                             modal_energy_scale)
     Q_c = G diag(q_P, q_g(1)..q_g(n), q_rest ...) G^T + q_u B B^T + sensor noise
 
-g(i) the cluster of design mode i (builder.control.design.mode_clusters: a complex pair and
+g(i) the cluster of design mode i (builder.control.weights.mode_clusters: a complex pair and
 its near-twin of the other half share one factor, as [control] requires, since their real
 coordinates are a convention of the reduction; on the default wing the clusters are modes
 1-4, 5-6, 7-8 and 9-10).
@@ -240,7 +240,7 @@ def main(argv=None) -> int:
     if not all(cfg.fmu.step_range[0] <= h <= cfg.fmu.step_range[1] for h in steps):
         ap.error(f"--steps: {a.steps} ms; every step within [fmu] step_range = "
                  f"[{cfg.fmu.step_range[0] * 1e3:g}, {cfg.fmu.step_range[1] * 1e3:g}] ms")
-    from builder.control.design import mode_clusters
+    from builder.control.weights import mode_clusters
     clusters = mode_clusters(des.reduced)
     ctx = (cfg, des, members, a.objective,
            alpha_for(cfg.control.gain_margin_floor_db, cfg.control.phase_margin_floor_deg), steps, clusters)

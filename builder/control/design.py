@@ -44,7 +44,7 @@ from .rss import RSSDesign, rss_lqr
 from .sampled import SampledLoop, make_loop, stability_map
 from .sensors import SensorModel, check_observable, drop_one_observability, sensor_model
 from .threads import map_checks
-from .weights import MODE_CLUSTER_GAP, design_mode_factors, mode_clusters, state_weight, weights  # noqa: F401
+from .weights import design_mode_factors, state_weight, weights
 from ..fe.solvers import factorize
 
 

@@ -26,7 +26,7 @@ def state_weight(cfg: WingConfig, reduced: ReducedModel, strict: bool = True) ->
     omega_i^2 of the mass-normalised coordinate; a complex pair's two coordinates share it).
     The paper's weights alone are the minimum-energy design: they mirror the flutter pair and
     leave the disk margin at about 0.6 (docs/model.md, "Margins")."""
-    c, n = cfg.control, reduced.n_modes
+    c = cfg.control
     w = c.modal_energy_weight * design_mode_factors(c.modal_energy_scale, reduced, "modal_energy_scale", strict=strict)
     return np.diag(np.concatenate([[c.roll_rate_weight], w * np.abs(reduced.eigenvalues), w]))
 

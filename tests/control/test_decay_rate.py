@@ -88,7 +88,8 @@ def test_structured_weights_are_the_scalar_weights_where_they_agree():
     matrices in the same order), and a factor on one cluster changes that cluster's entries
     only."""
     import dataclasses
-    from builder.control.design import case_estimator, mode_clusters, state_weight
+    from builder.control.design import case_estimator, state_weight
+    from builder.control.weights import mode_clusters
     from validation.common import wing_design
     cfg, _, des = wing_design(False)
     n, h = des.reduced.n_modes, cfg.fmu.step_size
@@ -123,7 +124,8 @@ def test_factors_that_split_a_cluster_of_modes_are_refused_by_name():
     1.4e-4 apart): their real coordinates are a convention of the reduction, so a weight
     that differs between them would depend on it; the design refuses it and names them."""
     import dataclasses
-    from builder.control.design import case_estimator, mode_clusters, state_weight
+    from builder.control.design import case_estimator, state_weight
+    from builder.control.weights import mode_clusters
     from builder.errors import ModelError
     from validation.common import wing_design
     cfg, _, des = wing_design(False)
