@@ -4,8 +4,11 @@ The suite is laid out like builder/ (tests/fe, tests/aero, tests/control, tests/
 tests/study; the case file, the command line and the validation cases at the top).  The
 expensive objects are built once per test process and shared: the default wing's design
 (validation.common caches it), the fresh build of the default case (``default_build``)
-and the native binaries (``binary_cache``).  Under pytest-xdist each worker process
-builds its own.
+and the native binaries (``binary_cache``).  Under pytest-xdist the designs are built
+per worker process; the session's builds (default_build, python_build, fmi3_build) and
+the binary cache are built once per run, by the first worker that needs them, in the
+run's shared temporary folder (``_run_wide``): the other workers wait for that build
+instead of building the same set again.
 """
 
 import copy
@@ -51,13 +54,49 @@ def default_dict():
         return copy.deepcopy(tomllib.load(fh))
 
 
+def _run_wide(tmp_path_factory, name: str, make=None) -> Path:
+    """A folder ``name`` made once per test run: under pytest-xdist in the run's temporary
+    folder that every worker shares (the parent of the worker's own basetemp), made by
+    ``make(path)`` under an exclusive lock by the first worker that asks, waited for by
+    the others, and then read by all; without xdist (or without fcntl) this process's
+    own.  A make that raises leaves no mark, so the next worker to ask makes it again
+    (and fails the same way, in its own tests).  make=None: an empty folder."""
+    try:
+        import fcntl
+    except ImportError:                    # no flock (Windows): one per worker, as before
+        fcntl = None
+    if os.environ.get("PYTEST_XDIST_WORKER") is None or fcntl is None:
+        path = tmp_path_factory.mktemp(name)
+        if make is not None:
+            make(path / "fmus")
+            return path / "fmus"
+        return path
+    root = tmp_path_factory.getbasetemp().parent / f"run_wide_{name}"
+    root.mkdir(exist_ok=True)
+    path = root / "fmus" if make is not None else root / "data"
+    with open(root / "lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        try:
+            if not (root / "done").exists():
+                if make is not None:
+                    make(path)
+                else:
+                    path.mkdir(exist_ok=True)
+                (root / "done").write_text(os.environ["PYTEST_XDIST_WORKER"])
+        finally:
+            fcntl.flock(lock, fcntl.LOCK_UN)
+    return path
+
+
 @pytest.fixture(scope="session", autouse=True)
 def binary_cache(tmp_path_factory):
     """The native FMUs' binary cache of this test run (builder.fmi.toolchain._binary_cache):
     a fresh folder, so that the first build of a run compiles and no user's cache is used
-    or written (subprocesses inherit the variable)."""
+    or written (subprocesses inherit the variable).  One per run (_run_wide), shared by the
+    xdist workers: the cache writes each binary atomically (os.replace), so concurrent
+    builds never read half a file."""
     import os
-    path = tmp_path_factory.mktemp("binary_cache")
+    path = _run_wide(tmp_path_factory, "binary_cache")
     old = os.environ.get("SMARTWING_CACHE")
     os.environ["SMARTWING_CACHE"] = str(path)
     yield path
@@ -72,26 +111,25 @@ def default_build(tmp_path_factory):
     """A fresh build of the default case on this machine (``smartwing build``'s defaults:
     native FMI 2.0 where a C compiler is found), shared read-only by every test that needs
     the default pair built by the code under test rather than the committed one; a test
-    that changes it works on a copy of it."""
+    that changes it works on a copy of it.  One per run, shared by the xdist workers
+    (_run_wide)."""
     from builder.fmi.build import build
-    out = tmp_path_factory.mktemp("default_build") / "fmus"
-    build(config.load_default(), out, progress=lambda *_: None)
-    return out
+    return _run_wide(tmp_path_factory, "default_build",
+                     lambda out: build(config.load_default(), out, progress=lambda *_: None))
 
 
 @pytest.fixture(scope="session")
 def python_build(tmp_path_factory):
     """The default case built with the pythonfmu backend (shared read-only, as default_build)."""
     from builder.fmi.build import build
-    out = tmp_path_factory.mktemp("python_build") / "fmus"
-    build(config.load_default(), out, progress=lambda *_: None, backend="python")
-    return out
+    return _run_wide(tmp_path_factory, "python_build",
+                     lambda out: build(config.load_default(), out, progress=lambda *_: None, backend="python"))
 
 
 @pytest.fixture(scope="session")
 def fmi3_build(tmp_path_factory):
     """The default case built as FMI 3.0 (native backend; shared read-only, as default_build)."""
     from builder.fmi.build import build
-    out = tmp_path_factory.mktemp("fmi3_build") / "fmus"
-    build(config.load_default({"fmu.fmi_version": 3}), out, progress=lambda *_: None, backend="native")
-    return out
+    return _run_wide(tmp_path_factory, "fmi3_build",
+                     lambda out: build(config.load_default({"fmu.fmi_version": 3}), out, progress=lambda *_: None,
+                                       backend="native"))
