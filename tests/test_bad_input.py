@@ -192,9 +192,20 @@ def built(tmp_path_factory, default_build):
     return out
 
 
+SMALL = {"mesh.chordwise": 4, "mesh.spanwise": 12}
+"""The builds that these tests fail, kill and redo over the default set: a coarse mesh of the
+default case (about 10 s a build instead of a minute).  What they check (the set in place
+is whole after a failure or a kill, the staging folder is cleaned, the user's files are
+kept) is the publish step's (builder.fmi.publish), the same for any case; the coarse
+design fails its checks, hence allow_failed_checks, which changes nothing in publishing."""
+
+
 def test_a_failed_build_leaves_the_previous_set_intact(built, monkeypatch):
     """A failure while writing the controller (the issue's case): one named error, the
-    previous plant, controller and summary untouched, no staging folder left."""
+    previous plant, controller and summary untouched, no staging folder left.  The failing
+    build is a coarse one (SMALL), as the killed ones below: it fails at the same point
+    (the controller's native FMU, after the design, the checks and the plant FMU) and
+    publishes nothing, whatever the case."""
     import builder.fmi.build as ex
     before = _snapshot(built)
     original = ex.build_native_fmu
@@ -205,17 +216,9 @@ def test_a_failed_build_leaves_the_previous_set_intact(built, monkeypatch):
         return original(kind, *args, **kwargs)
     monkeypatch.setattr(ex, "build_native_fmu", flaky)
     with pytest.raises(ex.OutputError, match="No space left on device .*the previous set .* is unchanged"):
-        ex.build(config.load_default(), built, progress=lambda *_: None)
+        ex.build(config.load_default(SMALL), built, progress=lambda *_: None, allow_failed_checks=True)
     assert _snapshot(built) == before
     assert not list(built.parent.glob(".fmus.*"))
-
-
-SMALL = {"mesh.chordwise": 4, "mesh.spanwise": 12}
-"""The builds that these tests kill and redo over the default set: a coarse mesh of the
-default case (about 10 s a build instead of a minute).  What they check (the set in place
-is whole after a kill, the staging folder is cleaned, the user's files are kept) is the
-publish step's (builder.fmi.publish), the same for any case; the coarse design fails its
-checks, hence allow_failed_checks, which changes nothing in publishing."""
 
 
 def test_a_killed_build_leaves_the_previous_set_intact(built):
