@@ -285,11 +285,19 @@ def test_sampled_controller_serves_another_step(builds, capfd):
         f.freeInstance()
 
 
-def test_continuous_controller_refuses_steps_beyond_its_stable_limit(tmp_path, capfd):
+@pytest.fixture(scope="module")
+def continuous_build(tmp_path_factory):
+    """The paper's loop with the continuous law, built once for the two tests that run it
+    (read-only: each used to build this same case for itself)."""
+    d = tmp_path_factory.mktemp("continuous") / "cont"
+    build(_cfg(**PAPER_LOOP, **{"control.law": "continuous"}), d, progress=lambda *_: None)
+    return d
+
+
+def test_continuous_controller_refuses_steps_beyond_its_stable_limit(continuous_build, capfd):
     """The continuous law serves steps up to its largest stable one under either timing
     class (the smaller: the Jacobi class's)."""
-    d = tmp_path / "cont"
-    build(_cfg(**PAPER_LOOP, **{"control.law": "continuous"}), d, progress=lambda *_: None)
+    d = continuous_build
     s = json.loads((d / "build_summary.json").read_text())
     lo, hi = s["sampled_loop"]["accepted_step_range_s"]
     assert hi == pytest.approx(min(s["stability_map"]["continuous"][m]["largest_stable_step_s"]
@@ -318,13 +326,11 @@ def test_a_diverging_run_stops_with_the_time_and_step(builds):
     assert 0 < exc.value.time < 2.0
 
 
-def test_a_saturated_limit_cycle_is_bounded_and_reported(tmp_path):
+def test_a_saturated_limit_cycle_is_bounded_and_reported(continuous_build):
     """The naive continuous law (no feedthrough compensation; spectral radius 1.26 at
     1 ms) no longer runs away: the clipped voltages chatter at the limit and the roll
     misses its command, which the run's saturation count shows."""
-    d = tmp_path / "cont"
-    build(_cfg(**PAPER_LOOP, **{"control.law": "continuous"}), d, progress=lambda *_: None)
-    r = cosimulate(d, 2.0, 1e-3, compensate_feedthrough=False)
+    r = cosimulate(continuous_build, 2.0, 1e-3, compensate_feedthrough=False)
     assert r.saturated_steps > 0.5 * r.steps
     assert np.max(np.abs(r.values[:-1, r.names.index("V[1]")])) == pytest.approx(15000.0, rel=1e-12)
     assert _holds_the_roll(r.time, r["roll_rate"]) > 0.01
