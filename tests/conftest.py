@@ -41,10 +41,27 @@ def pytest_configure(config):
     config._smartwing_blas_limit = threadpool_limits(int(os.environ["OPENBLAS_NUM_THREADS"]))
 
 
+def _slow_seconds(item) -> float | None:
+    mark = item.get_closest_marker("slow")
+    return None if mark is None else float(mark.kwargs.get("seconds", 60.0))
+
+
 def pytest_collection_modifyitems(items):
-    """Tests marked slow first (a stable sort): the scheduler then starts the longest
-    module while the other workers take the rest, instead of finishing on it alone."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    """The modules with tests marked slow first, the longest first (``slow(seconds=...)``,
+    the test's measured time with what it waits for; 60 when not given), each module's
+    slow tests first within it, the rest in collection order (a stable sort; a module's
+    tests stay together, so its fixtures are built once without xdist too): the
+    scheduler then starts the longest modules while the other workers take the rest,
+    instead of finishing on one alone.  pytest-xdist's loadscope hands out the modules in
+    this order only without its default reordering by test count (pyproject.toml:
+    --no-loadscope-reorder), which had put the one-test spillover module last."""
+    module: dict = {}
+    for item in items:
+        t = _slow_seconds(item)
+        if t is not None:
+            module[item.module] = max(t, module.get(item.module, 0.0))
+    items.sort(key=lambda item: (item.module not in module, -module.get(item.module, 0.0),
+                                 _slow_seconds(item) is None))
 
 
 @pytest.fixture

@@ -252,6 +252,7 @@ def test_a_build_killed_between_its_renames_is_recovered(built):
     assert not aside.exists()
 
 
+@pytest.mark.slow                            # a full build of the default case
 def test_rebuilding_the_committed_case_changes_no_committed_file(tmp_path, default_build):
     """No timings, paths or host data in fmus/: the default case rebuilt over a copy of the
     committed set, in another folder than the session's build of it, writes the same bytes

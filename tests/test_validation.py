@@ -39,6 +39,7 @@ def fast_report(tmp_path_factory):
     return {"proc": proc, "dir": out, "lines": lines, "results": {r["case"]: r for r in results}}
 
 
+@pytest.mark.slow(seconds=105)                 # the first waits for fast_report's run
 @pytest.mark.parametrize("name", _case_params())
 def test_case_passes(name, fast_report):
     """Each case's fast variant, from the one ``validate --fast`` run (fast_report): its

@@ -8,7 +8,7 @@ import pytest
 from validation import run_case
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=200)
 def test_spillover_full_order_case_in_full():
     result = run_case("spillover_full_order", fast=False)
     assert result.passed, result.json_line()

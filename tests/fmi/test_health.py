@@ -127,7 +127,7 @@ def _only_the_timing_line(log) -> bool:
     return len(log) == 1 and TIMING_LINE in log[0]
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=110)
 @pytest.mark.parametrize("h_ms, ordering, noise", [(1.0, "gauss-seidel", None), (0.5, "jacobi", 12)])
 def test_long_runs_hold_health_0(default_build, h_ms, ordering, noise):
     """60 s, the longest sweep of issue 33 item 2 at its most telling points: 1 ms,
