@@ -222,8 +222,9 @@ def served_steps_map(cfg: WingConfig, des: ControllerDesign, steps: tuple[float,
 
     def point(h: float) -> dict:
         est = estimator_at(cfg, des, h)
+        # the one plant at every step: its hold from one eigendecomposition (modal_zoh)
         return {m: truth_stability(plant, des.sensors, est, loop_for(cfg, des, h, m, est)[0],
-                                   des.reduced)["spectral_radius"] for m in rho}
+                                   des.reduced, any_step=True)["spectral_radius"] for m in rho}
     for row in map_checks(point, grid):                  # the steps side by side (builder.control.threads)
         for m in rho:
             rho[m].append(row[m])

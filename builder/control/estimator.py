@@ -51,7 +51,7 @@ import scipy.linalg as la
 
 from ..errors import ModelError
 from .reduction import ReducedModel
-from .sampled import SampledLoop, expm, zoh
+from .sampled import SampledLoop, expm, modal_zoh, zoh
 from .sensors import SensorModel, SensorSystem, mode_label, sensor_system
 
 
@@ -344,7 +344,7 @@ def _loop_parts(plant: ReducedModel, sensors: SensorModel | None, est: Estimator
 
 
 def truth_closed_loop(plant: ReducedModel, sensors: SensorModel | None, est: Estimator | None,
-                      loop: SampledLoop, design: ReducedModel) -> np.ndarray:
+                      loop: SampledLoop, design: ReducedModel, any_step: bool = False) -> np.ndarray:
     """The sampled closed loop of the truth plant (x_p = [dP, chi (n_p), chi' (n_p), z], z the
     sensors' low-pass states) and the controller as the FMUs run it, one step of h.
 
@@ -354,9 +354,10 @@ def truth_closed_loop(plant: ReducedModel, sensors: SensorModel | None, est: Est
     reconstruction x^_k = G (m_k - B u_{k-1}) of the state derivative of the design
     coordinates, m_k = S (A_p x_k + B_p u_{k-1}), S the plant's first n coordinates.
     Gauss-Seidel: u_k = c_k, state [x_k, x^_{k-1}, u_{k-1}]; Jacobi: u_{k+1} = c_k, state
-    [x_k, x^_{k-1}, u_{k-1}, u_k]."""
+    [x_k, x^_{k-1}, u_{k-1}, u_k].  any_step: the plant's hold from its remembered
+    eigendecomposition (builder.control.sampled.modal_zoh: one plant at many steps)."""
     Ap, Bp, _, Ae, Xi_x, Xi_u, Kc = _loop_parts(plant, sensors, est, loop, design)
-    return sampled_loop_matrix(Ap, Bp, Ae, Xi_x, Xi_u, Kc, loop.K_u, loop.h, loop.master)
+    return sampled_loop_matrix(Ap, Bp, Ae, Xi_x, Xi_u, Kc, loop.K_u, loop.h, loop.master, any_step)
 
 
 def sensor_loop_matrix(system: SensorSystem, Ae, Ly, Bh, Kc, K_u, h: float, master: str) -> np.ndarray:
@@ -366,9 +367,10 @@ def sensor_loop_matrix(system: SensorSystem, Ae, Ly, Bh, Kc, K_u, h: float, mast
     return sampled_loop_matrix(system.A, system.B, Ae, Ly @ system.C, Ly @ system.D + Bh, Kc, K_u, h, master)
 
 
-def sampled_loop_matrix(Ap, Bp, Ae, Xi_x, Xi_u, Kc, K_u, h: float, master: str) -> np.ndarray:
+def sampled_loop_matrix(Ap, Bp, Ae, Xi_x, Xi_u, Kc, K_u, h: float, master: str,
+                        any_step: bool = False) -> np.ndarray:
     """The one-step matrix of truth_closed_loop from its parts."""
-    Phip, Gamp = zoh(Ap, Bp, h)
+    Phip, Gamp = (modal_zoh if any_step else zoh)(Ap, Bp, h)
     m = Bp.shape[1]
     nx, ne_x = Ap.shape[0], Ae.shape[0]
     Z = np.zeros
@@ -392,14 +394,15 @@ eigenvalues sit in clusters, so their round-off is larger than eps)."""
 
 
 def truth_stability(plant: ReducedModel, sensors: SensorModel | None, est: Estimator | None, loop: SampledLoop,
-                    design: ReducedModel) -> dict:
+                    design: ReducedModel, any_step: bool = False) -> dict:
     """Spectral radius of truth_closed_loop and its unstable eigenvalues [multiplier |z|,
     growth ln|z| / h 1/s, frequency arg(z) / (2 pi h) Hz], each named by the truth plant's
     mode that dominates its eigenvector (largest |chi_i| omega_i + |chi_i'|).  The
     eigenvectors are computed only when the loop is unstable or within EIGVALS_MARGIN of it
     (the eigenvalues alone cost about 40 % of the full decomposition; within the margin the
-    verdict and the radius are those of the full decomposition, as before)."""
-    M = truth_closed_loop(plant, sensors, est, loop, design)
+    verdict and the radius are those of the full decomposition, as before).  any_step:
+    truth_closed_loop's."""
+    M = truth_closed_loop(plant, sensors, est, loop, design, any_step)
     z = np.linalg.eigvals(M)
     rho = float(np.abs(z).max())
     h, n_p = loop.h, plant.n_modes

@@ -184,6 +184,90 @@ def zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]
     return hit
 
 
+HOLD_COND_LIMIT = 1e6
+"""modal_zoh falls back to zoh when cond_1(V) of the balanced eigenvectors exceeds this: the
+error of its Phi and Gamma is of the order eps cond(V) (1e-10 at the limit; the default
+wing's largest truth plant has 4.5e3 and 2e-13 against expm)."""
+_HOLD_MEMO: dict = {}
+
+
+@dataclass(frozen=True)
+class ModalHold:
+    """One eigendecomposition of the balanced A_b = S^-1 A S = V diag(lambda) V^-1 (S: the
+    powers of 2 of expm's balancing), from which the ZOH of x' = A x + B u at any step is
+
+        Phi(h)   = S V diag(e^{lambda h}) V^-1 S^-1,
+        Gamma(h) = S V diag((e^{lambda h} - 1) / lambda) V^-1 S^-1 B.
+
+    A is real, so the terms of a conjugate pair are conjugate: the sums run over the real
+    eigenvalues and the Im > 0 member of each pair, twice its real part (weight c = 1 or 2),
+    Phi = Re(X) Re(Y) - Im(X) Im(Y), X = S V_+ diag(c e^{lambda h}), Y = V^-1_+ S^-1: two real
+    products of n x n/2 x n per step instead of expm's Pade solve and squarings (0.04 s
+    against 0.4 s for the 799 states of the default wing's largest truth plant, which the
+    served-steps map holds at 12 steps)."""
+
+    lam: np.ndarray          # (k,) the real eigenvalues and the Im > 0 member of each pair
+    weight: np.ndarray       # (k,) c
+    SV: np.ndarray           # (n, k) S V_+
+    Y: np.ndarray            # (k, n) V^-1_+ S^-1
+    YB: np.ndarray           # (k, m) V^-1_+ S^-1 B
+
+    def __call__(self, h: float) -> tuple[np.ndarray, np.ndarray]:
+        z = self.lam * h
+        gam = np.where(z == 0, h, np.expm1(z) / np.where(z == 0, 1.0, self.lam))   # no cancellation at small |z|
+        X = self.SV * (self.weight * np.exp(z))
+        Phi = X.real @ self.Y.real - X.imag @ self.Y.imag
+        return Phi, (self.SV @ ((self.weight * gam)[:, None] * self.YB)).real
+
+
+def modal_hold(A: np.ndarray, B: np.ndarray) -> ModalHold | None:
+    """ModalHold of (A, B), None when A's eigenvectors are too ill-conditioned for it
+    (HOLD_COND_LIMIT) or defective."""
+    Ab, (s, _) = la.matrix_balance(A, permute=False, separate=True)
+    lam, V = np.linalg.eig(Ab)
+    try:
+        Vi = np.linalg.inv(V)
+    except np.linalg.LinAlgError:
+        return None
+    cond = np.linalg.norm(V, 1) * np.linalg.norm(Vi, 1)
+    if not (np.isfinite(cond) and cond <= HOLD_COND_LIMIT):
+        return None
+    lam = lam.astype(complex)
+    keep = lam.imag >= 0                     # LAPACK returns a real matrix's pairs as exact conjugates
+    Y = Vi[keep] / s[None, :]
+    return ModalHold(lam[keep], np.where(lam[keep].imag > 0, 2.0, 1.0), V[:, keep] * s[:, None], Y, Y @ B)
+
+
+def modal_zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """zoh(A, B, h) from the ModalHold of (A, B), remembered for the last two systems (by
+    their bytes; the result for the last ZOH_MEMO_SIZE steps, as zoh's): one
+    eigendecomposition for the same plant at many steps.  zoh itself when the eigenvectors
+    are ill-conditioned.  Agrees with zoh to round-off (the served-steps map's 24 spectral
+    radii on the default wing: 5e-14 relative, as dgeev's two paths)."""
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"h: {h} s given, a finite step > 0 required")
+    key = _digest(A, B)
+    hit = _ZOH_MEMO.get((b"modal" + key, float(h)))
+    if hit is not None:
+        return hit
+    with _MEMO_LOCK:                 # one decomposition, whichever of the checks' threads asks first
+        if key not in _HOLD_MEMO:
+            while len(_HOLD_MEMO) >= 2:
+                _HOLD_MEMO.pop(next(iter(_HOLD_MEMO)))
+            _HOLD_MEMO[key] = modal_hold(A, B)
+        hold = _HOLD_MEMO[key]
+    if hold is None:
+        return zoh(A, B, h)
+    hit = hold(h)
+    for a in hit:
+        a.flags.writeable = False
+    with _MEMO_LOCK:
+        while len(_ZOH_MEMO) >= ZOH_MEMO_SIZE:
+            _ZOH_MEMO.pop(next(iter(_ZOH_MEMO)))
+        _ZOH_MEMO[(b"modal" + key, float(h))] = hit
+    return hit
+
+
 def _zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     n, m = B.shape
     Z = np.zeros((n + m, n + m))

@@ -5,6 +5,9 @@ each agrees with its reference within the tolerance stated, or gives the same by
 * _mu_upper (closed form, vectorised over the scalings) against the loop over the
   scalings with the SVD it replaces: 1e-13 relative;
 * zoh's memory of the large systems: the same bytes as a fresh hold, read-only;
+* modal_zoh (the hold at any step from one eigendecomposition) against zoh (expm): 1e-12
+  relative to the largest entry, over badly scaled states, a zero and real eigenvalues;
+  zoh itself for a defective matrix;
 * truth_stability's eigenvalues-only path against the full decomposition: 1e-9 (the margin
   at which it decomposes fully, EIGVALS_MARGIN), and the full path, with the modes named,
   for an unstable loop.
@@ -53,6 +56,35 @@ def test_mu_upper_equals_the_svd_loop():
     np.testing.assert_allclose(_mu_upper(M), _mu_upper_svd(M), rtol=1e-13, atol=0)
     M3 = rng.standard_normal((20, 3, 3))
     np.testing.assert_array_equal(_mu_upper(M3), np.linalg.norm(M3, 2, axis=(1, 2)))
+
+
+def test_modal_zoh_equals_expm_at_every_step(monkeypatch):
+    monkeypatch.setattr(sampled, "_HOLD_MEMO", {})
+    monkeypatch.setattr(sampled, "_ZOH_MEMO", {})
+    rng = np.random.default_rng(7)
+    n, m = 41, 2
+    # lightly damped modes from 1 Hz to 5 kHz, a rigid state (lambda = 0), a real pole, and
+    # states scaled by 1e-6 to 1e6 (the sensors' low-passes against the modes)
+    w = 2 * np.pi * np.geomspace(1.0, 5e3, 19)
+    A0 = np.zeros((n, n))
+    for i, wi in enumerate(w):
+        A0[2 * i:2 * i + 2, 2 * i:2 * i + 2] = [[0.0, wi], [-wi, -0.02 * wi]]       # chi omega, chi'
+    A0[38, 38], A0[39, 39], A0[40, 40] = 0.0, -3.0, -400.0
+    T = np.eye(n) + 0.1 * rng.standard_normal((n, n))
+    D = np.diag(10.0 ** rng.uniform(-6, 6, n))
+    A = D @ T @ A0 @ np.linalg.inv(T) @ np.linalg.inv(D)
+    B = D @ rng.standard_normal((n, m))
+    for h in np.geomspace(5e-4, 1e-2, 5):
+        Phi, Gam = sampled.modal_zoh(A, B, h)
+        P0, G0 = sampled._zoh(A, B, h)
+        for got, ref in ((Phi, P0), (Gam, G0)):
+            d = D.diagonal()
+            scaled = lambda X: X / d[:, None] * (d[None, :] if X.shape[1] == n else 1.0)
+            np.testing.assert_allclose(scaled(got), scaled(ref), rtol=0, atol=1e-12 * np.abs(scaled(ref)).max())
+        assert not Phi.flags.writeable and sampled.modal_zoh(A, B, h)[0] is Phi     # remembered
+    J = np.array([[-1.0, 1.0], [0.0, -1.0]])                                        # defective
+    assert sampled.modal_hold(J, np.ones((2, 1))) is None
+    np.testing.assert_array_equal(sampled.modal_zoh(J, np.ones((2, 1)), 0.1)[0], sampled._zoh(J, np.ones((2, 1)), 0.1)[0])
 
 
 def test_zoh_memory_gives_the_bytes_of_a_fresh_hold(monkeypatch):
