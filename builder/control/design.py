@@ -432,11 +432,16 @@ def noise_tradeoff(cfg: WingConfig, des: ControllerDesign) -> dict:
     steps = int(round(1.2 / h))
     t = np.arange(steps + 1) * h
 
+    loops, ests = {}, {}                 # the law depends on wP only, the filter on q only
+
     def point(wP, q):
-        c = replace(cfg.control, roll_rate_weight=wP, process_noise=q)
-        Qx = state_weight(replace(cfg, control=c), red)
-        loop = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, cfg.fmu.master, Qx)
-        est = case_estimator(cfg, plant, red, des.sensors, h, process_noise=q)
+        if wP not in loops:
+            c = replace(cfg.control, roll_rate_weight=wP)
+            Qx = state_weight(replace(cfg, control=c), red)
+            loops[wP] = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, cfg.fmu.master, Qx)
+        if q not in ests:
+            ests[q] = case_estimator(cfg, plant, red, des.sensors, h, process_noise=q)
+        loop, est = loops[wP], ests[q]
         nr = noise_response(plant, des.sensors, est, loop, red)
         x = run_loop(plant, des.sensors, est, loop, red, x0, steps)["x"]
         return {"roll_rate_weight": wP, "process_noise": q, "roll_rate_std_rad_per_s": nr["roll_rate_std_rad_per_s"],

@@ -130,8 +130,11 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
     mu = np.exp(lam * h)
     CV = C @ V
     z = np.exp(2j * np.pi * freq_hz * h)
-    return np.einsum("ik,fk,kj->fij", CV, 1.0 / (z[:, None] - mu[None, :]), gam[:, None] * VB) + \
-        D[None] / z[:, None, None]
+    W, GB = 1.0 / (z[:, None] - mu[None, :]), gam[:, None] * VB
+    # sum_k CV[i, k] W[f, k] GB[k, j]: one product (nf, n) x (n, ns) per input, BLAS's
+    # (np.einsum's three-operand loop is not, and took 0.44 s of the report per call)
+    P = np.stack([(W * GB[:, j]) @ CV.T for j in range(GB.shape[1])], axis=2)
+    return P + D[None] / z[:, None, None]
 
 
 _EIG_MEMO: dict = {}
