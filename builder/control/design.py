@@ -319,8 +319,12 @@ def _robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
 
     def rung(plant: ReducedModel) -> dict:
         row = {"modes": plant.n_modes, "highest_frequency_Hz": float(plant.frequencies_hz.max())}
+        # the largest plant is held again at the 12 served steps (served_steps_map): one
+        # eigendecomposition for its hold at all 13 (modal_zoh)
+        wide = plant is des.ladder[-1]
         for m, (loop, est) in loops.items():
-            row[m] = float(truth_stability(plant, des.sensors, est, loop, des.reduced)["spectral_radius"])
+            r = truth_stability(plant, des.sensors, est, loop, des.reduced, any_step=wide)
+            row[m] = float(r["spectral_radius"])
         return row
     ladder = map_checks(rung, des.ladder[::-1])[::-1]    # the largest first: the threads finish together
     for m, (loop, est) in loops.items():

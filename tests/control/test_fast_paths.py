@@ -82,9 +82,9 @@ def test_modal_zoh_equals_expm_at_every_step(monkeypatch):
             scaled = lambda X: X / d[:, None] * (d[None, :] if X.shape[1] == n else 1.0)
             np.testing.assert_allclose(scaled(got), scaled(ref), rtol=0, atol=1e-12 * np.abs(scaled(ref)).max())
         assert not Phi.flags.writeable and sampled.modal_zoh(A, B, h)[0] is Phi     # remembered
-    J = np.array([[-1.0, 1.0], [0.0, -1.0]])                                        # defective
-    assert sampled.modal_hold(J, np.ones((2, 1))) is None
-    np.testing.assert_array_equal(sampled.modal_zoh(J, np.ones((2, 1)), 0.1)[0], sampled._zoh(J, np.ones((2, 1)), 0.1)[0])
+    J, b = np.array([[-1.0, 1.0], [0.0, -1.0]]), np.ones((2, 1))                   # defective
+    assert sampled.modal_hold(J, b) is None
+    np.testing.assert_array_equal(sampled.modal_zoh(J, b, 0.1)[0], sampled._zoh(J, b, 0.1)[0])
 
 
 def test_zoh_memory_gives_the_bytes_of_a_fresh_hold(monkeypatch):
