@@ -327,8 +327,9 @@ def _robustness(cfg: WingConfig, des: ControllerDesign) -> dict:
             row[m] = float(r["spectral_radius"])
         return row
     ladder = map_checks(rung, des.ladder[::-1])[::-1]    # the largest first: the threads finish together
-    for m, (loop, est) in loops.items():
-        r = truth_margins(des.ladder[-1], des.sensors, est, loop, des.reduced)
+    both = map_checks(lambda m: truth_margins(des.ladder[-1], des.sensors, loops[m][1], loops[m][0], des.reduced),
+                      list(loops))                       # the two classes side by side
+    for m, r in zip(loops, both):
         margins[m], responses[m] = r["margins"], r["response"]
         bound = r["bound_alpha_one_electrode"]
     # the floors hold at every break: the host's connections (the voltage inputs, the gyro) and
@@ -436,24 +437,26 @@ def noise_tradeoff(cfg: WingConfig, des: ControllerDesign) -> dict:
     steps = int(round(1.2 / h))
     t = np.arange(steps + 1) * h
 
-    loops, ests = {}, {}                 # the law depends on wP only, the filter on q only
+    pairs = [(wP, q) for wP in TRADEOFF_ROLL_RATE_WEIGHTS for q in TRADEOFF_PROCESS_NOISE]
+    pairs.append((cfg.control.roll_rate_weight, cfg.control.process_noise))          # the configured design
+
+    def law(wP):
+        Qx = state_weight(replace(cfg, control=replace(cfg.control, roll_rate_weight=wP)), red)
+        return make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, cfg.fmu.master, Qx)
+    # the law depends on wP only, the filter on q only: each designed once, the points side by side
+    wPs, qs = sorted({p[0] for p in pairs}), sorted({p[1] for p in pairs})
+    loops = dict(zip(wPs, map_checks(law, wPs)))
+    ests = dict(zip(qs, map_checks(lambda q: case_estimator(cfg, plant, red, des.sensors, h, process_noise=q), qs)))
 
     def point(wP, q):
-        if wP not in loops:
-            c = replace(cfg.control, roll_rate_weight=wP)
-            Qx = state_weight(replace(cfg, control=c), red)
-            loops[wP] = make_loop(cfg.control.law, A, B, des.rss.Q, des.rss.R, des.rss.K, h, cfg.fmu.master, Qx)
-        if q not in ests:
-            ests[q] = case_estimator(cfg, plant, red, des.sensors, h, process_noise=q)
         loop, est = loops[wP], ests[q]
         nr = noise_response(plant, des.sensors, est, loop, red)
         x = run_loop(plant, des.sensors, est, loop, red, x0, steps)["x"]
         return {"roll_rate_weight": wP, "process_noise": q, "roll_rate_std_rad_per_s": nr["roll_rate_std_rad_per_s"],
                 "voltage_std_V": max(nr["voltage_std_V"]),
                 "mode_envelope_after_1s": float(np.abs(x[t >= 1.0, 1:3]).max() / REPORT_MODE_AMPLITUDE)}
-    grid = [point(wP, q) for wP in TRADEOFF_ROLL_RATE_WEIGHTS for q in TRADEOFF_PROCESS_NOISE]
-    return {"step_size_s": h, "master": cfg.fmu.master, "grid": grid,
-            "default": point(cfg.control.roll_rate_weight, cfg.control.process_noise),
+    *grid, default = map_checks(lambda p: point(*p), pairs)
+    return {"step_size_s": h, "master": cfg.fmu.master, "grid": grid, "default": default,
             "targets": {"roll_rate_std_rad_per_s": 0.01 * abs(red.roll_rate), "voltage_std_V": 10.0,
                         "mode_envelope_after_1s": 0.1}}
 

@@ -138,16 +138,16 @@ def family_stability(cfg: WingConfig, model, truth_plant: ReducedModel, sensors:
     "neighbourhood_stable"}."""
     from .estimator import truth_stability
     from .parametric import parametric_model
+    from .threads import map_checks
     param = parametric_model(model, truth_plant)
     out = {}
     for name, members in (("family", projected_family(cfg, model, param, truth_plant, sensors)),
                           ("neighbourhood", [(lab, p, sensors) for lab, p in neighbourhood(cfg, param, truth_plant)])):
-        rows = []
-        for label, plant, sm in members:
-            row = {"plant": label}
-            for m, (loop, est) in loops.items():
-                row[m] = float(truth_stability(plant, sm, est, loop, design)["spectral_radius"])
-            rows.append(row)
+        def row(member) -> dict:
+            label, plant, sm = member
+            return {"plant": label, **{m: float(truth_stability(plant, sm, est, loop, design)["spectral_radius"])
+                                       for m, (loop, est) in loops.items()}}
+        rows = map_checks(row, members)                   # the members side by side
         out[name] = rows
         if rows:
             worst = max(((r["plant"], m, r[m]) for r in rows for m in loops), key=lambda t: t[2])

@@ -40,6 +40,7 @@ one fluttering pair: on the default wing (Re lambda = 80.6 1/s) 1.48 at 1 ms, 0.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,19 +139,21 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
 
 
 _EIG_MEMO: dict = {}
+_EIG_LOCK = threading.Lock()
 
 
 def _eig_memo(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """np.linalg.eig(A), remembered for the last two matrices (by their bytes): the margins
-    of both timing classes evaluate the same truth plant on two grids each."""
-    from .sampled import _MEMO_LOCK, _digest
+    of both timing classes evaluate the same truth plant on two grids each (side by side,
+    builder.control.threads: the decomposition is computed under the lock, once)."""
+    from .sampled import _digest
     key = _digest(A)
-    hit = _EIG_MEMO.get(key)
-    if hit is None:
-        hit = np.linalg.eig(A)
-        for a in hit:
-            a.flags.writeable = False
-        with _MEMO_LOCK:
+    with _EIG_LOCK:
+        hit = _EIG_MEMO.get(key)
+        if hit is None:
+            hit = np.linalg.eig(A)
+            for a in hit:
+                a.flags.writeable = False
             while len(_EIG_MEMO) >= 2:
                 _EIG_MEMO.pop(next(iter(_EIG_MEMO)))
             _EIG_MEMO[key] = hit

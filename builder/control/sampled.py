@@ -189,6 +189,7 @@ HOLD_COND_LIMIT = 1e6
 error of its Phi and Gamma is of the order eps cond(V) (1e-10 at the limit; the default
 wing's largest truth plant has 4.5e3 and 2e-13 against expm)."""
 _HOLD_MEMO: dict = {}
+_HOLD_LOCK = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -250,7 +251,7 @@ def modal_zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.nd
     hit = _ZOH_MEMO.get((b"modal" + key, float(h)))
     if hit is not None:
         return hit
-    with _MEMO_LOCK:                 # one decomposition, whichever of the checks' threads asks first
+    with _HOLD_LOCK:                 # one decomposition, whichever of the checks' threads asks first
         if key not in _HOLD_MEMO:
             while len(_HOLD_MEMO) >= 2:
                 _HOLD_MEMO.pop(next(iter(_HOLD_MEMO)))

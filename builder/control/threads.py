@@ -2,7 +2,9 @@
 
 The served-steps map evaluates the truth loop at 12 steps, each an estimator design, a
 zero-order hold and two dense eigenvalue solves of some 900 states; the steps share
-nothing, and numpy's LAPACK calls release the GIL, so threads run them side by side.
+nothing, and numpy's LAPACK calls release the GIL, so threads run them side by side.  The
+design report does the same with the ladder's rungs, the two timing classes' margins, the
+wing family's members and the noise trade-off's laws, filters and points.
 Each evaluation is single-threaded and deterministic (BLAS_THREADS = 1 in the build), so
 the results are the same bytes with any number of threads, in the same order.
 
