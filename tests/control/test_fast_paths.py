@@ -8,6 +8,7 @@ each agrees with its reference within the tolerance stated, or gives the same by
 * modal_zoh (the hold at any step from one eigendecomposition) against zoh (expm): 1e-12
   relative to the largest entry, over badly scaled states, a zero and real eigenvalues;
   zoh itself for a defective matrix;
+* mode_shapes_at's memory: the bytes of the product, read-only, per pair of array objects;
 * truth_stability's eigenvalues-only path against the full decomposition: 1e-9 (the margin
   at which it decomposes fully, EIGVALS_MARGIN), and the full path, with the modes named,
   for an unstable loop.
@@ -85,6 +86,24 @@ def test_modal_zoh_equals_expm_at_every_step(monkeypatch):
     J, b = np.array([[-1.0, 1.0], [0.0, -1.0]]), np.ones((2, 1))                   # defective
     assert sampled.modal_hold(J, b) is None
     np.testing.assert_array_equal(sampled.modal_zoh(J, b, 0.1)[0], sampled._zoh(J, b, 0.1)[0])
+
+
+def test_mode_shapes_memory_gives_the_bytes_of_the_product(monkeypatch):
+    from types import SimpleNamespace
+
+    from builder.control import sensors
+    monkeypatch.setattr(sensors, "_SHAPES_MEMO", [])
+    rng = np.random.default_rng(3)
+    rows, T = rng.standard_normal((5, 300)), rng.standard_normal((300, 12))
+    sm, red = SimpleNamespace(surface_rows=rows), SimpleNamespace(right=T)
+    got = sensors.mode_shapes_at(sm, red)
+    np.testing.assert_array_equal(got, rows @ T)
+    assert not got.flags.writeable and sensors.mode_shapes_at(sm, red) is got
+    other = SimpleNamespace(right=T[:, :6])                   # another array object: computed again
+    np.testing.assert_array_equal(sensors.mode_shapes_at(sm, other), rows @ T[:, :6])
+    for k in range(sensors.SHAPES_MEMO_SIZE + 2):
+        sensors.mode_shapes_at(SimpleNamespace(surface_rows=rows[:, :300 - k]), SimpleNamespace(right=T[:300 - k]))
+    assert len(sensors._SHAPES_MEMO) == sensors.SHAPES_MEMO_SIZE
 
 
 def test_zoh_memory_gives_the_bytes_of_a_fresh_hold(monkeypatch):
