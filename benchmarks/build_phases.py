@@ -3,6 +3,8 @@
 progress lines), for
 
 * ``before``: the source tree of --rev (``git archive``), its own fresh caches;
+* ``before_warm``: the same tree, the caches of its previous run (the phases of a warm
+  build before and after compare without the reduction's cache);
 * ``cold``: the tree of --after-rev (default HEAD, so that edits during the run do not
   count), fresh caches (no reduction or FMU binary cached: a first build);
 * ``warm``: the same tree, the caches of its previous run (the reduction read back from
@@ -67,7 +69,7 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--keep", help="copy each path's last build folder here (to compare the outputs)")
     args = ap.parse_args()
-    runs: dict[str, list[dict]] = {"before": [], "cold": [], "warm": []}
+    runs: dict[str, list[dict]] = {"before": [], "before_warm": [], "cold": [], "warm": []}
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
         trees = {}
@@ -81,11 +83,11 @@ def main() -> int:
                     t.extractall(trees[name])
         old, new = trees["before"], trees["after"]
         for i in range(args.repeat):
-            for path, tree, cache in (("before", old, f"cache_before_{i}"), ("cold", new, f"cache_{i}"),
-                                      ("warm", new, f"cache_{i}")):
+            for path, tree, cache in (("before", old, f"cache_before_{i}"), ("before_warm", old, f"cache_before_{i}"),
+                                      ("cold", new, f"cache_{i}"), ("warm", new, f"cache_{i}")):
                 runs[path].append(run(tree, tmp / cache, tmp / f"out_{path}"))
             for path, r in runs.items():
-                print(f"{path:6s} run {i + 1}: " + ", ".join(f"{k[:28]} {v['wall_s']:.1f}/{v['cpu_s']:.1f}"
+                print(f"{path:11s} run {i + 1}: " + ", ".join(f"{k[:28]} {v['wall_s']:.1f}/{v['cpu_s']:.1f}"
                                                           for k, v in r[-1].items()), flush=True)
         if args.keep:
             import shutil
@@ -94,7 +96,7 @@ def main() -> int:
     phases = list(runs["before"][0])
     table = {p: {path: {m: min(r[p][m] for r in rs if p in r) for m in ("wall_s", "cpu_s")}
                  for path, rs in runs.items()} for p in phases}
-    print(f"\n{'phase (min over repeats, wall / cpu s)':62s} {'before':>13s} {'cold':>13s} {'warm':>13s}")
+    print(f"\n{'phase (min over repeats, wall / cpu s)':62s} " + " ".join(f"{k:>13s}" for k in runs))
     for p, row in table.items():
         print(f"{p[:62]:62s} " + " ".join(f"{row[k]['wall_s']:6.1f}/{row[k]['cpu_s']:5.1f}" for k in runs))
     try:
