@@ -39,7 +39,13 @@ radius of the loop closed around each training plant, both classes, at each trai
 (the controller FMU's own design at h).  The training plants
 are the build's projected family (builder.control.family: stiffness and mass +-5 %,
 actuation +-10 %, damping 0.05 / 0.5 %, sensors moved +-5 mm, gains +-5 %) and, with
---neighbourhood, the flight neighbourhood (altitude +-1 km, Mach +-0.05).  The optimiser is
+--neighbourhood, the flight neighbourhood (altitude +-1 km, Mach +-0.05), and with --mesh NXxNY
+the wing of another mesh (its own FE model and sensor rows: 8x24 is the plant of
+tests/fmi/test_health.py's other wing; 12 x 36 and 20 x 60 are target c's, left for the scoring);
+with --rebuilt the family and the neighbourhood are the full FE rebuilds of validation case
+parametric_robustness instead of their projections (then the scoring's targets a and b are
+training plants too, and only the ladder, the other meshes, 10 ms and the lag stay unseen).
+The optimiser is
 a (mu/mu_w, lambda) evolution strategy with cumulative step-size adaptation (Hansen and
 Ostermeier 2001, isotropic): derivative-free, as the worst-case objective is not smooth.
 
@@ -48,7 +54,8 @@ FILE runs every target of item 2 on full FE rebuilds (the 14 perturbed wings, th
 neighbourhood, other meshes), the 378-mode ladder and every served step, none of which the
 synthesis sees.
 
-    python -m validation.multimodel_synthesis [--neighbourhood] [--objective margin|radius] [--steps 0.5,1,2]
+    python -m validation.multimodel_synthesis [--neighbourhood] [--mesh 8x24] [--objective margin|radius]
+                                              [--steps 0.5,1,2]
                                               [--iterations N] [--seed S] [--start JSON]
         # validation/report/multimodel_synthesis.json and the [control] lines; ~1 s per evaluation,
         # 8 per iteration (about 7 min for 50 iterations on one core)
@@ -59,6 +66,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -97,6 +105,21 @@ def setup(case=None):
                                                                          des.sensors)
     nb = [(lab, p, des.sensors) for lab, p in neighbourhood(cfg, param, des.truth_plant)]
     return cfg, des, fam, nb
+
+
+def mesh_members(cfg, meshes) -> list:
+    """[(label, truth plant, SensorModel)] of the same wing on other meshes [(nx, ny)] per half:
+    another FE model, its own modes and its own sensor rows (as robustness target c builds
+    them), so that the training sees a plant whose modes are not the design's modes moved."""
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.control.design import truth_and_design
+    from builder.control.sensors import sensor_model
+    out = []
+    for nx, ny in meshes:
+        mcfg = dataclasses.replace(cfg, mesh=dataclasses.replace(cfg.mesh, chordwise=nx, spanwise=ny))
+        model = build_aeroelastic(mcfg)
+        out.append((f"mesh {nx} x {ny}", truth_and_design(mcfg, model)[0], sensor_model(mcfg, model)))
+    return out
 
 
 def theta_of(control, clusters: list) -> np.ndarray:
@@ -220,6 +243,13 @@ def main(argv=None) -> int:
     ap.add_argument("--neighbourhood", action="store_true", help="train on altitude +-1 km, Mach +-0.05 too")
     ap.add_argument("--objective", choices=("margin", "radius"), default="margin",
                     help="margin: the smallest disk margin, the family held; radius: the worst plant, the floors held")
+    ap.add_argument("--mesh", action="append", default=[], metavar="NXxNY",
+                    help="train on the wing of this mesh per half too (its own FE model), e.g. 8x24; repeatable")
+    ap.add_argument("--rebuilt", action="store_true",
+                    help="train on the full FE rebuilds of the family and the neighbourhood (validation case "
+                         "parametric_robustness; about a minute more) instead of their projections")
+    ap.add_argument("--exclude", action="append", default=[], metavar="LABEL",
+                    help="leave this training plant out (its label, e.g. 'altitude -1 km'); repeatable")
     ap.add_argument("--iterations", type=int, default=50)
     ap.add_argument("--steps", default="1", help="training steps [ms], comma-separated (default 1)")
     ap.add_argument("--seed", type=int, default=1)
@@ -229,9 +259,25 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.iterations < 0:
         ap.error(f"--iterations: {a.iterations}; an integer >= 0 required")
+    try:
+        meshes = [tuple(int(v) for v in m.lower().split("x")) for m in a.mesh]
+    except ValueError:
+        ap.error(f"--mesh: {a.mesh}; elements chordwise x spanwise per half, e.g. 8x24")
+    if any(len(m) != 2 or min(m) < 1 for m in meshes):
+        ap.error(f"--mesh: {a.mesh}; two positive integers, e.g. 8x24")
     t0 = time.perf_counter()
     cfg, des, fam, nb = setup(a.case)
-    members = fam + (nb if a.neighbourhood else [])
+    if a.rebuilt:
+        from builder.aero.aeroelastic import build_aeroelastic
+        from validation.flight_point_study import _family
+        rebuilt = _family(cfg, build_aeroelastic(cfg))
+        fam = fam[:1] + [(f"{lab} (rebuilt)", p, sm) for lab, p, sm, kind in rebuilt if kind == "family"]
+        nb = [(f"{lab} (rebuilt)", p, sm) for lab, p, sm, kind in rebuilt if kind == "neighbourhood"]
+    members = fam + (nb if a.neighbourhood else []) + mesh_members(cfg, meshes)
+    unknown = sorted(set(a.exclude) - {lab for lab, *_ in members})
+    if unknown:
+        ap.error(f"--exclude: {unknown} not among the training plants {[lab for lab, *_ in members]}")
+    members = [m for m in members if m[0] not in a.exclude]
     from builder.control.margins import alpha_for
     try:
         steps = tuple(float(v) * 1e-3 for v in a.steps.split(","))
@@ -250,7 +296,7 @@ def main(argv=None) -> int:
                                    log=lambda s: print(s, flush=True))
     f, detail = score(best, ctx, detail=True)
     control = control_of(best, cfg.control, clusters)
-    out = {"command": "python -m validation.multimodel_synthesis " + " ".join(argv if argv is not None else sys.argv[1:]),
+    out = {"command": "python -m validation.multimodel_synthesis " + shlex.join(argv if argv is not None else sys.argv[1:]),
            "step_s": STEP_S, "objective": a.objective, "training_plants": [lab for lab, *_ in members], "training_steps_s": list(steps),
            "mode_clusters": [[i + 1 for i in g] for g in clusters],
            "decay_floor_per_s": DECAY_FLOOR_PER_S,

@@ -18,14 +18,16 @@ d. a first-order actuator lag of 0.5 ms between controller and plant (the plant'
    augmented with the lag), and one step of delay more than the law was designed for (the
    Gauss-Seidel law under Jacobi timing);
 e. disk margins at every break on the nominal (the ladder's largest) and the worst perturbed
-   wing at 1 ms, both classes, against 6 dB / 45 deg; at 2 and 5 ms against half the
-   physical bound;
+   wing (by spectral radius) at 1 ms, both classes, against 6 dB / 45 deg; at 2 and 5 ms
+   against half the physical bound; and the smallest margin at any break over all 14
+   perturbed wings at 1 ms (e_family_margins_1ms: the worst by radius need not be the worst
+   by margin);
 f. the manoeuvre on the truth plant: roll within 2 % after 2 s, modes 1 and 2 below 10 %
    after 1 s, peak voltage within the field limit, 0.5-10 ms;
 g. the roll-rate noise at 1 ms with the configured sensor noise (<= 2 % of the command) and
    the voltages' noise.
 
-    python -m validation.robustness_targets          # validation/report/robustness_targets.json; ~15 min on a busy 2-core VM
+    python -m validation.robustness_targets          # validation/report/robustness_targets.json; 2-6 min on a 2-core VM
     python -m validation.robustness_targets --case FILE --out FILE.json   # another case file (a candidate design)
 """
 
@@ -170,6 +172,23 @@ def measure(progress=print, case=None) -> dict:
                     "every_break": {k: {"alpha": v["alpha"], "gain_margin_dB": v["gain_margin_dB"],
                                         "phase_margin_deg": v["phase_margin_deg"]} for k, v in r["margins"].items()}}
     out["e_margins"] = e
+    # e, over the whole family at 1 ms: the plant above is the worst by spectral radius, which
+    # need not be the worst by margin (on retune_a: stiffness x 1.05 2.13 dB by radius,
+    # stiffness x 0.95 1.51 dB by margin)
+    fm = {}
+    loops1 = {m: loop_for(cfg, des, 1e-3, m) for m in MASTERS}
+    for lab, plant, sm, kind in fam:
+        if kind != "family":
+            continue
+        for m, (loop, est) in loops1.items():
+            for k, v in truth_margins(plant, sm, est, loop, des.reduced, points=700)["margins"].items():
+                if lab not in fm or v["alpha"] < fm[lab]["alpha"]:
+                    fm[lab] = {"break": f"{k} / {m}", "alpha": v["alpha"], "gain_margin_dB": v["gain_margin_dB"],
+                               "phase_margin_deg": v["phase_margin_deg"]}
+    worst_fm = min(fm, key=lambda k: fm[k]["alpha"])
+    out["e_family_margins_1ms"] = {"per_plant": fm, "worst_plant": worst_fm, **fm[worst_fm]}
+    progress(f"  e over the family at 1 ms: worst {worst_fm} {fm[worst_fm]['gain_margin_dB']:.2f} dB / "
+             f"{fm[worst_fm]['phase_margin_deg']:.1f} deg ({fm[worst_fm]['break']})")
     # g. noise
     g = {}
     for hh in STEPS:
