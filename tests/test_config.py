@@ -1,12 +1,16 @@
 """Configuration: every bad input gets a named, ranged error; all problems at once."""
 
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from builder import config
 from builder.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def problems_of(d):
@@ -151,9 +155,17 @@ def test_reduction_control_and_damping_defaults():
     c = cfg.control
     assert (c.feedback, c.estimator, cfg.fmu.plant_modes) == ("sensors", "kalman", 0)
     assert [s.kind for s in cfg.sensors].count("accelerometer") == 10 and cfg.sensors[0].kind == "gyro"
-    assert (c.roll_weight, c.modal_velocity_weight, c.modal_acceleration_weight, c.voltage_weight) == (1, 1, 1, 0.0282)
-    assert (c.roll_rate_weight, c.modal_energy_weight, c.process_noise, c.input_noise) == (2.08e4, 7.08e6, 6.5e-8, 0.1)
-    assert (c.modal_energy_scale, c.process_noise_scale) == ((), ())
+    assert (c.roll_weight, c.modal_velocity_weight, c.modal_acceleration_weight, c.voltage_weight) == (1, 1, 1, 0.4434)
+    assert (c.roll_rate_weight, c.modal_energy_weight, c.process_noise, c.input_noise) == (8263, 6.837e7, 6.775e-9,
+                                                                                          0.02532)
+    # the multi-model synthesis's cluster factors (validation/report/multimodel_synthesis.json), equal per cluster
+    assert c.modal_energy_scale == (0.3286,) * 4 + (0.7566,) * 2 + (3.012,) * 2 + (4.064,) * 2
+    assert c.process_noise_scale == (875.9,) + (20.42,) * 4 + (0.2698,) * 2 + (1.732,) * 2 + (0.2664,) * 2
+    assert config.load(config.shipped_case("wing_8x24")).control == c          # the same design on the coarse mesh
+    record = json.loads((ROOT / "validation" / "report" / "multimodel_synthesis.json").read_text())
+    shipped = {k: json.loads(v) for k, v in (line.split(" = ") for line in record["control"].splitlines())}
+    assert {k: (tuple(v) if isinstance(v, list) else v) for k, v in shipped.items()} == \
+        {k: getattr(c, k) for k in shipped}, "the case file's [control] is not the synthesis record's design"
     assert (cfg.flight.mach, cfg.flight.altitude) == (2.0, 40200.0)          # 1.2 q_F (docs/model.md)
     old = config.load(config.shipped_case("wing_30km")).control              # the stressed case keeps the old design
     assert (old.voltage_weight, old.process_noise, old.input_noise) == (1e-3, 1e-10, 0.0)

@@ -80,8 +80,12 @@ def test_a_frozen_sensor_is_flagged(default_build, ordering, h):
 @pytest.mark.parametrize("ordering", ["gauss-seidel", "jacobi"])
 def test_the_plant_of_another_wing_is_held_at_1_ms(default_build, other_wing, ordering):
     """The 8 x 24 mesh's plant (another FE model of the same wing: robustness target c) under
-    the default controller at 1 ms: the loop holds it, nothing to flag (measured: roll
-    within 0.51 % / 0.54 % after 2 s, health 0; the 30 km design lost it and flagged it)."""
+    the default controller at 1 ms: the loop holds it, nothing to flag (measured: the roll
+    within 0.80 % / 0.94 % over 2-3 s, Gauss-Seidel / Jacobi, with the configured noise;
+    the steady part is the 8 x 24 wing's trim voltage, 47.40 V against the 45.02 V the
+    controller feeds forward).  That the loop is stable, not only
+    held for 3 s, is tests/control/test_other_mesh.py's (the design before, retune_a, held
+    this run to 0.5 % and was unstable on the plant: health 2 after 14 s, Jacobi)."""
     r = hosts.run(other_wing / "smartwing_plant.fmu", default_build / "smartwing_controller.fmu", ordering, 1e-3, 3.0,
                   noise_seed=3, noise_density=hosts.noise_densities(default_build))
     late = r["t"] >= 2.0
@@ -91,8 +95,9 @@ def test_the_plant_of_another_wing_is_held_at_1_ms(default_build, other_wing, or
 
 @pytest.mark.parametrize("ordering", ["gauss-seidel", "jacobi"])
 def test_the_plant_of_another_wing_is_flagged_at_10_ms(default_build, other_wing, ordering):
-    """At 10 ms the same plant is not held as well (measured: roll 0.8 % off with health 1,
-    Gauss-Seidel; 25 % off with health 2, Jacobi): the controller flags it within 0.5 s."""
+    """At 10 ms the same plant is not held as well (measured over 2-4 s: roll 5.2 % / 5.5 %
+    off with health 1 from 0.3 / 0.4 s, Gauss-Seidel / Jacobi): the controller flags it
+    within 0.5 s."""
     r = hosts.run(other_wing / "smartwing_plant.fmu", default_build / "smartwing_controller.fmu", ordering, 10e-3, 1.5,
                   noise_seed=3, noise_density=hosts.noise_densities(default_build))
     t = _flagged_at(r)
