@@ -271,13 +271,13 @@ def plot(rows: list, path, margins: list | None = None) -> None:
         ax[2].plot(xm, [r["designs"].get(best.get(r["altitude_m"], "retune_a"), {}).get("alpha_actuation_all", np.nan)
                         for r in margins], "s-", label="best LQG retune (as the left panel)")
         ax[2].plot(xm, [r["designs"]["retune_a"].get("alpha_actuation_all", np.nan) for r in margins], "^:",
-                   label="retune_a (the shipped design at 40.2 km)")
+                   label="retune_a (the shipped design at 40.2 km until 2026-12-21)")
         synth = OUT / "multimodel_synthesis.json"
         at = [r for r in margins if r["altitude_m"] == 40200.0]
         if synth.exists() and at:
             a = json.loads(synth.read_text())["best"]["alpha"]
             ax[2].plot([at[0]["q_over_q_F"]], [min(v for k, v in a.items() if k.startswith("actuation_all/"))], "*",
-                       ms=12, color="C3", label="multi-model synthesis (not shipped; validation/multimodel_synthesis.py)")
+                       ms=12, color="C3", label="multi-model synthesis (the shipped design; validation/multimodel_synthesis.py)")
         from builder.control.margins import alpha_for
         for db, deg, ls, lab in ((6.0, 45.0, "-", "6 dB / 45 deg (MIL-F-9490D)"), (3.0, 20.0, "--", "3 dB / 20 deg (the build's floor)")):
             ax[2].axhline(alpha_for(db, deg), color="k", lw=0.8, ls=ls, label=lab)
@@ -285,7 +285,7 @@ def plot(rows: list, path, margins: list | None = None) -> None:
         ax[2].set_ylabel("disk margin alpha, both actuators at once, worst class")
         ax[2].set_title("Actuation margin (nominal truth plant, 1 ms)")
         ax[2].set_ylim(0.0, 0.9)
-        ax[2].legend(fontsize=7, loc="center right")
+        ax[2].legend(fontsize=7, loc="upper right")
     from matplotlib.ticker import FixedLocator, NullFormatter, NullLocator
     for a in ax:
         a.set_xscale("log")
