@@ -157,19 +157,20 @@ def test_build_refuses_an_unstable_law_and_names_the_largest_stable_step(tmp_pat
 
 
 def test_failed_voltage_check_stops_the_build_unless_allowed_and_the_fmu_clips(tmp_path):
-    # the default design: 6e5 V/m on the 0.5 mm layers, a 300 V limit, below the
-    # manoeuvre's 761 V peak (clipped in 44 steps, measured) and well above the 45.02 V trim
-    # (at 51 V, 6 V of authority above the trim, the open-loop unstable wing, +15.2 1/s, is
-    # lost at 0.65 s: physics, not a fault of the clipping)
-    cfg = _cfg(**{"control.field_limit": 6e5})
-    with pytest.raises(DesignCheckError, match="peak_voltage_within_limit .*> limit 300.0 V"):
+    # the default design: 2e5 V/m on the 0.5 mm layers, a 100 V limit, below the
+    # manoeuvre's 135 V peak (the synthesised design's; retune_a's was 761 V, against a 300 V
+    # limit here) and well above the 45.02 V trim (at 51 V, 6 V of authority above the trim,
+    # the open-loop unstable wing, +15.2 1/s, was lost at 0.65 s: physics, not a fault of
+    # the clipping)
+    cfg = _cfg(**{"control.field_limit": 2e5})
+    with pytest.raises(DesignCheckError, match="peak_voltage_within_limit .*> limit 100.0 V"):
         build(cfg, tmp_path / "refused", progress=lambda *_: None)
     assert not (tmp_path / "refused").exists() or not list((tmp_path / "refused").glob("*.fmu"))
     s = build(cfg, tmp_path / "allowed", progress=lambda *_: None, allow_failed_checks=True)
     assert s["failed_checks"] == ["peak_voltage_within_limit"]
     r = cosimulate(tmp_path / "allowed", 4.0, 1e-3)
     V = np.abs(r.values[:-1, [r.names.index("V[1]"), r.names.index("V[2]")]])
-    assert V.max() == pytest.approx(300.0, rel=1e-12)             # clipped at the limit
+    assert V.max() == pytest.approx(100.0, rel=1e-12)             # clipped at the limit
     assert r.saturated_steps > 0
     late = r.time >= 2.0
     assert np.max(np.abs(r["roll_rate"][late] / P_D - 1)) < 0.01     # and still holds the roll

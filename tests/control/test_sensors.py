@@ -239,14 +239,15 @@ def test_the_committed_pair_reports_the_truth_plant_and_the_estimators(default_d
     s = rep["sensors"]
     assert rep["checks"]["truth_plant_stable"] and s["truth_plant"]["modes"] >= 3 * rep["model"]["retained_modes"]
     assert s["truth_plant"]["highest_frequency_Hz"] < config.PLANT_MODES_BELOW_HZ
-    # a Kalman filter of the design modes alone loses modes the design left out (the 69.3 Hz
-    # pair); the filter on the truth plant's modes does not.  The paper's state feedback holds
+    # a Kalman filter of the design modes alone holds the truth plant less well than the filter
+    # on the truth plant's modes (measured: 0.99822 against 0.99734 with the synthesised design;
+    # retune_a lost the 69.3 Hz pair with it, 1.00082).  The paper's state feedback holds
     # the truth plant with the design of 40.2 km (it lost the 72.3 Hz pair with the 30 km one:
     # test_the_build_refuses_a_design_the_truth_plant_makes_unstable_naming_the_modes)
     assert s["comparison"]["kalman"]["stable"]
     assert s["comparison"]["state"]["stable"]
-    assert not s["comparison"]["kalman_design_modes_only"]["stable"]
-    assert s["comparison"]["kalman_design_modes_only"]["unstable_modes"]
+    assert s["comparison"]["kalman"]["spectral_radius"] < s["comparison"]["kalman_design_modes_only"]["spectral_radius"]
+    assert s["comparison"]["kalman_design_modes_only"]["stable"] == (not s["comparison"]["kalman_design_modes_only"]["unstable_modes"])
 
 
 def test_the_build_refuses_a_design_the_truth_plant_makes_unstable_naming_the_modes(tmp_path):
@@ -255,7 +256,9 @@ def test_the_build_refuses_a_design_the_truth_plant_makes_unstable_naming_the_mo
     the 72.3 Hz pair it left out (spectral radius 1.0133; with the paper's weights, R = 0.01,
     it was the 111.5 Hz pair, 1.0026).  At 40.2 km with its design the same loop holds."""
     cfg = config.load_default({"control.feedback": "state", "flight.altitude": 30000.0, "control.voltage_weight": 1e-3,
-                               "control.roll_rate_weight": 1e4, "control.modal_energy_weight": 3e5})
+                               "control.roll_rate_weight": 1e4, "control.modal_energy_weight": 3e5,
+                               "control.modal_energy_scale": [1.0] * 10,         # the 30 km design: no
+                               "control.process_noise_scale": [1.0] * 11})       # cluster factors
     with pytest.raises(DesignCheckError) as exc:
         build(cfg, tmp_path / "out", progress=lambda *_: None)
     msg = str(exc.value)
