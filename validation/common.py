@@ -116,6 +116,20 @@ def wing_design(fast: bool):
     return cfg, model, design_controller(cfg, model)
 
 
+def other_mesh_wing(cfg, nx: int, ny: int):
+    """(AeroelasticModel, truth plant, SensorModel) of cfg's wing on a mesh of nx x ny
+    elements per half, every other field as cfg: another finite-element model of the same
+    wing, with its own modes and its own sensor rows (robustness target c; the synthesis's
+    --mesh; tests/control/test_other_mesh.py)."""
+    from dataclasses import replace
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.control.design import truth_and_design
+    from builder.control.sensors import sensor_model
+    mcfg = replace(cfg, mesh=replace(cfg.mesh, chordwise=nx, spanwise=ny))
+    model = build_aeroelastic(mcfg)
+    return model, truth_and_design(mcfg, model)[0], sensor_model(mcfg, model)
+
+
 SPILLOVER_CASE = "wing_8x24"
 """The shipped case the full-order spillover check runs on in full (see spillover.py)."""
 

@@ -91,7 +91,8 @@ the weakest break only."""
 
 
 def setup(case=None):
-    """(cfg, design, [(label, plant, SensorModel)] of nominal + family, neighbourhood)."""
+    """(cfg, AeroelasticModel, design, [(label, plant, SensorModel)] of nominal + family,
+    neighbourhood)."""
     from builder import config
     from builder.aero.aeroelastic import build_aeroelastic
     from builder.control.design import design_controller
@@ -104,22 +105,15 @@ def setup(case=None):
     fam = [("nominal", des.truth_plant, des.sensors)] + projected_family(cfg, model, param, des.truth_plant,
                                                                          des.sensors)
     nb = [(lab, p, des.sensors) for lab, p in neighbourhood(cfg, param, des.truth_plant)]
-    return cfg, des, fam, nb
+    return cfg, model, des, fam, nb
 
 
 def mesh_members(cfg, meshes) -> list:
     """[(label, truth plant, SensorModel)] of the same wing on other meshes [(nx, ny)] per half:
     another FE model, its own modes and its own sensor rows (as robustness target c builds
     them), so that the training sees a plant whose modes are not the design's modes moved."""
-    from builder.aero.aeroelastic import build_aeroelastic
-    from builder.control.design import truth_and_design
-    from builder.control.sensors import sensor_model
-    out = []
-    for nx, ny in meshes:
-        mcfg = dataclasses.replace(cfg, mesh=dataclasses.replace(cfg.mesh, chordwise=nx, spanwise=ny))
-        model = build_aeroelastic(mcfg)
-        out.append((f"mesh {nx} x {ny}", truth_and_design(mcfg, model)[0], sensor_model(mcfg, model)))
-    return out
+    from validation.common import other_mesh_wing
+    return [(f"mesh {nx} x {ny}", *other_mesh_wing(cfg, nx, ny)[1:]) for nx, ny in meshes]
 
 
 def theta_of(control, clusters: list) -> np.ndarray:
@@ -266,11 +260,10 @@ def main(argv=None) -> int:
     if any(len(m) != 2 or min(m) < 1 for m in meshes):
         ap.error(f"--mesh: {a.mesh}; two positive integers, e.g. 8x24")
     t0 = time.perf_counter()
-    cfg, des, fam, nb = setup(a.case)
+    cfg, model, des, fam, nb = setup(a.case)
     if a.rebuilt:
-        from builder.aero.aeroelastic import build_aeroelastic
         from validation.flight_point_study import _family
-        rebuilt = _family(cfg, build_aeroelastic(cfg))
+        rebuilt = _family(cfg, model)
         fam = fam[:1] + [(f"{lab} (rebuilt)", p, sm) for lab, p, sm, kind in rebuilt if kind == "family"]
         nb = [(f"{lab} (rebuilt)", p, sm) for lab, p, sm, kind in rebuilt if kind == "neighbourhood"]
     members = fam + (nb if a.neighbourhood else []) + mesh_members(cfg, meshes)

@@ -34,6 +34,7 @@ g. the roll-rate noise at 1 ms with the configured sensor noise (<= 2 % of the c
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import sys
 import time
@@ -94,10 +95,10 @@ def _manoeuvre(plant, sensors, est, loop, design) -> dict:
 def measure(progress=print, case=None) -> dict:
     from builder import config
     from builder.aero.aeroelastic import build_aeroelastic
-    from builder.control.design import design_controller, loop_for, robustness, truth_and_design
+    from builder.control.design import design_controller, loop_for
     from builder.control.estimator import noise_response, truth_margins, truth_stability
-    from builder.control.margins import alpha_for, disk_margin_bound
-    from builder.control.sensors import sensor_model
+    from builder.control.margins import alpha_for
+    from validation.common import other_mesh_wing
     from validation.flight_point_study import _family
     t0 = time.time()
     cfg = config.load_default() if case is None else config.load(case)
@@ -108,9 +109,14 @@ def measure(progress=print, case=None) -> dict:
     progress(f"{len(fam)} rebuilt wings {time.time() - t0:.0f} s")
     out = {"command": "python -m validation.robustness_targets", "case": cfg.name,
            "flight": {"mach": cfg.flight.mach, "altitude_m": cfg.flight.altitude}, "steps_s": list(STEPS)}
+
+    @functools.lru_cache(maxsize=None)
+    def loops_at(h: float) -> dict:
+        """{master: (law, estimator)} the controller FMU designs at h, designed once for every target."""
+        return {m: loop_for(cfg, des, h, m) for m in MASTERS}
     a, b, f = {}, {}, {}
     for h in STEPS:
-        loops = {m: loop_for(cfg, des, h, m) for m in MASTERS}
+        loops = loops_at(h)
         key = f"{h * 1e3:g} ms"
         a[key], b[key] = {}, {}
         for m, (loop, est) in loops.items():
@@ -128,12 +134,9 @@ def measure(progress=print, case=None) -> dict:
     # c. other meshes
     c = {}
     h = cfg.fmu.step_size
-    loops = {m: loop_for(cfg, des, h, m) for m in MASTERS}
+    loops = loops_at(h)
     for nx, ny in MESHES:
-        mcfg = dataclasses.replace(cfg, mesh=dataclasses.replace(cfg.mesh, chordwise=nx, spanwise=ny))
-        mmodel = build_aeroelastic(mcfg)
-        plant = truth_and_design(mcfg, mmodel)[0]
-        sm = sensor_model(mcfg, mmodel)
+        mmodel, plant, sm = other_mesh_wing(cfg, nx, ny)
         dV = (des.reduced.trim_voltage - plant.trim_voltage) * des.reduced.roll_pattern
         row = {"free_dof": mmodel.n_free, "trim_voltage_V": plant.trim_voltage}
         for m, (loop, est) in loops.items():
@@ -161,7 +164,7 @@ def measure(progress=print, case=None) -> dict:
     for lab, plant, sm in (("nominal (ladder's largest)", des.ladder[-1], des.sensors), (worst_label, worst_plant, worst_sm)):
         for hh in (1e-3, 2e-3, 5e-3):
             for m in MASTERS:
-                loop, est = loop_for(cfg, des, hh, m)
+                loop, est = loops_at(hh)[m]
                 r = truth_margins(plant, sm, est, loop, des.reduced, points=1200)
                 worst = min(r["margins"].items(), key=lambda kv: kv[1]["alpha"])
                 need = target if hh <= 1e-3 else 0.5 * r["bound_alpha_one_electrode"]
@@ -176,11 +179,10 @@ def measure(progress=print, case=None) -> dict:
     # need not be the worst by margin (on retune_a: stiffness x 1.05 2.13 dB by radius,
     # stiffness x 0.95 1.51 dB by margin)
     fm = {}
-    loops1 = {m: loop_for(cfg, des, 1e-3, m) for m in MASTERS}
     for lab, plant, sm, kind in fam:
         if kind != "family":
             continue
-        for m, (loop, est) in loops1.items():
+        for m, (loop, est) in loops_at(1e-3).items():
             for k, v in truth_margins(plant, sm, est, loop, des.reduced, points=700)["margins"].items():
                 if lab not in fm or v["alpha"] < fm[lab]["alpha"]:
                     fm[lab] = {"break": f"{k} / {m}", "alpha": v["alpha"], "gain_margin_dB": v["gain_margin_dB"],
@@ -193,7 +195,7 @@ def measure(progress=print, case=None) -> dict:
     g = {}
     for hh in STEPS:
         for m in MASTERS:
-            loop, est = loop_for(cfg, des, hh, m)
+            loop, est = loops_at(hh)[m]
             nr = noise_response(des.truth_plant, des.sensors, est, loop, des.reduced)
             g.setdefault(f"{hh * 1e3:g} ms", {})[m] = {
                 "roll_rate_std_rad_per_s": nr["roll_rate_std_rad_per_s"],

@@ -19,12 +19,10 @@ it and still below any decay one could call held (1e-6 at 1 ms is 1e-3 1/s).
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
-from validation.common import wing_design
+from validation.common import other_mesh_wing, wing_design
 
 MESHES = ((8, 24), (12, 36))
 STEPS_S = (0.5e-3, 1e-3, 2e-3, 5e-3)
@@ -34,16 +32,10 @@ HELD = 1.0 - 1e-6
 
 @pytest.fixture(scope="module", params=MESHES, ids=lambda m: f"{m[0]}x{m[1]}")
 def other_mesh(request):
-    """(cfg, design, the mesh's truth plant, its SensorModel, its trim voltage [V])."""
-    from builder.aero.aeroelastic import build_aeroelastic
-    from builder.control.design import truth_and_design
-    from builder.control.sensors import sensor_model
+    """(cfg, design, the mesh's truth plant, its SensorModel)."""
     cfg, _, des = wing_design(False)
-    nx, ny = request.param
-    mcfg = dataclasses.replace(cfg, mesh=dataclasses.replace(cfg.mesh, chordwise=nx, spanwise=ny))
-    model = build_aeroelastic(mcfg)
-    plant = truth_and_design(mcfg, model)[0]
-    return cfg, des, plant, sensor_model(mcfg, model)
+    _, plant, sm = other_mesh_wing(cfg, *request.param)
+    return cfg, des, plant, sm
 
 
 @pytest.mark.parametrize("h", STEPS_S, ids=lambda h: f"{h * 1e3:g}ms")

@@ -62,7 +62,7 @@ BIAS_5MS = pytest.mark.xfail(strict=True, reason=(
     "drop); retune_a isolated it first"))
 
 
-@pytest.mark.parametrize("master, h", [pytest.param(m, h, id=f"{m}-{h * 1e3:g}ms") for m, h in SERVED])
+@pytest.mark.parametrize("master, h", SERVED, ids=[f"{m}-{h * 1e3:g}ms" for m, h in SERVED])
 @pytest.mark.parametrize("key", ISOLATED)
 def test_a_single_sensor_fault_is_isolated_and_the_wing_flies_on(key, master, h, request):
     """Measured (seed 33; docs/fault_tolerance.md): the gyro's abrupt faults isolated 1-2 steps after
