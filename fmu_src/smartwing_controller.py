@@ -38,7 +38,10 @@ Health (output `health`, docs/model.md "Health"): the mean normalised innovation
 over a window of health_window s against nis_limits, the share of saturated steps, a
 sensor with configured noise that repeats its value exactly, V_held that matches none of
 the controller's outputs; one warning names the likely causes.  An estimate outside
-estimate_bound returns fmi2Error (the loop has failed; going on would integrate to 1e188).
+estimate_bound returns fmi2Error (the loop has failed; going on would integrate to 1e188);
+a doStep refused for the host's timing raises health too (host_fault).  Fault isolation
+(the per-step and window w-tests, the drop of one sensor, the revocation of a window's
+verdict by the drop of the sensor that explained it) as in the native runtime.
 
 Data: resources/controller.npz (the arrays of builder.fmi.interface.MODEL_DATA
 ["controller"] without the value references) and resources/variables.json.  Runtime:
@@ -199,6 +202,8 @@ class SmartwingController(_common.TableSlave):
         self.cand = [0, 0]             # the isolation test's candidate (index + 1, 0: none), its windows running
         self.wsum = np.zeros(self.m_ix.size)   # the window's sum of w_j^2 / (S^-1)_jj
         self.sus = [0, 0]              # the per-step test's consecutive suspect steps, their sensor (index + 1)
+        self.blame = 0                 # what the health raised so far is owed to (_revoke): 0 nothing, j + 1 the
+                                       # window's verdicts alone, each best explained by sensor j, -1 anything else
         self.snap = np.zeros(self.nx)  # the prior of the run's first suspect step
         self.susbuf = np.zeros((self.PERSIST_STEPS, self.m_ix.size + self.V_ix.size))   # y - offset (- D dV), dV
         self.tprev = np.zeros(self.m_ix.size)      # the last step's w-test t_j
@@ -232,6 +237,7 @@ class SmartwingController(_common.TableSlave):
 
     def _flag(self, level, key, msg):
         # warned once per kind and on every change of health (a host that shows warnings sees each)
+        self.blame = -1                # the window's verdict re-sets it (_window_verdict)
         changed = float(level) > self.values[self.health_ix]
         if changed:
             self.values[self.health_ix] = float(level)
@@ -239,6 +245,44 @@ class SmartwingController(_common.TableSlave):
         self._warn(key, msg + "; likely causes: the sensor or voltage connections are wired wrong, the master "
                    "ordering is not a fixed-step one this controller knows, the plant is not the truth plant "
                    f"this controller was built with, or a sensor has failed (health = {int(self.values[self.health_ix])})")
+
+    def _window_verdict(self, level, key, best, msg):
+        """The innovation window's verdict, best explained by sensor best (None: none): flagged, and
+        the blame kept on that sensor where every verdict so far was its (window_verdict in C)."""
+        before = self.blame
+        self._flag(level, key, msg)
+        self.blame = best + 1 if best is not None and before in (0, best + 1) else -1
+
+    def _window_best(self, skip=None):
+        """The active sensor with the largest w-test over the window, skip excepted (None: none)."""
+        best = None
+        for j in range(self.m_ix.size):
+            if not (j < 32 and (self.drop >> j) & 1) and j != skip and (best is None or self.wsum[j] > self.wsum[best]):
+                best = j
+        return best
+
+    def _revoke(self, evidence):
+        """Health 2 -> 1 once the sensor the window's verdicts blamed is dropped and the loop on the
+        other sensors is consistent (revoke() in the native runtime says why); once per run."""
+        j = self.blame - 1
+        self.blame = -1
+        if self.values[self.health_ix] <= 1.0:
+            return
+        self.values[self.health_ix] = 1.0
+        self.log(f"{self.instance_name}: t = {self.time:g} s: health 2 -> 1: the innovation window's verdict was "
+                 f"sensor {self.table_names[j]}'s (its w-test the largest of the window), which is dropped, and "
+                 f"{evidence}: the loop flies on the other sensors (health = 1)", Fmi2Status.warning)
+
+    def host_fault(self, ahead):
+        """A doStep refused for the host's timing (smw_model_host_fault in the native runtime says why):
+        health 1 for a call behind the instance's time (a repeat), else 2; the words for the message."""
+        level = 1.0 if ahead < 0 else 2.0
+        self.values[self.health_ix] = max(level, float(self.values[self.health_ix]))
+        self.blame = -1
+        what = ("the host repeated a step this controller has served: its voltages are out and the next step in "
+                "time is served" if ahead < 0 else "the host's clock is ahead of this controller's and every later "
+                "doStep is refused: the voltages are no longer computed, the loop is open")
+        return f"; {what} (health = {int(self.values[self.health_ix])})"
 
     def _find_timing(self, held):
         """Vote for the timing class whose output V_held repeats (module docstring)."""
@@ -317,7 +361,8 @@ class SmartwingController(_common.TableSlave):
             return ""
         elif abs(h - self.h_run) > 1e-9 * self.h_run:
             return (f"communicationStepSize = {h!r} s, but this run started with {self.h_run!r} s: the controller "
-                    f"serves any fixed step in [{self.h_min:g}, {self.h_max:g}] s, not a step that changes")
+                    f"serves any fixed step in [{self.h_min:g}, {self.h_max:g}] s, not a step that changes"
+                    + self.host_fault(1))
         des = self._designed()
         self._des = des
         if des is None:
@@ -335,6 +380,8 @@ class SmartwingController(_common.TableSlave):
         def refuse(msg, health=None):
             self.run_state, self.warned = saved[0], saved[1]
             v[self.health_ix] = saved[2] if health is None else health
+            if health is not None:
+                self.blame = -1
             return msg
         self._find_timing(held)
         compensate = self.flags["compensate_feedthrough"]
@@ -523,14 +570,20 @@ class SmartwingController(_common.TableSlave):
             # the wing gives innovations far above the steady prediction): reported, not judged
             settling = self.steps + 1 <= w[1]
             isolated = False
-            # the window's test (docs/faults.md, "Fault tolerance"): the sensors j whose own w-test over
-            # the window (sum w_j^2 / (S^-1)_jj per step) is above nis_limits[0] while the others' NIS (sum
-            # (nu' S^-1 nu - w_j^2 / (S^-1)_jj), exactly) per step and sensor is within it; one such
-            # sensor ISOLATE_WINDOWS windows running is isolated
+            # the window's test (docs/faults.md, "Fault tolerance"; the native runtime says why): the
+            # sensor j that best explains the window as one sensor's fault, the largest own w-test over
+            # the window (sum w_j^2 / (S^-1)_jj per step; equivalently the least NIS of the others, sum
+            # (nu' S^-1 nu - w_j^2 / (S^-1)_jj), exactly), is the candidate when its own is above
+            # nis_limits[0] and the others' NIS per step and sensor within it; the same candidate
+            # ISOLATE_WINDOWS windows running is isolated
             if not settling and self.est_kind in ("kalman", "modal") and self.nx and na >= 2:
-                cands = [(j, (w[0] - float(self.wsum[j])) / (w[1] * (na - 1.0)), float(self.wsum[j]) / w[1])
-                         for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1)]
-                cands = [(j, e, o) for j, e, o in cands if o > lim[0] and e <= lim[0]]
+                act = [j for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1)]
+                best = act[0]
+                for j in act:
+                    if self.wsum[j] > self.wsum[best]:
+                        best = j
+                e, o = (w[0] - float(self.wsum[best])) / (w[1] * (na - 1.0)), float(self.wsum[best]) / w[1]
+                cands = [(best, e, o)] if o > lim[0] and e <= lim[0] else []
                 if len(cands) == 1 and self.cand[0] == cands[0][0] + 1:
                     self.cand[1] += 1
                 else:
@@ -540,23 +593,37 @@ class SmartwingController(_common.TableSlave):
                     isolated = self._isolate(j, f"its innovations {own:.3g} times their predicted variance over the "
                                                 f"last {w[1]} steps (w-test), those of the other sensors {rest:.3g} "
                                                 f"(limit {lim[0]:g})")
+                    if isolated and self.blame == j + 1:
+                        self._revoke(f"the other sensors' NIS within {lim[0]:g} in each of the {self.ISOLATE_WINDOWS} "
+                                     f"windows that isolated it ({rest:.3g} in the last)")
             elif not settling:
                 self.cand = [0, 0]
             w = self.window
             # a sensor on trial in the per-step test (a run of suspect steps under way) is left out of
             # the window's judgement: the others' NIS judges it, the sensor its run
-            judged = ((w[0] - float(self.wsum[self.sus[1] - 1])) / (w[1] * (na - 1.0))
-                      if self.sus[0] > 0 and na >= 2 else nis)
+            trial = self.sus[1] - 1 if self.sus[0] > 0 and na >= 2 else None
+            judged = (w[0] - float(self.wsum[trial])) / (w[1] * (na - 1.0)) if trial is not None else nis
             if settling or isolated:
                 pass
             elif S_inv is not None and judged > lim[1]:
-                self._flag(2, "nis2", f"t = {self.time:g} s: the innovations are {judged:.3g} times their predicted "
-                           f"variance over the last {w[1]} steps (limit {lim[1]:g}): the loop has failed")
+                self._window_verdict(2, "nis2", self._window_best(trial), f"t = {self.time:g} s: the innovations are "
+                                     f"{judged:.3g} times their predicted variance over the last {w[1]} steps (limit "
+                                     f"{lim[1]:g}): the loop has failed")
             elif S_inv is not None and judged > lim[0]:
-                self._flag(1, "nis1", f"t = {self.time:g} s: the innovations are {judged:.3g} times their predicted "
-                           f"variance over the last {w[1]} steps (limit {lim[0]:g})")
+                self._window_verdict(1, "nis1", self._window_best(trial), f"t = {self.time:g} s: the innovations are "
+                                     f"{judged:.3g} times their predicted variance over the last {w[1]} steps (limit "
+                                     f"{lim[0]:g})")
             if w[2] > self.SATURATED_SHARE * w[1]:
                 self._flag(1, "sat", f"t = {self.time:g} s: the voltage was clipped in {w[2]} of the last {w[1]} steps")
+            # the blamed sensor dropped by another test (the per-step test, the frozen-sensor check): the
+            # first window judged after the drop, on the other sensors, is the evidence (_revoke)
+            if not settling and not isolated and self.blame > 0:
+                b = self.blame - 1
+                dropped = b < 32 and bool((self.drop >> b) & 1)
+                if dropped and S_inv is not None and judged <= lim[0]:
+                    self._revoke(f"the other sensors' NIS {judged:.3g} over the {w[1]} steps since (limit {lim[0]:g})")
+                elif dropped:
+                    self.blame = -1
             self.nis_last = nis
             self.window = [0.0, 0, 0]
             self.wsum = np.zeros(self.m_ix.size)
@@ -569,7 +636,7 @@ class SmartwingController(_common.TableSlave):
     def run_state(self):
         return np.concatenate([[self.h_run, self.TIMINGS.index(self.timing), float(self.timing_found),
                                 self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
-                                self.nis_last, self.steps, self.still, self.drop, *self.cand, *self.sus],
+                                self.nis_last, self.steps, self.still, self.drop, *self.cand, *self.sus, self.blame],
                                self.prev[0], self.prev[1], self.last_held, self.last_m, self.repeats, self.innov0,
                                self.moved, self.wsum, self.snap, self.susbuf.ravel(), self.tprev])
 
@@ -588,7 +655,8 @@ class SmartwingController(_common.TableSlave):
         self.drop = int(x[12])
         self.cand = [int(x[13]), int(x[14])]
         self.sus = [int(x[15]), int(x[16])]
-        o = 17
+        self.blame = int(x[17])
+        o = 18
         self.prev = [x[o:o + ne].copy(), x[o + ne:o + 2 * ne].copy()]
         self.last_held = x[o + 2 * ne:o + 3 * ne].copy()
         o += 3 * ne

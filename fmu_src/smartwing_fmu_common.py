@@ -401,14 +401,21 @@ class TableSlave(Fmi2Slave):
             return self._refuse(f"fmi2DoStep at t = {current_time}: communicationStepSize = {step_size} s; a finite "
                                 f"step in (0, {self.MAX_STEP:g}] s is required")
         if not math.isfinite(current_time) or abs(current_time - self.time) > 1e-9 * max(1.0, abs(self.time)):
+            behind = math.isfinite(current_time) and current_time < self.time
             return self._refuse(f"fmi2DoStep: currentCommunicationPoint = {current_time} s, but this instance is "
-                                f"at t = {self.time} s")
+                                f"at t = {self.time} s" + self.host_fault(-1 if behind else 1))
         why = self.advance(current_time, step_size)
         if why:
             return self._refuse(f"fmi2DoStep at t = {current_time}: {why}; the state is unchanged")
         self.time = current_time + step_size
         self.outputs_stale = True
         return True
+
+    def host_fault(self, ahead: int) -> str:
+        """A doStep refused for the host's timing (ahead: -1 a currentCommunicationPoint behind this
+        instance's time, 1 ahead of it): a model with health raises it here (smw_model_host_fault in
+        the native runtime) and returns its words for the message; none here."""
+        return ""
 
     def _refuse(self, msg: str) -> bool:
         self.log(f"{self.instance_name}: {msg}", Fmi2Status.error)

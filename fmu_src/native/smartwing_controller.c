@@ -45,16 +45,18 @@
  * Health (output health, docs/model.md "Health"): the mean normalised innovation squared
  * over health_window against nis_limits, the share of clipped steps, a noisy sensor that
  * repeats its value exactly, a V_held matching none of the outputs: health 1 or 2 and one
- * warning naming the likely causes.  An estimate outside estimate_bound is fmi2Error.
+ * warning naming the likely causes.  An estimate outside estimate_bound is fmi2Error (health
+ * 2); a doStep refused for the host's timing raises health too (smw_model_host_fault).
  *
  * Fault isolation (docs/model.md "Fault tolerance"): Baarda's w-test t_j = w_j^2 / (S^-1)_jj,
  * w = S^-1 nu, per step (an abrupt jump of one sensor, PERSIST_STEPS steps running, the others
- * consistent at its first) and per window (one sensor's mean above nis_limits[0], the others'
- * within it, ISOLATE_WINDOWS windows running), and the frozen-sensor check, isolate one sensor:
- * it is dropped (output dropped_sensors), the filter re-designed without it (kalman_design on the
- * others' rows), the per-step run's estimate replayed, health 1 and a warning naming it; a
- * second fault, a jump no one sensor explains, or a sensor without which a design mode is
- * unobservable (drop_blind, from the build) is health 2.
+ * consistent at its first) and per window (the largest mean t_j above nis_limits[0], the others'
+ * NIS within it, the same sensor ISOLATE_WINDOWS windows running), and the frozen-sensor check,
+ * isolate one sensor: it is dropped (output dropped_sensors), the filter re-designed without it
+ * (kalman_design on the others' rows), the per-step run's estimate replayed, health 1 and a
+ * warning naming it; a second fault, a jump no one sensor explains, or a sensor without which a
+ * design mode is unobservable (drop_blind, from the build) is health 2.  The drop revokes the
+ * window's verdict where that sensor alone explained it (revoke(): health 2 -> 1).
  *
  * Data (resources/smartwing_data.bin; every entry with its shape and meaning in
  * builder/fmi/interface.py, MODEL_DATA["controller"]): the design-step gains T, K1, K2, K3
@@ -92,11 +94,13 @@ static const char *const TIMING[2] = {"gauss-seidel", "jacobi"};
    isolation's window sums of w_j^2 / (S^-1)_jj (nm), the prior of a suspect run's first step (nx),
    the run's samples (PERSIST_STEPS x (nm + ne)) and the last step's w-test t_j (nm) */
 enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_NWIN, R_NSAT, R_WARNED, R_STEPS,
-       R_STILL, R_DROP, R_CAND, R_CANDN, R_SUS, R_SUSC, R_HEAD };
+       R_STILL, R_DROP, R_CAND, R_CANDN, R_SUS, R_SUSC, R_BLAME, R_HEAD };
 /* R_DROP: the sensors dropped from the filter (bit j: sensor input j + 1); R_CAND, R_CANDN: the
    fault-isolation test's candidate (sensor index + 1, 0: none) and the consecutive windows it
    has been the one candidate; R_SUS, R_SUSC: the per-step test's consecutive suspect steps and
-   their sensor (index + 1) */
+   their sensor (index + 1); R_BLAME: what the health raised so far is owed to (revoke()): 0
+   nothing, j + 1 the innovation window's verdicts alone, each of them best explained by sensor
+   input j + 1, -1 anything else (a cause no drop removes) */
 
 #define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
 #define FROZEN_STEPS 10.0        /* and at least this many steps, while the filter's prediction of it
@@ -782,6 +786,7 @@ static void note(smw_model *m, double *values, int level, unsigned bit, char *er
     char line[SMW_MSG_LEN];
     const int changed = level > values[m->vr_health];
     if (changed) values[m->vr_health] = level;
+    m->state[R_BLAME] = -1.0;                    /* the window's verdict re-sets it (window_verdict) */
     if ((warned & bit) && !changed) return;
     m->state[R_WARNED] = (double)(warned | bit);
     snprintf(line, sizeof line, "%s; likely causes: the sensor or voltage connections are wired wrong, the master "
@@ -811,6 +816,50 @@ static void dropped_names(const smw_model *m, char *buf, size_t len)
     for (j = 0; j < m->nm; j++)
         if (is_dropped(m, j) && used + 2 < len)
             used += (size_t)snprintf(buf + used, len - used, "%s%s", used ? ", " : "", m->sensor_name[j]);
+}
+
+/* The innovation window's verdict (health raised to level by the window's mean NIS), best explained
+   by sensor input best (the largest w-test of the window, nm: none): noted, and R_BLAME kept on that
+   sensor where every verdict so far was its (else -1: revoke() never lowers such health). */
+static void window_verdict(smw_model *m, double *values, int level, unsigned bit, size_t best, char *err, size_t len,
+                           const char *msg)
+{
+    const double before = m->state[R_BLAME];
+    note(m, values, level, bit, err, len, msg);
+    m->state[R_BLAME] = best < m->nm && (before == 0.0 || before == (double)best + 1.0) ? (double)best + 1.0 : -1.0;
+}
+
+/* The active sensor with the largest w-test over the window (WSUM), skip excepted (nm: none). */
+static size_t window_best(const smw_model *m, size_t skip)
+{
+    size_t j, best = m->nm;
+    for (j = 0; j < m->nm; j++)
+        if (!is_dropped(m, j) && j != skip && (best == m->nm || WSUM(m)[j] > WSUM(m)[best])) best = j;
+    return best;
+}
+
+/* Health 2 -> 1 once the sensor that the window's verdicts blamed (R_BLAME) is dropped and the loop
+   on the other sensors is consistent (evidence: the windows that show it).  The rule: health 2 says
+   the loop has failed; a window's verdict is a mean over every sensor's innovations, so one failed
+   sensor alone raises it, and once that sensor is out of the estimator the verdict no longer holds
+   for the loop that flies, which is a loop with a dropped sensor: health 1 naming it, as any other
+   isolated fault.  Only where every raise of health was such a verdict, each best explained by that
+   sensor (R_BLAME = its index + 1; any other finding, a verdict best explained by another sensor, a
+   second fault, a jump no one sensor explains, a refused step, sets -1), and only on a window of the
+   other sensors' NIS within nis_limits[0] after the verdicts, the same limit a sound loop's health
+   0 is judged by: a second fault, or a plant the model does not fit, raises the others' NIS and
+   keeps health 2.  Once per run (R_BLAME -1 after). */
+static void revoke(smw_model *m, double *values, double t, double h, char *err, size_t len, const char *evidence)
+{
+    char msg[SMW_MSG_LEN];
+    const size_t j = (size_t)m->state[R_BLAME] - 1;
+    m->state[R_BLAME] = -1.0;
+    if (values[m->vr_health] <= 1.0) return;
+    values[m->vr_health] = 1.0;
+    snprintf(msg, sizeof msg, "t = %g s: health 2 -> 1: the innovation window's verdict was sensor %s's (its w-test "
+             "the largest of the window), which is dropped, and %s: the loop flies on the other sensors (health = 1)",
+             t + h, m->sensor_name[j], evidence);
+    add_note(err, len, 'W', msg);
 }
 
 /* Fault isolation found sensor j faulty (why: the finding): drop it from the estimator and
@@ -951,6 +1000,26 @@ static void gross_error(smw_model *m, double *values, double nis, int comp, doub
     }
 }
 
+/* A doStep refused for the host's timing (docs/model.md, "Health"): a currentCommunicationPoint that
+   is not this instance's time (smw_do_step) or a communicationStepSize that is not the run's.  The
+   refusal is the host's signal, but a host that logs fmi2Error and carries on would read the health
+   of a sound loop while the voltages are no longer computed, so health is raised too (the one change
+   a refused step makes, as the physical-range check's), to what the loop is left with: ahead < 0, a
+   call behind the instance's time (a step it has served: a repeat), health 1, the voltages of that
+   step are out and the next step in time is served; else (a call ahead of it, a skipped step, or a
+   step of another size, after which the host's clock is ahead of the controller's and every later
+   doStep is refused: the loop is open) health 2.  why: the words appended to the refusal's message. */
+void smw_model_host_fault(smw_model *m, double *values, int ahead, char *why, size_t len)
+{
+    const int level = ahead < 0 ? 1 : 2;
+    if (values[m->vr_health] < level) values[m->vr_health] = level;
+    m->state[R_BLAME] = -1.0;
+    snprintf(why, len, "; %s (health = %d)", ahead < 0 ? "the host repeated a step this controller has served: its "
+             "voltages are out and the next step in time is served" : "the host's clock is ahead of this controller's "
+             "and every later doStep is refused: the voltages are no longer computed, the loop is open",
+             (int)values[m->vr_health]);
+}
+
 int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t len)
 {
     const int rc = step(m, values, t, h, err, len);
@@ -981,8 +1050,10 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         snprintf(err, len, "I:a step of %.3g s (round-off of the host's time grid): the voltages are held", h);
         return 0;
     } else if (fabs(h - m->state[R_H]) > 1e-9 * m->state[R_H]) {
+        char why[SMW_MSG_LEN];
+        smw_model_host_fault(m, values, 1, why, sizeof why);
         snprintf(err, len, "communicationStepSize = %.17g s, but this run started with %.17g s: the controller serves "
-                 "any fixed step in [%g, %g] s, not a step that changes", h, m->state[R_H], m->h_min, m->h_max);
+                 "any fixed step in [%g, %g] s, not a step that changes%s", h, m->state[R_H], m->h_min, m->h_max, why);
         return 1;
     } else if (fabs(m->designed_h - h) > 1e-9 * h && design(m, h, err, len)) {  /* after fmi2SetFMUstate */
         return 1;
@@ -1082,6 +1153,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
             if (fabs(m->xi[i]) > m->bound[i]) {
                 memcpy(m->state, saved, sizeof saved);
                 values[m->vr_health] = 2.0;          /* the one change: a host that goes on sees it */
+                m->state[R_BLAME] = -1.0;
                 snprintf(err, len, "the estimate has left the physical range: |x^[%lu]| = %.4g > %.4g (%s); the loop "
                          "has failed (health = 2); likely causes: sensor or voltage connections wired wrong, a master "
                          "ordering this controller does not know, a plant that is not its truth plant, a failed "
@@ -1170,16 +1242,22 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         const int settling = m->state[R_STEPS] + 1.0 <= m->state[R_NWIN];
         int isolated = 0;
         if (nx > 0) values[m->vr_nis] = mean;
-        /* the window's test (docs/faults.md, "Fault tolerance"): the sensors j whose own w-test over the
-           window, sum w_j^2 / (S^-1)_jj per step, is above nis_limits[0] while the others' NIS,
-           sum (nu' S^-1 nu - w_j^2 / (S^-1)_jj) (exactly the NIS of the others), per step and sensor is
-           within it; one such sensor ISOLATE_WINDOWS windows running is isolated */
+        /* the window's test (docs/faults.md, "Fault tolerance"): the sensor j that best explains the
+           window as one sensor's fault, the largest own w-test over the window, sum w_j^2 / (S^-1)_jj
+           per step (equivalently the least NIS of the others, sum (nu' S^-1 nu - w_j^2 / (S^-1)_jj),
+           exactly the NIS of the others once j's misfit is taken out: Baarda's data snooping, as the
+           per-step test), is the candidate when its own w-test is above nis_limits[0] and the others'
+           NIS per step and sensor within it; the same candidate ISOLATE_WINDOWS windows running is
+           isolated.  A neighbour of a faulty sensor, whose innovations the fault's S^-1 coupling
+           raises too (by the squared correlation of their w, below the faulty sensor's own), may
+           pass the limits as well: the largest is the fault, not an ambiguity */
         if (!settling && m->kalman && nx > 0 && na >= 2.0) {
             size_t count = 0, cand = 0;
+            const size_t best = window_best(m, nm);
             double rest = 0.0, own = 0.0;
-            for (j = 0; j < nm; j++) {
-                const double e = (m->state[R_NIS] - WSUM(m)[j]) / (nwin * (na - 1.0)), o = WSUM(m)[j] / nwin;
-                if (!is_dropped(m, j) && o > m->nis_lim[0] && e <= m->nis_lim[0]) count++, cand = j, rest = e, own = o;
+            if (best < nm) {
+                const double e = (m->state[R_NIS] - WSUM(m)[best]) / (nwin * (na - 1.0)), o = WSUM(m)[best] / nwin;
+                if (o > m->nis_lim[0] && e <= m->nis_lim[0]) count = 1, cand = best, rest = e, own = o;
             }
             if (count == 1 && m->state[R_CAND] == (double)cand + 1.0) {
                 m->state[R_CANDN] += 1.0;
@@ -1191,28 +1269,45 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
                 snprintf(msg, sizeof msg, "its innovations %.3g times their predicted variance over the last %g "
                          "steps (w-test), those of the other sensors %.3g (limit %g)", own, nwin, rest, m->nis_lim[0]);
                 isolated = isolate(m, values, cand, t, h, err, len, msg, 0);
+                if (isolated && m->state[R_BLAME] == (double)cand + 1.0) {
+                    snprintf(msg, sizeof msg, "the other sensors' NIS within %g in each of the %g windows that "
+                             "isolated it (%.3g in the last)", m->nis_lim[0], ISOLATE_WINDOWS, rest);
+                    revoke(m, values, t, h, err, len, msg);
+                }
             }
         } else if (!settling) {
             m->state[R_CAND] = m->state[R_CANDN] = 0.0;
         }
         /* a sensor on trial in the per-step test (a run of suspect steps under way) is left out of the
            window's judgement: the others' NIS judges it, the sensor its run */
-        const double judged = m->state[R_SUS] > 0.0 && na >= 2.0 ?
-            (m->state[R_NIS] - WSUM(m)[(size_t)m->state[R_SUSC] - 1]) / (nwin * (na - 1.0)) : mean;
+        const size_t trial = m->state[R_SUS] > 0.0 && na >= 2.0 ? (size_t)m->state[R_SUSC] - 1 : nm;
+        const double judged = trial < nm ? (m->state[R_NIS] - WSUM(m)[trial]) / (nwin * (na - 1.0)) : mean;
         if (settling || isolated) {
         } else if (m->kalman && judged > m->nis_lim[1]) {
             snprintf(msg, sizeof msg, "t = %g s: the innovations are %.3g times their predicted variance over the last "
                      "%g steps (limit %g): the loop has failed", t + h, judged, m->state[R_NWIN], m->nis_lim[1]);
-            note(m, values, 2, 8u, err, len, msg);
+            window_verdict(m, values, 2, 8u, window_best(m, trial), err, len, msg);
         } else if (m->kalman && judged > m->nis_lim[0]) {
             snprintf(msg, sizeof msg, "t = %g s: the innovations are %.3g times their predicted variance over the last "
                      "%g steps (limit %g)", t + h, judged, m->state[R_NWIN], m->nis_lim[0]);
-            note(m, values, 1, 16u, err, len, msg);
+            window_verdict(m, values, 1, 16u, window_best(m, trial), err, len, msg);
         }
         if (m->state[R_NSAT] > SATURATED_SHARE * m->state[R_NWIN]) {
             snprintf(msg, sizeof msg, "t = %g s: the voltage was clipped in %g of the last %g steps", t + h,
                      m->state[R_NSAT], m->state[R_NWIN]);
             note(m, values, 1, 32u, err, len, msg);
+        }
+        /* the blamed sensor dropped by another test (the per-step test, the frozen-sensor check): the
+           first window judged after the drop, on the other sensors, is the evidence (revoke()) */
+        if (!settling && !isolated && m->state[R_BLAME] > 0.0) {
+            const size_t b = (size_t)m->state[R_BLAME] - 1;
+            if (is_dropped(m, b) && m->kalman && judged <= m->nis_lim[0]) {
+                snprintf(msg, sizeof msg, "the other sensors' NIS %.3g over the %g steps since (limit %g)", judged,
+                         nwin, m->nis_lim[0]);
+                revoke(m, values, t, h, err, len, msg);
+            } else if (is_dropped(m, b)) {
+                m->state[R_BLAME] = -1.0;
+            }
         }
         m->state[R_NIS] = m->state[R_NWIN] = m->state[R_NSAT] = 0.0;
         for (j = 0; j < nm; j++) WSUM(m)[j] = 0.0;

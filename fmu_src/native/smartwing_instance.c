@@ -505,8 +505,10 @@ int smw_do_step(smw_instance *c, const char *call, double t, double h)
         return 1;
     }
     if (!isfinite(t) || fabs(t - c->time) > 1e-9 * (fabs(c->time) > 1.0 ? fabs(c->time) : 1.0)) {
-        smw_log_error(c, "%s: currentCommunicationPoint = %.17g s, but this instance is at t = %.17g s", call, t,
-                      c->time);
+        char why[SMW_MSG_LEN];
+        smw_model_host_fault(c->model, c->values, isfinite(t) && t < c->time ? -1 : 1, why, sizeof why);
+        smw_log_error(c, "%s: currentCommunicationPoint = %.17g s, but this instance is at t = %.17g s%s", call, t,
+                      c->time, why);
         return 1;
     }
     err[0] = '\0';

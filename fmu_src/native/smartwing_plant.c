@@ -718,5 +718,12 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
     return 0;
 }
 
+/* the plant has no health: a refused step's message is the runtime's alone */
+void smw_model_host_fault(smw_model *m, double *values, int ahead, char *why, size_t len)
+{
+    (void)m, (void)values, (void)ahead;
+    if (len) why[0] = '\0';
+}
+
 size_t smw_model_state_size(const smw_model *m) { return m->N; }
 double *smw_model_state(smw_model *m) { return m->x; }

@@ -80,6 +80,11 @@ void smw_model_outputs(smw_model *m, double *values, int phase);
  * then the step is committed, nonzero (message in err) leaves everything unchanged.  On
  * success err may carry a note of the step to log: "W:..." a warning, "I:..." info. */
 int smw_model_step(smw_model *m, double *values, double t, double h, char *err, size_t errlen);
+/* A doStep the runtime refuses for the host's timing (currentCommunicationPoint not the instance's
+ * time; ahead: -1 a time behind it, 1 ahead of it): the model may raise its health outputs in values
+ * (the one change a refused step makes) and append its words to the refusal's message (why, "" for
+ * none). */
+void smw_model_host_fault(smw_model *m, double *values, int ahead, char *why, size_t len);
 /* The hidden state (saved with the FMU state). */
 size_t smw_model_state_size(const smw_model *m);
 double *smw_model_state(smw_model *m);

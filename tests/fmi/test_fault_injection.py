@@ -131,13 +131,23 @@ def test_one_km_below_the_design_point_is_flagged_within_half_a_second(key, mast
     _assert_health_flagged(measure(FMUS, _case(key, master)))
 
 
-@pytest.mark.xfail(strict=True, reason="measured (seed 33, the synthesised design of 2026-12-21): the "
-                   "accelerometer's sign flipped in the steady hold: health 1 at 0.599 s in both classes (the "
-                   "innovations 8.5 times their variance at the window's end, Gauss-Seidel), 0.1 s late; retune_a "
-                   "flagged it at 0.499 s Gauss-Seidel, 0.599 s Jacobi")
 @pytest.mark.parametrize("master", ["gauss-seidel", "jacobi"])
 def test_a_sign_flipped_accelerometer_is_flagged_within_half_a_second(master):
-    _assert_health_flagged(measure(FMUS, _case("acc_sign", master)))
+    """Measured (seed 33): the accelerometer's sign flipped in the steady hold is isolated by the
+    window test at 0.499 s in both classes (its w-test 15.9 / 25.4 times its variance over the
+    window 3.4-3.5 s, the other sensors' NIS 1.19 / 1.77, limit 4: Gauss-Seidel / Jacobi), health
+    1 naming acc_le_tip_r, and the wing flies on (the roll within 0.2 / 0.26 % over the last
+    0.5 s).  Before: health 1 at 0.599 s (the innovations 8.5 times their variance), 0.1 s late,
+    because the window test asked for exactly one sensor above the limit with the others within
+    it, and in 3.4-3.5 s the neighbouring trailing-edge tip accelerometer's w-test (7.3, its w
+    coupled to the faulty one's through S^-1) passed too, which reset the candidate's run of
+    windows; it now takes the largest w-test (Baarda's data snooping, as the per-step test).
+    The window's edges are not the cause: a growing misfit crosses the limit where it does, and
+    the window mean of 3.4-3.5 s (2.5) is below 4.  Other noise seeds (1-5, Gauss-Seidel):
+    0.699-0.799 s (isolated at 0.699 s in 3 of them)."""
+    row = measure(FMUS, _case("acc_sign", master))
+    _assert_health_flagged(row)
+    assert "acc_le_tip_r isolated" in row["messages"][0], row["messages"]
 
 
 def test_mach_at_the_envelope_edge_is_held_or_flagged():
@@ -159,12 +169,16 @@ def test_a_faulty_host_is_refused_at_once(key, names):
     assert names in row["messages"][0], row["messages"]
 
 
-@pytest.mark.xfail(strict=True, reason="measured: the controller refuses the host's wrong doStep (fmi2Error) at once but "
-                   "leaves health at 0; a host that carries on past fmi2Error sees health 0 while every later doStep "
-                   "is refused and the wing departs (0.721 s after a step of 2 h)")
-@pytest.mark.parametrize("key", ["repeat_step", "double_step", "missed_step"])
-def test_a_faulty_host_raises_health(key):
-    _assert_health_flagged(measure(FMUS, _case(key)))
+@pytest.mark.parametrize("key, level", [("repeat_step", 1), ("double_step", 2), ("missed_step", 2)])
+def test_a_faulty_host_raises_health(key, level):
+    """The refused doStep raises health, so a host that carries on past fmi2Error sees it
+    (measured: health 1 at 0.000 s for a repeated step, which the controller has served, the
+    next step in time served again; health 2 at 0.000 s for a step of 2 h and at 0.001 s for a
+    skipped one, after which the host's clock is ahead of the controller's and every later
+    doStep is refused); the refusal's message says why (was health 0 with the refusal)."""
+    row = measure(FMUS, _case(key))
+    _assert_health_flagged(row)
+    assert row["end_health"] == level and f"(health = {level})" in row["messages"][0], row["messages"]
 
 
 def test_an_identity_fault_leaves_the_run_unchanged():

@@ -24,9 +24,11 @@ from validation.fault_tolerance import (DECAY_LIMIT, TOLERANCE, Run, double_faul
 
 ORDERINGS = ("gauss-seidel", "jacobi", "gauss-seidel-plant-first", "omsimulator")
 SERVED = [(m, h) for h in (0.5e-3, 1e-3, 5e-3, 10e-3) for m in ORDERINGS]
-SIGN_ISOLATED = {(m, h) for m in ORDERINGS for h in (5e-3, 10e-3)}
-"""Where the accelerometer's sign flip is isolated (measured): at 5 ms (0.46-0.52 s; since the
-synthesised design; retune_a isolated it at 5 ms plant first only) and 10 ms."""
+SIGN_ISOLATED = {(m, h) for m in ORDERINGS for h in (1e-3, 5e-3, 10e-3)}
+"""Where the accelerometer's sign flip is isolated (measured, seed 33): at 1 ms (0.499 s in every
+ordering, since the window test takes the largest w-test as its candidate: the neighbouring tip
+accelerometer's w-test above the limit too no longer hides it), 5 ms (0.395-0.495 s; since the
+synthesised design; retune_a isolated it at 5 ms plant first only) and 10 ms (0.29-0.33 s)."""
 ISOLATED = ["acc_frozen", "acc_dead", "acc_bias", "acc_noisy", "gyro_frozen", "gyro_dead", "gyro_sign", "gyro_bias",
             "gyro_noisy"]
 
@@ -55,33 +57,32 @@ def _assert_isolated_and_flying(row: dict, name: str) -> None:
     assert max(row["modes_tail_over_peak"]) <= DECAY_LIMIT, row["modes_tail_over_peak"]
 
 
-BIAS_5MS = pytest.mark.xfail(strict=True, reason=(
-    "measured (seed 33; the synthesised design of 2026-12-21): at 5 ms the accelerometer's +1 m/s2 bias trips "
-    "the window test first (health 2 at 0.095 s), then is isolated and dropped (0.295 s) and the wing flies on "
-    "(the roll within 0.43 %), but health stays 2 rather than 1 (the window's verdict is not revoked by the "
-    "drop); retune_a isolated it first"))
-
-
 @pytest.mark.parametrize("master, h", SERVED, ids=[f"{m}-{h * 1e3:g}ms" for m, h in SERVED])
 @pytest.mark.parametrize("key", ISOLATED)
-def test_a_single_sensor_fault_is_isolated_and_the_wing_flies_on(key, master, h, request):
-    """Measured (seed 33; docs/fault_tolerance.md): the gyro's abrupt faults isolated 1-2 steps after
-    the fault by the per-step test, noisy sensors 0.008-0.195 s, the accelerometer's bias 0.001-0.199 s
-    (the per-step or the window test); a frozen or dead sensor 3-5 ms after the kick (0.503-0.51 s;
-    the frozen-sensor check; earlier at 10 ms and for the dead accelerometer at 5 ms Jacobi). Then
-    the roll within 0.06-0.35 % of the command and the modes at 1-4 % of their post-kick peak."""
-    if key == "acc_bias" and h == 5e-3:
-        request.applymarker(BIAS_5MS)
+def test_a_single_sensor_fault_is_isolated_and_the_wing_flies_on(key, master, h):
+    """Measured (seed 33; docs/fault_tolerance.md; 2026-12-21 with the window test's largest-w-test
+    candidate): the gyro's abrupt faults isolated 1-2 steps after the fault by the per-step test,
+    noisy sensors 0.0015-0.195 s, the accelerometer's bias 0.0005-0.295 s (the per-step or the
+    window test); a frozen or dead sensor mostly 3-5 ms after the kick (0.503-0.51 s; the
+    frozen-sensor check; earlier at 10 ms and for some dead-sensor rows: 0.05-0.505 s). Then the
+    roll within 0.19-0.59 % of the command and the modes at 1.5-3 % of their post-kick peak.
+    At 5 ms the accelerometer's bias trips the innovation window first (health 2 at 0.095 s, the
+    window's largest w-test the accelerometer's), then the window test isolates and drops it
+    (0.295 s) and health is 1 from that doStep on (the window's verdict revoked: the other
+    sensors' NIS within 4 in both windows that isolated it, 3.3 in the last), the roll within
+    0.43-0.59 % (was health 2 to the end: the drop did not revoke the verdict)."""
     _assert_isolated_and_flying(measure(FMUS, _run(key, master, h)), _sensor(key))
 
 
-SIGN_XFAIL = pytest.mark.xfail(strict=True, reason="measured (seed 33): the accelerometer's sign flipped in the steady hold is not "
-                   "isolated: its true signal is its noise there, so the flip shows only through the loop it feeds, a "
-                   "slowly growing instability, which raises the innovations gradually and spreads to the other "
-                   "sensors as a plant that has left its model does (the isolation tests take only abrupt or "
-                   "window-consistent single-sensor misfits, so as not to blame the gyro for altitude -2 km): health 1 "
-                   "and 2 at 0.599 s, the estimate out of range (refused) at 1.67 / 1.57 s (1 ms Gauss-Seidel / "
-                   "Jacobi); 0.5 ms: health 2 at 0.5995 s; isolated at 5 ms (0.46-0.52 s) and 10 ms (0.29-0.33 s)")
+SIGN_XFAIL = pytest.mark.xfail(strict=True, reason="measured (seed 33): at 0.5 ms the accelerometer's sign flipped in the steady "
+                   "hold is not isolated: its true signal is its noise there, so the flip shows only through the loop "
+                   "it feeds, a growing instability, which raises the innovations gradually and spreads to the other "
+                   "sensors as a plant that has left its model does; in the one window where one sensor explains it "
+                   "(3.4-3.5 s) the two tip accelerometers' w-tests are alike (4.78 the trailing edge's, 4.73 the "
+                   "faulty leading edge's: at 0.5 ms their w are nearly collinear) and in the next the others' NIS is "
+                   "15 (limit 4): health 1 and 2 at 0.5995 s, the estimate out of range (refused) at 1.777 / 1.661 s "
+                   "(Gauss-Seidel / Jacobi); isolated at 1 ms (0.499 s), 5 ms (0.395-0.495 s) and 10 ms "
+                   "(0.29-0.33 s)")
 
 
 @pytest.mark.parametrize("master, h", [pytest.param(m, h, id=f"{m}-{h * 1e3:g}ms",
