@@ -457,10 +457,12 @@ def notes(rows: list[dict]) -> list[str]:
         "* **Caught, but after the wing departed** (the loop diverges faster than the check that sees it): "
         + ("; ".join(late) if late else "none") + ". The seed table says how often.",
         "* **The host's faults** are refused at the call with fmi2Error naming the argument and the value the "
-        f"controller expected; health stays at {', '.join(map(str, host_health))} (in these rows and in a host that "
-        "carries on). The refusal is the only signal: a host that logs fmi2Error and carries on sees the health of a "
-        "sound loop while every later doStep is refused (the controller's clock stays behind the host's) and the "
-        "wing departs on the held voltages.",
+        "controller expected, and the refusal raises health (the one change a refused doStep makes), so that a host "
+        "that logs fmi2Error and carries on sees it: health 1 for a repeated step (a time the controller has served: "
+        "its voltages are out, and the next step in time is served again), health 2 for a step of another size or "
+        "a skipped one (the controller's clock is then behind the host's, every later doStep is refused and the "
+        "wing departs on the held voltages: the loop is open); health at the end of these rows (and in a host that "
+        f"carries on): {', '.join(map(str, host_health))}.",
         "* **The innovation window:** the controller judges its innovations over 0.1 s windows from t = 0, at each "
         "window's end. A fault at 3 s is on a window's edge; the rows 'at 3.05 s' put it half-way through one, judged "
         "with half a window of faulty samples.",
