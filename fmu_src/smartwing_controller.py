@@ -41,7 +41,8 @@ the controller's outputs; one warning names the likely causes.  An estimate outs
 estimate_bound returns fmi2Error (the loop has failed; going on would integrate to 1e188);
 a doStep refused for the host's timing raises health too (host_fault).  Fault isolation
 (the per-step and window w-tests, the drop of one sensor, the revocation of a window's
-verdict by the drop of the sensor that explained it) as in the native runtime.
+verdict by the drop of the sensor that explained it, the pair test of two sensors'
+opposite innovations) as in the native runtime.
 
 Data: resources/controller.npz (the arrays of builder.fmi.interface.MODEL_DATA
 ["controller"] without the value references) and resources/variables.json.  Runtime:
@@ -201,6 +202,12 @@ class SmartwingController(_common.TableSlave):
         self.drop = 0                  # the sensors dropped (bit j: input j + 1)
         self.cand = [0, 0]             # the isolation test's candidate (index + 1, 0: none), its windows running
         self.wsum = np.zeros(self.m_ix.size)   # the window's sum of w_j^2 / (S^-1)_jj
+        nm = self.m_ix.size
+        self.pair_i, self.pair_j = (np.array(x, dtype=int) for x in zip(*[(i, j) for i in range(nm)
+                                                                          for j in range(i + 1, nm)])) \
+            if nm > 1 else (np.zeros(0, dtype=int), np.zeros(0, dtype=int))
+        self.psum = np.zeros(self.pair_i.size)  # the window's sums of the pair test's t_ij (pair_step in C)
+        self.pcand = [0, 0]            # the pair test's candidate (pair index + 1, 0: none), its windows running
         self.sus = [0, 0]              # the per-step test's consecutive suspect steps, their sensor (index + 1)
         self.blame = 0                 # what the health raised so far is owed to (_revoke): 0 nothing, j + 1 the
                                        # window's verdicts alone, each best explained by sensor j, -1 anything else
@@ -517,10 +524,51 @@ class SmartwingController(_common.TableSlave):
         self.window = [0.0, 0, 0]
         self.cand = [0, 0]
         self.wsum = np.zeros(self.m_ix.size)
+        self.psum = np.zeros(self.pair_i.size)
+        self.pcand = [0, 0]
         self.log(f"{self.instance_name}: t = {t:g} s: sensor {name} isolated as faulty ({why}): dropped from the "
                  f"estimator, the filter re-designed on the other {self._active()} sensors; the loop flies on them "
                  f"(health = {int(self.values[self.health_ix])})", Fmi2Status.warning)
         return True
+
+    def _active_mask(self):
+        return np.array([not (j < 32 and (self.drop >> j) & 1) for j in range(self.m_ix.size)])
+
+    def _pair_step(self, wv, S_inv):
+        """The pair test's statistic of this step (pair_step in the native runtime): Baarda's w-test
+        along e_i - e_j for each pair of active sensors, added to the window's psum."""
+        i, j = self.pair_i, self.pair_j
+        den = S_inv[i, i] + S_inv[j, j] - 2.0 * S_inv[i, j]
+        act = self._active_mask()
+        ok = act[i] & act[j] & (den > 0.0)
+        d = wv[i] - wv[j]
+        self.psum = np.where(ok, self.psum + d * d / np.where(ok, den, 1.0), self.psum)
+
+    def _pair_window(self, nwin, na, lim):
+        """The window's pair test (pair_window in the native runtime says why): the pair whose
+        connections look swapped, flagged (health 1) after ISOLATE_WINDOWS windows running."""
+        act = self._active_mask()
+        single = max([0.0] + [float(self.wsum[j]) for j in range(self.m_ix.size) if act[j]])
+        ok = act[self.pair_i] & act[self.pair_j]
+        best = None
+        for p in range(self.pair_i.size):
+            if ok[p] and (best is None or self.psum[p] > self.psum[best]):
+                best = p
+        if best is None or na < 3:
+            self.pcand = [0, 0]
+            return
+        own = float(self.psum[best]) / nwin
+        rest = (self.window[0] - float(self.psum[best])) / (nwin * (na - 1.0))
+        if not (own > lim[0] and rest <= lim[0] and float(self.psum[best]) > single):
+            self.pcand = [0, 0]
+            return
+        self.pcand = [self.pcand[0], self.pcand[1] + 1] if self.pcand[0] == best + 1 else [best + 1, 1]
+        if self.pcand[1] < self.ISOLATE_WINDOWS:
+            return
+        a, b = self.table_names[int(self.pair_i[best])], self.table_names[int(self.pair_j[best])]
+        self._flag(1, "pair", f"t = {self.time:g} s: sensors {a} and {b}: opposite innovations, {own:.3g} times "
+                   f"their variance along their difference over {nwin} steps (one sensor's at most "
+                   f"{single / nwin:.3g}, the others' {rest:.3g}, limit {lim[0]:g}): connections swapped?")
 
     def _monitor(self, innov, S_inv, S_diag, sat):
         """The windowed checks of the module docstring."""
@@ -530,6 +578,7 @@ class SmartwingController(_common.TableSlave):
             nis_k = float(innov @ wv)
             if S_diag is not None:
                 self.wsum = self.wsum + wv * wv * S_diag
+                self._pair_step(wv, S_inv)
                 self._gross_error(wv, nis_k)
         # a sensor with noise that repeats its value exactly while the filter's prediction of it
         # (y - innovation) moved by more than its noise std at a sample: a live sensor would have
@@ -598,6 +647,8 @@ class SmartwingController(_common.TableSlave):
                                      f"windows that isolated it ({rest:.3g} in the last)")
             elif not settling:
                 self.cand = [0, 0]
+            if not settling and not isolated and self.est_kind in ("kalman", "modal") and self.nx:
+                self._pair_window(w[1], na, lim)
             w = self.window
             # a sensor on trial in the per-step test (a run of suspect steps under way) is left out of
             # the window's judgement: the others' NIS judges it, the sensor its run
@@ -627,6 +678,7 @@ class SmartwingController(_common.TableSlave):
             self.nis_last = nis
             self.window = [0.0, 0, 0]
             self.wsum = np.zeros(self.m_ix.size)
+            self.psum = np.zeros(self.pair_i.size)
 
     def update_outputs(self):
         pass            # the outputs change only in fmi2DoStep (sampled law)
@@ -636,9 +688,9 @@ class SmartwingController(_common.TableSlave):
     def run_state(self):
         return np.concatenate([[self.h_run, self.TIMINGS.index(self.timing), float(self.timing_found),
                                 self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
-                                self.nis_last, self.steps, self.still, self.drop, *self.cand, *self.sus, self.blame],
+                                self.nis_last, self.steps, self.still, self.drop, *self.cand, *self.sus, self.blame, *self.pcand],
                                self.prev[0], self.prev[1], self.last_held, self.last_m, self.repeats, self.innov0,
-                               self.moved, self.wsum, self.snap, self.susbuf.ravel(), self.tprev])
+                               self.moved, self.wsum, self.snap, self.susbuf.ravel(), self.tprev, self.psum])
 
     @run_state.setter
     def run_state(self, x):
@@ -656,7 +708,8 @@ class SmartwingController(_common.TableSlave):
         self.cand = [int(x[13]), int(x[14])]
         self.sus = [int(x[15]), int(x[16])]
         self.blame = int(x[17])
-        o = 18
+        self.pcand = [int(x[18]), int(x[19])]
+        o = 20
         self.prev = [x[o:o + ne].copy(), x[o + ne:o + 2 * ne].copy()]
         self.last_held = x[o + 2 * ne:o + 3 * ne].copy()
         o += 3 * ne
@@ -670,3 +723,5 @@ class SmartwingController(_common.TableSlave):
         self.susbuf = x[o + self.nx:o + self.nx + self.susbuf.size].reshape(self.susbuf.shape).copy()
         o += self.nx + self.susbuf.size
         self.tprev = x[o:o + nm].copy()
+        o += nm
+        self.psum = x[o:o + self.psum.size].copy()

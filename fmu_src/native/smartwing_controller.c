@@ -56,7 +56,9 @@
  * (kalman_design on the others' rows), the per-step run's estimate replayed, health 1 and a
  * warning naming it; a second fault, a jump no one sensor explains, or a sensor without which a
  * design mode is unobservable (drop_blind, from the build) is health 2.  The drop revokes the
- * window's verdict where that sensor alone explained it (revoke(): health 2 -> 1).
+ * window's verdict where that sensor alone explained it (revoke(): health 2 -> 1).  The pair
+ * test (pair_window) flags two sensors whose innovations are opposite, as of swapped
+ * connections: health 1 naming both, nothing dropped.
  *
  * Data (resources/smartwing_data.bin; every entry with its shape and meaning in
  * builder/fmi/interface.py, MODEL_DATA["controller"]): the design-step gains T, K1, K2, K3
@@ -94,13 +96,14 @@ static const char *const TIMING[2] = {"gauss-seidel", "jacobi"};
    isolation's window sums of w_j^2 / (S^-1)_jj (nm), the prior of a suspect run's first step (nx),
    the run's samples (PERSIST_STEPS x (nm + ne)) and the last step's w-test t_j (nm) */
 enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_NWIN, R_NSAT, R_WARNED, R_STEPS,
-       R_STILL, R_DROP, R_CAND, R_CANDN, R_SUS, R_SUSC, R_BLAME, R_HEAD };
+       R_STILL, R_DROP, R_CAND, R_CANDN, R_SUS, R_SUSC, R_BLAME, R_PCAND, R_PCANDN, R_HEAD };
 /* R_DROP: the sensors dropped from the filter (bit j: sensor input j + 1); R_CAND, R_CANDN: the
    fault-isolation test's candidate (sensor index + 1, 0: none) and the consecutive windows it
    has been the one candidate; R_SUS, R_SUSC: the per-step test's consecutive suspect steps and
    their sensor (index + 1); R_BLAME: what the health raised so far is owed to (revoke()): 0
    nothing, j + 1 the innovation window's verdicts alone, each of them best explained by sensor
-   input j + 1, -1 anything else (a cause no drop removes) */
+   input j + 1, -1 anything else (a cause no drop removes); R_PCAND, R_PCANDN: the pair test's
+   candidate (pair index + 1, 0: none) and the consecutive windows it has been it */
 
 #define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
 #define FROZEN_STEPS 10.0        /* and at least this many steps, while the filter's prediction of it
@@ -112,6 +115,7 @@ enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_
 #define ISOLATE_WINDOWS 2.0      /* consecutive windows with the same one candidate: isolated */
 #define MAX_DROPPED 1            /* sensors the controller drops (one fault tolerated; a second is flagged) */
 #define PERSIST_STEPS 3          /* consecutive steps the per-step test names the same sensor: isolated */
+#define NPAIRS(nm) ((nm) * ((nm) - 1) / 2)   /* the sensor pairs (i < j) of the pair test */
 
 struct smw_model {
     size_t ne, nm, nx, nd, nz;
@@ -317,7 +321,7 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->S_inv = zeros(m, nm * nm);
     m->V_new = zeros(m, ne), m->xp = zeros(m, nx), m->xi = zeros(m, nx), m->innov = zeros(m, nm);
     m->du = zeros(m, ne), m->sv = zeros(m, nm);
-    m->state = zeros(m, R_HEAD + 3 * ne + 6 * nm + 2 * nx + PERSIST_STEPS * (nm + ne));
+    m->state = zeros(m, R_HEAD + 3 * ne + 6 * nm + 2 * nx + PERSIST_STEPS * (nm + ne) + NPAIRS(nm));
     m->w = zeros(m, nm), m->Sdiag = zeros(m, nm);
     m->sensor_name = (const char **)a->calloc_fn(nm, sizeof(char *));
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
@@ -739,7 +743,9 @@ static int clip(double *v, double limit)
 #define SNAP(m) (WSUM(m) + (m)->nm)                 /* the prior x^- of the first suspect step (nx) */
 #define SUSBUF(m) (SNAP(m) + (m)->nx)               /* the suspect steps' y - offset (- D dV) and dV (nm + ne each) */
 #define TPREV(m) (SUSBUF(m) + PERSIST_STEPS * ((m)->nm + (m)->ne))   /* the last step's w-test t_j (nm) */
-#define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 6 * (m)->nm + 2 * (m)->nx + PERSIST_STEPS * ((m)->nm + (m)->ne))
+#define PSUM(m) (TPREV(m) + (m)->nm)                /* the window's sums of the pair test's t_ij (NPAIRS) */
+#define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 6 * (m)->nm + 2 * (m)->nx + PERSIST_STEPS * ((m)->nm + (m)->ne) + \
+                       NPAIRS((m)->nm))
 
 void smw_model_start(smw_model *m, double *values)
 {
@@ -928,6 +934,8 @@ static int isolate(smw_model *m, double *values, size_t j, double t, double h, c
     m->state[R_NIS] = m->state[R_NWIN] = m->state[R_NSAT] = 0.0;   /* the window restarts without it */
     m->state[R_CAND] = m->state[R_CANDN] = 0.0;
     for (n = 0; n < m->nm; n++) WSUM(m)[n] = 0.0;
+    for (n = 0; n < NPAIRS(m->nm); n++) PSUM(m)[n] = 0.0;
+    m->state[R_PCAND] = m->state[R_PCANDN] = 0.0;
     m->restarted = 1;
     n = n_active(m);
     snprintf(msg, sizeof msg, "t = %g s: sensor %s isolated as faulty (%s): dropped from the estimator, the filter "
@@ -938,6 +946,70 @@ static int isolate(smw_model *m, double *values, size_t j, double t, double h, c
 }
 
 static int step(smw_model *m, double *values, double t, double h, char *err, size_t len);
+
+/* The pair test's statistic of this step (docs/model.md "Health", "A wiring misfit"): for each pair
+   i < j of active sensors, Baarda's w-test along d = e_i - e_j, (d' S^-1 nu)^2 / (d' S^-1 d) =
+   (w_i - w_j)^2 / ((S^-1)_ii + (S^-1)_jj - 2 (S^-1)_ij), added to the window's PSUM */
+static void pair_step(smw_model *m)
+{
+    const size_t nm = m->nm;
+    size_t i, j, p = 0;
+    for (i = 0; i < nm; i++)
+        for (j = i + 1; j < nm; j++, p++) {
+            const double den = m->S_inv[i * nm + i] + m->S_inv[j * nm + j] - 2.0 * m->S_inv[i * nm + j];
+            if (!is_dropped(m, i) && !is_dropped(m, j) && den > 0.0)
+                PSUM(m)[p] += (m->w[i] - m->w[j]) * (m->w[i] - m->w[j]) / den;
+        }
+}
+
+/* The window's pair test (docs/model.md "Health", "A wiring misfit"): two sensors whose connections
+   are swapped read each other's signal, so their innovations are opposite, nu_i = y_j - y^_i = -nu_j
+   (to the noise; the estimate splits the difference): a fault along e_i - e_j, which Baarda's w-test
+   along that direction measures as the single-sensor tests measure e_j.  The pair with the largest
+   window sum is the candidate when its mean is above nis_limits[0], it explains the window better
+   than any one sensor (its sum above the largest single-sensor one: a one-sensor fault's own
+   direction explains it best, a pair's antisymmetric misfit is not one sensor's) and the others'
+   NIS once it is taken out, (sum NIS - its sum) per step and remaining sensor, is within
+   nis_limits[0]; the same pair ISOLATE_WINDOWS windows running is health 1 naming both.  Nothing is
+   dropped: which of the two carries the other's signal is not known from the innovations, and a
+   pair of swapped sensors is two faults (the controller tolerates one).  Returns 1 if it flagged. */
+static int pair_window(smw_model *m, double *values, double nwin, double na, double t, double h, char *err,
+                       size_t len)
+{
+    const size_t nm = m->nm;
+    size_t i, j, p = 0, bi = 0, bj = 0, bp = NPAIRS(nm);
+    double single = 0.0, own, rest;
+    char msg[SMW_MSG_LEN];
+    for (i = 0; i < nm; i++)
+        if (!is_dropped(m, i) && WSUM(m)[i] > single) single = WSUM(m)[i];
+    for (i = 0; i < nm; i++)
+        for (j = i + 1; j < nm; j++, p++)
+            if (!is_dropped(m, i) && !is_dropped(m, j) && (bp == NPAIRS(nm) || PSUM(m)[p] > PSUM(m)[bp]))
+                bp = p, bi = i, bj = j;
+    if (bp == NPAIRS(nm) || na < 3.0) {
+        m->state[R_PCAND] = m->state[R_PCANDN] = 0.0;
+        return 0;
+    }
+    own = PSUM(m)[bp] / nwin;
+    rest = (m->state[R_NIS] - PSUM(m)[bp]) / (nwin * (na - 1.0));
+    if (!(own > m->nis_lim[0] && rest <= m->nis_lim[0] && PSUM(m)[bp] > single)) {
+        m->state[R_PCAND] = m->state[R_PCANDN] = 0.0;
+        return 0;
+    }
+    if (m->state[R_PCAND] == (double)bp + 1.0) {
+        m->state[R_PCANDN] += 1.0;
+    } else {
+        m->state[R_PCAND] = (double)bp + 1.0;
+        m->state[R_PCANDN] = 1.0;
+    }
+    if (m->state[R_PCANDN] < ISOLATE_WINDOWS) return 0;
+    /* short: the note's suffix (likely causes, health) must fit the log line (SMW_MSG_LEN) */
+    snprintf(msg, sizeof msg, "t = %g s: sensors %s and %s: opposite innovations, %.3g times their variance along "
+             "their difference over %g steps (one sensor's at most %.3g, the others' %.3g, limit %g): connections "
+             "swapped?", t + h, m->sensor_name[bi], m->sensor_name[bj], own, nwin, single / nwin, rest, m->nis_lim[0]);
+    note(m, values, 1, 2048u, err, len, msg);
+    return 1;
+}
 
 /* The per-step test (docs/faults.md, "Fault tolerance"): Baarda's w-test on this step's
    innovation, t_j = w_j^2 / (S^-1)_jj, w = S^-1 nu (the single-sensor fault that best explains
@@ -1197,6 +1269,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
                 nis += m->innov[i] * m->w[i];
                 WSUM(m)[i] += m->w[i] * m->w[i] * m->Sdiag[i];
             }
+            pair_step(m);
             gross_error(m, values, nis, comp, t, h, err, len);
         }
     }
@@ -1278,6 +1351,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         } else if (!settling) {
             m->state[R_CAND] = m->state[R_CANDN] = 0.0;
         }
+        if (!settling && !isolated && m->kalman && nx > 0) pair_window(m, values, nwin, na, t, h, err, len);
         /* a sensor on trial in the per-step test (a run of suspect steps under way) is left out of the
            window's judgement: the others' NIS judges it, the sensor its run */
         const size_t trial = m->state[R_SUS] > 0.0 && na >= 2.0 ? (size_t)m->state[R_SUSC] - 1 : nm;
@@ -1311,6 +1385,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         }
         m->state[R_NIS] = m->state[R_NWIN] = m->state[R_NSAT] = 0.0;
         for (j = 0; j < nm; j++) WSUM(m)[j] = 0.0;
+        for (j = 0; j < NPAIRS(nm); j++) PSUM(m)[j] = 0.0;
     }
     return 0;
 }

@@ -144,7 +144,9 @@ def test_a_sign_flipped_accelerometer_is_flagged_within_half_a_second(master):
     windows; it now takes the largest w-test (Baarda's data snooping, as the per-step test).
     The window's edges are not the cause: a growing misfit crosses the limit where it does, and
     the window mean of 3.4-3.5 s (2.5) is below 4.  Other noise seeds (1-5, Gauss-Seidel):
-    0.699-0.799 s (isolated at 0.699 s in 3 of them)."""
+    0.699 s, 0.2 s late (isolated in 3 of them; in seeds 1 and 4 health 1 from the pair test,
+    which names the tip pair: the flip's misfit and its neighbour's opposite share fit it
+    better than the one sensor; 0.799 s before the pair test)."""
     row = measure(FMUS, _case("acc_sign", master))
     _assert_health_flagged(row)
     assert "acc_le_tip_r isolated" in row["messages"][0], row["messages"]

@@ -47,16 +47,16 @@ def _sensors(fmus) -> list[str]:
     return [v.name for v in md.modelVariables if v.causality == "input" and v.name.startswith("sensor_")]
 
 
-SWAP_HELD = pytest.mark.xfail(strict=True, reason=(
-    "measured (2026-12-21, the synthesised design): at 1 ms the loop holds the wing with the leading- and "
-    "trailing-edge tip accelerometers swapped (the roll within 0.36 % / 0.39 % over 2-6 s, Gauss-Seidel / "
-    "OMSimulator, health 0 to 6 s): a wiring fault the design tolerates and does not flag; retune_a diverged "
-    "on it and flagged it"))
-
-
 @pytest.mark.parametrize("ordering", ["gauss-seidel", "omsimulator"])
-@pytest.mark.parametrize("h", [pytest.param(1e-3, marks=SWAP_HELD, id="0.001"), 10e-3])
+@pytest.mark.parametrize("h", [1e-3, 10e-3])
 def test_swapped_sensor_connections_are_flagged(default_build, ordering, h):
+    """The leading- and trailing-edge tip accelerometers swapped.  At 10 ms the loop diverges and
+    is flagged by its innovations.  At 1 ms it holds the wing (the roll within 0.36 % / 0.39 %
+    over 2-6 s, Gauss-Seidel / OMSimulator) and, since 2026-12-21, the window's pair test flags
+    it: health 1 at 0.3 s in both orderings (the two sensors' innovations opposite, 8.6 / 9.1
+    times their predicted variance along their difference over 0.1-0.2 s and 4.53 / 5.32 over
+    0.2-0.3 s, above any one sensor's, the other sensors' NIS 0.21-0.36, limit 4); before, health
+    0 to 6 s (the one-sensor tests saw the trailing edge's w-test above 4 in one window only)."""
     s = _sensors(default_build)
     r = hosts.run(default_build / "smartwing_plant.fmu", default_build / "smartwing_controller.fmu", ordering, h, 1.5,
                   swap=(s[1], s[2]), noise_seed=1, noise_density=hosts.noise_densities(default_build))
