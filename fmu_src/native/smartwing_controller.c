@@ -789,15 +789,20 @@ static void add_note(char *err, size_t len, char kind, const char *text)
 static void note(smw_model *m, double *values, int level, unsigned bit, char *err, size_t len, const char *msg)
 {
     unsigned warned = (unsigned)m->state[R_WARNED];
-    char line[SMW_MSG_LEN];
+    char line[SMW_MSG_LEN], tail[SMW_MSG_LEN];
+    int room;
     const int changed = level > values[m->vr_health];
     if (changed) values[m->vr_health] = level;
     m->state[R_BLAME] = -1.0;                    /* the window's verdict re-sets it (window_verdict) */
     if ((warned & bit) && !changed) return;
     m->state[R_WARNED] = (double)(warned | bit);
-    snprintf(line, sizeof line, "%s; likely causes: the sensor or voltage connections are wired wrong, the master "
+    /* the finding is cut, never its causes and the health it set: a host that reads only the
+       end of a long line still sees "(health = N)" */
+    snprintf(tail, sizeof tail, "; likely causes: the sensor or voltage connections are wired wrong, the master "
              "ordering is not a fixed-step one this controller knows, the plant is not the truth plant this controller "
-             "was built with, or a sensor has failed (health = %d)", msg, (int)values[m->vr_health]);
+             "was built with, or a sensor has failed (health = %d)", (int)values[m->vr_health]);
+    room = (int)(sizeof line - 1 - strlen(tail));
+    snprintf(line, sizeof line, "%.*s%s", room > 0 ? room : 0, msg, tail);
     add_note(err, len, 'W', line);
 }
 
