@@ -157,22 +157,31 @@ def dare(A, B, Q, R, S=None, max_iter=60):
 
 
 def _doubling(A, G, H, I, max_iter):
+    r_prev = 0.0
     for _ in range(max_iter):
         W = I + G @ H
         try:
-            WA, WG = np.linalg.solve(W, A), np.linalg.solve(W, G)
+            WA = np.linalg.solve(W, A)
         except np.linalg.LinAlgError:                       # singular: no stabilising solution
             return None
         H_new = H + A.T @ H @ WA
-        G = G + A @ WG @ A.T
-        A = A @ WA
-        H_new, G = 0.5 * (H_new + H_new.T), 0.5 * (G + G.T)
+        H_new = 0.5 * (H_new + H_new.T)
         if not np.all(np.isfinite(H_new)):
             return None
-        done = np.abs(H_new - H).max() <= 1e-15 * max(np.abs(H_new).max(), 1e-300)
-        H = H_new
-        if done:
+        scale = max(np.abs(H_new).max(), 1e-300)
+        diff = np.abs(H_new - H).max()
+        H, r = H_new, diff / scale
+        # converged: the step below round-off, or (the convergence quadratic, r_k+1 ~ c r_k^2
+        # with c = r_k / r_k-1^2 measured) the next step predicted a hundredth of it, which
+        # would leave H unchanged to the last bit; A and G are then not needed (the native
+        # runtime's smw_dare, the same test)
+        if diff <= 1e-15 * scale or (r <= 1e-9 and r_prev > 0.0 and r ** 3 <= 1e-17 * r_prev ** 2):
             return H
+        r_prev = r
+        WG = np.linalg.solve(W, G)
+        G = G + A @ WG @ A.T
+        G = 0.5 * (G + G.T)
+        A = A @ WA
     return None
 
 

@@ -17,37 +17,114 @@
 
 #include "smartwing_runtime.h"
 
-/* The products below accumulate each element over l in ascending order, exactly as the
-   plain triple loop c_ij = sum_l a_il b_lj does (terms with a zero factor a_il skipped,
-   which leaves a finite sum unchanged), eight columns at a time in registers: the same
-   result to the last bit, about four times fewer instructions than one element at a time
-   (benchmarks/first_step.py).  C must not overlap A or B (restrict). */
-#define SMW_BLOCK 8
+/* The products below (smw_matmul, smw_matmul_tn, smw_matmul_nt) accumulate each element over l
+   in ascending order from 0.0, exactly as the plain triple loop c_ij = sum_l a_il b_lj does
+   (terms with a zero factor skipped, which leaves a finite sum unchanged: the sum starts at +0
+   and never becomes -0), so they give the same result to the last bit as that loop.  The work
+   is done two rows by SMW_W columns at a time, the 2 x SMW_W sums held in registers: each b_lj
+   loaded serves two rows and the twelve independent chains of additions hide their latency
+   (about 1.5 times the eight-column single-row loop, benchmarks/first_step.py).  Rows l of a
+   column panel of B that are zero throughout are skipped as a range (the zero blocks of a
+   block-triangular Van Loan matrix cost nothing), a pair of rows whose a_il are both zero term
+   by term.  C must not overlap A or B (restrict). */
+#define SMW_W 12
+#define SMW_LC 128                                  /* rows of a packed panel (stack: 12 KiB) */
+
+/* c0[q] (c1[q]) = s + sum_l a0[l acs] b[l bs + q] for l in [0, len), q < SMW_W; s = 0 or
+   (carry) the value in c */
+static void tile2(size_t len, const double *restrict a0, const double *restrict a1, size_t acs,
+                  const double *restrict b, size_t bs, double *restrict c0, double *restrict c1, int carry)
+{
+    double s0[SMW_W], s1[SMW_W];
+    size_t l, q;
+    for (q = 0; q < SMW_W; q++) s0[q] = carry ? c0[q] : 0.0, s1[q] = carry ? c1[q] : 0.0;
+    for (l = 0; l < len; l++) {
+        const double x0 = a0[l * acs], x1 = a1[l * acs];
+        const double *restrict p = b + l * bs;
+        if (x0 != 0.0 || x1 != 0.0) {
+            for (q = 0; q < SMW_W; q++) s0[q] += x0 * p[q];
+            for (q = 0; q < SMW_W; q++) s1[q] += x1 * p[q];
+        }
+    }
+    for (q = 0; q < SMW_W; q++) c0[q] = s0[q], c1[q] = s1[q];
+}
+
+static void tile1(size_t len, const double *restrict a0, size_t acs, const double *restrict b, size_t bs,
+                  double *restrict c0, int carry)
+{
+    double s0[SMW_W];
+    size_t l, q;
+    for (q = 0; q < SMW_W; q++) s0[q] = carry ? c0[q] : 0.0;
+    for (l = 0; l < len; l++) {
+        const double x0 = a0[l * acs];
+        const double *restrict p = b + l * bs;
+        if (x0 != 0.0)
+            for (q = 0; q < SMW_W; q++) s0[q] += x0 * p[q];
+    }
+    for (q = 0; q < SMW_W; q++) c0[q] = s0[q];
+}
+
+/* C (n x m, row-major) = op(A) op(B) with op(A)_il = A[i ars + l acs] and op(B)_lj =
+   B[l brs + j bcs]. */
+static void gemm(size_t n, size_t k, size_t m, const double *A, size_t ars, size_t acs, const double *B,
+                 size_t brs, size_t bcs, double *restrict C)
+{
+    double P[SMW_LC * SMW_W], T[2 * SMW_W];
+    size_t i, j, l, q;
+    for (j = 0; j < m; j += SMW_W) {
+        const size_t w = m - j < SMW_W ? m - j : SMW_W;
+        const int direct = w == SMW_W && bcs == 1;   /* the panel read in place, else packed */
+        size_t l0, lo = 0, hi = k;
+        if (direct) {                                /* the panel's nonzero rows [lo, hi) */
+            while (lo < k) {
+                for (q = 0; q < SMW_W && B[lo * brs + j + q] == 0.0; q++) {}
+                if (q < SMW_W) break;
+                lo++;
+            }
+            while (hi > lo) {
+                for (q = 0; q < SMW_W && B[(hi - 1) * brs + j + q] == 0.0; q++) {}
+                if (q < SMW_W) break;
+                hi--;
+            }
+        }
+        for (l0 = lo; l0 < hi || l0 == lo; l0 += direct ? hi - lo : SMW_LC) {
+            const size_t len = direct ? hi - lo : (hi - l0 < SMW_LC ? hi - l0 : SMW_LC);
+            const double *b = B + l0 * brs + j;
+            size_t bs = brs;
+            const int carry = l0 > lo;
+            if (!direct) {                           /* pack, zero-padded to SMW_W columns */
+                for (l = 0; l < len; l++)
+                    for (q = 0; q < SMW_W; q++) P[l * SMW_W + q] = q < w ? B[(l0 + l) * brs + (j + q) * bcs] : 0.0;
+                b = P, bs = SMW_W;
+            }
+            for (i = 0; i < n; i += 2) {
+                const double *a = A + i * ars + l0 * acs;
+                double *c = C + i * m + j;
+                if (i + 1 < n) {
+                    if (w == SMW_W) {
+                        tile2(len, a, a + ars, acs, b, bs, c, c + m, carry);
+                    } else {
+                        for (q = 0; q < w; q++) T[q] = c[q], T[SMW_W + q] = c[m + q];
+                        tile2(len, a, a + ars, acs, b, bs, T, T + SMW_W, carry);
+                        for (q = 0; q < w; q++) c[q] = T[q], c[m + q] = T[SMW_W + q];
+                    }
+                } else if (w == SMW_W) {
+                    tile1(len, a, acs, b, bs, c, carry);
+                } else {
+                    for (q = 0; q < w; q++) T[q] = c[q];
+                    tile1(len, a, acs, b, bs, T, carry);
+                    for (q = 0; q < w; q++) c[q] = T[q];
+                }
+            }
+            if (l0 >= hi) break;                     /* k == 0 or an all-zero panel: C = 0 */
+        }
+    }
+}
 
 void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                 double *restrict C)
 {
-    size_t i, j, l, q;
-    for (i = 0; i < n; i++) {
-        const double *a = A + i * k;
-        double *c = C + i * m;
-        for (j = 0; j + SMW_BLOCK <= m; j += SMW_BLOCK) {
-            double s[SMW_BLOCK] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-            for (l = 0; l < k; l++) {
-                const double al = a[l];
-                const double *b = B + l * m + j;
-                if (al == 0.0) continue;
-                for (q = 0; q < SMW_BLOCK; q++) s[q] += al * b[q];
-            }
-            for (q = 0; q < SMW_BLOCK; q++) c[j + q] = s[q];
-        }
-        for (; j < m; j++) {
-            double t = 0.0;
-            for (l = 0; l < k; l++)
-                if (a[l] != 0.0) t += a[l] * B[l * m + j];
-            c[j] = t;
-        }
-    }
+    gemm(n, k, m, A, k, 1, B, m, 1, C);
 }
 
 /* y_i += sum_j A_ij x_j (sign > 0) or y_i -= A_ij x_j term by term (sign < 0), j ascending
@@ -83,7 +160,47 @@ void smw_gemv(size_t n, size_t k, const double *restrict A, const double *restri
     }
 }
 
-int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
+/* b[q] -= f_l c_l[q] over l in [0, len) ascending (f_l = f[l fs], c_l = c + l cs), q < SMW_S,
+   the terms with f_l = 0 skipped if skip (the elimination's "if (f == 0.0) continue"), held in
+   registers: the same operations on each element, in the same order, as one axpy of a row at a
+   time. */
+#define SMW_S 12
+#define ROW_UPDATE(NAME, WIDTH)                                                                      \
+    static void NAME(size_t len, const double *restrict f, size_t fs, const double *restrict c, size_t cs, \
+                     double *restrict b, int skip)                                                   \
+    {                                                                                                \
+        double t[WIDTH];                                                                             \
+        size_t l, q;                                                                                 \
+        for (q = 0; q < WIDTH; q++) t[q] = b[q];                                                     \
+        for (l = 0; l < len; l++) {                                                                  \
+            const double x = f[l * fs];                                                              \
+            const double *restrict p = c + l * cs;                                                   \
+            if (skip && x == 0.0) continue;                                                          \
+            for (q = 0; q < WIDTH; q++) t[q] -= x * p[q];                                            \
+        }                                                                                            \
+        for (q = 0; q < WIDTH; q++) b[q] = t[q];                                                     \
+    }
+ROW_UPDATE(row_update16, 12)
+ROW_UPDATE(row_update4, 4)
+ROW_UPDATE(row_update1, 1)
+
+/* b (one row of m) -= sum_l f_l c_l, in column chunks of 16, 4 and 1 */
+static void row_update(size_t m, size_t len, const double *f, size_t fs, const double *c, size_t cs, double *b,
+                       int skip)
+{
+    size_t j = 0;
+    for (; j + SMW_S <= m; j += SMW_S) row_update16(len, f, fs, c + j, cs, b + j, skip);
+    for (; j + 4 <= m; j += 4) row_update4(len, f, fs, c + j, cs, b + j, skip);
+    for (; j < m; j++) row_update1(len, f, fs, c + j, cs, b + j, skip);
+}
+
+/* LU with partial pivoting (the multipliers stored below the diagonal, piv[k] the row swapped
+   with k at step k), then the forward and back substitutions on B row by row.  Each element of
+   B sees exactly the operations of the elimination that updates B alongside A (the swaps first,
+   then b_ij -= l_ik b_kj in ascending k, skipping l_ik = 0; then b_kj -= u_ki x_ij in ascending i
+   and the division by u_kk), so the result is the same to the last bit; the row updates run
+   with the sums in registers instead of one pass over the rows of B per step. */
+static int lu_factor(size_t n, double *A, size_t *piv)
 {
     size_t i, j, k;
     for (k = 0; k < n; k++) {
@@ -97,30 +214,45 @@ int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
         }
         if (!(big > 0.0)) return 1;                    /* singular (or NaN) */
         piv[k] = p;
-        if (p != k) {
+        if (p != k)
             for (j = 0; j < n; j++) { double t = A[k * n + j]; A[k * n + j] = A[p * n + j]; A[p * n + j] = t; }
-            for (j = 0; j < m; j++) { double t = B[k * m + j]; B[k * m + j] = B[p * m + j]; B[p * m + j] = t; }
-        }
         for (i = k + 1; i < n; i++) {
-            double *restrict ai = A + i * n, *restrict bi = B + i * m;     /* row i: never row k */
-            const double *restrict ak = A + k * n, *restrict bk = B + k * m;
+            double *restrict ai = A + i * n;             /* row i: never row k */
+            const double *restrict ak = A + k * n;
             const double f = ai[k] / ak[k];
-            if (f == 0.0) continue;
+            if (f == 0.0) {
+                ai[k] = 0.0;                           /* the multiplier: 0 (or -0: skipped alike) */
+                continue;
+            }
             ai[k] = f;
             for (j = k + 1; j < n; j++) ai[j] -= f * ak[j];
-            for (j = 0; j < m; j++) bi[j] -= f * bk[j];
         }
     }
+    return 0;
+}
+
+/* X = A^-1 B in place in B (n x m) from lu_factor's LU and piv; column by column the same
+   operations whatever m, so B may be solved for in parts. */
+static void lu_solve(size_t n, size_t m, const double *A, const size_t *piv, double *B)
+{
+    size_t i, j, k;
+    for (k = 0; k < n; k++)                             /* the swaps, in order */
+        if (piv[k] != k)
+            for (j = 0; j < m; j++) { double t = B[k * m + j]; B[k * m + j] = B[piv[k] * m + j]; B[piv[k] * m + j] = t; }
+    for (i = 1; i < n; i++)                             /* forward: b_i -= l_ik b_k, k < i */
+        row_update(m, i, A + i * n, 1, B, m, B + i * m, 1);
     for (k = n; k-- > 0;) {                             /* back substitution, row by row: */
         double *restrict bk = B + k * m;                /* each b_kj -= a_ki b_ij in ascending i */
         const double d = A[k * n + k];
-        for (i = k + 1; i < n; i++) {
-            const double a = A[k * n + i];
-            const double *restrict bi = B + i * m;
-            for (j = 0; j < m; j++) bk[j] -= a * bi[j];
-        }
+        row_update(m, n - k - 1, A + k * n + k + 1, 1, B + (k + 1) * m, m, bk, 0);
         for (j = 0; j < m; j++) bk[j] /= d;
     }
+}
+
+int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
+{
+    if (lu_factor(n, A, piv)) return 1;
+    lu_solve(n, m, A, piv, B);
     return 0;
 }
 
@@ -231,53 +363,14 @@ int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
 void smw_matmul_tn(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                    double *restrict C)
 {
-    size_t i, j, l, q;
-    for (i = 0; i < n; i++) {
-        double *c = C + i * m;
-        for (j = 0; j + SMW_BLOCK <= m; j += SMW_BLOCK) {
-            double s[SMW_BLOCK] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-            for (l = 0; l < k; l++) {
-                const double al = A[l * n + i];
-                const double *b = B + l * m + j;
-                if (al == 0.0) continue;
-                for (q = 0; q < SMW_BLOCK; q++) s[q] += al * b[q];
-            }
-            for (q = 0; q < SMW_BLOCK; q++) c[j + q] = s[q];
-        }
-        for (; j < m; j++) {
-            double t = 0.0;
-            for (l = 0; l < k; l++)
-                if (A[l * n + i] != 0.0) t += A[l * n + i] * B[l * m + j];
-            c[j] = t;
-        }
-    }
+    gemm(n, k, m, A, 1, n, B, m, 1, C);
 }
 
-/* C = A B^T, A (n x k), B (m x k): dot products in ascending l, four at a time. */
+/* C = A B^T, A (n x k), B (m x k). */
 void smw_matmul_nt(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                    double *restrict C)
 {
-    size_t i, j, l;
-    for (i = 0; i < n; i++) {
-        const double *a = A + i * k;
-        for (j = 0; j + 4 <= m; j += 4) {
-            const double *b0 = B + j * k, *b1 = b0 + k, *b2 = b1 + k, *b3 = b2 + k;
-            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-            for (l = 0; l < k; l++) {
-                const double al = a[l];
-                s0 += al * b0[l];
-                s1 += al * b1[l];
-                s2 += al * b2[l];
-                s3 += al * b3[l];
-            }
-            C[i * m + j] = s0, C[i * m + j + 1] = s1, C[i * m + j + 2] = s2, C[i * m + j + 3] = s3;
-        }
-        for (; j < m; j++) {
-            double s = 0.0;
-            for (l = 0; l < k; l++) s += a[l] * B[j * k + l];
-            C[i * m + j] = s;
-        }
-    }
+    gemm(n, k, m, A, k, 1, B, 1, k, C);
 }
 
 static void symmetrise(size_t n, double *X)
@@ -296,7 +389,10 @@ static void symmetrise(size_t n, double *X)
  * equation without cross term (A - B R^-1 S', Q - S R^-1 S'):
  *     W = I + G_k H_k,  A_k+1 = A_k W^-1 A_k,  G_k+1 = G_k + A_k W^-1 G_k A_k',
  *     H_k+1 = H_k + A_k' H_k W^-1 A_k,   G_0 = B R^-1 B',  H_0 = Q,  H_k -> X.
- * The same algorithm as the pythonfmu runtime's dare (smartwing_fmu_common.py).  S may be
+ * The same algorithm as the pythonfmu runtime's dare (smartwing_fmu_common.py), with the
+ * same convergence test: H_k+1 within 1e-15 of H_k (relative to its largest entry), or the
+ * quadratic convergence's prediction of the next step below 1e-17 (r_k^3 / r_k-1^2, r the
+ * relative step); H is updated first, so the converged iteration skips W^-1 G, G and A.  S may be
  * NULL.  Returns 0 and X (n x n), or nonzero if a solve is singular, a number is not finite
  * or it does not converge in 60 doublings.
  */
@@ -304,14 +400,14 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
              const double *S, double *X, const smw_alloc *a)
 {
     const size_t nn = n * n;
-    double *blk = (double *)a->calloc_fn(9 * nn + 3 * n * m + 2 * m * m + 2 * n * n, sizeof(double));
+    double *blk = (double *)a->calloc_fn(8 * nn + 3 * n * m + 2 * m * m, sizeof(double));
     size_t *piv = (size_t *)a->calloc_fn(2 * n + m + 1, sizeof(size_t));
-    double *A, *G, *H, *W, *WAG, *T1, *T2, *Hn, *At, *RB, *Rc, *RS, *T3;
+    double *A, *G, *H, *W, *T1, *T2, *Hn, *At, *RB, *Rc, *RS, *T3, r_prev = 0.0;
     size_t i, j, it;
     int rc = 1;
     if (!blk || !piv) goto done;
-    A = blk; G = A + nn; H = G + nn; W = H + nn; WAG = W + nn; /* n x 2n */
-    T1 = WAG + 2 * nn; T2 = T1 + nn; Hn = T2 + nn; At = Hn + nn;
+    A = blk; G = A + nn; H = G + nn; W = H + nn;
+    T1 = W + nn; T2 = T1 + nn; Hn = T2 + nn; At = Hn + nn;
     RB = At + nn; RS = RB + n * m; T3 = RS + n * m; Rc = T3 + n * m;
     memcpy(A, A0, nn * sizeof(double));
     memcpy(H, Q0, nn * sizeof(double));
@@ -334,41 +430,41 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
     symmetrise(n, G);
     symmetrise(n, H);
     for (it = 0; it < 60; it++) {
-        double diff = 0.0, big = 0.0;
-        smw_matmul(n, n, n, G, H, W);                        /* W = I + G H */
+        double diff = 0.0, big = 0.0, scale, r;
+        smw_matmul(n, n, n, G, H, W);                        /* W = I + G H, factorised */
         for (i = 0; i < n; i++) W[i * n + i] += 1.0;
-        for (i = 0; i < n; i++)                              /* WAG = W^-1 [A G] */
-            for (j = 0; j < n; j++) {
-                WAG[i * 2 * n + j] = A[i * n + j];
-                WAG[i * 2 * n + n + j] = G[i * n + j];
-            }
-        if (smw_solve(n, 2 * n, W, WAG, piv)) goto done;
-        for (i = 0; i < n; i++)                              /* T1 = W^-1 A, T2 = W^-1 G */
-            for (j = 0; j < n; j++) {
-                T1[i * n + j] = WAG[i * 2 * n + j];
-                T2[i * n + j] = WAG[i * 2 * n + n + j];
-            }
-        smw_matmul(n, n, n, H, T1, W);                       /* Hn = H + A' (H W^-1 A) */
-        smw_matmul_tn(n, n, n, A, W, Hn);
+        if (lu_factor(n, W, piv)) goto done;
+        memcpy(T1, A, nn * sizeof(double));                  /* T1 = W^-1 A */
+        lu_solve(n, n, W, piv, T1);
+        smw_matmul(n, n, n, H, T1, T2);                      /* Hn = H + A' (H W^-1 A) */
+        smw_matmul_tn(n, n, n, A, T2, Hn);
         for (i = 0; i < nn; i++) Hn[i] += H[i];
-        smw_matmul(n, n, n, A, T2, W);                       /* G += (A W^-1 G) A' */
-        smw_matmul_nt(n, n, n, W, A, At);
-        for (i = 0; i < nn; i++) G[i] += At[i];
-        smw_matmul(n, n, n, A, T1, W);                       /* A = A W^-1 A */
-        memcpy(A, W, nn * sizeof(double));
         symmetrise(n, Hn);
-        symmetrise(n, G);
         for (i = 0; i < nn; i++) {
             if (!isfinite(Hn[i])) goto done;
             if (fabs(Hn[i] - H[i]) > diff) diff = fabs(Hn[i] - H[i]);
             if (fabs(Hn[i]) > big) big = fabs(Hn[i]);
         }
         memcpy(H, Hn, nn * sizeof(double));
-        if (diff <= 1e-15 * (big > 1e-300 ? big : 1e-300)) {
+        scale = big > 1e-300 ? big : 1e-300;
+        r = diff / scale;
+        /* converged: the step below round-off, or (the convergence quadratic, r_k+1 ~ r_k^2 c
+           with c = r_k / r_k-1^2 measured) the next step predicted a hundredth of it, which
+           would leave H unchanged to the last bit; then A and G are not needed */
+        if (diff <= 1e-15 * scale || (r <= 1e-9 && r_prev > 0.0 && r * r * r <= 1e-17 * r_prev * r_prev)) {
             memcpy(X, H, nn * sizeof(double));
             rc = 0;
             goto done;
         }
+        r_prev = r;
+        memcpy(T2, G, nn * sizeof(double));                  /* T2 = W^-1 G */
+        lu_solve(n, n, W, piv, T2);
+        smw_matmul(n, n, n, A, T2, Hn);                      /* G += (A W^-1 G) A' */
+        smw_matmul_nt(n, n, n, Hn, A, At);
+        for (i = 0; i < nn; i++) G[i] += At[i];
+        symmetrise(n, G);
+        smw_matmul(n, n, n, A, T1, Hn);                      /* A = A W^-1 A */
+        memcpy(A, Hn, nn * sizeof(double));
     }
 done:
     a->free_fn(blk);
