@@ -101,6 +101,8 @@ struct smw_model {
     double *w, *yb, *yc;         /* [x; dV; 1] (N + M), E_b w, D w (N) */
     double *D, *wd;              /* D = E_c - E_b on its nonzero columns dcol (N x nd), w there (nd) */
     size_t *dcol, nd;
+    size_t *out_row, *out_col;   /* the outputs' sparse pattern: row i of [C_out D_out] nonzero in some term at
+                                    out_col[out_row[i] .. out_row[i + 1]) (j < N: C_out, N + j: D_out's j) */
 };
 
 void smw_model_free(smw_model *m, const smw_alloc *a)
@@ -124,6 +126,8 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
     a->free_fn(m->D);
     a->free_fn(m->wd);
     a->free_fn(m->dcol);
+    a->free_fn(m->out_row);
+    a->free_fn(m->out_col);
     a->free_fn(m->vr_V);
     a->free_fn(m->vr_out);
     a->free_fn(m->x0_vr);
@@ -231,6 +235,34 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->x0_offset = m->arr[T_X0OFF];
     m->mach = m->altitude = -1.0;
     m->valid = 1;
+    {   /* the columns of [C_out D_out] that some flight term has nonzero, row by row */
+        size_t i, j, c = 0, pass;
+        const size_t P = m->P, W = N + ne;
+        if (!(m->out_row = (size_t *)a->calloc_fn(ny + 1, sizeof(size_t)))) {
+            snprintf(err, len, "out of memory");
+            goto fail;
+        }
+        for (pass = 0; pass < 2; pass++) {
+            for (i = 0, c = 0; i < ny; i++) {
+                if (pass) m->out_row[i] = c;
+                for (j = 0; j < W; j++) {
+                    size_t t;
+                    int nz = 0;
+                    for (t = 0; t < P && !nz; t++)
+                        nz = j < N ? m->term[T_COUT][t * ny * N + i * N + j] != 0.0
+                                   : m->term[T_DOUT][t * ny * ne + i * ne + (j - N)] != 0.0;
+                    if (!nz) continue;
+                    if (pass) m->out_col[c] = j;
+                    c++;
+                }
+            }
+            if (!pass && !(m->out_col = (size_t *)a->calloc_fn(c ? c : 1, sizeof(size_t)))) {
+                snprintf(err, len, "out of memory");
+                goto fail;
+            }
+        }
+        m->out_row[ny] = c;
+    }
     m->vr_V = (size_t *)a->calloc_fn(ne ? ne : 1, sizeof(size_t));
     m->vr_out = (size_t *)a->calloc_fn(ny ? ny : 1, sizeof(size_t));
     m->x0_vr = (size_t *)a->calloc_fn(np ? np : 1, sizeof(size_t));
@@ -417,15 +449,22 @@ static void assemble(smw_model *m, const double *values)
     m->altitude = z;
 }
 
-/* y = C_out x + D_out u + y0 from the state and the inputs now in values, into values */
+/* y = C_out x + D_out u + y0 from the state and the inputs now in values, into values: each
+   y_i = y0_i + sum_j C_ij x_j (j ascending) + sum_j D_ij u_j (j ascending), the terms whose entry
+   is zero in every flight term skipped (a zero term leaves a finite sum unchanged; C_out is about
+   5 % nonzero: most outputs are one state or a few) */
 static void latch(smw_model *m, double *values)
 {
-    size_t i, j;
-    for (j = 0; j < m->ne; j++) m->u[j] = values[m->vr_V[j]] - m->V_trim[j];
-    for (i = 0; i < m->ny; i++) m->y[i] = m->y0[i];
-    smw_gemv(m->ny, m->N, m->C_out, m->x, m->y, 1);
-    smw_gemv(m->ny, m->ne, m->D_out, m->u, m->y, 1);
-    for (i = 0; i < m->ny; i++) values[m->vr_out[i]] = m->y[i];
+    const size_t N = m->N, ne = m->ne, *row = m->out_row, *col = m->out_col;
+    const double *C = m->C_out, *D = m->D_out, *x = m->x, *u = m->u;
+    size_t i, j, p;
+    for (j = 0; j < ne; j++) m->u[j] = values[m->vr_V[j]] - m->V_trim[j];
+    for (i = 0; i < m->ny; i++) {
+        double s = m->y0[i];
+        for (p = row[i]; p < row[i + 1] && col[p] < N; p++) s += C[i * N + col[p]] * x[col[p]];
+        for (; p < row[i + 1]; p++) s += D[i * ne + col[p] - N] * u[col[p] - N];
+        values[m->vr_out[i]] = s;
+    }
 }
 
 void smw_model_start(smw_model *m, double *values)
