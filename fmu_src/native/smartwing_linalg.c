@@ -128,13 +128,33 @@ void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const do
 }
 
 /* y_i += sum_j A_ij x_j (sign > 0) or y_i -= A_ij x_j term by term (sign < 0), j ascending
-   as in the plain loop, four rows at a time: four independent chains of additions instead of
+   as in the plain loop, eight rows at a time: eight independent chains of additions instead of
    one, whose latency bounds a matrix-vector product (the plant's and the controller's steps). */
 void smw_gemv(size_t n, size_t k, const double *restrict A, const double *restrict x, double *restrict y,
               int sign)
 {
     size_t i, j;
-    for (i = 0; i + 4 <= n; i += 4) {
+    for (i = 0; i + 8 <= n; i += 8) {
+        const double *a0 = A + i * k, *a1 = a0 + k, *a2 = a1 + k, *a3 = a2 + k, *a4 = a3 + k, *a5 = a4 + k,
+                     *a6 = a5 + k, *a7 = a6 + k;
+        double s0 = y[i], s1 = y[i + 1], s2 = y[i + 2], s3 = y[i + 3], s4 = y[i + 4], s5 = y[i + 5],
+               s6 = y[i + 6], s7 = y[i + 7];
+        if (sign > 0)
+            for (j = 0; j < k; j++) {
+                const double xj = x[j];
+                s0 += a0[j] * xj, s1 += a1[j] * xj, s2 += a2[j] * xj, s3 += a3[j] * xj;
+                s4 += a4[j] * xj, s5 += a5[j] * xj, s6 += a6[j] * xj, s7 += a7[j] * xj;
+            }
+        else
+            for (j = 0; j < k; j++) {
+                const double xj = x[j];
+                s0 -= a0[j] * xj, s1 -= a1[j] * xj, s2 -= a2[j] * xj, s3 -= a3[j] * xj;
+                s4 -= a4[j] * xj, s5 -= a5[j] * xj, s6 -= a6[j] * xj, s7 -= a7[j] * xj;
+            }
+        y[i] = s0, y[i + 1] = s1, y[i + 2] = s2, y[i + 3] = s3, y[i + 4] = s4, y[i + 5] = s5, y[i + 6] = s6,
+        y[i + 7] = s7;
+    }
+    for (; i + 4 <= n; i += 4) {
         const double *a0 = A + i * k, *a1 = a0 + k, *a2 = a1 + k, *a3 = a2 + k;
         double s0 = y[i], s1 = y[i + 1], s2 = y[i + 2], s3 = y[i + 3];
         if (sign > 0)
@@ -160,38 +180,43 @@ void smw_gemv(size_t n, size_t k, const double *restrict A, const double *restri
     }
 }
 
-/* b[q] -= f_l c_l[q] over l in [0, len) ascending (f_l = f[l fs], c_l = c + l cs), q < SMW_S,
-   the terms with f_l = 0 skipped if skip (the elimination's "if (f == 0.0) continue"), held in
-   registers: the same operations on each element, in the same order, as one axpy of a row at a
-   time. */
-#define SMW_S 12
-#define ROW_UPDATE(NAME, WIDTH)                                                                      \
-    static void NAME(size_t len, const double *restrict f, size_t fs, const double *restrict c, size_t cs, \
-                     double *restrict b, int skip)                                                   \
-    {                                                                                                \
-        double t[WIDTH];                                                                             \
-        size_t l, q;                                                                                 \
-        for (q = 0; q < WIDTH; q++) t[q] = b[q];                                                     \
-        for (l = 0; l < len; l++) {                                                                  \
-            const double x = f[l * fs];                                                              \
-            const double *restrict p = c + l * cs;                                                   \
-            if (skip && x == 0.0) continue;                                                          \
-            for (q = 0; q < WIDTH; q++) t[q] -= x * p[q];                                            \
-        }                                                                                            \
-        for (q = 0; q < WIDTH; q++) b[q] = t[q];                                                     \
-    }
-ROW_UPDATE(row_update16, 12)
-ROW_UPDATE(row_update4, 4)
-ROW_UPDATE(row_update1, 1)
-
-/* b (one row of m) -= sum_l f_l c_l, in column chunks of 16, 4 and 1 */
-static void row_update(size_t m, size_t len, const double *f, size_t fs, const double *c, size_t cs, double *b,
-                       int skip)
+/* b[q] -= f_l c_l[q] (q < m) for l in [0, len) ascending, f_l = f[l], c_l = c + l cs, the terms
+   with f_l = 0 skipped if skip (the elimination's "if (f == 0.0) continue"): the same operations
+   on each element, in the same order, as one axpy of a row at a time, four rows of c a pass
+   (each b[q] loaded and stored once for four updates). */
+static void row_update(size_t m, size_t len, const double *restrict f, const double *restrict c, size_t cs,
+                       double *restrict b, int skip)
 {
-    size_t j = 0;
-    for (; j + SMW_S <= m; j += SMW_S) row_update16(len, f, fs, c + j, cs, b + j, skip);
-    for (; j + 4 <= m; j += 4) row_update4(len, f, fs, c + j, cs, b + j, skip);
-    for (; j < m; j++) row_update1(len, f, fs, c + j, cs, b + j, skip);
+    size_t l = 0, q;
+    for (; l + 4 <= len; l += 4) {
+        const double f0 = f[l], f1 = f[l + 1], f2 = f[l + 2], f3 = f[l + 3];
+        const double *restrict c0 = c + l * cs, *restrict c1 = c0 + cs, *restrict c2 = c1 + cs,
+                     *restrict c3 = c2 + cs;
+        if (!skip || (f0 != 0.0 && f1 != 0.0 && f2 != 0.0 && f3 != 0.0)) {
+            for (q = 0; q < m; q++) {
+                double t = b[q];
+                t -= f0 * c0[q];
+                t -= f1 * c1[q];
+                t -= f2 * c2[q];
+                t -= f3 * c3[q];
+                b[q] = t;
+            }
+        } else {
+            size_t r;
+            for (r = 0; r < 4; r++) {
+                const double x = f[l + r];
+                const double *restrict p = c + (l + r) * cs;
+                if (x == 0.0) continue;
+                for (q = 0; q < m; q++) b[q] -= x * p[q];
+            }
+        }
+    }
+    for (; l < len; l++) {
+        const double x = f[l];
+        const double *restrict p = c + l * cs;
+        if (skip && x == 0.0) continue;
+        for (q = 0; q < m; q++) b[q] -= x * p[q];
+    }
 }
 
 /* LU with partial pivoting (the multipliers stored below the diagonal, piv[k] the row swapped
@@ -240,11 +265,11 @@ static void lu_solve(size_t n, size_t m, const double *A, const size_t *piv, dou
         if (piv[k] != k)
             for (j = 0; j < m; j++) { double t = B[k * m + j]; B[k * m + j] = B[piv[k] * m + j]; B[piv[k] * m + j] = t; }
     for (i = 1; i < n; i++)                             /* forward: b_i -= l_ik b_k, k < i */
-        row_update(m, i, A + i * n, 1, B, m, B + i * m, 1);
+        row_update(m, i, A + i * n, B, m, B + i * m, 1);
     for (k = n; k-- > 0;) {                             /* back substitution, row by row: */
         double *restrict bk = B + k * m;                /* each b_kj -= a_ki b_ij in ascending i */
         const double d = A[k * n + k];
-        row_update(m, n - k - 1, A + k * n + k + 1, 1, B + (k + 1) * m, m, bk, 0);
+        row_update(m, n - k - 1, A + k * n + k + 1, B + (k + 1) * m, m, bk, 0);
         for (j = 0; j < m; j++) bk[j] /= d;
     }
 }
