@@ -436,18 +436,18 @@ done:
     return rc;
 }
 
-/* (K_x, K_u) of the sampled RSS-LQR for the timing class (sampled_lqr in Python). */
-static int sampled_lqr(smw_model *m, double h, int timing, double *Kx, double *Ku)
+/* (K_x, K_u) of the sampled RSS-LQR for the timing class (sampled_lqr in Python) from the cost
+   over the hold (Phi, Gam, W of sampled_cost: the same for both classes, computed once). */
+static int sampled_lqr(smw_model *m, int timing, const double *Phi, const double *Gam, const double *W,
+                       double *Kx, double *Ku)
 {
     const size_t n = m->nd, q = m->ne, k = n + q;
     const size_t na = timing == GS ? n : k;
-    double *Phi = zeros(m, n * n), *Gam = zeros(m, n * q), *W = zeros(m, k * k), *a = zeros(m, na * na),
-           *b = zeros(m, na * q), *Qa = zeros(m, na * na), *R = zeros(m, q * q), *S = zeros(m, na * q),
-           *K = zeros(m, q * na), *T = zeros(m, k * k);
+    double *a = zeros(m, na * na), *b = zeros(m, na * q), *Qa = zeros(m, na * na), *R = zeros(m, q * q),
+           *S = zeros(m, na * q), *K = zeros(m, q * na), *T = zeros(m, k * k);
     size_t i, j;
     int rc = 1;
-    if (!Phi || !Gam || !W || !a || !b || !Qa || !R || !S || !K || !T) goto done;
-    if (sampled_cost(m, n, q, m->dA, m->dB, m->dQ, m->dR, m->dQx, h, Phi, Gam, W)) goto done;
+    if (!a || !b || !Qa || !R || !S || !K || !T) goto done;
     for (i = 0; i < q; i++)
         for (j = 0; j < q; j++) R[i * q + j] = W[(n + i) * k + n + j];
     if (timing == GS) {
@@ -480,7 +480,7 @@ static int sampled_lqr(smw_model *m, double h, int timing, double *Kx, double *K
     }
     rc = 0;
 done:
-    m->a.free_fn(Phi), m->a.free_fn(Gam), m->a.free_fn(W), m->a.free_fn(a), m->a.free_fn(b), m->a.free_fn(Qa);
+    m->a.free_fn(a), m->a.free_fn(b), m->a.free_fn(Qa);
     m->a.free_fn(R), m->a.free_fn(S), m->a.free_fn(K), m->a.free_fn(T);
     return rc;
 }
@@ -653,17 +653,23 @@ done:
 /* Both timing classes and the estimator for step h; nonzero (message) if a design fails. */
 static int design(smw_model *m, double h, char *err, size_t len)
 {
-    const size_t ne = m->ne, nd = m->nd;
-    double *Kx = zeros(m, ne * nd), *Ku = zeros(m, ne * ne);
+    const size_t ne = m->ne, nd = m->nd, k = nd + ne;
+    double *Kx = zeros(m, ne * nd), *Ku = zeros(m, ne * ne), *Phi = zeros(m, nd * nd), *Gam = zeros(m, nd * ne),
+           *W = zeros(m, k * k);
     int t, f, rc = 1;
     size_t i;
-    if (!Kx || !Ku) {
+    if (!Kx || !Ku || !Phi || !Gam || !W) {
         snprintf(err, len, "out of memory");
+        goto done;
+    }
+    if (m->sampled && sampled_cost(m, nd, ne, m->dA, m->dB, m->dQ, m->dR, m->dQx, h, Phi, Gam, W)) {
+        snprintf(err, len, "no stabilising %s design for h = %.17g s (the Riccati equation did not converge)",
+                 TIMING[0], h);
         goto done;
     }
     for (t = 0; t < 2; t++) {
         if (m->sampled) {
-            if (sampled_lqr(m, h, t, Kx, Ku)) {
+            if (sampled_lqr(m, t, Phi, Gam, W, Kx, Ku)) {
                 snprintf(err, len, "no stabilising %s design for h = %.17g s (the Riccati equation did not converge)",
                          TIMING[t], h);
                 goto done;
@@ -701,7 +707,7 @@ static int design(smw_model *m, double h, char *err, size_t len)
     m->designed_drop = 0.0;
     rc = 0;
 done:
-    m->a.free_fn(Kx), m->a.free_fn(Ku);
+    m->a.free_fn(Kx), m->a.free_fn(Ku), m->a.free_fn(Phi), m->a.free_fn(Gam), m->a.free_fn(W);
     return rc;
 }
 
