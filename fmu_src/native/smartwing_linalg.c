@@ -65,9 +65,10 @@ static void tile1(size_t len, const double *restrict a0, size_t acs, const doubl
 }
 
 /* C (n x m, row-major) = op(A) op(B) with op(A)_il = A[i ars + l acs] and op(B)_lj =
-   B[l brs + j bcs]. */
+   B[l brs + j bcs]; upper: only the elements j >= i are needed (a symmetric product: the
+   tiles wholly below the diagonal are skipped, the others computed whole). */
 static void gemm(size_t n, size_t k, size_t m, const double *A, size_t ars, size_t acs, const double *B,
-                 size_t brs, size_t bcs, double *restrict C)
+                 size_t brs, size_t bcs, double *restrict C, int upper)
 {
     double P[SMW_LC * SMW_W], T[2 * SMW_W];
     size_t i, j, l, q;
@@ -97,7 +98,7 @@ static void gemm(size_t n, size_t k, size_t m, const double *A, size_t ars, size
                     for (q = 0; q < SMW_W; q++) P[l * SMW_W + q] = q < w ? B[(l0 + l) * brs + (j + q) * bcs] : 0.0;
                 b = P, bs = SMW_W;
             }
-            for (i = 0; i < n; i += 2) {
+            for (i = 0; i < n && (!upper || i < j + w); i += 2) {   /* upper: the tiles that reach j >= i */
                 const double *a = A + i * ars + l0 * acs;
                 double *c = C + i * m + j;
                 if (i + 1 < n) {
@@ -124,7 +125,7 @@ static void gemm(size_t n, size_t k, size_t m, const double *A, size_t ars, size
 void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                 double *restrict C)
 {
-    gemm(n, k, m, A, k, 1, B, m, 1, C);
+    gemm(n, k, m, A, k, 1, B, m, 1, C, 0);
 }
 
 /* y_i += sum_j A_ij x_j (sign > 0) or y_i -= A_ij x_j term by term (sign < 0), j ascending
@@ -388,14 +389,22 @@ int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
 void smw_matmul_tn(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                    double *restrict C)
 {
-    gemm(n, k, m, A, 1, n, B, m, 1, C);
+    gemm(n, k, m, A, 1, n, B, m, 1, C, 0);
 }
 
 /* C = A B^T, A (n x k), B (m x k). */
 void smw_matmul_nt(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                    double *restrict C)
 {
-    gemm(n, k, m, A, k, 1, B, 1, k, C);
+    gemm(n, k, m, A, k, 1, B, 1, k, C, 0);
+}
+
+/* X += the upper triangle of Y (j >= i), mirrored: X stays exactly symmetric */
+static void add_upper(size_t n, double *X, const double *Y)
+{
+    size_t i, j;
+    for (i = 0; i < n; i++)
+        for (j = i; j < n; j++) X[j * n + i] = X[i * n + j] = X[i * n + j] + Y[i * n + j];
 }
 
 static void symmetrise(size_t n, double *X)
@@ -461,10 +470,10 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
         if (lu_factor(n, W, piv)) goto done;
         memcpy(T1, A, nn * sizeof(double));                  /* T1 = W^-1 A */
         lu_solve(n, n, W, piv, T1);
-        smw_matmul(n, n, n, H, T1, T2);                      /* Hn = H + A' (H W^-1 A) */
-        smw_matmul_tn(n, n, n, A, T2, Hn);
-        for (i = 0; i < nn; i++) Hn[i] += H[i];
-        symmetrise(n, Hn);
+        smw_matmul(n, n, n, H, T1, T2);                      /* Hn = H + A' (H W^-1 A): symmetric, */
+        gemm(n, n, n, A, 1, n, T2, n, 1, At, 1);             /* its upper triangle computed */
+        memcpy(Hn, H, nn * sizeof(double));
+        add_upper(n, Hn, At);
         for (i = 0; i < nn; i++) {
             if (!isfinite(Hn[i])) goto done;
             if (fabs(Hn[i] - H[i]) > diff) diff = fabs(Hn[i] - H[i]);
@@ -484,10 +493,9 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
         r_prev = r;
         memcpy(T2, G, nn * sizeof(double));                  /* T2 = W^-1 G */
         lu_solve(n, n, W, piv, T2);
-        smw_matmul(n, n, n, A, T2, Hn);                      /* G += (A W^-1 G) A' */
-        smw_matmul_nt(n, n, n, Hn, A, At);
-        for (i = 0; i < nn; i++) G[i] += At[i];
-        symmetrise(n, G);
+        smw_matmul(n, n, n, A, T2, Hn);                      /* G += (A W^-1 G) A' (symmetric, upper) */
+        gemm(n, n, n, Hn, n, 1, A, 1, n, At, 1);
+        add_upper(n, G, At);
         smw_matmul(n, n, n, A, T1, Hn);                      /* A = A W^-1 A */
         memcpy(A, Hn, nn * sizeof(double));
     }
