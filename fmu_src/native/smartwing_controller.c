@@ -392,7 +392,7 @@ static int sampled_cost(smw_model *m, size_t n, size_t q, const double *A, const
     }
     for (i = 0; i < k; i++)
         for (j = 0; j < k; j++) Z[i * z + k + j] = Mc[i * k + j] * h;
-    if (smw_expm(z, Z, E, work, piv)) goto done;
+    if (smw_expm_right(z, z / 2, Z, E, work, piv)) goto done;
     /* E22 = E[k:, k:], E12 = E[:k, k:], W = E22' E12 */
     for (i = 0; i < k; i++)
         for (j = 0; j < k; j++) {
@@ -571,7 +571,7 @@ static int kalman_design(smw_model *m, double h, unsigned drop)
             Z[i * z + nx + j] = m->eQc[i * nx + j] * h;
             Z[(nx + i) * z + nx + j] = m->eA[j * nx + i] * h;
         }
-    if (smw_expm(z, Z, E, work, piv)) goto done;
+    if (smw_expm_right(z, z / 2, Z, E, work, piv)) goto done;
     for (i = 0; i < nx; i++)
         for (j = 0; j < nx; j++) {
             PhiT[i * nx + j] = E[(nx + i) * z + nx + j];     /* E22 (scratch) */

@@ -257,20 +257,24 @@ static int lu_factor(size_t n, double *A, size_t *piv)
     return 0;
 }
 
-/* X = A^-1 B in place in B (n x m) from lu_factor's LU and piv; column by column the same
-   operations whatever m, so B may be solved for in parts. */
-static void lu_solve(size_t n, size_t m, const double *A, const size_t *piv, double *B)
+/* X = A^-1 B in place in B (n x m, rows ldb apart) from lu_factor's LU and piv; column by column
+   the same operations whatever m, so B may be solved for in parts. */
+static void lu_solve(size_t n, size_t m, const double *A, const size_t *piv, double *B, size_t ldb)
 {
     size_t i, j, k;
     for (k = 0; k < n; k++)                             /* the swaps, in order */
         if (piv[k] != k)
-            for (j = 0; j < m; j++) { double t = B[k * m + j]; B[k * m + j] = B[piv[k] * m + j]; B[piv[k] * m + j] = t; }
+            for (j = 0; j < m; j++) {
+                double t = B[k * ldb + j];
+                B[k * ldb + j] = B[piv[k] * ldb + j];
+                B[piv[k] * ldb + j] = t;
+            }
     for (i = 1; i < n; i++)                             /* forward: b_i -= l_ik b_k, k < i */
-        row_update(m, i, A + i * n, B, m, B + i * m, 1);
+        row_update(m, i, A + i * n, B, ldb, B + i * ldb, 1);
     for (k = n; k-- > 0;) {                             /* back substitution, row by row: */
-        double *restrict bk = B + k * m;                /* each b_kj -= a_ki b_ij in ascending i */
+        double *restrict bk = B + k * ldb;              /* each b_kj -= a_ki b_ij in ascending i */
         const double d = A[k * n + k];
-        row_update(m, n - k - 1, A + k * n + k + 1, B + (k + 1) * m, m, bk, 0);
+        row_update(m, n - k - 1, A + k * n + k + 1, B + (k + 1) * ldb, ldb, bk, 0);
         for (j = 0; j < m; j++) bk[j] /= d;
     }
 }
@@ -278,7 +282,7 @@ static void lu_solve(size_t n, size_t m, const double *A, const size_t *piv, dou
 int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
 {
     if (lu_factor(n, A, piv)) return 1;
-    lu_solve(n, m, A, piv, B);
+    lu_solve(n, m, A, piv, B, m);
     return 0;
 }
 
@@ -329,7 +333,10 @@ static void balance(size_t n, double *B, double *d)
     }
 }
 
-int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
+/* e^A; c0 > 0: only the columns c0.. of the result are wanted, and without squarings (a small
+   norm) only those are solved for (the others are then zero), column by column the same
+   operations: the Van Loan integrals need the right-hand blocks alone. */
+static int expm_cols(size_t n, const double *A, double *E, double *work, size_t *piv, size_t c0)
 {
     const size_t nn = n * n;
     double *B = work, *B2 = work + nn, *B4 = work + 2 * nn, *B6 = work + 3 * nn, *T = work + 4 * nn,
@@ -373,7 +380,11 @@ int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
         T[i] = E[i] - U[i];
         E[i] = E[i] + U[i];
     }
-    if (smw_solve(n, n, T, E, piv)) return 1;
+    if (s > 0) c0 = 0;                                  /* the squarings need every column */
+    if (lu_factor(n, T, piv)) return 1;
+    lu_solve(n, n - c0, T, piv, E + c0, n);
+    for (i = 0; i < n; i++)
+        for (j = 0; j < c0; j++) E[i * n + j] = 0.0;
     for (q = 0; q < s; q++) {                           /* square s times */
         memcpy(T, E, nn * sizeof(double));
         smw_matmul(n, n, n, T, T, E);
@@ -383,6 +394,16 @@ int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
     for (i = 0; i < nn; i++)
         if (!isfinite(E[i])) return 1;
     return 0;
+}
+
+int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
+{
+    return expm_cols(n, A, E, work, piv, 0);
+}
+
+int smw_expm_right(size_t n, size_t c0, const double *A, double *E, double *work, size_t *piv)
+{
+    return expm_cols(n, A, E, work, piv, c0 < n ? c0 : n);
 }
 
 /* C = A^T B, A (k x n), B (k x m). */
@@ -469,7 +490,7 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
         for (i = 0; i < n; i++) W[i * n + i] += 1.0;
         if (lu_factor(n, W, piv)) goto done;
         memcpy(T1, A, nn * sizeof(double));                  /* T1 = W^-1 A */
-        lu_solve(n, n, W, piv, T1);
+        lu_solve(n, n, W, piv, T1, n);
         smw_matmul(n, n, n, H, T1, T2);                      /* Hn = H + A' (H W^-1 A): symmetric, */
         gemm(n, n, n, A, 1, n, T2, n, 1, At, 1);             /* its upper triangle computed */
         memcpy(Hn, H, nn * sizeof(double));
@@ -492,7 +513,7 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
         }
         r_prev = r;
         memcpy(T2, G, nn * sizeof(double));                  /* T2 = W^-1 G */
-        lu_solve(n, n, W, piv, T2);
+        lu_solve(n, n, W, piv, T2, n);
         smw_matmul(n, n, n, A, T2, Hn);                      /* G += (A W^-1 G) A' (symmetric, upper) */
         gemm(n, n, n, Hn, n, 1, A, 1, n, At, 1);
         add_upper(n, G, At);

@@ -97,6 +97,9 @@ int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv);
  * approximant; work: 6 n^2 + n doubles, piv: n.  Nonzero if a solve is singular or the
  * result is not finite. */
 int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv);
+/* The columns c0.. of e^A as smw_expm gives them (to the last bit); the others are zero when
+ * the scaling needs no squaring, else e^A's (the Van Loan integrals use the right-hand blocks). */
+int smw_expm_right(size_t n, size_t c0, const double *A, double *E, double *work, size_t *piv);
 /* C = A^T B (A k x n, B k x m) and C = A B^T (A n x k, B m x k); C must not alias. */
 void smw_matmul_tn(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                    double *restrict C);
