@@ -14,6 +14,7 @@ temporary folder), in the same run.
   its own master, no Python per step).
 
     python benchmarks/cosim_throughput.py        # writes benchmarks/results/cosim.json
+    python benchmarks/cosim_throughput.py --fmus /tmp/fresh --out /tmp/cosim.json   # a fresh build
 
 Goal (issue "Native FMUs"): the native pair at >= 3x the macro steps per second of the
 pythonfmu pair through our master.
@@ -127,26 +128,32 @@ def libcosim_rate(ssp: Path) -> dict:
     return _stats(rates)
 
 
-def main() -> int:
+def main(argv=None) -> int:
+    import argparse
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--fmus", default=str(FMUS), help="the native FMI 2.0 pair (default: the committed fmus/)")
+    p.add_argument("--out", default=str(HERE / "results" / "cosim.json"))
+    args = p.parse_args(argv)
+    fmus = Path(args.fmus)
     with tempfile.TemporaryDirectory(prefix="smartwing_bench_") as tmp:
         py_dir, fmi3_dir = Path(tmp) / "python", Path(tmp) / "fmi3"
         build(config.load_default(), py_dir, progress=lambda *_: None, backend="python")
         build(config.load_default({"fmu.fmi_version": 3}), fmi3_dir, progress=lambda *_: None, backend="native")
-        pairs = pair_rates({"native": FMUS, "python": py_dir, "native_fmi3": fmi3_dir})
-        calls = {"native": {"plant": per_call(FMUS / PLANT_FILE, floor=True),
-                            "controller": per_call(FMUS / CONTROLLER_FILE)},
+        pairs = pair_rates({"native": fmus, "python": py_dir, "native_fmi3": fmi3_dir})
+        calls = {"native": {"plant": per_call(fmus / PLANT_FILE, floor=True),
+                            "controller": per_call(fmus / CONTROLLER_FILE)},
                  "python": {"plant": per_call(py_dir / PLANT_FILE), "controller": per_call(py_dir / CONTROLLER_FILE)}}
     ratio = statistics.median(pairs["ratio_per_round"])
     out = {"machine": platform.platform(), "python": platform.python_version(),
            "command": "python benchmarks/cosim_throughput.py",
            "macro_steps_per_s": {"native_fmpy_master": pairs["native"], "python_fmpy_master": pairs["python"],
                                  "native_fmi3_fmpy_master": pairs["native_fmi3"],
-                                 "native_libcosim": libcosim_rate(FMUS / SSP_FILE)},
+                                 "native_libcosim": libcosim_rate(fmus / SSP_FILE)},
            "native_over_python_per_round": pairs["ratio_per_round"],
            "native_over_python": round(ratio, 2), "goal_ratio": GOAL_RATIO, "goal_met": ratio >= GOAL_RATIO,
            "per_call_us": calls}
-    (HERE / "results").mkdir(exist_ok=True)
-    (HERE / "results" / "cosim.json").write_text(json.dumps(out, indent=1) + "\n")
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(out, indent=1) + "\n")
     print(json.dumps(out, indent=1))
     return 0
 

@@ -8,6 +8,7 @@ Each case: a fresh instance, initialised with the plant's start outputs, then
 shared VM); the "later step" figure is the median of 200 steps after the first.
 
     python benchmarks/first_step.py            # writes results/first_step.json (about 1 min)
+    python benchmarks/first_step.py --fmus /tmp/fresh --out /tmp/first_step.json   # a fresh build
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ def _time_controller(fmu: Path, h: float, repeat: int) -> tuple[float, float]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeat", type=int, default=5)
+    p.add_argument("--fmus", default=str(ROOT / "fmus"), help="the native pair to time (default: the committed fmus/)")
     p.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "first_step.json"))
     args = p.parse_args(argv)
     from builder.config import load_default
@@ -68,7 +70,7 @@ def main(argv=None) -> int:
     try:
         build(load_default(), tmp / "python", progress=lambda *_: None, backend="python")
         rows = []
-        for backend, d in (("native", ROOT / "fmus"), ("python", tmp / "python")):
+        for backend, d in (("native", Path(args.fmus)), ("python", tmp / "python")):
             for h in (0.5e-3, 1e-3, 5e-3, 10e-3):
                 first, later = _time_controller(d / "smartwing_controller.fmu", h, args.repeat)
                 rows.append({"backend": backend, "h_s": h, "first_step_s": first, "later_step_s": later,
