@@ -6,7 +6,8 @@ the controller's arrays, the real dependencies, the GUIDs) through the one varia
 the docs) -> binaries (``toolchain``: the C99 runtime of fmu_src/native compiled, cached)
 -> FMU zips and the SSP (``package``; ``fmi3`` for FMI 3.0) -> ``build`` (the whole
 chain of one case) -> ``publish`` (the atomic move into the output folder).  ``cosim``:
-the FMI-conformant co-simulation master on fmpy, and the same pair in libcosim.
+the FMI-conformant co-simulation master on fmpy (``cosim_fast``: its loop for an FMI 2.0
+pair), and the same pair in libcosim.
 
 Imports: builder.errors, builder.config, builder.fe, builder.aero, builder.control and
 this package only.
