@@ -19,8 +19,8 @@ _DO_STEP2 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, cty
 
 
 def _raw2(inst, name: str, proto):
-    """An FMI 2.0 function of inst (a cosim._Instance) as proto: its value buffer a plain address (an int), so
-    that a call can point it at any row of a preallocated array."""
+    """An FMI 2.0 function of inst (a cosim._Instance) as proto: its value buffer a plain
+    address (an int), so that a call can point it at any row of a preallocated array."""
     return proto(ctypes.cast(inst.fmu._functions[name], ctypes.c_void_p).value)
 
 
