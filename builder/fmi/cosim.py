@@ -408,10 +408,23 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
             ops = injector.wrap(ops, LoopContext(plant, ctrl, step_size, steps, tuple(
                 e for n in linked for e in plant.elements(n)), np.ctypeslib.as_array(cin_buf), tuple(volt_scalars),
                 v_np))
+        fast = injector is None and plant.fmi == 2
+        if fast:     # every step's outputs and voltages in place: rows of Y and V, reordered once at the end
+            Y, V = np.empty((steps + 1, len(scalars))), np.empty((steps + 1, len(volt_scalars)))
+            vrs = (plant.vrs(order), ctrl.vrs(linked), ctrl.vrs(volt), plant.vrs(volt))
         t0 = _time.perf_counter()
         try:
-            _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip,
-                  master, noise_ops, flight_ops)
+            if fast:
+                from .cosim_fast import fast_loop      # (it imports this module's checks)
+                try:
+                    fast_loop(steps, step_size, plant, ctrl, vrs, n_link, Y, V, ip, bound, itip, master, noise_ops,
+                               flight_ops)
+                finally:
+                    np.take(Y, rec_ix, axis=1, out=data[:, :len(rec)])
+                    data[:, len(rec):] = V
+            else:
+                _loop(steps, step_size, plant, ctrl, ops, y_buf, y_np, v_np, rec_ix, data, len(rec), ip, bound, itip,
+                      master, noise_ops, flight_ops)
         except CoSimulationError as exc:
             # the run up to the failure: data[:k] are complete (k: the step that failed)
             k = int(round((exc.time if isinstance(exc, CoSimulationDiverged) else plant.t) / step_size))

@@ -17,47 +17,145 @@
 
 #include "smartwing_runtime.h"
 
-/* The products below accumulate each element over l in ascending order, exactly as the
-   plain triple loop c_ij = sum_l a_il b_lj does (terms with a zero factor a_il skipped,
-   which leaves a finite sum unchanged), eight columns at a time in registers: the same
-   result to the last bit, about four times fewer instructions than one element at a time
-   (benchmarks/first_step.py).  C must not overlap A or B (restrict). */
-#define SMW_BLOCK 8
+/* The products below (smw_matmul, smw_matmul_tn, smw_matmul_nt) accumulate each element over l
+   in ascending order from 0.0, exactly as the plain triple loop c_ij = sum_l a_il b_lj does
+   (terms with a zero factor skipped, which leaves a finite sum unchanged: the sum starts at +0
+   and never becomes -0), so they give the same result to the last bit as that loop.  The work
+   is done two rows by SMW_W columns at a time, the 2 x SMW_W sums held in registers: each b_lj
+   loaded serves two rows and the twelve independent chains of additions hide their latency
+   (about 1.5 times the eight-column single-row loop, benchmarks/first_step.py).  Rows l of a
+   column panel of B that are zero throughout are skipped as a range (the zero blocks of a
+   block-triangular Van Loan matrix cost nothing), a pair of rows whose a_il are both zero term
+   by term.  C must not overlap A or B (restrict). */
+#define SMW_W 12
+#define SMW_LC 128                                  /* rows of a packed panel (stack: 12 KiB) */
 
-void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
-                double *restrict C)
+/* c0[q] (c1[q]) = s + sum_l a0[l acs] b[l bs + q] for l in [0, len), q < SMW_W; s = 0 or
+   (carry) the value in c */
+static void tile2(size_t len, const double *restrict a0, const double *restrict a1, size_t acs,
+                  const double *restrict b, size_t bs, double *restrict c0, double *restrict c1, int carry)
 {
-    size_t i, j, l, q;
-    for (i = 0; i < n; i++) {
-        const double *a = A + i * k;
-        double *c = C + i * m;
-        for (j = 0; j + SMW_BLOCK <= m; j += SMW_BLOCK) {
-            double s[SMW_BLOCK] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-            for (l = 0; l < k; l++) {
-                const double al = a[l];
-                const double *b = B + l * m + j;
-                if (al == 0.0) continue;
-                for (q = 0; q < SMW_BLOCK; q++) s[q] += al * b[q];
-            }
-            for (q = 0; q < SMW_BLOCK; q++) c[j + q] = s[q];
+    double s0[SMW_W], s1[SMW_W];
+    size_t l, q;
+    for (q = 0; q < SMW_W; q++) s0[q] = carry ? c0[q] : 0.0, s1[q] = carry ? c1[q] : 0.0;
+    for (l = 0; l < len; l++) {
+        const double x0 = a0[l * acs], x1 = a1[l * acs];
+        const double *restrict p = b + l * bs;
+        if (x0 != 0.0 || x1 != 0.0) {
+            for (q = 0; q < SMW_W; q++) s0[q] += x0 * p[q];
+            for (q = 0; q < SMW_W; q++) s1[q] += x1 * p[q];
         }
-        for (; j < m; j++) {
-            double t = 0.0;
-            for (l = 0; l < k; l++)
-                if (a[l] != 0.0) t += a[l] * B[l * m + j];
-            c[j] = t;
+    }
+    for (q = 0; q < SMW_W; q++) c0[q] = s0[q], c1[q] = s1[q];
+}
+
+static void tile1(size_t len, const double *restrict a0, size_t acs, const double *restrict b, size_t bs,
+                  double *restrict c0, int carry)
+{
+    double s0[SMW_W];
+    size_t l, q;
+    for (q = 0; q < SMW_W; q++) s0[q] = carry ? c0[q] : 0.0;
+    for (l = 0; l < len; l++) {
+        const double x0 = a0[l * acs];
+        const double *restrict p = b + l * bs;
+        if (x0 != 0.0)
+            for (q = 0; q < SMW_W; q++) s0[q] += x0 * p[q];
+    }
+    for (q = 0; q < SMW_W; q++) c0[q] = s0[q];
+}
+
+/* C (n x m, row-major) = op(A) op(B) with op(A)_il = A[i ars + l acs] and op(B)_lj =
+   B[l brs + j bcs]; upper: only the elements j >= i are needed (a symmetric product: the
+   tiles wholly below the diagonal are skipped, the others computed whole). */
+static void gemm(size_t n, size_t k, size_t m, const double *A, size_t ars, size_t acs, const double *B,
+                 size_t brs, size_t bcs, double *restrict C, int upper)
+{
+    double P[SMW_LC * SMW_W], T[2 * SMW_W];
+    size_t i, j, l, q;
+    for (j = 0; j < m; j += SMW_W) {
+        const size_t w = m - j < SMW_W ? m - j : SMW_W;
+        const int direct = w == SMW_W && bcs == 1;   /* the panel read in place, else packed */
+        size_t l0, lo = 0, hi = k;
+        if (direct) {                                /* the panel's nonzero rows [lo, hi) */
+            while (lo < k) {
+                for (q = 0; q < SMW_W && B[lo * brs + j + q] == 0.0; q++) {}
+                if (q < SMW_W) break;
+                lo++;
+            }
+            while (hi > lo) {
+                for (q = 0; q < SMW_W && B[(hi - 1) * brs + j + q] == 0.0; q++) {}
+                if (q < SMW_W) break;
+                hi--;
+            }
+        }
+        for (l0 = lo; l0 < hi || l0 == lo; l0 += direct ? hi - lo : SMW_LC) {
+            const size_t len = direct ? hi - lo : (hi - l0 < SMW_LC ? hi - l0 : SMW_LC);
+            const double *b = B + l0 * brs + j;
+            size_t bs = brs;
+            const int carry = l0 > lo;
+            if (!direct) {                           /* pack, zero-padded to SMW_W columns */
+                for (l = 0; l < len; l++)
+                    for (q = 0; q < SMW_W; q++) P[l * SMW_W + q] = q < w ? B[(l0 + l) * brs + (j + q) * bcs] : 0.0;
+                b = P, bs = SMW_W;
+            }
+            for (i = 0; i < n && (!upper || i < j + w); i += 2) {   /* upper: the tiles that reach j >= i */
+                const double *a = A + i * ars + l0 * acs;
+                double *c = C + i * m + j;
+                if (i + 1 < n) {
+                    if (w == SMW_W) {
+                        tile2(len, a, a + ars, acs, b, bs, c, c + m, carry);
+                    } else {
+                        for (q = 0; q < w; q++) T[q] = c[q], T[SMW_W + q] = c[m + q];
+                        tile2(len, a, a + ars, acs, b, bs, T, T + SMW_W, carry);
+                        for (q = 0; q < w; q++) c[q] = T[q], c[m + q] = T[SMW_W + q];
+                    }
+                } else if (w == SMW_W) {
+                    tile1(len, a, acs, b, bs, c, carry);
+                } else {
+                    for (q = 0; q < w; q++) T[q] = c[q];
+                    tile1(len, a, acs, b, bs, T, carry);
+                    for (q = 0; q < w; q++) c[q] = T[q];
+                }
+            }
+            if (l0 >= hi) break;                     /* k == 0 or an all-zero panel: C = 0 */
         }
     }
 }
 
+void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
+                double *restrict C)
+{
+    gemm(n, k, m, A, k, 1, B, m, 1, C, 0);
+}
+
 /* y_i += sum_j A_ij x_j (sign > 0) or y_i -= A_ij x_j term by term (sign < 0), j ascending
-   as in the plain loop, four rows at a time: four independent chains of additions instead of
+   as in the plain loop, eight rows at a time: eight independent chains of additions instead of
    one, whose latency bounds a matrix-vector product (the plant's and the controller's steps). */
 void smw_gemv(size_t n, size_t k, const double *restrict A, const double *restrict x, double *restrict y,
               int sign)
 {
     size_t i, j;
-    for (i = 0; i + 4 <= n; i += 4) {
+    for (i = 0; i + 8 <= n; i += 8) {
+        const double *a0 = A + i * k, *a1 = a0 + k, *a2 = a1 + k, *a3 = a2 + k, *a4 = a3 + k, *a5 = a4 + k,
+                     *a6 = a5 + k, *a7 = a6 + k;
+        double s0 = y[i], s1 = y[i + 1], s2 = y[i + 2], s3 = y[i + 3], s4 = y[i + 4], s5 = y[i + 5],
+               s6 = y[i + 6], s7 = y[i + 7];
+        if (sign > 0)
+            for (j = 0; j < k; j++) {
+                const double xj = x[j];
+                s0 += a0[j] * xj, s1 += a1[j] * xj, s2 += a2[j] * xj, s3 += a3[j] * xj;
+                s4 += a4[j] * xj, s5 += a5[j] * xj, s6 += a6[j] * xj, s7 += a7[j] * xj;
+            }
+        else
+            for (j = 0; j < k; j++) {
+                const double xj = x[j];
+                s0 -= a0[j] * xj, s1 -= a1[j] * xj, s2 -= a2[j] * xj, s3 -= a3[j] * xj;
+                s4 -= a4[j] * xj, s5 -= a5[j] * xj, s6 -= a6[j] * xj, s7 -= a7[j] * xj;
+            }
+        y[i] = s0, y[i + 1] = s1, y[i + 2] = s2, y[i + 3] = s3, y[i + 4] = s4, y[i + 5] = s5, y[i + 6] = s6,
+        y[i + 7] = s7;
+    }
+    for (; i + 4 <= n; i += 4) {
         const double *a0 = A + i * k, *a1 = a0 + k, *a2 = a1 + k, *a3 = a2 + k;
         double s0 = y[i], s1 = y[i + 1], s2 = y[i + 2], s3 = y[i + 3];
         if (sign > 0)
@@ -83,7 +181,52 @@ void smw_gemv(size_t n, size_t k, const double *restrict A, const double *restri
     }
 }
 
-int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
+/* b[q] -= f_l c_l[q] (q < m) for l in [0, len) ascending, f_l = f[l], c_l = c + l cs, the terms
+   with f_l = 0 skipped if skip (the elimination's "if (f == 0.0) continue"): the same operations
+   on each element, in the same order, as one axpy of a row at a time, four rows of c a pass
+   (each b[q] loaded and stored once for four updates). */
+static void row_update(size_t m, size_t len, const double *restrict f, const double *restrict c, size_t cs,
+                       double *restrict b, int skip)
+{
+    size_t l = 0, q;
+    for (; l + 4 <= len; l += 4) {
+        const double f0 = f[l], f1 = f[l + 1], f2 = f[l + 2], f3 = f[l + 3];
+        const double *restrict c0 = c + l * cs, *restrict c1 = c0 + cs, *restrict c2 = c1 + cs,
+                     *restrict c3 = c2 + cs;
+        if (!skip || (f0 != 0.0 && f1 != 0.0 && f2 != 0.0 && f3 != 0.0)) {
+            for (q = 0; q < m; q++) {
+                double t = b[q];
+                t -= f0 * c0[q];
+                t -= f1 * c1[q];
+                t -= f2 * c2[q];
+                t -= f3 * c3[q];
+                b[q] = t;
+            }
+        } else {
+            size_t r;
+            for (r = 0; r < 4; r++) {
+                const double x = f[l + r];
+                const double *restrict p = c + (l + r) * cs;
+                if (x == 0.0) continue;
+                for (q = 0; q < m; q++) b[q] -= x * p[q];
+            }
+        }
+    }
+    for (; l < len; l++) {
+        const double x = f[l];
+        const double *restrict p = c + l * cs;
+        if (skip && x == 0.0) continue;
+        for (q = 0; q < m; q++) b[q] -= x * p[q];
+    }
+}
+
+/* LU with partial pivoting (the multipliers stored below the diagonal, piv[k] the row swapped
+   with k at step k), then the forward and back substitutions on B row by row.  Each element of
+   B sees exactly the operations of the elimination that updates B alongside A (the swaps first,
+   then b_ij -= l_ik b_kj in ascending k, skipping l_ik = 0; then b_kj -= u_ki x_ij in ascending i
+   and the division by u_kk), so the result is the same to the last bit; the row updates run
+   with the sums in registers instead of one pass over the rows of B per step. */
+static int lu_factor(size_t n, double *A, size_t *piv)
 {
     size_t i, j, k;
     for (k = 0; k < n; k++) {
@@ -97,30 +240,49 @@ int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
         }
         if (!(big > 0.0)) return 1;                    /* singular (or NaN) */
         piv[k] = p;
-        if (p != k) {
+        if (p != k)
             for (j = 0; j < n; j++) { double t = A[k * n + j]; A[k * n + j] = A[p * n + j]; A[p * n + j] = t; }
-            for (j = 0; j < m; j++) { double t = B[k * m + j]; B[k * m + j] = B[p * m + j]; B[p * m + j] = t; }
-        }
         for (i = k + 1; i < n; i++) {
-            double *restrict ai = A + i * n, *restrict bi = B + i * m;     /* row i: never row k */
-            const double *restrict ak = A + k * n, *restrict bk = B + k * m;
+            double *restrict ai = A + i * n;             /* row i: never row k */
+            const double *restrict ak = A + k * n;
             const double f = ai[k] / ak[k];
-            if (f == 0.0) continue;
+            if (f == 0.0) {
+                ai[k] = 0.0;                           /* the multiplier: 0 (or -0: skipped alike) */
+                continue;
+            }
             ai[k] = f;
             for (j = k + 1; j < n; j++) ai[j] -= f * ak[j];
-            for (j = 0; j < m; j++) bi[j] -= f * bk[j];
         }
     }
+    return 0;
+}
+
+/* X = A^-1 B in place in B (n x m, rows ldb apart) from lu_factor's LU and piv; column by column
+   the same operations whatever m, so B may be solved for in parts. */
+static void lu_solve(size_t n, size_t m, const double *A, const size_t *piv, double *B, size_t ldb)
+{
+    size_t i, j, k;
+    for (k = 0; k < n; k++)                             /* the swaps, in order */
+        if (piv[k] != k)
+            for (j = 0; j < m; j++) {
+                double t = B[k * ldb + j];
+                B[k * ldb + j] = B[piv[k] * ldb + j];
+                B[piv[k] * ldb + j] = t;
+            }
+    for (i = 1; i < n; i++)                             /* forward: b_i -= l_ik b_k, k < i */
+        row_update(m, i, A + i * n, B, ldb, B + i * ldb, 1);
     for (k = n; k-- > 0;) {                             /* back substitution, row by row: */
-        double *restrict bk = B + k * m;                /* each b_kj -= a_ki b_ij in ascending i */
+        double *restrict bk = B + k * ldb;              /* each b_kj -= a_ki b_ij in ascending i */
         const double d = A[k * n + k];
-        for (i = k + 1; i < n; i++) {
-            const double a = A[k * n + i];
-            const double *restrict bi = B + i * m;
-            for (j = 0; j < m; j++) bk[j] -= a * bi[j];
-        }
+        row_update(m, n - k - 1, A + k * n + k + 1, B + (k + 1) * ldb, ldb, bk, 0);
         for (j = 0; j < m; j++) bk[j] /= d;
     }
+}
+
+int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv)
+{
+    if (lu_factor(n, A, piv)) return 1;
+    lu_solve(n, m, A, piv, B, m);
     return 0;
 }
 
@@ -171,7 +333,10 @@ static void balance(size_t n, double *B, double *d)
     }
 }
 
-int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
+/* e^A; c0 > 0: only the columns c0.. of the result are wanted, and without squarings (a small
+   norm) only those are solved for (the others are then zero), column by column the same
+   operations: the Van Loan integrals need the right-hand blocks alone. */
+static int expm_cols(size_t n, const double *A, double *E, double *work, size_t *piv, size_t c0)
 {
     const size_t nn = n * n;
     double *B = work, *B2 = work + nn, *B4 = work + 2 * nn, *B6 = work + 3 * nn, *T = work + 4 * nn,
@@ -215,7 +380,11 @@ int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
         T[i] = E[i] - U[i];
         E[i] = E[i] + U[i];
     }
-    if (smw_solve(n, n, T, E, piv)) return 1;
+    if (s > 0) c0 = 0;                                  /* the squarings need every column */
+    if (lu_factor(n, T, piv)) return 1;
+    lu_solve(n, n - c0, T, piv, E + c0, n);
+    for (i = 0; i < n; i++)
+        for (j = 0; j < c0; j++) E[i * n + j] = 0.0;
     for (q = 0; q < s; q++) {                           /* square s times */
         memcpy(T, E, nn * sizeof(double));
         smw_matmul(n, n, n, T, T, E);
@@ -227,57 +396,36 @@ int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
     return 0;
 }
 
+int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv)
+{
+    return expm_cols(n, A, E, work, piv, 0);
+}
+
+int smw_expm_right(size_t n, size_t c0, const double *A, double *E, double *work, size_t *piv)
+{
+    return expm_cols(n, A, E, work, piv, c0 < n ? c0 : n);
+}
+
 /* C = A^T B, A (k x n), B (k x m). */
 void smw_matmul_tn(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                    double *restrict C)
 {
-    size_t i, j, l, q;
-    for (i = 0; i < n; i++) {
-        double *c = C + i * m;
-        for (j = 0; j + SMW_BLOCK <= m; j += SMW_BLOCK) {
-            double s[SMW_BLOCK] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-            for (l = 0; l < k; l++) {
-                const double al = A[l * n + i];
-                const double *b = B + l * m + j;
-                if (al == 0.0) continue;
-                for (q = 0; q < SMW_BLOCK; q++) s[q] += al * b[q];
-            }
-            for (q = 0; q < SMW_BLOCK; q++) c[j + q] = s[q];
-        }
-        for (; j < m; j++) {
-            double t = 0.0;
-            for (l = 0; l < k; l++)
-                if (A[l * n + i] != 0.0) t += A[l * n + i] * B[l * m + j];
-            c[j] = t;
-        }
-    }
+    gemm(n, k, m, A, 1, n, B, m, 1, C, 0);
 }
 
-/* C = A B^T, A (n x k), B (m x k): dot products in ascending l, four at a time. */
+/* C = A B^T, A (n x k), B (m x k). */
 void smw_matmul_nt(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                    double *restrict C)
 {
-    size_t i, j, l;
-    for (i = 0; i < n; i++) {
-        const double *a = A + i * k;
-        for (j = 0; j + 4 <= m; j += 4) {
-            const double *b0 = B + j * k, *b1 = b0 + k, *b2 = b1 + k, *b3 = b2 + k;
-            double s0 = 0.0, s1 = 0.0, s2 = 0.0, s3 = 0.0;
-            for (l = 0; l < k; l++) {
-                const double al = a[l];
-                s0 += al * b0[l];
-                s1 += al * b1[l];
-                s2 += al * b2[l];
-                s3 += al * b3[l];
-            }
-            C[i * m + j] = s0, C[i * m + j + 1] = s1, C[i * m + j + 2] = s2, C[i * m + j + 3] = s3;
-        }
-        for (; j < m; j++) {
-            double s = 0.0;
-            for (l = 0; l < k; l++) s += a[l] * B[j * k + l];
-            C[i * m + j] = s;
-        }
-    }
+    gemm(n, k, m, A, k, 1, B, 1, k, C, 0);
+}
+
+/* X += the upper triangle of Y (j >= i), mirrored: X stays exactly symmetric */
+static void add_upper(size_t n, double *X, const double *Y)
+{
+    size_t i, j;
+    for (i = 0; i < n; i++)
+        for (j = i; j < n; j++) X[j * n + i] = X[i * n + j] = X[i * n + j] + Y[i * n + j];
 }
 
 static void symmetrise(size_t n, double *X)
@@ -296,7 +444,10 @@ static void symmetrise(size_t n, double *X)
  * equation without cross term (A - B R^-1 S', Q - S R^-1 S'):
  *     W = I + G_k H_k,  A_k+1 = A_k W^-1 A_k,  G_k+1 = G_k + A_k W^-1 G_k A_k',
  *     H_k+1 = H_k + A_k' H_k W^-1 A_k,   G_0 = B R^-1 B',  H_0 = Q,  H_k -> X.
- * The same algorithm as the pythonfmu runtime's dare (smartwing_fmu_common.py).  S may be
+ * The same algorithm as the pythonfmu runtime's dare (smartwing_fmu_common.py), with the
+ * same convergence test: H_k+1 within 1e-15 of H_k (relative to its largest entry), or the
+ * quadratic convergence's prediction of the next step below 1e-17 (r_k^3 / r_k-1^2, r the
+ * relative step); H is updated first, so the converged iteration skips W^-1 G, G and A.  S may be
  * NULL.  Returns 0 and X (n x n), or nonzero if a solve is singular, a number is not finite
  * or it does not converge in 60 doublings.
  */
@@ -304,14 +455,14 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
              const double *S, double *X, const smw_alloc *a)
 {
     const size_t nn = n * n;
-    double *blk = (double *)a->calloc_fn(9 * nn + 3 * n * m + 2 * m * m + 2 * n * n, sizeof(double));
+    double *blk = (double *)a->calloc_fn(8 * nn + 3 * n * m + 2 * m * m, sizeof(double));
     size_t *piv = (size_t *)a->calloc_fn(2 * n + m + 1, sizeof(size_t));
-    double *A, *G, *H, *W, *WAG, *T1, *T2, *Hn, *At, *RB, *Rc, *RS, *T3;
+    double *A, *G, *H, *W, *T1, *T2, *Hn, *At, *RB, *Rc, *RS, *T3, r_prev = 0.0;
     size_t i, j, it;
     int rc = 1;
     if (!blk || !piv) goto done;
-    A = blk; G = A + nn; H = G + nn; W = H + nn; WAG = W + nn; /* n x 2n */
-    T1 = WAG + 2 * nn; T2 = T1 + nn; Hn = T2 + nn; At = Hn + nn;
+    A = blk; G = A + nn; H = G + nn; W = H + nn;
+    T1 = W + nn; T2 = T1 + nn; Hn = T2 + nn; At = Hn + nn;
     RB = At + nn; RS = RB + n * m; T3 = RS + n * m; Rc = T3 + n * m;
     memcpy(A, A0, nn * sizeof(double));
     memcpy(H, Q0, nn * sizeof(double));
@@ -334,41 +485,40 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
     symmetrise(n, G);
     symmetrise(n, H);
     for (it = 0; it < 60; it++) {
-        double diff = 0.0, big = 0.0;
-        smw_matmul(n, n, n, G, H, W);                        /* W = I + G H */
+        double diff = 0.0, big = 0.0, scale, r;
+        smw_matmul(n, n, n, G, H, W);                        /* W = I + G H, factorised */
         for (i = 0; i < n; i++) W[i * n + i] += 1.0;
-        for (i = 0; i < n; i++)                              /* WAG = W^-1 [A G] */
-            for (j = 0; j < n; j++) {
-                WAG[i * 2 * n + j] = A[i * n + j];
-                WAG[i * 2 * n + n + j] = G[i * n + j];
-            }
-        if (smw_solve(n, 2 * n, W, WAG, piv)) goto done;
-        for (i = 0; i < n; i++)                              /* T1 = W^-1 A, T2 = W^-1 G */
-            for (j = 0; j < n; j++) {
-                T1[i * n + j] = WAG[i * 2 * n + j];
-                T2[i * n + j] = WAG[i * 2 * n + n + j];
-            }
-        smw_matmul(n, n, n, H, T1, W);                       /* Hn = H + A' (H W^-1 A) */
-        smw_matmul_tn(n, n, n, A, W, Hn);
-        for (i = 0; i < nn; i++) Hn[i] += H[i];
-        smw_matmul(n, n, n, A, T2, W);                       /* G += (A W^-1 G) A' */
-        smw_matmul_nt(n, n, n, W, A, At);
-        for (i = 0; i < nn; i++) G[i] += At[i];
-        smw_matmul(n, n, n, A, T1, W);                       /* A = A W^-1 A */
-        memcpy(A, W, nn * sizeof(double));
-        symmetrise(n, Hn);
-        symmetrise(n, G);
+        if (lu_factor(n, W, piv)) goto done;
+        memcpy(T1, A, nn * sizeof(double));                  /* T1 = W^-1 A */
+        lu_solve(n, n, W, piv, T1, n);
+        smw_matmul(n, n, n, H, T1, T2);                      /* Hn = H + A' (H W^-1 A): symmetric, */
+        gemm(n, n, n, A, 1, n, T2, n, 1, At, 1);             /* its upper triangle computed */
+        memcpy(Hn, H, nn * sizeof(double));
+        add_upper(n, Hn, At);
         for (i = 0; i < nn; i++) {
             if (!isfinite(Hn[i])) goto done;
             if (fabs(Hn[i] - H[i]) > diff) diff = fabs(Hn[i] - H[i]);
             if (fabs(Hn[i]) > big) big = fabs(Hn[i]);
         }
         memcpy(H, Hn, nn * sizeof(double));
-        if (diff <= 1e-15 * (big > 1e-300 ? big : 1e-300)) {
+        scale = big > 1e-300 ? big : 1e-300;
+        r = diff / scale;
+        /* converged: the step below round-off, or (the convergence quadratic, r_k+1 ~ r_k^2 c
+           with c = r_k / r_k-1^2 measured) the next step predicted a hundredth of it, which
+           would leave H unchanged to the last bit; then A and G are not needed */
+        if (diff <= 1e-15 * scale || (r <= 1e-9 && r_prev > 0.0 && r * r * r <= 1e-17 * r_prev * r_prev)) {
             memcpy(X, H, nn * sizeof(double));
             rc = 0;
             goto done;
         }
+        r_prev = r;
+        memcpy(T2, G, nn * sizeof(double));                  /* T2 = W^-1 G */
+        lu_solve(n, n, W, piv, T2, n);
+        smw_matmul(n, n, n, A, T2, Hn);                      /* G += (A W^-1 G) A' (symmetric, upper) */
+        gemm(n, n, n, Hn, n, 1, A, 1, n, At, 1);
+        add_upper(n, G, At);
+        smw_matmul(n, n, n, A, T1, Hn);                      /* A = A W^-1 A */
+        memcpy(A, Hn, nn * sizeof(double));
     }
 done:
     a->free_fn(blk);
