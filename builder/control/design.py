@@ -205,13 +205,20 @@ SERVED_MAP_POINTS = 12
 """Log-spaced steps of served_steps_map over [fmu] step_range (both ends included)."""
 
 
+class ServedMapCancelled(Exception):
+    """served_steps_map stopped before its next point because its `cancel` event was set (the
+    build refused the design meanwhile)."""
+
+
 def served_steps_map(cfg: WingConfig, des: ControllerDesign, steps: tuple[float, float],
-                     points: int = SERVED_MAP_POINTS) -> dict:
+                     points: int = SERVED_MAP_POINTS, cancel=None) -> dict:
     """The truth-plant loop as the controller FMU designs it for each step h of the served
     range (the sampled LQR and the estimator at h) under both timing classes: its spectral
     radius on a log grid (docs/model.md, "Any step, either ordering"), on the largest truth
     plant of the ladder when there is one (else the plant FMU's).  'stable': every point
-    < 1, which the build requires."""
+    < 1, which the build requires.  cancel: a threading.Event; once set, the points not yet
+    started raise ServedMapCancelled (the build runs the map beside the design report and
+    stops it when the report refuses the design)."""
     A, B = des.reduced.state_matrices()
     grid = [float(h) for h in np.geomspace(steps[0], steps[1], points)]
     rho = {m: [] for m in ("gauss-seidel", "jacobi")}
@@ -221,6 +228,8 @@ def served_steps_map(cfg: WingConfig, des: ControllerDesign, steps: tuple[float,
     plant = des.ladder[-1] if des.ladder and sensor_loop else des.truth_plant
 
     def point(h: float) -> dict:
+        if cancel is not None and cancel.is_set():
+            raise ServedMapCancelled(h)
         est = estimator_at(cfg, des, h)
         # the one plant at every step: its hold from one eigendecomposition (modal_zoh)
         return {m: truth_stability(plant, des.sensors, est, loop_for(cfg, des, h, m, est)[0],

@@ -23,7 +23,7 @@ from ..control.design import (ControllerDesign, design_controller, plot_margins,
 from ..control.report import design_report, failed_checks, report_summary
 from ..control.sampled import plot_stability_map
 from ..errors import SmartwingError
-from .content import content_guid, fmu_data, loop_condition
+from .content import content_guid, fmu_data, loop_condition, served_steps
 from .interface import CONTROLLER_FILE, CONTROLLER_NAME, PLANT_FILE, PLANT_NAME, SSP_FILE, sensor_port
 from .package import build_fmu, build_native_fmu, interface_markdown, write_ssp
 from .publish import OutputError, _publish, _stage_dir
@@ -98,11 +98,26 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     model = step("finite elements, aerodynamics, trim, deformed structure", lambda: build_aeroelastic(cfg))
     des = step("modal reduction (every mode below 5 kHz for the truth plants) and RSS-LQR design",
                lambda: design_controller(cfg, model, progress=lambda msg: progress(f"           {msg}"), ladder=True))
-    rep = step("design report (truth-plant ladder, disk margins)", lambda: design_report(cfg, model, des))
-    _refuse_failed_design(cfg, des, rep, allow_failed_checks)
-    data = fmu_data(cfg, model, des)
-    served = step("the loop over the served steps, both timing classes",
-                  lambda: served_steps_map(cfg, des, tuple(float(v) for v in data.controller["step_range"])))
+    # the served-steps map (its own threads, builder.control.threads) runs beside the design
+    # report, whose checks leave a core idle much of the time: the two share nothing but the
+    # largest truth plant's modal hold (computed once, under its lock) and each evaluation is
+    # single-threaded and deterministic, so the results are the bytes of one after the other.
+    # The report's refusal stops the map (cancel) and the build raises as before.
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+    steps = tuple(float(v) for v in served_steps(des, cfg.fmu.step_range))
+    cancel = threading.Event()
+    with ThreadPoolExecutor(1) as beside:
+        served_future = beside.submit(served_steps_map, cfg, des, steps, cancel=cancel)
+        try:
+            rep = step("design report (truth-plant ladder, disk margins)", lambda: design_report(cfg, model, des))
+            _refuse_failed_design(cfg, des, rep, allow_failed_checks)
+            data = fmu_data(cfg, model, des)
+            # the phase is what is left of the map once the report is done
+            served = step("the loop over the served steps, both timing classes", served_future.result)
+        except BaseException:
+            cancel.set()
+            raise
     if not served["stable"] and not allow_failed_checks:
         bad = [(m, h, r) for m, rs in served["spectral_radius"].items() for h, r in zip(served["grid_s"], rs)
                if r >= 1.0]

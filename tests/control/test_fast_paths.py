@@ -178,6 +178,14 @@ def test_served_steps_map_is_the_same_on_one_thread_or_two(monkeypatch):
         monkeypatch.setenv(THREADS_ENV, n)
         out[n] = served_steps_map(cfg, des, (5e-4, 1e-2))
     assert out["1"] == out["2"]
+    # the build runs the map beside the design report and stops it when the report refuses
+    # the design: with the event set no point is evaluated
+    import threading
+    from builder.control.design import ServedMapCancelled
+    stop = threading.Event()
+    stop.set()
+    with pytest.raises(ServedMapCancelled):
+        served_steps_map(cfg, des, (5e-4, 1e-2), cancel=stop)
     monkeypatch.setenv(THREADS_ENV, "2")
     mats = [np.random.default_rng(i).standard_normal((60, 60)) for i in range(5)]
     got = map_checks(np.linalg.eigvals, mats)

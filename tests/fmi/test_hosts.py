@@ -86,8 +86,8 @@ def test_the_build_refuses_a_case_unstable_somewhere_in_the_served_steps(tmp_pat
     import builder.fmi.build as b
     real = b.served_steps_map
 
-    def one_unstable(cfg, des, steps, points=4):
-        m = real(cfg, des, steps, points=4)
+    def one_unstable(cfg, des, steps, points=4, cancel=None):
+        m = real(cfg, des, steps, points=4, cancel=cancel)
         m["spectral_radius"]["jacobi"][-1] = 1.2
         m["worst"], m["stable"] = 1.2, False
         return m
