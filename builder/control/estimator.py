@@ -524,13 +524,13 @@ def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loo
     each electrode, all at once, and at the gyro; with the frequency grid's refinement
     around the worst points, the loop response for the plots, and the bound of the plant's
     unstable poles."""
-    from .margins import _eig_memo, disk_margin_bound, disk_margins, frequency_grid, loop_response, refine_grid
+    from .margins import disk_margin_bound, disk_margins, frequency_grid, loop_response, plant_modes, refine_grid
     system = plant_system(plant, sensors, est)
     Ap, Bp = system.A, system.B
     Ae, Ly, Bh = est.recursion()
     Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
     gyro = next((k for k, s in enumerate(sensors.specs) if s.kind == "gyro"), None) if not est.ideal else None
-    lam = _eig_memo(Ap)[0]            # the eigendecomposition plant_response uses (no second solve)
+    lam = plant_modes(Ap, Bp)[0]      # the eigendecomposition plant_response uses (no second solve)
     f = frequency_grid(loop.h, (lam, np.log(np.linalg.eigvals(Ae).astype(complex) + 1e-300) / loop.h), points)
     resp = loop_response(Ap, Bp, system.C, system.D, Ae, Ly, Bh, Kc, loop, f)
     first = disk_margins(resp, gyro)

@@ -124,8 +124,7 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
     """(nf, ns, m) P(z) = C (zI - Phi)^-1 Gamma + D z^-1 of the ZOH of x' = A x + B u at step h,
     from the eigendecomposition A = V diag(lambda) V^-1 (a plant of hundreds of modes:
     Phi = V e^{lambda h} V^-1, Gamma = V diag((e^{lambda h} - 1)/lambda) V^-1 B)."""
-    lam, V = _eig_memo(A)
-    VB = np.linalg.solve(V, B)
+    lam, V, VB = plant_modes(A, B)
     small = np.abs(lam * h) < 1e-8
     gam = np.where(small, h, (np.exp(lam * h) - 1.0) / np.where(small, 1.0, lam))
     mu = np.exp(lam * h)
@@ -136,6 +135,24 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
     # (np.einsum's three-operand loop is not, and took 0.44 s of the report per call)
     P = np.stack([(W * GB[:, j]) @ CV.T for j in range(GB.shape[1])], axis=2)
     return P + D[None] / z[:, None, None]
+
+
+def plant_modes(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lambda (n,), V (n, n), V^-1 B (n, m)) of A = V diag(lambda) V^-1: from the modal hold
+    of (A, B) that the truth-plant loops at [fmu] step_size and at the served steps use
+    (builder.control.sampled.remembered_hold: the eigendecomposition of the balanced A,
+    S^-1 A S = W diag(lambda) W^-1, V = S W; each conjugate pair's second member the conjugate
+    of the first), so the largest truth plant is decomposed once per build; np.linalg.eig
+    (remembered, _eig_memo) when the hold falls back to expm (ill-conditioned eigenvectors)."""
+    from .sampled import remembered_hold
+    hold = remembered_hold(A, B)
+    if hold is None:
+        lam, V = _eig_memo(A)
+        return lam, V, np.linalg.solve(V, B)
+    pair = hold.lam.imag > 0
+    return (np.concatenate([hold.lam, hold.lam[pair].conj()]),
+            np.concatenate([hold.SV, hold.SV[:, pair].conj()], axis=1),
+            np.concatenate([hold.YB, hold.YB[pair].conj()], axis=0))
 
 
 _EIG_MEMO: dict = {}

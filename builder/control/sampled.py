@@ -239,6 +239,19 @@ def modal_hold(A: np.ndarray, B: np.ndarray) -> ModalHold | None:
     return ModalHold(lam[keep], np.where(lam[keep].imag > 0, 2.0, 1.0), V[:, keep] * s[:, None], Y, Y @ B)
 
 
+def remembered_hold(A: np.ndarray, B: np.ndarray, key: bytes | None = None) -> ModalHold | None:
+    """modal_hold(A, B), remembered for the last two systems (by their bytes, key: their
+    _digest when the caller has it): one decomposition, whichever of the checks' threads asks
+    first.  Also the eigendecomposition of the margins' plant response (builder.control.margins)."""
+    key = _digest(A, B) if key is None else key
+    with _HOLD_LOCK:
+        if key not in _HOLD_MEMO:
+            while len(_HOLD_MEMO) >= 2:
+                _HOLD_MEMO.pop(next(iter(_HOLD_MEMO)))
+            _HOLD_MEMO[key] = modal_hold(A, B)
+        return _HOLD_MEMO[key]
+
+
 def modal_zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
     """zoh(A, B, h) from the ModalHold of (A, B), remembered for the last two systems (by
     their bytes; the result for the last ZOH_MEMO_SIZE steps, as zoh's): one
@@ -251,12 +264,7 @@ def modal_zoh(A: np.ndarray, B: np.ndarray, h: float) -> tuple[np.ndarray, np.nd
     hit = _ZOH_MEMO.get((b"modal" + key, float(h)))
     if hit is not None:
         return hit
-    with _HOLD_LOCK:                 # one decomposition, whichever of the checks' threads asks first
-        if key not in _HOLD_MEMO:
-            while len(_HOLD_MEMO) >= 2:
-                _HOLD_MEMO.pop(next(iter(_HOLD_MEMO)))
-            _HOLD_MEMO[key] = modal_hold(A, B)
-        hold = _HOLD_MEMO[key]
+    hold = remembered_hold(A, B, key)
     if hold is None:
         return zoh(A, B, h)
     hit = hold(h)

@@ -220,3 +220,27 @@ def test_controller_response_equals_the_direct_solves(spread):
     for a, b in zip(ref, got):
         scale = np.abs(a).max(axis=(1, 2), keepdims=True)
         assert np.all(np.abs(b - a) <= 1e-10 * scale)
+
+
+@pytest.mark.parametrize("spread", [0.0, 4.5])
+def test_plant_response_from_the_modal_hold_equals_the_resolvent(spread):
+    """builder.control.margins.plant_response takes the plant's eigendecomposition from the
+    modal hold (the balanced A's, shared with the served-steps map and the ladder): the
+    response equals C (zI - Phi)^-1 Gamma + D/z with Phi, Gamma from expm, 1e-10 relative to
+    its largest entry, also over states scaled by 10^(+-spread) as the sensors' low-passes
+    scale the plant (measured on the default wing's 799-state truth plant: 1e-10 with the
+    hold, 3e-8 with np.linalg.eig of the unbalanced A that it replaces)."""
+    from builder.control.margins import plant_response
+    rng = np.random.default_rng(7)
+    n, m, ns, h = 30, 2, 3, 1e-3
+    A = rng.standard_normal((n, n)) * 50.0
+    A -= (np.abs(np.linalg.eigvals(A).real).max() + 5.0) * np.eye(n)
+    s = 10.0 ** np.linspace(-spread, spread, n)
+    A, B = A * s[:, None] / s[None, :], rng.standard_normal((n, m)) * s[:, None]
+    C, D = rng.standard_normal((ns, n)) / s[None, :], rng.standard_normal((ns, m))
+    f = np.array([0.1, 3.0, 40.0, 200.0, 450.0])
+    got = plant_response(A, B, C, D, h, f)
+    Phi, Gam = sampled.zoh(A, B, h)
+    z = np.exp(2j * np.pi * f * h)
+    ref = np.stack([C @ np.linalg.solve(zk * np.eye(n) - Phi, Gam) + D / zk for zk in z])
+    assert np.abs(got - ref).max() <= 1e-10 * np.abs(ref).max()
