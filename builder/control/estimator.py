@@ -445,27 +445,51 @@ def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: Sa
     Gamp, Gamw = Gam_all[:, :m], Gam_all[:, m:]
     Cp, Dp, Dw, off = system.C, system.D, system.D_noise, system.offset
     Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
-    nb = system.n_base
-    xs = np.empty((steps + 1, nb))
-    u = np.empty((steps, m))
-    xe = np.empty((steps, est.n_states))
-    ys = np.empty((steps, ns))
+    nb, nx, ne = system.n_base, system.n_states, est.n_states
+    gs = loop.master == "gauss-seidel"
+    # the first step, as the FMUs run it: the prior J y_0 (nothing held yet, no noise before)
     x = start_state(system, np.asarray(x0, dtype=float))
-    xs[0] = x[:nb]
-    held = prev = np.zeros(m)
-    w_held = np.zeros(ns)
-    xi = None
-    for k in range(steps):
-        y = Cp @ x + Dp @ held + Dw @ w_held + off
-        xp = est.J @ (y - off - est.D @ held) if xi is None else est.Phi @ xi + est.Gamma @ held
-        xi = xp + est.L @ (y - off - est.C @ xp - est.D @ held)
-        c = -Kc @ xi - loop.K_u @ prev
-        u[k] = c if loop.master == "gauss-seidel" else prev
-        xe[k], ys[k] = xi, y
-        w_held = noise[k] if noise is not None else np.zeros(ns)
-        x = Phip @ x + Gamp @ u[k] + Gamw @ w_held
-        xs[k + 1] = x[:nb]
-        held, prev = u[k], c
+    y0 = Cp @ x + off
+    xp = est.J @ (y0 - off)
+    xi = xp + est.L @ (y0 - off - est.C @ xp)
+    c = -Kc @ xi
+    u0 = c if gs else np.zeros(m)
+    w0 = noise[0] if noise is not None and steps else np.zeros(ns)
+    # every later step is one product with the loop's matrix: the state
+    # s_k = [x_k, x^_{k-1}, u_{k-1}, c_{k-1}, w_{k-1}] (w: the noise held over the last step),
+    # x^_k = A_e x^_{k-1} + L (C_p x_k + D_p u_{k-1} + D_w w_{k-1}) + B_h u_{k-1} (the filter's
+    # recursion, Estimator.recursion), c_k = -K x^_k - K_u c_{k-1}, u_k = c_k (Gauss-Seidel) or
+    # c_{k-1} (Jacobi), x_{k+1} = Phi x_k + Gamma u_k + Gamma_w w_k
+    Ae, L, Bh = est.recursion()
+    Xx, Xu, Xw = L @ Cp, L @ Dp + Bh, L @ Dw
+    ix, ie, iu, ic, iw = (np.arange(a, b) for a, b in (
+        (0, nx), (nx, nx + ne), (nx + ne, nx + ne + m), (nx + ne + m, nx + ne + 2 * m),
+        (nx + ne + 2 * m, nx + ne + 2 * m + ns)))
+    N = nx + ne + 2 * m + ns
+    Xi = np.zeros((ne, N))                                    # x^_k on s_k
+    Xi[:, ix], Xi[:, ie], Xi[:, iu], Xi[:, iw] = Xx, Ae, Xu, Xw
+    C = -Kc @ Xi                                              # c_k on s_k
+    C[:, ic] -= loop.K_u
+    U = C if gs else np.eye(N)[ic]                            # u_k on s_k
+    M = np.zeros((N, N))
+    M[ix] = Gamp @ U
+    M[np.ix_(ix, ix)] += Phip
+    M[ie], M[iu], M[ic] = Xi, U, C
+    Ew = np.zeros((N, ns))                                    # w_k enters x_{k+1} and the state's w
+    Ew[ix], Ew[iw] = Gamw, np.eye(ns)
+    S = np.empty((steps + 1, N))
+    S[0, ix] = x
+    S[0, ie], S[0, iu], S[0, ic], S[0, iw] = xi, np.zeros(m), np.zeros(m), np.zeros(ns)   # s_0's x^, u, c: unused
+    if steps:
+        S[1, ix] = Phip @ x + Gamp @ u0 + Gamw @ w0
+        S[1, ie], S[1, iu], S[1, ic], S[1, iw] = xi, u0, c, w0
+    MT, EwT = M.T, Ew.T
+    for k in range(1, steps):
+        S[k + 1] = S[k] @ MT + (noise[k] @ EwT if noise is not None else 0.0)
+    xs = S[:, :nb].copy()
+    u = S[1:, iu]
+    xe = S[1:, ie]
+    ys = S[:-1, ix] @ Cp.T + S[:-1, iu] @ Dp.T + S[:-1, iw] @ Dw.T + off
     return {"x": xs, "u": u, "estimate": xe, "y": ys}
 
 

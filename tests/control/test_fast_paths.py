@@ -244,3 +244,59 @@ def test_plant_response_from_the_modal_hold_equals_the_resolvent(spread):
     z = np.exp(2j * np.pi * f * h)
     ref = np.stack([C @ np.linalg.solve(zk * np.eye(n) - Phi, Gam) + D / zk for zk in z])
     assert np.abs(got - ref).max() <= 1e-10 * np.abs(ref).max()
+
+
+def _run_loop_step_by_step(plant, sensors, est, loop, design, x0, steps, noise):
+    """run_loop as it was written before its one-matrix form: the FMUs' recursion step by step."""
+    system = estimator.plant_system(plant, sensors, est)
+    m, ns = system.B.shape[1], system.C.shape[0]
+    Phip, Gam_all = sampled.zoh(system.A, np.hstack([system.B, system.B_noise]), loop.h)
+    Gamp, Gamw = Gam_all[:, :m], Gam_all[:, m:]
+    Cp, Dp, Dw, off = system.C, system.D, system.D_noise, system.offset
+    Kc = estimator.estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
+    nb = system.n_base
+    xs, u, xe, ys = np.empty((steps + 1, nb)), np.empty((steps, m)), np.empty((steps, est.n_states)), np.empty((steps, ns))
+    x = estimator.start_state(system, np.asarray(x0, dtype=float))
+    xs[0] = x[:nb]
+    held = prev = np.zeros(m)
+    w_held = np.zeros(ns)
+    xi = None
+    for k in range(steps):
+        y = Cp @ x + Dp @ held + Dw @ w_held + off
+        xp = est.J @ (y - off - est.D @ held) if xi is None else est.Phi @ xi + est.Gamma @ held
+        xi = xp + est.L @ (y - off - est.C @ xp - est.D @ held)
+        c = -Kc @ xi - loop.K_u @ prev
+        u[k] = c if loop.master == "gauss-seidel" else prev
+        xe[k], ys[k] = xi, y
+        w_held = noise[k] if noise is not None else np.zeros(ns)
+        x = Phip @ x + Gamp @ u[k] + Gamw @ w_held
+        xs[k + 1] = x[:nb]
+        held, prev = u[k], c
+    return {"x": xs, "u": u, "estimate": xe, "y": ys}
+
+
+def test_run_loop_equals_the_step_by_step_recursion():
+    """estimator.run_loop (every step after the first one product with the loop's matrix)
+    against the recursion written step by step as the FMUs compute it, both timing classes,
+    with and without sensor noise: 1e-10 relative to each record's largest entry (measured on
+    the paper mesh: x, u, y 4e-15; the estimate 1.3e-12, its sensors' low-pass states scaled
+    some 1e9 against the modes, so that its largest entry carries the others' round-off; the
+    default wing 3e-14 over 1500 steps)."""
+    from builder import config
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.control.design import design_controller, estimator_at, loop_for
+    cfg = config.load_paper_mesh()
+    des = design_controller(cfg, build_aeroelastic(cfg))
+    h = cfg.fmu.step_size
+    est = estimator_at(cfg, des, h)
+    x0 = np.zeros(1 + 2 * des.truth_plant.n_modes)
+    x0[0], x0[1:3] = -des.reduced.roll_rate, 1e-5
+    noise = np.random.default_rng(3).standard_normal((400, len(des.sensors.specs))) * des.sensors.noise_std(h)
+    for master in ("gauss-seidel", "jacobi"):
+        loop = loop_for(cfg, des, h, master, est)[0]
+        for w in (None, noise):
+            got = estimator.run_loop(des.truth_plant, des.sensors, est, loop, des.reduced, x0, 400, w)
+            ref = _run_loop_step_by_step(des.truth_plant, des.sensors, est, loop, des.reduced, x0, 400, w)
+            for k in ref:
+                assert got[k].shape == ref[k].shape
+                assert np.abs(got[k] - ref[k]).max() <= 1e-10 * np.abs(ref[k]).max(), (master, w is None, k)
