@@ -113,7 +113,10 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
             rep = step("design report (truth-plant ladder, disk margins)", lambda: design_report(cfg, model, des))
             _refuse_failed_design(cfg, des, rep, allow_failed_checks)
             data = fmu_data(cfg, model, des)
-            # the phase is what is left of the map once the report is done
+            # the report's two plots need nothing of the map: drawn while it runs (they would
+            # otherwise run after it, beside the compilers, on one core)
+            _report_plots(cfg, des, rep, out)
+            # the phase is what is left of the map once the report and its plots are done
             served = step("the loop over the served steps, both timing classes", served_future.result)
         except BaseException:
             cancel.set()
@@ -133,13 +136,6 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     def stability_plot():
         plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
                            f"{cfg.name}: sampled closed loop against the step", served)
-        if rep.get("noise_tradeoff"):
-            plot_noise_tradeoff(rep["noise_tradeoff"], out / "noise_tradeoff.png",
-                                f"{cfg.name}: sensor noise against mode decay, h = {cfg.fmu.step_size * 1e3:g} ms")
-        rob = robustness(cfg, des)
-        if rob:
-            plot_margins(rob, out / "margins.png", f"{cfg.name}: disk margins on the {rob['largest_plant_modes']}-mode "
-                                                     f"truth plant, h = {cfg.fmu.step_size * 1e3:g} ms")
     if backend == "native":
         make = lambda kind, ident, arrays, table, file: build_native_fmu(
             kind, ident, arrays, table, guid[kind], descriptions[kind], cfg, out / file, compiler, cross)
@@ -289,6 +285,17 @@ def _other_ordering(loop) -> dict:
     other = "jacobi" if loop.master == "gauss-seidel" else "gauss-seidel"
     rho = loop.spectral_radius_under(other)
     return {"master": other, "spectral_radius": rho, "stable": rho < 1.0}
+
+
+def _report_plots(cfg: WingConfig, des: ControllerDesign, rep: dict, out: Path) -> None:
+    """noise_tradeoff.png and margins.png of the design report (when it has them), in out."""
+    if rep.get("noise_tradeoff"):
+        plot_noise_tradeoff(rep["noise_tradeoff"], out / "noise_tradeoff.png",
+                            f"{cfg.name}: sensor noise against mode decay, h = {cfg.fmu.step_size * 1e3:g} ms")
+    rob = robustness(cfg, des)
+    if rob:
+        plot_margins(rob, out / "margins.png", f"{cfg.name}: disk margins on the {rob['largest_plant_modes']}-mode "
+                                                 f"truth plant, h = {cfg.fmu.step_size * 1e3:g} ms")
 
 
 def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, allow_failed_checks: bool) -> None:
