@@ -548,7 +548,7 @@ def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loo
     each electrode, all at once, and at the gyro; with the frequency grid's refinement
     around the worst points, the loop response for the plots, and the bound of the plant's
     unstable poles."""
-    from .margins import disk_margin_bound, disk_margins, frequency_grid, loop_response, plant_modes, refine_grid
+    from .margins import (disk_margin_bound, disk_margins, frequency_grid, loop_response_fn, plant_modes, refine_grid)
     system = plant_system(plant, sensors, est)
     Ap, Bp = system.A, system.B
     Ae, Ly, Bh = est.recursion()
@@ -556,7 +556,8 @@ def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loo
     gyro = next((k for k, s in enumerate(sensors.specs) if s.kind == "gyro"), None) if not est.ideal else None
     lam = plant_modes(Ap, Bp)[0]      # the eigendecomposition plant_response uses (no second solve)
     f = frequency_grid(loop.h, (lam, np.log(np.linalg.eigvals(Ae).astype(complex) + 1e-300) / loop.h), points)
-    resp = loop_response(Ap, Bp, system.C, system.D, Ae, Ly, Bh, Kc, loop, f)
+    response = loop_response_fn(Ap, Bp, system.C, system.D, Ae, Ly, Bh, Kc, loop)
+    resp = response(f)
     first = disk_margins(resp, gyro)
     # refine around the worst points of every curve and evaluate again
     S = resp.input_sensitivity()
@@ -564,7 +565,7 @@ def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loo
     f2 = refine_grid(f, curve)
     if gyro is not None:
         f2 = refine_grid(f2, np.interp(f2, f, np.abs(1.0 / (1.0 + resp.sensor_loop(gyro)) - 0.5)))
-    resp = loop_response(Ap, Bp, system.C, system.D, Ae, Ly, Bh, Kc, loop, f2)
+    resp = response(f2)
     out = disk_margins(resp, gyro)
     for k in out:                                    # the refined grid can only find a worse point
         if first[k]["alpha"] < out[k]["alpha"]:

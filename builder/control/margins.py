@@ -124,17 +124,27 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
     """(nf, ns, m) P(z) = C (zI - Phi)^-1 Gamma + D z^-1 of the ZOH of x' = A x + B u at step h,
     from the eigendecomposition A = V diag(lambda) V^-1 (a plant of hundreds of modes:
     Phi = V e^{lambda h} V^-1, Gamma = V diag((e^{lambda h} - 1)/lambda) V^-1 B)."""
+    return plant_response_fn(A, B, C, D, h)(freq_hz)
+
+
+def plant_response_fn(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h: float):
+    """freq_hz -> plant_response(A, B, C, D, h, freq_hz), the decomposition and the products
+    that do not depend on the frequency computed once (margins.refine_peaks asks for a few
+    frequencies at a time)."""
     lam, V, VB = plant_modes(A, B)
     small = np.abs(lam * h) < 1e-8
     gam = np.where(small, h, (np.exp(lam * h) - 1.0) / np.where(small, 1.0, lam))
     mu = np.exp(lam * h)
-    CV = C @ V
-    z = np.exp(2j * np.pi * freq_hz * h)
-    W, GB = 1.0 / (z[:, None] - mu[None, :]), gam[:, None] * VB
-    # sum_k CV[i, k] W[f, k] GB[k, j]: one product (nf, n) x (n, ns) per input, BLAS's
-    # (np.einsum's three-operand loop is not, and took 0.44 s of the report per call)
-    P = np.stack([(W * GB[:, j]) @ CV.T for j in range(GB.shape[1])], axis=2)
-    return P + D[None] / z[:, None, None]
+    CVT, GB = (C @ V).T, gam[:, None] * VB
+
+    def response(freq_hz):
+        z = np.exp(2j * np.pi * np.asarray(freq_hz) * h)
+        W = 1.0 / (z[:, None] - mu[None, :])
+        # sum_k CV[i, k] W[f, k] GB[k, j]: one product (nf, n) x (n, ns) per input, BLAS's
+        # (np.einsum's three-operand loop is not, and took 0.44 s of the report per call)
+        P = np.stack([(W * GB[:, j]) @ CVT for j in range(GB.shape[1])], axis=2)
+        return P + D[None] / z[:, None, None]
+    return response
 
 
 def plant_modes(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -193,18 +203,30 @@ def controller_response(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.nd
 
     (unitary reduction and a triangular solve: backward stable, as the direct solve per
     frequency, controller_response_direct, which it replaces)."""
+    return controller_response_fn(Ae, Ly, Bh, K, Ku, h)(freq_hz)
+
+
+def controller_response_fn(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray,
+                           h: float):
+    """freq_hz -> controller_response(Ae, Ly, Bh, K, Ku, h, freq_hz), the balancing and the
+    Schur form computed once."""
     import scipy.linalg as la
     Ab, (d, _) = la.matrix_balance(Ae, permute=False, separate=True)
     T, Q = la.schur(Ab.astype(complex), output="complex")
-    z = np.exp(2j * np.pi * freq_hz * h)
     n, ns, m = Ae.shape[0], Ly.shape[1], K.shape[0]
-    KQ, iz = (K * d[None, :]) @ Q, 1.0 / z
-    Z = np.empty((z.size, m, n), complex)
-    for j in range(n):
-        Z[:, :, j] = (KQ[None, :, j] + iz[:, None] * (Z[:, :, :j] @ T[:j, j])) / (1.0 - T[j, j] * iz)[:, None]
-    KX = Z @ (Q.conj().T @ (np.hstack([Ly, Bh]) / d[:, None]))
-    G = -np.linalg.solve(np.eye(m)[None] + Ku[None] * iz[:, None, None], KX)
-    return G[:, :, :ns], G[:, :, ns:] * iz[:, None, None]
+    KQ = (K * d[None, :]) @ Q
+    QR = Q.conj().T @ (np.hstack([Ly, Bh]) / d[:, None])
+
+    def response(freq_hz):
+        z = np.exp(2j * np.pi * np.asarray(freq_hz) * h)
+        iz = 1.0 / z
+        Z = np.empty((z.size, m, n), complex)
+        for j in range(n):
+            Z[:, :, j] = (KQ[None, :, j] + iz[:, None] * (Z[:, :, :j] @ T[:j, j])) / (1.0 - T[j, j] * iz)[:, None]
+        KX = Z @ QR
+        G = -np.linalg.solve(np.eye(m)[None] + Ku[None] * iz[:, None, None], KX)
+        return G[:, :, :ns], G[:, :, ns:] * iz[:, None, None]
+    return response
 
 
 def controller_response_direct(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray,
@@ -266,6 +288,16 @@ def disk_margins(resp: LoopResponse, gyro: int | None = None, refine: int = 5) -
     closed), all electrodes at once (mu bound) and at sensor `gyro`: each with alpha, the
     gain margin [dB] and range, the phase margin [deg] and the frequency [Hz] of the worst
     point.  The grid is refined around the `refine` worst points of each."""
+    out = {}
+    for k, v in margin_curves(resp, gyro).items():
+        j = int(np.argmax(v))
+        out[k] = {**disk_figures(1.0 / v[j]), "frequency_Hz": float(resp.freq_hz[j])}
+    return out
+
+
+def margin_curves(resp: LoopResponse, gyro: int | None = None) -> dict:
+    """{name: (nf,) |S - 1/2|} of disk_margins, one curve per margin: the margin is 1 / its
+    largest value."""
     S = resp.input_sensitivity()
     m = resp.n_inputs
     curves = {f"electrode_{i + 1}": np.abs(S[:, i, i] - 0.5) for i in range(m)}
@@ -276,21 +308,30 @@ def disk_margins(resp: LoopResponse, gyro: int | None = None, refine: int = 5) -
     for i in range(m):
         curves[f"actuation_{i + 1}"] = np.abs(Sa[:, i, i] - 0.5)
     curves["actuation_all"] = _mu_upper(Sa - 0.5 * np.eye(m)[None])
-    out = {}
-    for k, v in curves.items():
-        j = int(np.argmax(v))
-        out[k] = {**disk_figures(1.0 / v[j]), "frequency_Hz": float(resp.freq_hz[j])}
-    return out
+    return curves
 
 
 def loop_response(A_p, B_p, C_p, D_p, Ae, Ly, Bh, K, loop: SampledLoop, freq_hz) -> LoopResponse:
     """LoopResponse of a plant (x' = A_p x + B_p u, y = C_p x + D_p u_held) and the
     controller recursion of builder.control.estimator (Ae, Ly, Bh, gain K on x^, loop's K_u)."""
-    P = plant_response(A_p, B_p, C_p, D_p, loop.h, freq_hz)
-    Gy, Gu = controller_response(Ae, Ly, Bh, K, loop.K_u, loop.h, freq_hz)
-    z = np.exp(2j * np.pi * freq_hz * loop.h)
-    d = np.ones_like(z) if loop.master == "gauss-seidel" else 1.0 / z
-    return LoopResponse(freq_hz, P, Gy, Gu, d)
+    return loop_response_fn(A_p, B_p, C_p, D_p, Ae, Ly, Bh, K, loop)(freq_hz)
+
+
+def loop_response_fn(A_p, B_p, C_p, D_p, Ae, Ly, Bh, K, loop: SampledLoop):
+    """freq_hz -> loop_response(..., freq_hz): the plant's and the controller's factors
+    computed once for every grid asked (builder.control.estimator.truth_margins: the grid,
+    its refinement and refine_peaks' levels)."""
+    plant = plant_response_fn(A_p, B_p, C_p, D_p, loop.h)
+    ctrl = controller_response_fn(Ae, Ly, Bh, K, loop.K_u, loop.h)
+
+    def response(freq_hz) -> LoopResponse:
+        freq_hz = np.asarray(freq_hz, dtype=float)
+        P = plant(freq_hz)
+        Gy, Gu = ctrl(freq_hz)
+        z = np.exp(2j * np.pi * freq_hz * loop.h)
+        d = np.ones_like(z) if loop.master == "gauss-seidel" else 1.0 / z
+        return LoopResponse(freq_hz, P, Gy, Gu, d)
+    return response
 
 
 def refine_grid(freq_hz: np.ndarray, curve: np.ndarray, worst: int = 6, points: int = 40) -> np.ndarray:
