@@ -548,7 +548,8 @@ def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loo
     each electrode, all at once, and at the gyro; with the frequency grid's refinement
     around the worst points, the loop response for the plots, and the bound of the plant's
     unstable poles."""
-    from .margins import (disk_margin_bound, disk_margins, frequency_grid, loop_response_fn, plant_modes, refine_grid)
+    from .margins import (disk_margin_bound, disk_margins, frequency_grid, loop_response_fn, plant_modes, refine_grid,
+                          refine_peaks)
     system = plant_system(plant, sensors, est)
     Ap, Bp = system.A, system.B
     Ae, Ly, Bh = est.recursion()
@@ -570,6 +571,8 @@ def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loo
     for k in out:                                    # the refined grid can only find a worse point
         if first[k]["alpha"] < out[k]["alpha"]:
             out[k] = first[k]
+    # each margin's worst point located between the grid's points (margins.refine_peaks)
+    out = refine_peaks(response, out, f2, gyro)
     # one electrode's half holds one flutter pair: the bound of the unstable poles of one half
     unstable = np.sort(lam.real[lam.real > 0])[::-1]
     half = unstable[:2] if unstable.size >= 2 else unstable

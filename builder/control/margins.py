@@ -311,6 +311,49 @@ def margin_curves(resp: LoopResponse, gyro: int | None = None) -> dict:
     return curves
 
 
+PEAK_LEVELS = 8
+PEAK_POINTS = 9
+"""refine_peaks: each level puts PEAK_POINTS log-spaced points over the two grid spacings
+around the best point so far, so the spacing shrinks by (PEAK_POINTS - 1) / 2 = 4 a level:
+after PEAK_LEVELS = 8 levels 4^-8 = 1.5e-5 of the grid's spacing, 6.6e-8 of the frequency
+at the 2500-point grid of 1 ms (4.3e-3).  At a smooth maximum the curve is flat to first
+order, so where its maximum lies is known to about sqrt(eps |c / c''|): a few 1e-8 relative on
+the default wing, which the last level's spacing matches."""
+
+
+def refine_peaks(response, margins: dict, freq_hz: np.ndarray, gyro: int | None = None,
+                 levels: int = PEAK_LEVELS, points: int = PEAK_POINTS) -> dict:
+    """disk_margins' result `margins` (found on the grid freq_hz) with each margin's worst
+    point located between the grid's points: around each margin's frequency, `levels` times,
+    `points` frequencies over the two spacings about the best point so far, the response of
+    all margins' points evaluated at once (response(f) -> LoopResponse).  The margin is the
+    largest |S - 1/2| seen, grid included, so it can only get smaller (more exact: the grid's
+    largest point is below the curve's maximum between grid points); its frequency is that of
+    the point, known to the last level's spacing instead of the grid's (the grid's point moved
+    between machines by 6.8e-5 relative at the jacobi class's electrode 2, issue 32)."""
+    f = np.asarray(freq_hz, dtype=float)
+    best = {k: (1.0 / v["alpha"], v["frequency_Hz"]) for k, v in margins.items()}
+    span = {}
+    for k, (_, fk) in best.items():
+        j = int(np.clip(np.searchsorted(f, fk), 0, f.size - 1))
+        span[k] = (f[max(j - 1, 0)], f[min(j + 1, f.size - 1)])
+    keys = [k for k in best if span[k][1] > span[k][0]]
+    for _ in range(levels):
+        if not keys:
+            break
+        grids = {k: np.geomspace(*span[k], points) for k in keys}
+        curves = margin_curves(response(np.concatenate([grids[k] for k in keys])), gyro)
+        for i, k in enumerate(keys):
+            g, v = grids[k], curves[k][i * points:(i + 1) * points]
+            j = int(np.argmax(v))
+            if v[j] > best[k][0]:
+                best[k] = (float(v[j]), float(g[j]))
+            # the next level about the best point so far (if it lies in this level's span)
+            c = int(np.clip(np.searchsorted(g, best[k][1]), 0, points - 1))
+            span[k] = (g[max(c - 1, 0)], g[min(c + 1, points - 1)])
+    return {k: {**disk_figures(1.0 / best[k][0]), "frequency_Hz": best[k][1]} for k in margins}
+
+
 def loop_response(A_p, B_p, C_p, D_p, Ae, Ly, Bh, K, loop: SampledLoop, freq_hz) -> LoopResponse:
     """LoopResponse of a plant (x' = A_p x + B_p u, y = C_p x + D_p u_held) and the
     controller recursion of builder.control.estimator (Ae, Ly, Bh, gain K on x^, loop's K_u)."""

@@ -300,3 +300,34 @@ def test_run_loop_equals_the_step_by_step_recursion():
             for k in ref:
                 assert got[k].shape == ref[k].shape
                 assert np.abs(got[k] - ref[k]).max() <= 1e-10 * np.abs(ref[k]).max(), (master, w is None, k)
+
+
+def test_refined_margins_lie_between_the_grid_points_and_converge(monkeypatch):
+    """margins.refine_peaks: each disk margin's worst point located between the frequency
+    grid's points.  The refined margin is never above the grid's (the largest |S - 1/2|
+    seen, grid included), its frequency is the one more levels give to 1e-6 relative and
+    the margin to 1e-12 (measured on the default wing: 5e-8 and 1e-13; where the maximum lies
+    is known only to about sqrt(eps) relative, the curve being flat there), and every margin
+    still comes from the loop: a loop made worse (the gain doubled) has smaller margins."""
+    from builder import config
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.control import margins
+    from builder.control.design import design_controller, estimator_at, loop_for
+    cfg = config.load_paper_mesh()
+    des = design_controller(cfg, build_aeroelastic(cfg))
+    h = cfg.fmu.step_size
+    est = estimator_at(cfg, des, h)
+    loop = loop_for(cfg, des, h, "jacobi", est)[0]
+    refine = margins.refine_peaks
+
+    def run(levels):
+        monkeypatch.setattr(margins, "refine_peaks", lambda r, m, f, g: refine(r, m, f, g, levels=levels))
+        return estimator.truth_margins(des.truth_plant, des.sensors, est, loop, des.reduced)["margins"]
+    grid, fine, finer = run(0), run(margins.PEAK_LEVELS), run(margins.PEAK_LEVELS + 6)
+    for k in grid:
+        assert fine[k]["alpha"] <= grid[k]["alpha"]
+        assert fine[k]["alpha"] == pytest.approx(finer[k]["alpha"], rel=1e-12, abs=0)
+        assert fine[k]["frequency_Hz"] == pytest.approx(finer[k]["frequency_Hz"], rel=1e-6, abs=0)
+    from dataclasses import replace
+    worse = estimator.truth_margins(des.truth_plant, des.sensors, est, replace(loop, K_x=2 * loop.K_x), des.reduced)
+    assert worse["margins"]["all_electrodes"]["alpha"] < fine["all_electrodes"]["alpha"]
