@@ -152,7 +152,27 @@ _ZOH_MEMO: dict = {}
 _MEMO_LOCK = threading.Lock()
 
 
+_DIGEST_MEMO: list = []
+
+
 def _digest(*arrays) -> bytes:
+    """blake2b of the arrays' shapes, dtypes and bytes.  Arrays that own their data and are
+    read-only (sensors.sensor_system's remembered systems) cannot change: their digest is
+    remembered by identity for the last 4 tuples (held here, so that an identity cannot be
+    reused), as hashing the 799-state truth plant's A costs some 7 ms a call."""
+    frozen = all(isinstance(a, np.ndarray) and not a.flags.writeable and a.base is None for a in arrays)
+    if frozen:
+        for held, key in list(_DIGEST_MEMO):
+            if len(held) == len(arrays) and all(x is y for x, y in zip(held, arrays)):
+                return key
+    key = _digest_bytes(*arrays)
+    if frozen:
+        _DIGEST_MEMO.append((arrays, key))
+        del _DIGEST_MEMO[:-4]
+    return key
+
+
+def _digest_bytes(*arrays) -> bytes:
     import hashlib
     d = hashlib.blake2b(digest_size=16)
     for a in arrays:

@@ -303,8 +303,29 @@ class SensorSystem:
         return self.n_states - self.n_base
 
 
+SYSTEM_MEMO_SIZE = 4
+_SYSTEM_MEMO: list = []
+
+
 def sensor_system(red: ReducedModel, sensors: SensorModel) -> SensorSystem:
-    """The SensorSystem of `red` and the sensors' [[sensors]] filters."""
+    """The SensorSystem of `red` and the sensors' [[sensors]] filters.  Remembered for the
+    last SYSTEM_MEMO_SIZE pairs of objects (held here, so that an identity cannot be reused),
+    its arrays read-only: the served-steps map and the ladder ask for the largest truth
+    plant's system (799 states) at every step and class, and the same objects let
+    builder.control.sampled's memories of its hold skip hashing it again."""
+    for r, s, system in list(_SYSTEM_MEMO):
+        if r is red and s is sensors:
+            return system
+    system = _sensor_system(red, sensors)
+    for a in (system.A, system.B, system.B_noise, system.C, system.D, system.D_noise, system.offset, system.steady):
+        if isinstance(a, np.ndarray):
+            a.flags.writeable = False
+    _SYSTEM_MEMO.append((red, sensors, system))
+    del _SYSTEM_MEMO[:-SYSTEM_MEMO_SIZE]
+    return system
+
+
+def _sensor_system(red: ReducedModel, sensors: SensorModel) -> SensorSystem:
     A0, B0 = red.state_matrices()
     C0, D0, off = measurement(red, sensors)
     nb, ne, ns = A0.shape[0], B0.shape[1], len(sensors.specs)
