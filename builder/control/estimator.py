@@ -445,27 +445,51 @@ def run_loop(plant: ReducedModel, sensors: SensorModel, est: Estimator, loop: Sa
     Gamp, Gamw = Gam_all[:, :m], Gam_all[:, m:]
     Cp, Dp, Dw, off = system.C, system.D, system.D_noise, system.offset
     Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
-    nb = system.n_base
-    xs = np.empty((steps + 1, nb))
-    u = np.empty((steps, m))
-    xe = np.empty((steps, est.n_states))
-    ys = np.empty((steps, ns))
+    nb, nx, ne = system.n_base, system.n_states, est.n_states
+    gs = loop.master == "gauss-seidel"
+    # the first step, as the FMUs run it: the prior J y_0 (nothing held yet, no noise before)
     x = start_state(system, np.asarray(x0, dtype=float))
-    xs[0] = x[:nb]
-    held = prev = np.zeros(m)
-    w_held = np.zeros(ns)
-    xi = None
-    for k in range(steps):
-        y = Cp @ x + Dp @ held + Dw @ w_held + off
-        xp = est.J @ (y - off - est.D @ held) if xi is None else est.Phi @ xi + est.Gamma @ held
-        xi = xp + est.L @ (y - off - est.C @ xp - est.D @ held)
-        c = -Kc @ xi - loop.K_u @ prev
-        u[k] = c if loop.master == "gauss-seidel" else prev
-        xe[k], ys[k] = xi, y
-        w_held = noise[k] if noise is not None else np.zeros(ns)
-        x = Phip @ x + Gamp @ u[k] + Gamw @ w_held
-        xs[k + 1] = x[:nb]
-        held, prev = u[k], c
+    y0 = Cp @ x + off
+    xp = est.J @ (y0 - off)
+    xi = xp + est.L @ (y0 - off - est.C @ xp)
+    c = -Kc @ xi
+    u0 = c if gs else np.zeros(m)
+    w0 = noise[0] if noise is not None and steps else np.zeros(ns)
+    # every later step is one product with the loop's matrix: the state
+    # s_k = [x_k, x^_{k-1}, u_{k-1}, c_{k-1}, w_{k-1}] (w: the noise held over the last step),
+    # x^_k = A_e x^_{k-1} + L (C_p x_k + D_p u_{k-1} + D_w w_{k-1}) + B_h u_{k-1} (the filter's
+    # recursion, Estimator.recursion), c_k = -K x^_k - K_u c_{k-1}, u_k = c_k (Gauss-Seidel) or
+    # c_{k-1} (Jacobi), x_{k+1} = Phi x_k + Gamma u_k + Gamma_w w_k
+    Ae, L, Bh = est.recursion()
+    Xx, Xu, Xw = L @ Cp, L @ Dp + Bh, L @ Dw
+    ix, ie, iu, ic, iw = (np.arange(a, b) for a, b in (
+        (0, nx), (nx, nx + ne), (nx + ne, nx + ne + m), (nx + ne + m, nx + ne + 2 * m),
+        (nx + ne + 2 * m, nx + ne + 2 * m + ns)))
+    N = nx + ne + 2 * m + ns
+    Xi = np.zeros((ne, N))                                    # x^_k on s_k
+    Xi[:, ix], Xi[:, ie], Xi[:, iu], Xi[:, iw] = Xx, Ae, Xu, Xw
+    C = -Kc @ Xi                                              # c_k on s_k
+    C[:, ic] -= loop.K_u
+    U = C if gs else np.eye(N)[ic]                            # u_k on s_k
+    M = np.zeros((N, N))
+    M[ix] = Gamp @ U
+    M[np.ix_(ix, ix)] += Phip
+    M[ie], M[iu], M[ic] = Xi, U, C
+    Ew = np.zeros((N, ns))                                    # w_k enters x_{k+1} and the state's w
+    Ew[ix], Ew[iw] = Gamw, np.eye(ns)
+    S = np.empty((steps + 1, N))
+    S[0, ix] = x
+    S[0, ie], S[0, iu], S[0, ic], S[0, iw] = xi, np.zeros(m), np.zeros(m), np.zeros(ns)   # s_0's x^, u, c: unused
+    if steps:
+        S[1, ix] = Phip @ x + Gamp @ u0 + Gamw @ w0
+        S[1, ie], S[1, iu], S[1, ic], S[1, iw] = xi, u0, c, w0
+    MT, EwT = M.T, Ew.T
+    for k in range(1, steps):
+        S[k + 1] = S[k] @ MT + (noise[k] @ EwT if noise is not None else 0.0)
+    xs = S[:, :nb].copy()
+    u = S[1:, iu]
+    xe = S[1:, ie]
+    ys = S[:-1, ix] @ Cp.T + S[:-1, iu] @ Dp.T + S[:-1, iw] @ Dw.T + off
     return {"x": xs, "u": u, "estimate": xe, "y": ys}
 
 
@@ -524,15 +548,17 @@ def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loo
     each electrode, all at once, and at the gyro; with the frequency grid's refinement
     around the worst points, the loop response for the plots, and the bound of the plant's
     unstable poles."""
-    from .margins import _eig_memo, disk_margin_bound, disk_margins, frequency_grid, loop_response, refine_grid
+    from .margins import (disk_margin_bound, disk_margins, frequency_grid, loop_response_fn, plant_modes, refine_grid,
+                          refine_peaks)
     system = plant_system(plant, sensors, est)
     Ap, Bp = system.A, system.B
     Ae, Ly, Bh = est.recursion()
     Kc = estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
     gyro = next((k for k, s in enumerate(sensors.specs) if s.kind == "gyro"), None) if not est.ideal else None
-    lam = _eig_memo(Ap)[0]            # the eigendecomposition plant_response uses (no second solve)
+    lam = plant_modes(Ap, Bp)[0]      # the eigendecomposition plant_response uses (no second solve)
     f = frequency_grid(loop.h, (lam, np.log(np.linalg.eigvals(Ae).astype(complex) + 1e-300) / loop.h), points)
-    resp = loop_response(Ap, Bp, system.C, system.D, Ae, Ly, Bh, Kc, loop, f)
+    response = loop_response_fn(Ap, Bp, system.C, system.D, Ae, Ly, Bh, Kc, loop)
+    resp = response(f)
     first = disk_margins(resp, gyro)
     # refine around the worst points of every curve and evaluate again
     S = resp.input_sensitivity()
@@ -540,11 +566,13 @@ def truth_margins(plant: ReducedModel, sensors: SensorModel, est: Estimator, loo
     f2 = refine_grid(f, curve)
     if gyro is not None:
         f2 = refine_grid(f2, np.interp(f2, f, np.abs(1.0 / (1.0 + resp.sensor_loop(gyro)) - 0.5)))
-    resp = loop_response(Ap, Bp, system.C, system.D, Ae, Ly, Bh, Kc, loop, f2)
+    resp = response(f2)
     out = disk_margins(resp, gyro)
     for k in out:                                    # the refined grid can only find a worse point
         if first[k]["alpha"] < out[k]["alpha"]:
             out[k] = first[k]
+    # each margin's worst point located between the grid's points (margins.refine_peaks)
+    out = refine_peaks(response, out, f2, gyro)
     # one electrode's half holds one flutter pair: the bound of the unstable poles of one half
     unstable = np.sort(lam.real[lam.real > 0])[::-1]
     half = unstable[:2] if unstable.size >= 2 else unstable

@@ -124,18 +124,45 @@ def plant_response(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h
     """(nf, ns, m) P(z) = C (zI - Phi)^-1 Gamma + D z^-1 of the ZOH of x' = A x + B u at step h,
     from the eigendecomposition A = V diag(lambda) V^-1 (a plant of hundreds of modes:
     Phi = V e^{lambda h} V^-1, Gamma = V diag((e^{lambda h} - 1)/lambda) V^-1 B)."""
-    lam, V = _eig_memo(A)
-    VB = np.linalg.solve(V, B)
+    return plant_response_fn(A, B, C, D, h)(freq_hz)
+
+
+def plant_response_fn(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, h: float):
+    """freq_hz -> plant_response(A, B, C, D, h, freq_hz), the decomposition and the products
+    that do not depend on the frequency computed once (margins.refine_peaks asks for a few
+    frequencies at a time)."""
+    lam, V, VB = plant_modes(A, B)
     small = np.abs(lam * h) < 1e-8
     gam = np.where(small, h, (np.exp(lam * h) - 1.0) / np.where(small, 1.0, lam))
     mu = np.exp(lam * h)
-    CV = C @ V
-    z = np.exp(2j * np.pi * freq_hz * h)
-    W, GB = 1.0 / (z[:, None] - mu[None, :]), gam[:, None] * VB
-    # sum_k CV[i, k] W[f, k] GB[k, j]: one product (nf, n) x (n, ns) per input, BLAS's
-    # (np.einsum's three-operand loop is not, and took 0.44 s of the report per call)
-    P = np.stack([(W * GB[:, j]) @ CV.T for j in range(GB.shape[1])], axis=2)
-    return P + D[None] / z[:, None, None]
+    CVT, GB = (C @ V).T, gam[:, None] * VB
+
+    def response(freq_hz):
+        z = np.exp(2j * np.pi * np.asarray(freq_hz) * h)
+        W = 1.0 / (z[:, None] - mu[None, :])
+        # sum_k CV[i, k] W[f, k] GB[k, j]: one product (nf, n) x (n, ns) per input, BLAS's
+        # (np.einsum's three-operand loop is not, and took 0.44 s of the report per call)
+        P = np.stack([(W * GB[:, j]) @ CVT for j in range(GB.shape[1])], axis=2)
+        return P + D[None] / z[:, None, None]
+    return response
+
+
+def plant_modes(A: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(lambda (n,), V (n, n), V^-1 B (n, m)) of A = V diag(lambda) V^-1: from the modal hold
+    of (A, B) that the truth-plant loops at [fmu] step_size and at the served steps use
+    (builder.control.sampled.remembered_hold: the eigendecomposition of the balanced A,
+    S^-1 A S = W diag(lambda) W^-1, V = S W; each conjugate pair's second member the conjugate
+    of the first), so the largest truth plant is decomposed once per build; np.linalg.eig
+    (remembered, _eig_memo) when the hold falls back to expm (ill-conditioned eigenvectors)."""
+    from .sampled import remembered_hold
+    hold = remembered_hold(A, B)
+    if hold is None:
+        lam, V = _eig_memo(A)
+        return lam, V, np.linalg.solve(V, B)
+    pair = hold.lam.imag > 0
+    return (np.concatenate([hold.lam, hold.lam[pair].conj()]),
+            np.concatenate([hold.SV, hold.SV[:, pair].conj()], axis=1),
+            np.concatenate([hold.YB, hold.YB[pair].conj()], axis=0))
 
 
 _EIG_MEMO: dict = {}
@@ -176,18 +203,30 @@ def controller_response(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.nd
 
     (unitary reduction and a triangular solve: backward stable, as the direct solve per
     frequency, controller_response_direct, which it replaces)."""
+    return controller_response_fn(Ae, Ly, Bh, K, Ku, h)(freq_hz)
+
+
+def controller_response_fn(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray,
+                           h: float):
+    """freq_hz -> controller_response(Ae, Ly, Bh, K, Ku, h, freq_hz), the balancing and the
+    Schur form computed once."""
     import scipy.linalg as la
     Ab, (d, _) = la.matrix_balance(Ae, permute=False, separate=True)
     T, Q = la.schur(Ab.astype(complex), output="complex")
-    z = np.exp(2j * np.pi * freq_hz * h)
     n, ns, m = Ae.shape[0], Ly.shape[1], K.shape[0]
-    KQ, iz = (K * d[None, :]) @ Q, 1.0 / z
-    Z = np.empty((z.size, m, n), complex)
-    for j in range(n):
-        Z[:, :, j] = (KQ[None, :, j] + iz[:, None] * (Z[:, :, :j] @ T[:j, j])) / (1.0 - T[j, j] * iz)[:, None]
-    KX = Z @ (Q.conj().T @ (np.hstack([Ly, Bh]) / d[:, None]))
-    G = -np.linalg.solve(np.eye(m)[None] + Ku[None] * iz[:, None, None], KX)
-    return G[:, :, :ns], G[:, :, ns:] * iz[:, None, None]
+    KQ = (K * d[None, :]) @ Q
+    QR = Q.conj().T @ (np.hstack([Ly, Bh]) / d[:, None])
+
+    def response(freq_hz):
+        z = np.exp(2j * np.pi * np.asarray(freq_hz) * h)
+        iz = 1.0 / z
+        Z = np.empty((z.size, m, n), complex)
+        for j in range(n):
+            Z[:, :, j] = (KQ[None, :, j] + iz[:, None] * (Z[:, :, :j] @ T[:j, j])) / (1.0 - T[j, j] * iz)[:, None]
+        KX = Z @ QR
+        G = -np.linalg.solve(np.eye(m)[None] + Ku[None] * iz[:, None, None], KX)
+        return G[:, :, :ns], G[:, :, ns:] * iz[:, None, None]
+    return response
 
 
 def controller_response_direct(Ae: np.ndarray, Ly: np.ndarray, Bh: np.ndarray, K: np.ndarray, Ku: np.ndarray,
@@ -249,6 +288,16 @@ def disk_margins(resp: LoopResponse, gyro: int | None = None, refine: int = 5) -
     closed), all electrodes at once (mu bound) and at sensor `gyro`: each with alpha, the
     gain margin [dB] and range, the phase margin [deg] and the frequency [Hz] of the worst
     point.  The grid is refined around the `refine` worst points of each."""
+    out = {}
+    for k, v in margin_curves(resp, gyro).items():
+        j = int(np.argmax(v))
+        out[k] = {**disk_figures(1.0 / v[j]), "frequency_Hz": float(resp.freq_hz[j])}
+    return out
+
+
+def margin_curves(resp: LoopResponse, gyro: int | None = None) -> dict:
+    """{name: (nf,) |S - 1/2|} of disk_margins, one curve per margin: the margin is 1 / its
+    largest value."""
     S = resp.input_sensitivity()
     m = resp.n_inputs
     curves = {f"electrode_{i + 1}": np.abs(S[:, i, i] - 0.5) for i in range(m)}
@@ -259,21 +308,73 @@ def disk_margins(resp: LoopResponse, gyro: int | None = None, refine: int = 5) -
     for i in range(m):
         curves[f"actuation_{i + 1}"] = np.abs(Sa[:, i, i] - 0.5)
     curves["actuation_all"] = _mu_upper(Sa - 0.5 * np.eye(m)[None])
-    out = {}
-    for k, v in curves.items():
-        j = int(np.argmax(v))
-        out[k] = {**disk_figures(1.0 / v[j]), "frequency_Hz": float(resp.freq_hz[j])}
-    return out
+    return curves
+
+
+PEAK_LEVELS = 8
+PEAK_POINTS = 9
+"""refine_peaks: each level puts PEAK_POINTS log-spaced points over the two grid spacings
+around the best point so far, so the spacing shrinks by (PEAK_POINTS - 1) / 2 = 4 a level:
+after PEAK_LEVELS = 8 levels 4^-8 = 1.5e-5 of the grid's spacing, 6.6e-8 of the frequency
+at the 2500-point grid of 1 ms (4.3e-3).  At a smooth maximum the curve is flat to first
+order, so where its maximum lies is known to about sqrt(eps |c / c''|): a few 1e-8 relative on
+the default wing, which the last level's spacing matches."""
+
+
+def refine_peaks(response, margins: dict, freq_hz: np.ndarray, gyro: int | None = None,
+                 levels: int = PEAK_LEVELS, points: int = PEAK_POINTS) -> dict:
+    """disk_margins' result `margins` (found on the grid freq_hz) with each margin's worst
+    point located between the grid's points: around each margin's frequency, `levels` times,
+    `points` frequencies over the two spacings about the best point so far, the response of
+    all margins' points evaluated at once (response(f) -> LoopResponse).  The margin is the
+    largest |S - 1/2| seen, grid included, so it can only get smaller (more exact: the grid's
+    largest point is below the curve's maximum between grid points); its frequency is that of
+    the point, known to the last level's spacing instead of the grid's (the grid's point moved
+    between machines by 6.8e-5 relative at the jacobi class's electrode 2, issue 32)."""
+    f = np.asarray(freq_hz, dtype=float)
+    best = {k: (1.0 / v["alpha"], v["frequency_Hz"]) for k, v in margins.items()}
+    span = {}
+    for k, (_, fk) in best.items():
+        j = int(np.clip(np.searchsorted(f, fk), 0, f.size - 1))
+        span[k] = (f[max(j - 1, 0)], f[min(j + 1, f.size - 1)])
+    keys = [k for k in best if span[k][1] > span[k][0]]
+    for _ in range(levels):
+        if not keys:
+            break
+        grids = {k: np.geomspace(*span[k], points) for k in keys}
+        curves = margin_curves(response(np.concatenate([grids[k] for k in keys])), gyro)
+        for i, k in enumerate(keys):
+            g, v = grids[k], curves[k][i * points:(i + 1) * points]
+            j = int(np.argmax(v))
+            if v[j] > best[k][0]:
+                best[k] = (float(v[j]), float(g[j]))
+            # the next level about the best point so far (if it lies in this level's span)
+            c = int(np.clip(np.searchsorted(g, best[k][1]), 0, points - 1))
+            span[k] = (g[max(c - 1, 0)], g[min(c + 1, points - 1)])
+    return {k: {**disk_figures(1.0 / best[k][0]), "frequency_Hz": best[k][1]} for k in margins}
 
 
 def loop_response(A_p, B_p, C_p, D_p, Ae, Ly, Bh, K, loop: SampledLoop, freq_hz) -> LoopResponse:
     """LoopResponse of a plant (x' = A_p x + B_p u, y = C_p x + D_p u_held) and the
     controller recursion of builder.control.estimator (Ae, Ly, Bh, gain K on x^, loop's K_u)."""
-    P = plant_response(A_p, B_p, C_p, D_p, loop.h, freq_hz)
-    Gy, Gu = controller_response(Ae, Ly, Bh, K, loop.K_u, loop.h, freq_hz)
-    z = np.exp(2j * np.pi * freq_hz * loop.h)
-    d = np.ones_like(z) if loop.master == "gauss-seidel" else 1.0 / z
-    return LoopResponse(freq_hz, P, Gy, Gu, d)
+    return loop_response_fn(A_p, B_p, C_p, D_p, Ae, Ly, Bh, K, loop)(freq_hz)
+
+
+def loop_response_fn(A_p, B_p, C_p, D_p, Ae, Ly, Bh, K, loop: SampledLoop):
+    """freq_hz -> loop_response(..., freq_hz): the plant's and the controller's factors
+    computed once for every grid asked (builder.control.estimator.truth_margins: the grid,
+    its refinement and refine_peaks' levels)."""
+    plant = plant_response_fn(A_p, B_p, C_p, D_p, loop.h)
+    ctrl = controller_response_fn(Ae, Ly, Bh, K, loop.K_u, loop.h)
+
+    def response(freq_hz) -> LoopResponse:
+        freq_hz = np.asarray(freq_hz, dtype=float)
+        P = plant(freq_hz)
+        Gy, Gu = ctrl(freq_hz)
+        z = np.exp(2j * np.pi * freq_hz * loop.h)
+        d = np.ones_like(z) if loop.master == "gauss-seidel" else 1.0 / z
+        return LoopResponse(freq_hz, P, Gy, Gu, d)
+    return response
 
 
 def refine_grid(freq_hz: np.ndarray, curve: np.ndarray, worst: int = 6, points: int = 40) -> np.ndarray:

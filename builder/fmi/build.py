@@ -23,7 +23,7 @@ from ..control.design import (ControllerDesign, design_controller, plot_margins,
 from ..control.report import design_report, failed_checks, report_summary
 from ..control.sampled import plot_stability_map
 from ..errors import SmartwingError
-from .content import content_guid, fmu_data, loop_condition
+from .content import content_guid, fmu_data, loop_condition, served_steps
 from .interface import CONTROLLER_FILE, CONTROLLER_NAME, PLANT_FILE, PLANT_NAME, SSP_FILE, sensor_port
 from .package import build_fmu, build_native_fmu, interface_markdown, write_ssp
 from .publish import OutputError, _publish, _stage_dir
@@ -98,11 +98,29 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     model = step("finite elements, aerodynamics, trim, deformed structure", lambda: build_aeroelastic(cfg))
     des = step("modal reduction (every mode below 5 kHz for the truth plants) and RSS-LQR design",
                lambda: design_controller(cfg, model, progress=lambda msg: progress(f"           {msg}"), ladder=True))
-    rep = step("design report (truth-plant ladder, disk margins)", lambda: design_report(cfg, model, des))
-    _refuse_failed_design(cfg, des, rep, allow_failed_checks)
-    data = fmu_data(cfg, model, des)
-    served = step("the loop over the served steps, both timing classes",
-                  lambda: served_steps_map(cfg, des, tuple(float(v) for v in data.controller["step_range"])))
+    # the served-steps map (its own threads, builder.control.threads) runs beside the design
+    # report, whose checks leave a core idle much of the time: the two share nothing but the
+    # largest truth plant's modal hold (computed once, under its lock) and each evaluation is
+    # single-threaded and deterministic, so the results are the bytes of one after the other.
+    # The report's refusal stops the map (cancel) and the build raises as before.
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+    steps = tuple(float(v) for v in served_steps(des, cfg.fmu.step_range))
+    cancel = threading.Event()
+    with ThreadPoolExecutor(1) as beside:
+        served_future = beside.submit(served_steps_map, cfg, des, steps, cancel=cancel)
+        try:
+            rep = step("design report (truth-plant ladder, disk margins)", lambda: design_report(cfg, model, des))
+            _refuse_failed_design(cfg, des, rep, allow_failed_checks)
+            data = fmu_data(cfg, model, des)
+            # the report's two plots need nothing of the map: drawn while it runs (they would
+            # otherwise run after it, beside the compilers, on one core)
+            _report_plots(cfg, des, rep, out)
+            # the phase is what is left of the map once the report and its plots are done
+            served = step("the loop over the served steps, both timing classes", served_future.result)
+        except BaseException:
+            cancel.set()
+            raise
     if not served["stable"] and not allow_failed_checks:
         bad = [(m, h, r) for m, rs in served["spectral_radius"].items() for h, r in zip(served["grid_s"], rs)
                if r >= 1.0]
@@ -118,13 +136,6 @@ def _build_into(cfg: WingConfig, out: Path, progress, backend: str, compiler, cr
     def stability_plot():
         plot_stability_map(des.stability, cfg.fmu.step_size, out / "stability_map.png",
                            f"{cfg.name}: sampled closed loop against the step", served)
-        if rep.get("noise_tradeoff"):
-            plot_noise_tradeoff(rep["noise_tradeoff"], out / "noise_tradeoff.png",
-                                f"{cfg.name}: sensor noise against mode decay, h = {cfg.fmu.step_size * 1e3:g} ms")
-        rob = robustness(cfg, des)
-        if rob:
-            plot_margins(rob, out / "margins.png", f"{cfg.name}: disk margins on the {rob['largest_plant_modes']}-mode "
-                                                     f"truth plant, h = {cfg.fmu.step_size * 1e3:g} ms")
     if backend == "native":
         make = lambda kind, ident, arrays, table, file: build_native_fmu(
             kind, ident, arrays, table, guid[kind], descriptions[kind], cfg, out / file, compiler, cross)
@@ -274,6 +285,17 @@ def _other_ordering(loop) -> dict:
     other = "jacobi" if loop.master == "gauss-seidel" else "gauss-seidel"
     rho = loop.spectral_radius_under(other)
     return {"master": other, "spectral_radius": rho, "stable": rho < 1.0}
+
+
+def _report_plots(cfg: WingConfig, des: ControllerDesign, rep: dict, out: Path) -> None:
+    """noise_tradeoff.png and margins.png of the design report (when it has them), in out."""
+    if rep.get("noise_tradeoff"):
+        plot_noise_tradeoff(rep["noise_tradeoff"], out / "noise_tradeoff.png",
+                            f"{cfg.name}: sensor noise against mode decay, h = {cfg.fmu.step_size * 1e3:g} ms")
+    rob = robustness(cfg, des)
+    if rob:
+        plot_margins(rob, out / "margins.png", f"{cfg.name}: disk margins on the {rob['largest_plant_modes']}-mode "
+                                                 f"truth plant, h = {cfg.fmu.step_size * 1e3:g} ms")
 
 
 def _refuse_failed_design(cfg: WingConfig, des: ControllerDesign, rep: dict, allow_failed_checks: bool) -> None:

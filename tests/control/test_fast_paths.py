@@ -178,6 +178,14 @@ def test_served_steps_map_is_the_same_on_one_thread_or_two(monkeypatch):
         monkeypatch.setenv(THREADS_ENV, n)
         out[n] = served_steps_map(cfg, des, (5e-4, 1e-2))
     assert out["1"] == out["2"]
+    # the build runs the map beside the design report and stops it when the report refuses
+    # the design: with the event set no point is evaluated
+    import threading
+    from builder.control.design import ServedMapCancelled
+    stop = threading.Event()
+    stop.set()
+    with pytest.raises(ServedMapCancelled):
+        served_steps_map(cfg, des, (5e-4, 1e-2), cancel=stop)
     monkeypatch.setenv(THREADS_ENV, "2")
     mats = [np.random.default_rng(i).standard_normal((60, 60)) for i in range(5)]
     got = map_checks(np.linalg.eigvals, mats)
@@ -212,3 +220,114 @@ def test_controller_response_equals_the_direct_solves(spread):
     for a, b in zip(ref, got):
         scale = np.abs(a).max(axis=(1, 2), keepdims=True)
         assert np.all(np.abs(b - a) <= 1e-10 * scale)
+
+
+@pytest.mark.parametrize("spread", [0.0, 4.5])
+def test_plant_response_from_the_modal_hold_equals_the_resolvent(spread):
+    """builder.control.margins.plant_response takes the plant's eigendecomposition from the
+    modal hold (the balanced A's, shared with the served-steps map and the ladder): the
+    response equals C (zI - Phi)^-1 Gamma + D/z with Phi, Gamma from expm, 1e-10 relative to
+    its largest entry, also over states scaled by 10^(+-spread) as the sensors' low-passes
+    scale the plant (measured on the default wing's 799-state truth plant: 1e-10 with the
+    hold, 3e-8 with np.linalg.eig of the unbalanced A that it replaces)."""
+    from builder.control.margins import plant_response
+    rng = np.random.default_rng(7)
+    n, m, ns, h = 30, 2, 3, 1e-3
+    A = rng.standard_normal((n, n)) * 50.0
+    A -= (np.abs(np.linalg.eigvals(A).real).max() + 5.0) * np.eye(n)
+    s = 10.0 ** np.linspace(-spread, spread, n)
+    A, B = A * s[:, None] / s[None, :], rng.standard_normal((n, m)) * s[:, None]
+    C, D = rng.standard_normal((ns, n)) / s[None, :], rng.standard_normal((ns, m))
+    f = np.array([0.1, 3.0, 40.0, 200.0, 450.0])
+    got = plant_response(A, B, C, D, h, f)
+    Phi, Gam = sampled.zoh(A, B, h)
+    z = np.exp(2j * np.pi * f * h)
+    ref = np.stack([C @ np.linalg.solve(zk * np.eye(n) - Phi, Gam) + D / zk for zk in z])
+    assert np.abs(got - ref).max() <= 1e-10 * np.abs(ref).max()
+
+
+def _run_loop_step_by_step(plant, sensors, est, loop, design, x0, steps, noise):
+    """run_loop as it was written before its one-matrix form: the FMUs' recursion step by step."""
+    system = estimator.plant_system(plant, sensors, est)
+    m, ns = system.B.shape[1], system.C.shape[0]
+    Phip, Gam_all = sampled.zoh(system.A, np.hstack([system.B, system.B_noise]), loop.h)
+    Gamp, Gamw = Gam_all[:, :m], Gam_all[:, m:]
+    Cp, Dp, Dw, off = system.C, system.D, system.D_noise, system.offset
+    Kc = estimator.estimator_gain(loop, design.n_modes, est.n_modes, est.n_states)
+    nb = system.n_base
+    xs, u, xe, ys = np.empty((steps + 1, nb)), np.empty((steps, m)), np.empty((steps, est.n_states)), np.empty((steps, ns))
+    x = estimator.start_state(system, np.asarray(x0, dtype=float))
+    xs[0] = x[:nb]
+    held = prev = np.zeros(m)
+    w_held = np.zeros(ns)
+    xi = None
+    for k in range(steps):
+        y = Cp @ x + Dp @ held + Dw @ w_held + off
+        xp = est.J @ (y - off - est.D @ held) if xi is None else est.Phi @ xi + est.Gamma @ held
+        xi = xp + est.L @ (y - off - est.C @ xp - est.D @ held)
+        c = -Kc @ xi - loop.K_u @ prev
+        u[k] = c if loop.master == "gauss-seidel" else prev
+        xe[k], ys[k] = xi, y
+        w_held = noise[k] if noise is not None else np.zeros(ns)
+        x = Phip @ x + Gamp @ u[k] + Gamw @ w_held
+        xs[k + 1] = x[:nb]
+        held, prev = u[k], c
+    return {"x": xs, "u": u, "estimate": xe, "y": ys}
+
+
+def test_run_loop_equals_the_step_by_step_recursion():
+    """estimator.run_loop (every step after the first one product with the loop's matrix)
+    against the recursion written step by step as the FMUs compute it, both timing classes,
+    with and without sensor noise: 1e-10 relative to each record's largest entry (measured on
+    the paper mesh: x, u, y 4e-15; the estimate 1.3e-12, its sensors' low-pass states scaled
+    some 1e9 against the modes, so that its largest entry carries the others' round-off; the
+    default wing 3e-14 over 1500 steps)."""
+    from builder import config
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.control.design import design_controller, estimator_at, loop_for
+    cfg = config.load_paper_mesh()
+    des = design_controller(cfg, build_aeroelastic(cfg))
+    h = cfg.fmu.step_size
+    est = estimator_at(cfg, des, h)
+    x0 = np.zeros(1 + 2 * des.truth_plant.n_modes)
+    x0[0], x0[1:3] = -des.reduced.roll_rate, 1e-5
+    noise = np.random.default_rng(3).standard_normal((400, len(des.sensors.specs))) * des.sensors.noise_std(h)
+    for master in ("gauss-seidel", "jacobi"):
+        loop = loop_for(cfg, des, h, master, est)[0]
+        for w in (None, noise):
+            got = estimator.run_loop(des.truth_plant, des.sensors, est, loop, des.reduced, x0, 400, w)
+            ref = _run_loop_step_by_step(des.truth_plant, des.sensors, est, loop, des.reduced, x0, 400, w)
+            for k in ref:
+                assert got[k].shape == ref[k].shape
+                assert np.abs(got[k] - ref[k]).max() <= 1e-10 * np.abs(ref[k]).max(), (master, w is None, k)
+
+
+def test_refined_margins_lie_between_the_grid_points_and_converge(monkeypatch):
+    """margins.refine_peaks: each disk margin's worst point located between the frequency
+    grid's points.  The refined margin is never above the grid's (the largest |S - 1/2|
+    seen, grid included), its frequency is the one more levels give to 1e-6 relative and
+    the margin to 1e-12 (measured on the default wing: 5e-8 and 1e-13; where the maximum lies
+    is known only to about sqrt(eps) relative, the curve being flat there), and every margin
+    still comes from the loop: a loop made worse (the gain doubled) has smaller margins."""
+    from builder import config
+    from builder.aero.aeroelastic import build_aeroelastic
+    from builder.control import margins
+    from builder.control.design import design_controller, estimator_at, loop_for
+    cfg = config.load_paper_mesh()
+    des = design_controller(cfg, build_aeroelastic(cfg))
+    h = cfg.fmu.step_size
+    est = estimator_at(cfg, des, h)
+    loop = loop_for(cfg, des, h, "jacobi", est)[0]
+    refine = margins.refine_peaks
+
+    def run(levels):
+        monkeypatch.setattr(margins, "refine_peaks", lambda r, m, f, g: refine(r, m, f, g, levels=levels))
+        return estimator.truth_margins(des.truth_plant, des.sensors, est, loop, des.reduced)["margins"]
+    grid, fine, finer = run(0), run(margins.PEAK_LEVELS), run(margins.PEAK_LEVELS + 6)
+    for k in grid:
+        assert fine[k]["alpha"] <= grid[k]["alpha"]
+        assert fine[k]["alpha"] == pytest.approx(finer[k]["alpha"], rel=1e-12, abs=0)
+        assert fine[k]["frequency_Hz"] == pytest.approx(finer[k]["frequency_Hz"], rel=1e-6, abs=0)
+    from dataclasses import replace
+    worse = estimator.truth_margins(des.truth_plant, des.sensors, est, replace(loop, K_x=2 * loop.K_x), des.reduced)
+    assert worse["margins"]["all_electrodes"]["alpha"] < fine["all_electrodes"]["alpha"]
