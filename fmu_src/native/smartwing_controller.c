@@ -796,7 +796,7 @@ static void note(smw_model *m, double *values, int level, unsigned bit, char *er
 {
     unsigned warned = (unsigned)m->state[R_WARNED];
     char line[SMW_MSG_LEN], tail[SMW_MSG_LEN];
-    int room;
+    size_t room, keep, tail_len;
     const int changed = level > values[m->vr_health];
     if (changed) values[m->vr_health] = level;
     m->state[R_BLAME] = -1.0;                    /* the window's verdict re-sets it (window_verdict) */
@@ -807,8 +807,13 @@ static void note(smw_model *m, double *values, int level, unsigned bit, char *er
     snprintf(tail, sizeof tail, "; likely causes: the sensor or voltage connections are wired wrong, the master "
              "ordering is not a fixed-step one this controller knows, the plant is not the truth plant this controller "
              "was built with, or a sensor has failed (health = %d)", (int)values[m->vr_health]);
-    room = (int)(sizeof line - 1 - strlen(tail));
-    snprintf(line, sizeof line, "%.*s%s", room > 0 ? room : 0, msg, tail);
+    /* assembled by hand: snprintf's "%.*s%s" into line is the same cut, but gcc -O3
+       -Wformat-truncation (an error with -Werror) flags a truncation that is the intent */
+    tail_len = strlen(tail);                     /* < sizeof line: snprintf cut it so */
+    room = sizeof line - 1 - tail_len;
+    keep = strlen(msg) < room ? strlen(msg) : room;
+    memcpy(line, msg, keep);
+    memcpy(line + keep, tail, tail_len + 1);
     add_note(err, len, 'W', line);
 }
 
