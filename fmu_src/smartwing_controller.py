@@ -95,6 +95,13 @@ class SmartwingController(_common.TableSlave):
     ISOLATE_WINDOWS = 2            # consecutive windows with the same one candidate: isolated
     MAX_DROPPED = 1                # sensors the controller drops (one fault tolerated; a second is flagged)
     PERSIST_STEPS = 3              # consecutive steps the per-step test names the same sensor: isolated
+    # the growth test (docs/model.md "Health", "A slowly diverging loop"; the native runtime derives
+    # each): half-window ratios running, the slowest growth worth flagging [1/s] (ln 2 / 0.5 s), the
+    # noise's bound on a ratio over GROWTH_RUN half-windows, the NIS a sensor and step judged from
+    GROWTH_RUN = 4
+    GROWTH_SIGMA = 1.386294361
+    GROWTH_TOTAL = 5.5
+    GROWTH_FLOOR = 1e-6
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -214,6 +221,9 @@ class SmartwingController(_common.TableSlave):
         self.snap = np.zeros(self.nx)  # the prior of the run's first suspect step
         self.susbuf = np.zeros((self.PERSIST_STEPS, self.m_ix.size + self.V_ix.size))   # y - offset (- D dV), dV
         self.tprev = np.zeros(self.m_ix.size)      # the last step's w-test t_j
+        # the growth test: the half-window's NIS sum, its steps, the ratios running, the last
+        # GROWTH_RUN + 1 half-window means, the half-window's sums of w_j^2 / (S^-1)_jj (growth in C)
+        self.grow = np.zeros(3 + self.GROWTH_RUN + 1 + self.m_ix.size)
         self.restarted = False
         self.xhat = np.zeros(self.nx)
         self.first = np.array(1.0)
@@ -526,6 +536,8 @@ class SmartwingController(_common.TableSlave):
         self.wsum = np.zeros(self.m_ix.size)
         self.psum = np.zeros(self.pair_i.size)
         self.pcand = [0, 0]
+        self.grow[:3] = 0.0            # the growth test restarts too
+        self.grow[4 + self.GROWTH_RUN:] = 0.0
         self.log(f"{self.instance_name}: t = {t:g} s: sensor {name} isolated as faulty ({why}): dropped from the "
                  f"estimator, the filter re-designed on the other {self._active()} sensors; the loop flies on them "
                  f"(health = {int(self.values[self.health_ix])})", Fmi2Status.warning)
@@ -570,6 +582,44 @@ class SmartwingController(_common.TableSlave):
                    f"their variance along their difference over {nwin} steps (one sensor's at most "
                    f"{single / nwin:.3g}, the others' {rest:.3g}, limit {lim[0]:g}): connections swapped?")
 
+    def _growth(self, nis_k, t_j):
+        """The growth test of this step (growth in C): the step's NIS and w-tests t_j added to the
+        half-window's sums; at the half-window's end the others' NIS a sensor and step (the sensor of
+        the largest w-test left out) judged against the last half-windows'."""
+        na = self._active()
+        if self.restarted or na < 2:
+            return
+        g, K = self.grow, self.GROWTH_RUN
+        hs = g[4 + K:]
+        n_win = max(1, int(round(float(self.data["health_window"][0]) / self.h_run)))
+        n_half = max(1, n_win // 2)
+        g[0] += nis_k
+        g[1] += 1.0
+        hs += t_j
+        if g[1] < n_half:
+            return
+        act = [j for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1)]
+        best = act[0]
+        for j in act:
+            if hs[j] > hs[best]:
+                best = j
+        mean = (g[0] - hs[best]) / (g[1] * (na - 1.0))
+        g[0] = g[1] = 0.0
+        hs[:] = 0.0
+        g[3:3 + K] = g[4:4 + K].copy()
+        g[3 + K] = mean
+        x = g[3:4 + K]
+        each = math.exp(2.0 * self.GROWTH_SIGMA * n_half * self.h_run)
+        if self.steps + 1 <= n_win or not (x[K - 1] >= self.GROWTH_FLOOR and mean >= each * x[K - 1]):
+            g[2] = 0.0
+            return
+        g[2] += 1.0
+        if g[2] >= K and mean >= self.GROWTH_TOTAL * x[0]:
+            self._flag(1, "growth", f"t = {self.time:g} s: the innovations grew in each of the last {K} half-windows "
+                       f"of {n_half * self.h_run:g} s, each at least {each:.3g} times the one before, "
+                       f"{mean / x[0]:.3g} times in all (limit {self.GROWTH_TOTAL:g}; NIS {x[0]:.3g} -> {mean:.3g} "
+                       f"a sensor and step, sensor {self.table_names[best]}'s left out): the loop diverges")
+
     def _monitor(self, innov, S_inv, S_diag, sat):
         """The windowed checks of the module docstring."""
         nis_k = 0.0
@@ -603,6 +653,8 @@ class SmartwingController(_common.TableSlave):
                    f"of it moved by {float(self.moved[j]):.3g}, its noise std at a sample {float(sd[j]):.3g}: frozen")
             if not self._isolate(j, why):
                 self._flag(1, "frozen", f"sensor {self.table_names[j]}: {why}")
+        if innov is not None and S_inv is not None and S_diag is not None:
+            self._growth(nis_k, wv * wv * S_diag)
         w = self.window
         if not self.restarted:         # a window restarted by a drop at this step starts after it
             w[0] += nis_k
@@ -690,7 +742,8 @@ class SmartwingController(_common.TableSlave):
                                 self.votes["gauss-seidel"], self.votes["jacobi"], self.unmatched, *self.window,
                                 self.nis_last, self.steps, self.still, self.drop, *self.cand, *self.sus, self.blame, *self.pcand],
                                self.prev[0], self.prev[1], self.last_held, self.last_m, self.repeats, self.innov0,
-                               self.moved, self.wsum, self.snap, self.susbuf.ravel(), self.tprev, self.psum])
+                               self.moved, self.wsum, self.snap, self.susbuf.ravel(), self.tprev, self.psum,
+                               self.grow])
 
     @run_state.setter
     def run_state(self, x):
@@ -725,3 +778,5 @@ class SmartwingController(_common.TableSlave):
         self.tprev = x[o:o + nm].copy()
         o += nm
         self.psum = x[o:o + self.psum.size].copy()
+        o += self.psum.size
+        self.grow = x[o:o + self.grow.size].copy()

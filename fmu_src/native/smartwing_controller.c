@@ -58,7 +58,9 @@
  * design mode is unobservable (drop_blind, from the build) is health 2.  The drop revokes the
  * window's verdict where that sensor alone explained it (revoke(): health 2 -> 1).  The pair
  * test (pair_window) flags two sensors whose innovations are opposite, as of swapped
- * connections: health 1 naming both, nothing dropped.
+ * connections: health 1 naming both, nothing dropped.  The growth test (growth) flags a loop
+ * that diverges slowly: the NIS of the innovation window's halves rising GROWTH_RUN times
+ * running, by more than the configured noise gives (health 1).
  *
  * Data (resources/smartwing_data.bin; every entry with its shape and meaning in
  * builder/fmi/interface.py, MODEL_DATA["controller"]): the design-step gains T, K1, K2, K3
@@ -116,6 +118,30 @@ enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_
 #define MAX_DROPPED 1            /* sensors the controller drops (one fault tolerated; a second is flagged) */
 #define PERSIST_STEPS 3          /* consecutive steps the per-step test names the same sensor: isolated */
 #define NPAIRS(nm) ((nm) * ((nm) - 1) / 2)   /* the sensor pairs (i < j) of the pair test */
+/* The growth test (docs/model.md "Health", "A slowly diverging loop"): the mean NIS a sensor and step
+   over each half of the innovation window (T = health_window / 2) of the sensors but the one of the
+   largest w-test over it, x_i.  A sound loop's x_i are
+   stationary (noise) or decaying (a kick, a command step, the filter settling on a new misfit
+   level); a loop diverging at sigma [1/s] gives x_i+1 / x_i = exp(2 sigma T).  Flagged (health 1):
+   GROWTH_RUN ratios x_i / x_i-1 running, each at least exp(2 GROWTH_SIGMA T) with x_i-1 at least
+   GROWTH_FLOOR, and x_i / x_i-GROWTH_RUN above GROWTH_TOTAL. */
+#define GROWTH_RUN 4             /* consecutive half-window ratios: under a stationary sequence the
+                                    chance of GROWTH_RUN + 1 means rising, whatever their law, is
+                                    1 / (GROWTH_RUN + 1)! = 1/120 */
+#define GROWTH_SIGMA 1.386294361 /* the slowest growth worth flagging [1/s]: an innovation whose
+                                    amplitude doubles within the 0.5 s detection target (ln 2 / 0.5) */
+#define GROWTH_TOTAL 5.5         /* x_i / x_i-GROWTH_RUN of the noise: ln x_i has the variance 2 / nu
+                                    of a chi-square of nu = 2 B T n degrees of freedom (B 31 Hz: the
+                                    noise bandwidth of the sensors' 30 Hz 4th-order Butterworth
+                                    low-pass; T 0.05 s, n = 10 of the 11 sensors: nu = 31; measured 47
+                                    on the nominal noisy roll), so ln of the ratio of two has std
+                                    2 / sqrt(nu) = 0.36; exp(4.75 x 0.36): a one-sided 1e-6 a
+                                    half-window (1e-3 in a 60 s run of 1200 half-windows), before the
+                                    1/120 of the rising run */
+#define GROWTH_FLOOR 1e-6        /* NIS a sensor and step below which nothing is judged: four decades
+                                    below that of the configured noise (0.006-0.05 at 1 ms), twenty
+                                    above double round-off ((1e-16 y)^2 / R): a noise-free loop's
+                                    round-off is not a growth */
 
 struct smw_model {
     size_t ne, nm, nx, nd, nz;
@@ -321,7 +347,8 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->S_inv = zeros(m, nm * nm);
     m->V_new = zeros(m, ne), m->xp = zeros(m, nx), m->xi = zeros(m, nx), m->innov = zeros(m, nm);
     m->du = zeros(m, ne), m->sv = zeros(m, nm);
-    m->state = zeros(m, R_HEAD + 3 * ne + 6 * nm + 2 * nx + PERSIST_STEPS * (nm + ne) + NPAIRS(nm));
+    m->state = zeros(m, R_HEAD + 3 * ne + 6 * nm + 2 * nx + PERSIST_STEPS * (nm + ne) + NPAIRS(nm) + 3 +
+                        GROWTH_RUN + 1 + nm);             /* STATE_SIZE(m) */
     m->w = zeros(m, nm), m->Sdiag = zeros(m, nm);
     m->sensor_name = (const char **)a->calloc_fn(nm, sizeof(char *));
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
@@ -750,8 +777,11 @@ static int clip(double *v, double limit)
 #define SUSBUF(m) (SNAP(m) + (m)->nx)               /* the suspect steps' y - offset (- D dV) and dV (nm + ne each) */
 #define TPREV(m) (SUSBUF(m) + PERSIST_STEPS * ((m)->nm + (m)->ne))   /* the last step's w-test t_j (nm) */
 #define PSUM(m) (TPREV(m) + (m)->nm)                /* the window's sums of the pair test's t_ij (NPAIRS) */
+#define GROW(m) (PSUM(m) + NPAIRS((m)->nm))         /* the growth test: the half-window's NIS sum, its steps, the
+                                                       ratios running, the last GROWTH_RUN + 1 means, the
+                                                       half-window's sums of w_j^2 / (S^-1)_jj (nm) */
 #define STATE_SIZE(m) (R_HEAD + 3 * (m)->ne + 6 * (m)->nm + 2 * (m)->nx + PERSIST_STEPS * ((m)->nm + (m)->ne) + \
-                       NPAIRS((m)->nm))
+                       NPAIRS((m)->nm) + 3 + GROWTH_RUN + 1 + (m)->nm)
 
 void smw_model_start(smw_model *m, double *values)
 {
@@ -952,6 +982,8 @@ static int isolate(smw_model *m, double *values, size_t j, double t, double h, c
     for (n = 0; n < m->nm; n++) WSUM(m)[n] = 0.0;
     for (n = 0; n < NPAIRS(m->nm); n++) PSUM(m)[n] = 0.0;
     m->state[R_PCAND] = m->state[R_PCANDN] = 0.0;
+    GROW(m)[0] = GROW(m)[1] = GROW(m)[2] = 0.0;                   /* the growth test restarts too */
+    for (n = 0; n < m->nm; n++) GROW(m)[4 + GROWTH_RUN + n] = 0.0;
     m->restarted = 1;
     n = n_active(m);
     snprintf(msg, sizeof msg, "t = %g s: sensor %s isolated as faulty (%s): dropped from the estimator, the filter "
@@ -1113,6 +1145,48 @@ int smw_model_step(smw_model *m, double *values, double t, double h, char *err, 
     const int rc = step(m, values, t, h, err, len);
     if (rc == 0) m->state[R_STEPS] += 1.0;          /* doSteps committed: what sample_index is matched to */
     return rc;
+}
+
+/* The growth test of this step (GROWTH_RUN): the step's NIS and w-tests added to the half-window's
+   sums; at the half-window's end the others' NIS a sensor and step, the sensor of the largest w-test
+   left out (a misfit one sensor explains is a sensor fault, the isolation tests' to name: what grows
+   here is a loop's divergence, which shows in every sensor that sees the mode), judged against the
+   last half-windows'.  Not in the first window (the filter's settling), nor on a step that restarted
+   the window (a drop).  Needs 2 active sensors. */
+static void growth(smw_model *m, double *values, double nis, double t, double h, char *err, size_t len)
+{
+    double *g = GROW(m), *x = g + 3, *hs = g + 4 + GROWTH_RUN, mean, each;
+    const double n_win = fmax(1.0, floor(m->health_window[0] / h + 0.5)), n_half = fmax(1.0, floor(0.5 * n_win));
+    const double na = (double)n_active(m);
+    char msg[SMW_MSG_LEN];
+    size_t j, best = m->nm;
+    int i;
+    if (m->restarted || na < 2.0) return;
+    g[0] += nis;
+    g[1] += 1.0;
+    for (j = 0; j < m->nm; j++) hs[j] += m->w[j] * m->w[j] * m->Sdiag[j];
+    if (g[1] < n_half) return;
+    for (j = 0; j < m->nm; j++)
+        if (!is_dropped(m, j) && (best == m->nm || hs[j] > hs[best])) best = j;
+    mean = (g[0] - (best < m->nm ? hs[best] : 0.0)) / (g[1] * (na - 1.0));
+    g[0] = g[1] = 0.0;
+    for (j = 0; j < m->nm; j++) hs[j] = 0.0;
+    for (i = 0; i < GROWTH_RUN; i++) x[i] = x[i + 1];
+    x[GROWTH_RUN] = mean;
+    each = exp(2.0 * GROWTH_SIGMA * n_half * h);
+    if (m->state[R_STEPS] + 1.0 <= n_win ||
+        !(x[GROWTH_RUN - 1] >= GROWTH_FLOOR && mean >= each * x[GROWTH_RUN - 1])) {
+        g[2] = 0.0;
+        return;
+    }
+    g[2] += 1.0;
+    if (g[2] >= GROWTH_RUN && mean >= GROWTH_TOTAL * x[0]) {
+        snprintf(msg, sizeof msg, "t = %g s: the innovations grew in each of the last %d half-windows of %g s, each "
+                 "at least %.3g times the one before, %.3g times in all (limit %g; NIS %.3g -> %.3g a sensor and "
+                 "step, sensor %s's left out): the loop diverges", t + h, GROWTH_RUN, n_half * h, each, mean / x[0],
+                 GROWTH_TOTAL, x[0], mean, m->sensor_name[best]);
+        note(m, values, 1, 4096u, err, len, msg);
+    }
 }
 
 static int step(smw_model *m, double *values, double t, double h, char *err, size_t len)
@@ -1318,6 +1392,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
             }
         }
     }
+    if (m->kalman && nx > 0) growth(m, values, nis, t, h, err, len);
     if (!m->restarted) {                     /* a window restarted by a drop at this step starts after it */
         m->state[R_NIS] += nis;
         m->state[R_NWIN] += 1.0;

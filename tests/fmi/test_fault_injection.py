@@ -124,8 +124,12 @@ def test_a_held_condition_needs_no_alarm(key, master):
 
 
 @pytest.mark.xfail(strict=True, reason="measured (seed 33): altitude -1 km is not held (spectral radius 1.0068 at "
-                   "1 ms) but diverges slowly: health 1 at 1.099 s (Gauss-Seidel), 0.999 s (Jacobi); kicked 0.1 s "
-                   "after the fault it is flagged at 0.499 s (test_fault_raises_health_within_half_a_second)")
+                   "1 ms) but diverges slowly: health 1 at 0.699 s in both classes, by the growth test (the others' "
+                   "half-window NIS rising 4 times running, 5.7 / 7.05 times in all, limit 5.5: Gauss-Seidel / "
+                   "Jacobi; 1.099 / 0.999 s before it, by the window's mean); at 0.5 s that NIS (0.0103 over "
+                   "3.45-3.5 s) is inside the noise's own spread on the sound wing (0.0047-0.0107 over 0.2-3 s); "
+                   "kicked 0.1 s after the fault it is flagged at 0.499 s "
+                   "(test_fault_raises_health_within_half_a_second)")
 @pytest.mark.parametrize("key, master", [("altitude_minus_1km", "gauss-seidel"), ("altitude_minus_1km", "jacobi")])
 def test_one_km_below_the_design_point_is_flagged_within_half_a_second(key, master):
     _assert_health_flagged(measure(FMUS, _case(key, master)))
@@ -133,23 +137,25 @@ def test_one_km_below_the_design_point_is_flagged_within_half_a_second(key, mast
 
 @pytest.mark.parametrize("master", ["gauss-seidel", "jacobi"])
 def test_a_sign_flipped_accelerometer_is_flagged_within_half_a_second(master):
-    """Measured (seed 33): the accelerometer's sign flipped in the steady hold is isolated by the
+    """Measured (seed 33): the accelerometer's sign flipped in the steady hold is flagged at 0.099 s
+    in both classes by the growth test (the loop through the estimate diverges: the other sensors'
+    half-window NIS 7.0 times in 4 half-windows, "the loop diverges"), then isolated by the
     window test at 0.499 s in both classes (its w-test 15.9 / 25.4 times its variance over the
     window 3.4-3.5 s, the other sensors' NIS 1.19 / 1.77, limit 4: Gauss-Seidel / Jacobi), health
     1 naming acc_le_tip_r, and the wing flies on (the roll within 0.2 / 0.26 % over the last
-    0.5 s).  Before: health 1 at 0.599 s (the innovations 8.5 times their variance), 0.1 s late,
+    0.5 s).  Before (the window test alone): health 1 at 0.599 s (the innovations 8.5 times their variance), 0.1 s late,
     because the window test asked for exactly one sensor above the limit with the others within
     it, and in 3.4-3.5 s the neighbouring trailing-edge tip accelerometer's w-test (7.3, its w
     coupled to the faulty one's through S^-1) passed too, which reset the candidate's run of
     windows; it now takes the largest w-test (Baarda's data snooping, as the per-step test).
     The window's edges are not the cause: a growing misfit crosses the limit where it does, and
-    the window mean of 3.4-3.5 s (2.5) is below 4.  Other noise seeds (1-5, Gauss-Seidel):
+    the window mean of 3.4-3.5 s (2.5) is below 4.  Other noise seeds (1-5, Gauss-Seidel; before the growth test):
     0.699 s, 0.2 s late (isolated in 3 of them; in seeds 1 and 4 health 1 from the pair test,
     which names the tip pair: the flip's misfit and its neighbour's opposite share fit it
     better than the one sensor; 0.799 s before the pair test)."""
     row = measure(FMUS, _case("acc_sign", master))
     _assert_health_flagged(row)
-    assert "acc_le_tip_r isolated" in row["messages"][0], row["messages"]
+    assert any("acc_le_tip_r isolated" in m for m in row["messages"]), row["messages"]
 
 
 def test_mach_at_the_envelope_edge_is_held_or_flagged():
