@@ -80,8 +80,9 @@ SIGN_XFAIL = pytest.mark.xfail(strict=True, reason="measured (seed 33): at 0.5 m
                    "sensors as a plant that has left its model does; in the one window where one sensor explains it "
                    "(3.4-3.5 s) the two tip accelerometers' w-tests are alike (4.78 the trailing edge's, 4.73 the "
                    "faulty leading edge's: at 0.5 ms their w are nearly collinear) and in the next the others' NIS is "
-                   "15 (limit 4): health 1 and 2 at 0.5995 s, the estimate out of range (refused) at 1.777 / 1.661 s "
-                   "(Gauss-Seidel / Jacobi); isolated at 1 ms (0.499 s), 5 ms (0.395-0.495 s) and 10 ms "
+                   "15 (limit 4): health 1 at 0.2495 / 0.3995 s (the growth test: the loop through the estimate "
+                   "diverges; 0.5995 s before it), 2 at 0.5995 s, the estimate out of range (refused) at 1.777 / "
+                   "1.661 s (Gauss-Seidel / Jacobi); isolated at 1 ms (0.499 s), 5 ms (0.395-0.495 s) and 10 ms "
                    "(0.29-0.33 s)")
 
 
