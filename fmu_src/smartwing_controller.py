@@ -42,7 +42,8 @@ estimate_bound returns fmi2Error (the loop has failed; going on would integrate 
 a doStep refused for the host's timing raises health too (host_fault).  Fault isolation
 (the per-step and window w-tests, the drop of one sensor, the revocation of a window's
 verdict by the drop of the sensor that explained it, the pair test of two sensors'
-opposite innovations) as in the native runtime.
+opposite innovations) and the growth test of a slowly diverging loop (the NIS of the window's
+halves rising GROWTH_RUN times running) as in the native runtime.
 
 Data: resources/controller.npz (the arrays of builder.fmi.interface.MODEL_DATA
 ["controller"] without the value references) and resources/variables.json.  Runtime:
