@@ -62,6 +62,7 @@ import numpy as np
 
 from ..config import ORDERINGS
 from ..errors import SmartwingError
+from .cosim_fast import fast_loop
 from .interface import CONTROLLER_FILE, PLANT_FILE
 
 
@@ -415,10 +416,9 @@ def cosimulate(fmu_dir, stop_time: float = 4.0, step_size: float = 1e-3, roll_ra
         t0 = _time.perf_counter()
         try:
             if fast:
-                from .cosim_fast import fast_loop      # (it imports this module's checks)
                 try:
                     fast_loop(steps, step_size, plant, ctrl, vrs, n_link, Y, V, ip, bound, itip, master, noise_ops,
-                               flight_ops)
+                              flight_ops, check=_check, watch=_watch, tip_bound=DIVERGENCE_TIP_M)
                 finally:
                     np.take(Y, rec_ix, axis=1, out=data[:, :len(rec)])
                     data[:, len(rec):] = V

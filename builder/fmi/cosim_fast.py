@@ -11,8 +11,6 @@ import ctypes
 
 import numpy as np
 
-from .cosim import DIVERGENCE_TIP_M, _check, _watch
-
 
 _GET_SET2 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_size_t, ctypes.c_void_p)
 _DO_STEP2 = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int)
@@ -25,12 +23,16 @@ def _raw2(inst, name: str, proto):
 
 
 def fast_loop(steps, h, plant, ctrl, vrs, n_link, Y, V, ip, bound, itip, ordering, noise_ops=None,
-              flight_ops=None):
+              flight_ops=None, *, check, watch, tip_bound):
     """_loop for FMI 2.0 without an injector: the same calls in the same order, the plant's
     outputs read straight into row k of Y (steps + 1, len(order)) and the controller's
     inputs set from its front, the voltages read into and set from row k of V (the
     voltages held over step k; V[steps] = NaN): no copy, no allocation and no Python
-    call per step besides the six FMI calls (the status checked inline)."""
+    call per step besides the six FMI calls (the status checked inline).  check(status,
+    inst, call), watch(y_row, ip, itip, t, h, bound) and tip_bound [m] are cosim's status
+    check, divergence watch and tip-deflection bound, passed in so that this module does
+    not import the one that calls it."""
+    _check, _watch = check, watch
     pget, pset = _raw2(plant, "fmi2GetReal", _GET_SET2), _raw2(plant, "fmi2SetReal", _GET_SET2)
     cget, cset = _raw2(ctrl, "fmi2GetReal", _GET_SET2), _raw2(ctrl, "fmi2SetReal", _GET_SET2)
     pstep, cstep = _raw2(plant, "fmi2DoStep", _DO_STEP2), _raw2(ctrl, "fmi2DoStep", _DO_STEP2)
@@ -50,7 +52,7 @@ def fast_loop(steps, h, plant, ctrl, vrs, n_link, Y, V, ip, bound, itip, orderin
         if not -bound <= yv[r + ip] <= bound:
             _watch(Y[k], ip, itip, t, h, bound)
         for i in itip:
-            if not -DIVERGENCE_TIP_M <= yv[r + i] <= DIVERGENCE_TIP_M:
+            if not -tip_bound <= yv[r + i] <= tip_bound:
                 _watch(Y[k], ip, itip, t, h, bound)
 
     def step_plant(k, t):
@@ -89,7 +91,7 @@ def fast_loop(steps, h, plant, ctrl, vrs, n_link, Y, V, ip, bound, itip, orderin
         set_cin(0)
     if ordering == "gauss-seidel" and noise_ops is None and flight_ops is None:
         # the default, inline: record, controller, voltages, plant
-        T = DIVERGENCE_TIP_M
+        T = tip_bound
         for k in range(steps):
             t = k * h
             plant.t = ctrl.t = t

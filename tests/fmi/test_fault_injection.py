@@ -199,6 +199,21 @@ def test_an_identity_fault_leaves_the_run_unchanged():
     assert np.all(inj.health[:-1] == 0) and inj.refused == []
 
 
+@pytest.mark.parametrize("master", ["gauss-seidel", "gauss-seidel-plant-first", "jacobi", "omsimulator"])
+def test_the_fast_loop_is_the_generic_loop(master):
+    """cosimulate steps an FMI 2.0 run without an injector in builder.fmi.cosim_fast (rows of
+    preallocated arrays, raw FMI prototypes) and one with an injector in the generic loop:
+    with an identity injector both make the same FMI calls in the same order on the same
+    binaries in one process, so every recorded signal (all of them, with sensor noise and the
+    modes disturbed) is equal bit for bit, in each ordering."""
+    kw = dict(stop_time=0.3, step_size=1e-3, noise_seed=5, master=master,
+              plant_parameters={"chi_0[1]": 1e-5, "chi_0[2]": 1e-5})
+    fast = cosimulate(FMUS, **kw)
+    generic = cosimulate(FMUS, injector=Injector(Fault("gain", 0.01, "sensor_roll_rate", 1.0)), **kw)
+    assert fast.names == generic.names and len(fast.names) > 10
+    assert np.array_equal(fast.values, generic.values, equal_nan=True)
+
+
 def test_the_kick_is_added_to_the_voltage_the_plant_holds():
     """The kick adds its value to V[1] over its steps and nothing elsewhere."""
     kw = dict(stop_time=0.3, step_size=1e-3, record=("roll_rate",))
