@@ -32,7 +32,6 @@ def fast_loop(steps, h, plant, ctrl, vrs, n_link, Y, V, ip, bound, itip, orderin
     inst, call), watch(y_row, ip, itip, t, h, bound) and tip_bound [m] are cosim's status
     check, divergence watch and tip-deflection bound, passed in so that this module does
     not import the one that calls it."""
-    _check, _watch = check, watch
     pget, pset = _raw2(plant, "fmi2GetReal", _GET_SET2), _raw2(plant, "fmi2SetReal", _GET_SET2)
     cget, cset = _raw2(ctrl, "fmi2GetReal", _GET_SET2), _raw2(ctrl, "fmi2SetReal", _GET_SET2)
     pstep, cstep = _raw2(plant, "fmi2DoStep", _DO_STEP2), _raw2(ctrl, "fmi2DoStep", _DO_STEP2)
@@ -47,115 +46,82 @@ def fast_loop(steps, h, plant, ctrl, vrs, n_link, Y, V, ip, bound, itip, orderin
     def record(k, t):                           # the plant's outputs at t into Y[k], watched
         st = pget(pc, vr_y, ny, y0 + k * yb)
         if st > 1:
-            _check(st, plant, G)
+            check(st, plant, G)
         r = k * ny
         if not -bound <= yv[r + ip] <= bound:
-            _watch(Y[k], ip, itip, t, h, bound)
+            watch(Y[k], ip, itip, t, h, bound)
         for i in itip:
             if not -tip_bound <= yv[r + i] <= tip_bound:
-                _watch(Y[k], ip, itip, t, h, bound)
+                watch(Y[k], ip, itip, t, h, bound)
 
     def step_plant(k, t):
         if noise_ops is not None:
             noise_ops[1][:] = noise_ops[2][k + 1]
-            _check(noise_ops[0](), plant, S)
+            check(noise_ops[0](), plant, S)
         if flight_ops is not None:
             flight_ops[1][:] = flight_ops[2][k]
-            _check(flight_ops[0](), plant, S)
+            check(flight_ops[0](), plant, S)
         st = pstep(pc, t, h, 1)
         if st > 1:
-            _check(st, plant, D)
+            check(st, plant, D)
 
     def exchange_v(k):                          # the controller's voltages into V[k], set on the plant
         va = v0 + k * vb
         st = cget(cc, vr_cv, nv, va)
         if st > 1:
-            _check(st, ctrl, G)
+            check(st, ctrl, G)
         st = pset(pc, vr_pv, nv, va)
         if st > 1:
-            _check(st, plant, S)
+            check(st, plant, S)
 
     def set_cin(k):
         st = cset(cc, vr_cin, n_link, y0 + k * yb)
         if st > 1:
-            _check(st, ctrl, S)
+            check(st, ctrl, S)
 
     def ctrl_step(t):
         st = cstep(cc, t, h, 1)
         if st > 1:
-            _check(st, ctrl, D)
+            check(st, ctrl, D)
 
     if ordering in ("gauss-seidel-plant-first", "omsimulator"):
         record(0, 0.0)
         exchange_v(0)
         set_cin(0)
-    if ordering == "gauss-seidel" and noise_ops is None and flight_ops is None:
-        # the default, inline: record, controller, voltages, plant
-        T = tip_bound
-        for k in range(steps):
-            t = k * h
-            plant.t = ctrl.t = t
-            ya = y0 + k * yb
-            st = pget(pc, vr_y, ny, ya)
+    for k in range(steps):
+        t = k * h
+        plant.t = ctrl.t = t
+        if ordering == "gauss-seidel":
+            record(k, t)
+            set_cin(k)
+            ctrl_step(t)
+            exchange_v(k)
+            step_plant(k, t)
+        elif ordering == "jacobi":
+            record(k, t)
+            st = cget(cc, vr_cv, nv, v0 + k * vb)
             if st > 1:
-                _check(st, plant, G)
-            r = k * ny
-            if not -bound <= yv[r + ip] <= bound:
-                _watch(Y[k], ip, itip, t, h, bound)
-            for i in itip:
-                if not -T <= yv[r + i] <= T:
-                    _watch(Y[k], ip, itip, t, h, bound)
-            st = cset(cc, vr_cin, n_link, ya)
+                check(st, ctrl, G)
+            set_cin(k)
+            st = pset(pc, vr_pv, nv, v0 + k * vb)
             if st > 1:
-                _check(st, ctrl, S)
-            st = cstep(cc, t, h, 1)
-            if st > 1:
-                _check(st, ctrl, D)
-            va = v0 + k * vb
-            st = cget(cc, vr_cv, nv, va)
-            if st > 1:
-                _check(st, ctrl, G)
-            st = pset(pc, vr_pv, nv, va)
-            if st > 1:
-                _check(st, plant, S)
-            st = pstep(pc, t, h, 1)
-            if st > 1:
-                _check(st, plant, D)
-    else:
-        for k in range(steps):
-            t = k * h
-            plant.t = ctrl.t = t
-            if ordering == "gauss-seidel":
-                record(k, t)
-                set_cin(k)
-                ctrl_step(t)
-                exchange_v(k)
-                step_plant(k, t)
-            elif ordering == "jacobi":
-                record(k, t)
-                st = cget(cc, vr_cv, nv, v0 + k * vb)
-                if st > 1:
-                    _check(st, ctrl, G)
-                set_cin(k)
-                st = pset(pc, vr_pv, nv, v0 + k * vb)
-                if st > 1:
-                    _check(st, plant, S)
-                ctrl_step(t)
-                step_plant(k, t)
-            elif ordering == "gauss-seidel-plant-first":
-                step_plant(k, t)
-                plant.t = ctrl.t = t + h
-                record(k + 1, t + h)
-                set_cin(k + 1)
-                ctrl_step(t)
-                exchange_v(k + 1)
-            else:
-                ctrl_step(t)
-                step_plant(k, t)
-                plant.t = ctrl.t = t + h
-                exchange_v(k + 1)
-                record(k + 1, t + h)
-                set_cin(k + 1)
+                check(st, plant, S)
+            ctrl_step(t)
+            step_plant(k, t)
+        elif ordering == "gauss-seidel-plant-first":
+            step_plant(k, t)
+            plant.t = ctrl.t = t + h
+            record(k + 1, t + h)
+            set_cin(k + 1)
+            ctrl_step(t)
+            exchange_v(k + 1)
+        else:
+            ctrl_step(t)
+            step_plant(k, t)
+            plant.t = ctrl.t = t + h
+            exchange_v(k + 1)
+            record(k + 1, t + h)
+            set_cin(k + 1)
     if ordering in ("gauss-seidel", "jacobi"):
         plant.t = ctrl.t = steps * h
         record(steps, steps * h)
