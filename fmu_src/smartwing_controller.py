@@ -271,13 +271,17 @@ class SmartwingController(_common.TableSlave):
         self._flag(level, key, msg)
         self.blame = best + 1 if best is not None and before in (0, best + 1) else -1
 
-    def _window_best(self, skip=None):
-        """The active sensor with the largest w-test over the window, skip excepted (None: none)."""
+    def _largest_active(self, score, skip=None):
+        """The active sensor of the largest score, skip excepted (None: none); the first of equals."""
         best = None
         for j in range(self.m_ix.size):
-            if not (j < 32 and (self.drop >> j) & 1) and j != skip and (best is None or self.wsum[j] > self.wsum[best]):
+            if not (j < 32 and (self.drop >> j) & 1) and j != skip and (best is None or score[j] > score[best]):
                 best = j
         return best
+
+    def _window_best(self, skip=None):
+        """The active sensor with the largest w-test over the window, skip excepted (None: none)."""
+        return self._largest_active(self.wsum, skip)
 
     def _revoke(self, evidence):
         """Health 2 -> 1 once the sensor the window's verdicts blamed is dropped and the loop on the
@@ -599,11 +603,7 @@ class SmartwingController(_common.TableSlave):
         hs += t_j
         if g[1] < n_half:
             return
-        act = [j for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1)]
-        best = act[0]
-        for j in act:
-            if hs[j] > hs[best]:
-                best = j
+        best = self._largest_active(hs)
         mean = (g[0] - hs[best]) / (g[1] * (na - 1.0))
         g[0] = g[1] = 0.0
         hs[:] = 0.0
@@ -679,11 +679,7 @@ class SmartwingController(_common.TableSlave):
             # nis_limits[0] and the others' NIS per step and sensor within it; the same candidate
             # ISOLATE_WINDOWS windows running is isolated
             if not settling and self.est_kind in ("kalman", "modal") and self.nx and na >= 2:
-                act = [j for j in range(self.m_ix.size) if not (j < 32 and (self.drop >> j) & 1)]
-                best = act[0]
-                for j in act:
-                    if self.wsum[j] > self.wsum[best]:
-                        best = j
+                best = self._window_best()
                 e, o = (w[0] - float(self.wsum[best])) / (w[1] * (na - 1.0)), float(self.wsum[best]) / w[1]
                 cands = [(best, e, o)] if o > lim[0] and e <= lim[0] else []
                 if len(cands) == 1 and self.cand[0] == cands[0][0] + 1:

@@ -881,14 +881,17 @@ static void window_verdict(smw_model *m, double *values, int level, unsigned bit
     m->state[R_BLAME] = best < m->nm && (before == 0.0 || before == (double)best + 1.0) ? (double)best + 1.0 : -1.0;
 }
 
-/* The active sensor with the largest w-test over the window (WSUM), skip excepted (nm: none). */
-static size_t window_best(const smw_model *m, size_t skip)
+/* The active sensor of the largest score (nm entries), skip excepted (nm: none); the first of equals. */
+static size_t largest_active(const smw_model *m, const double *score, size_t skip)
 {
     size_t j, best = m->nm;
     for (j = 0; j < m->nm; j++)
-        if (!is_dropped(m, j) && j != skip && (best == m->nm || WSUM(m)[j] > WSUM(m)[best])) best = j;
+        if (!is_dropped(m, j) && j != skip && (best == m->nm || score[j] > score[best])) best = j;
     return best;
 }
+
+/* The active sensor with the largest w-test over the window (WSUM), skip excepted (nm: none). */
+static size_t window_best(const smw_model *m, size_t skip) { return largest_active(m, WSUM(m), skip); }
 
 /* Health 2 -> 1 once the sensor that the window's verdicts blamed (R_BLAME) is dropped and the loop
    on the other sensors is consistent (evidence: the windows that show it).  The rule: health 2 says
@@ -1159,15 +1162,14 @@ static void growth(smw_model *m, double *values, double nis, double t, double h,
     const double n_win = fmax(1.0, floor(m->health_window[0] / h + 0.5)), n_half = fmax(1.0, floor(0.5 * n_win));
     const double na = (double)n_active(m);
     char msg[SMW_MSG_LEN];
-    size_t j, best = m->nm;
+    size_t j, best;
     int i;
     if (m->restarted || na < 2.0) return;
     g[0] += nis;
     g[1] += 1.0;
     for (j = 0; j < m->nm; j++) hs[j] += m->w[j] * m->w[j] * m->Sdiag[j];
     if (g[1] < n_half) return;
-    for (j = 0; j < m->nm; j++)
-        if (!is_dropped(m, j) && (best == m->nm || hs[j] > hs[best])) best = j;
+    best = largest_active(m, hs, m->nm);
     mean = (g[0] - (best < m->nm ? hs[best] : 0.0)) / (g[1] * (na - 1.0));
     g[0] = g[1] = 0.0;
     for (j = 0; j < m->nm; j++) hs[j] = 0.0;
