@@ -144,21 +144,64 @@ def dare(A, B, Q, R, S=None, max_iter=60):
     (quadratic convergence, the error shrinks as rho(closed loop)^(2^k)).  None if it does
     not converge to a finite X."""
     A, B, Q, R = (np.asarray(M, dtype=float) for M in (A, B, Q, R))
-    Rinv_Bt = np.linalg.solve(R, B.T)
     if S is not None:
         A = A - B @ np.linalg.solve(R, S.T)
         Q = Q - S @ np.linalg.solve(R, S.T)
-    G = B @ Rinv_Bt
     H = 0.5 * (Q + Q.T)
-    G = 0.5 * (G + G.T)
-    I = np.eye(A.shape[0])
     with np.errstate(over="ignore", invalid="ignore"):      # a diverging iterate ends in None below
-        return _doubling(A, G, H, I, max_iter)
+        return _doubling(A, B, 0.5 * (R + R.T), H, max_iter)
 
 
-def _doubling(A, G, H, I, max_iter):
+def _converged(H_new, H, r_prev):
+    """(converged, r): the step below round-off, or (the convergence quadratic, r_k+1 ~ c r_k^2
+    with c = r_k / r_k-1^2 measured) the next step predicted a hundredth of it, which would
+    leave H unchanged to the last bit; A and G are then not needed (the native runtime's
+    smw_dare, the same test)."""
+    scale = max(np.abs(H_new).max(), 1e-300)
+    diff = np.abs(H_new - H).max()
+    r = diff / scale
+    return diff <= 1e-15 * scale or (r <= 1e-9 and r_prev > 0.0 and r ** 3 <= 1e-17 * r_prev ** 2), r
+
+
+def _doubling(A, U, Sinv, H, max_iter):
+    """The doubling from G_0 = U Sinv^-1 U' (U = B, Sinv = R).  While G_k has low rank it is
+    kept as G_k = U_k Sinv_k^-1 U_k' (U_k: n x r, r = m 2^k) and W^-1 applied by Woodbury:
+    with N = Sinv + U'HU (r x r), W^-1 X = X - U N^-1 U'H X, W^-1 U = U N^-1 Sinv, so
+        A_k+1 = A (W^-1 A),  H_k+1 = H + A' H (W^-1 A),
+        G_k+1 = G_k + (A U) N^-1 (A U)':  U_k+1 = [U, A U], Sinv_k+1 = diag(Sinv, N):
+    the n x n factorisation and two n x n solves of a step become r x r ones.  Once 2r > n
+    the iteration goes on with G dense (smw_dare, the same steps)."""
+    n = A.shape[0]
     r_prev = 0.0
-    for _ in range(max_iter):
+    it = 0
+    while it < max_iter and 2 * U.shape[1] <= n:
+        HU = H @ U
+        N = Sinv + U.T @ HU
+        N = 0.5 * (N + N.T)
+        try:
+            WA = A - U @ np.linalg.solve(N, HU.T @ A)
+        except np.linalg.LinAlgError:
+            return None
+        H_new = H + A.T @ H @ WA
+        H_new = 0.5 * (H_new + H_new.T)
+        if not np.all(np.isfinite(H_new)):
+            return None
+        done, r = _converged(H_new, H, r_prev)
+        H, it = H_new, it + 1
+        if done:
+            return H
+        r_prev = r
+        r0 = U.shape[1]
+        U = np.hstack([U, A @ U])
+        Sinv = np.block([[Sinv, np.zeros((r0, r0))], [np.zeros((r0, r0)), N]])
+        A = A @ WA
+    try:
+        G = U @ np.linalg.solve(Sinv, U.T)
+    except np.linalg.LinAlgError:
+        return None
+    G = 0.5 * (G + G.T)
+    I = np.eye(n)
+    for _ in range(it, max_iter):
         W = I + G @ H
         try:
             WA = np.linalg.solve(W, A)
@@ -168,14 +211,9 @@ def _doubling(A, G, H, I, max_iter):
         H_new = 0.5 * (H_new + H_new.T)
         if not np.all(np.isfinite(H_new)):
             return None
-        scale = max(np.abs(H_new).max(), 1e-300)
-        diff = np.abs(H_new - H).max()
-        H, r = H_new, diff / scale
-        # converged: the step below round-off, or (the convergence quadratic, r_k+1 ~ c r_k^2
-        # with c = r_k / r_k-1^2 measured) the next step predicted a hundredth of it, which
-        # would leave H unchanged to the last bit; A and G are then not needed (the native
-        # runtime's smw_dare, the same test)
-        if diff <= 1e-15 * scale or (r <= 1e-9 and r_prev > 0.0 and r ** 3 <= 1e-17 * r_prev ** 2):
+        done, r = _converged(H_new, H, r_prev)
+        H = H_new
+        if done:
             return H
         r_prev = r
         WG = np.linalg.solve(W, G)
@@ -229,14 +267,19 @@ def sampled_lqr(A, B, Q, R, h, timing, Qx=None):
     return (K, np.zeros((m, m))) if timing == "gauss-seidel" else (K[:, :n], K[:, n:])
 
 
-def process_noise(A, Qc, h):
-    """Q_d = int_0^h e^{A s} Qc e^{A' s} ds (Van Loan)."""
-    n = A.shape[0]
-    Z = np.zeros((2 * n, 2 * n))
-    Z[:n, :n], Z[:n, n:], Z[n:, n:] = -A * h, Qc * h, A.T * h
+def zoh_process_noise(A, B, Qc, h):
+    """(Phi, Gamma, Q_d) of x' = A x + B u + w (w white, intensity Qc) over a hold of h, from
+    one Van Loan exponential (the native runtime's kalman_design, the same matrix):
+        expm([[-A h, Qc h, 0], [0, A' h, 0], [0, B' h, 0]]) = [[., E12, 0], [0, Phi', 0], [0, Gamma', I]]
+    (its lower right block is expm([[A, B], [0, 0]] h)' = [[Phi, Gamma], [0, I]]'), and
+    Q_d = int_0^h e^{A s} Qc e^{A' s} ds = Phi E12."""
+    n, m = B.shape
+    Z = np.zeros((2 * n + m, 2 * n + m))
+    Z[:n, :n], Z[:n, n:2 * n], Z[n:2 * n, n:2 * n], Z[2 * n:, n:2 * n] = -A * h, Qc * h, A.T * h, B.T * h
     E = expm(Z)
-    Qd = E[n:, n:].T @ E[:n, n:]
-    return 0.5 * (Qd + Qd.T)
+    Phi = E[n:2 * n, n:2 * n].T.copy()
+    Qd = Phi @ E[:n, n:2 * n]
+    return Phi, E[2 * n:, n:2 * n].T.copy(), 0.5 * (Qd + Qd.T)
 
 
 def kalman_design(d, h, drop=0):
@@ -253,11 +296,11 @@ def kalman_design(d, h, drop=0):
     act = np.array([j for j in range(nm) if not (j < 32 and (drop >> j) & 1)], dtype=int)
     if drop:
         M = np.eye(nm)[act]
-    Phi, Gam = zoh(A, B, h)
+    Phi, Gam, Qd = zoh_process_noise(A, B, d["est_Qc"], h)
     var = d["sample_noise_density"] ** 2 / (2.0 * h) + d["sample_noise_std"] ** 2
     R = np.diag(np.maximum(var, 1e-12 * max(float(var.max()), 1e-30)))
     Cz, Rz = M @ C, M @ R @ M.T
-    P = dare(Phi.T, Cz.T, process_noise(A, d["est_Qc"], h), 0.5 * (Rz + Rz.T))
+    P = dare(Phi.T, Cz.T, Qd, 0.5 * (Rz + Rz.T))
     if P is None:
         return None
     Lz = np.linalg.solve(Cz @ P @ Cz.T + Rz, Cz @ P).T

@@ -565,17 +565,17 @@ static void law_gains(smw_model *m, const double *Kx, const double *Ku, Timed *t
    the dropped sensors' columns of L and rows and columns of S^-1 zero). */
 static int kalman_design(smw_model *m, double h, unsigned drop)
 {
-    const size_t nx = m->nx, ne = m->ne, nm = m->nm, nz = m->nz > nm ? m->nz : nm, k = nx + ne, z = 2 * nx;
+    const size_t nx = m->nx, ne = m->ne, nm = m->nm, nz = m->nz > nm ? m->nz : nm, z = 2 * nx, v = z + ne;
     size_t nzz = m->nz, na = 0, *act = (size_t *)m->a.calloc_fn(nm, sizeof(size_t));
     double *Msel = zeros(m, nm * nm), *Sa = zeros(m, nm * nm), *Sai = zeros(m, nm * nm);
     const double *Mz = m->eM;
-    double *Z = zeros(m, (k > z ? k : z) * (k > z ? k : z)), *E = zeros(m, z * z > k * k ? z * z : k * k),
-           *work = zeros(m, 6 * (z * z > k * k ? z * z : k * k) + (z > k ? z : k)), *Qd = zeros(m, nx * nx), *R = zeros(m, nm * nm),
+    double *Z = zeros(m, v * v), *E = zeros(m, v * v), *work = zeros(m, 6 * v * v + v), *Qd = zeros(m, nx * nx),
+           *R = zeros(m, nm * nm),
            *Cz = zeros(m, nz * nx), *Rz = zeros(m, nz * nz), *MR = zeros(m, nz * nm), *P = zeros(m, nx * nx),
            *PhiT = zeros(m, nx * nx), *CzT = zeros(m, nx * nz),
            *Sz = zeros(m, (nz > nm ? nz : nm) * (nz > nm ? nz : nm)), *Lz = zeros(m, nx * nz),
            *CP = zeros(m, (nz > nm ? nz : nm) * nx);
-    size_t *piv = (size_t *)m->a.calloc_fn(z > k ? z : k, sizeof(size_t));
+    size_t *piv = (size_t *)m->a.calloc_fn(v, sizeof(size_t));
     size_t i, j;
     double vmax = 0.0;
     int rc = 1;
@@ -588,31 +588,26 @@ static int kalman_design(smw_model *m, double h, unsigned drop)
         for (i = 0; i < na; i++) Msel[i * nm + act[i]] = 1.0;
         Mz = Msel, nzz = na;
     }
-    /* Phi, Gamma: expm([[A, B], [0, 0]] h) */
-    for (i = 0; i < nx; i++) {
-        for (j = 0; j < nx; j++) Z[i * k + j] = m->eA[i * nx + j] * h;
-        for (j = 0; j < ne; j++) Z[i * k + nx + j] = m->eB[i * ne + j] * h;
-    }
-    if (smw_expm(k, Z, E, work, piv)) goto done;
-    for (i = 0; i < nx; i++) {
-        for (j = 0; j < nx; j++) m->Phi[i * nx + j] = E[i * k + j];
-        for (j = 0; j < ne; j++) m->Gamma[i * ne + j] = E[i * k + nx + j];
-    }
-    /* Qd: expm([[-A h, Qc h], [0, A' h]]) = [[., E12], [0, E22]], Qd = E22' E12 */
-    memset(Z, 0, z * z * sizeof(double));
+    /* Phi, Gamma and Qd from one Van Loan exponential (zoh_process_noise in Python):
+       expm([[-A h, Qc h, 0], [0, A' h, 0], [0, B' h, 0]]) = [[., E12, 0], [0, Phi', 0], [0, Gamma', I]]
+       (its lower right block is expm([[A, B], [0, 0]] h)' = [[Phi, Gamma], [0, I]]'), Qd = Phi E12 */
     for (i = 0; i < nx; i++)
         for (j = 0; j < nx; j++) {
-            Z[i * z + j] = -m->eA[i * nx + j] * h;
-            Z[i * z + nx + j] = m->eQc[i * nx + j] * h;
-            Z[(nx + i) * z + nx + j] = m->eA[j * nx + i] * h;
+            Z[i * v + j] = -m->eA[i * nx + j] * h;
+            Z[i * v + nx + j] = m->eQc[i * nx + j] * h;
+            Z[(nx + i) * v + nx + j] = m->eA[j * nx + i] * h;
         }
-    if (smw_expm_right(z, z / 2, Z, E, work, piv)) goto done;
-    for (i = 0; i < nx; i++)
+    for (i = 0; i < ne; i++)
+        for (j = 0; j < nx; j++) Z[(z + i) * v + nx + j] = m->eB[j * ne + i] * h;
+    if (smw_expm_right(v, nx, Z, E, work, piv)) goto done;
+    for (i = 0; i < nx; i++) {
         for (j = 0; j < nx; j++) {
-            PhiT[i * nx + j] = E[(nx + i) * z + nx + j];     /* E22 (scratch) */
-            P[i * nx + j] = E[i * z + nx + j];               /* E12 (scratch) */
+            m->Phi[i * nx + j] = E[(nx + j) * v + nx + i];
+            P[i * nx + j] = E[i * v + nx + j];               /* E12 (scratch) */
         }
-    smw_matmul_tn(nx, nx, nx, PhiT, P, Qd);
+        for (j = 0; j < ne; j++) m->Gamma[i * ne + j] = E[(z + j) * v + nx + i];
+    }
+    smw_matmul(nx, nx, nx, m->Phi, P, Qd);
     for (i = 0; i < nx; i++)
         for (j = i + 1; j < nx; j++) Qd[i * nx + j] = Qd[j * nx + i] = 0.5 * (Qd[i * nx + j] + Qd[j * nx + i]);
     /* R = diag(max(N^2 / 2h + s^2, floor)), Cz = M C, Rz = M R M' */

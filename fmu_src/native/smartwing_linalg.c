@@ -438,54 +438,115 @@ static void symmetrise(size_t n, double *X)
         }
 }
 
+/* the doubling's convergence test on the step H -> Hn (relative to Hn's largest entry): the
+   step below round-off, or (the convergence quadratic, r_k+1 ~ r_k^2 c with c = r_k / r_k-1^2
+   measured) the next step predicted a hundredth of it, which would leave H unchanged to the
+   last bit; then A and G are not needed.  -1: a number is not finite. */
+static int dare_converged(size_t nn, const double *Hn, const double *H, double *r_prev)
+{
+    double diff = 0.0, big = 0.0, scale, r;
+    size_t i;
+    for (i = 0; i < nn; i++) {
+        if (!isfinite(Hn[i])) return -1;
+        if (fabs(Hn[i] - H[i]) > diff) diff = fabs(Hn[i] - H[i]);
+        if (fabs(Hn[i]) > big) big = fabs(Hn[i]);
+    }
+    scale = big > 1e-300 ? big : 1e-300;
+    r = diff / scale;
+    if (diff <= 1e-15 * scale || (r <= 1e-9 && *r_prev > 0.0 && r * r * r <= 1e-17 * *r_prev * *r_prev)) return 1;
+    *r_prev = r;
+    return 0;
+}
+
 /*
  * The discrete Riccati equation X = A'XA - (A'XB + S)(R + B'XB)^-1 (B'XA + S') + Q by the
  * structure-preserving doubling algorithm (Chu, Fan and Lin 2005), on the equivalent
  * equation without cross term (A - B R^-1 S', Q - S R^-1 S'):
  *     W = I + G_k H_k,  A_k+1 = A_k W^-1 A_k,  G_k+1 = G_k + A_k W^-1 G_k A_k',
  *     H_k+1 = H_k + A_k' H_k W^-1 A_k,   G_0 = B R^-1 B',  H_0 = Q,  H_k -> X.
- * The same algorithm as the pythonfmu runtime's dare (smartwing_fmu_common.py), with the
- * same convergence test: H_k+1 within 1e-15 of H_k (relative to its largest entry), or the
- * quadratic convergence's prediction of the next step below 1e-17 (r_k^3 / r_k-1^2, r the
- * relative step); H is updated first, so the converged iteration skips W^-1 G, G and A.  S may be
- * NULL.  Returns 0 and X (n x n), or nonzero if a solve is singular, a number is not finite
- * or it does not converge in 60 doublings.
+ * While G_k has low rank it is kept as G_k = U_k Sinv_k^-1 U_k' (U_0 = B, Sinv_0 = R, U_k:
+ * n x r, r = m 2^k) and W^-1 applied by Woodbury: with N = Sinv + U'HU (r x r),
+ *     W^-1 A = A - U N^-1 (HU)'A,  W^-1 U = U N^-1 Sinv,  so
+ *     G_k+1 = G_k + (AU) N^-1 (AU)':  U_k+1 = [U, AU],  Sinv_k+1 = diag(Sinv, N),
+ * and a step's n x n factorisation and two n x n solves become r x r ones (the default
+ * wing's Kalman filter, 103 states and 11 sensors: r = 11, 22, 44, three of its 12 steps,
+ * before G is formed; callgrind, its Riccati equation at 1 ms: 242e6 -> 221e6 instructions).
+ * Once 2r > n, G = U Sinv^-1 U' and the steps go on dense.  The same algorithm as the pythonfmu runtime's dare
+ * (smartwing_fmu_common.py), with the same convergence test (dare_converged); H is updated
+ * first, so the converged iteration skips G and A.  S may be NULL.  Returns 0 and X (n x n),
+ * or nonzero if a solve is singular, a number is not finite or it does not converge in 60
+ * doublings.
  */
 int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double *Q0, const double *R,
              const double *S, double *X, const smw_alloc *a)
 {
-    const size_t nn = n * n;
-    double *blk = (double *)a->calloc_fn(8 * nn + 3 * n * m + 2 * m * m, sizeof(double));
+    const size_t nn = n * n, d = n > m ? n : m, dd = d * d;  /* dd: U, Sinv and T2 also when m > n */
+    double *blk = (double *)a->calloc_fn(8 * nn + 7 * dd + 2 * n * m + m * m + 1, sizeof(double));
     size_t *piv = (size_t *)a->calloc_fn(2 * n + m + 1, sizeof(size_t));
-    double *A, *G, *H, *W, *T1, *T2, *Hn, *At, *RB, *Rc, *RS, *T3, r_prev = 0.0;
-    size_t i, j, it;
-    int rc = 1;
+    double *A, *G, *H, *W, *T1, *T2, *Hn, *At, *RS, *Rc, *U, *U2, *Si, *S2, *HU, *Nf, r_prev = 0.0;
+    size_t i, j, it = 0, r = m;
+    int rc = 1, c;
     if (!blk || !piv) goto done;
     A = blk; G = A + nn; H = G + nn; W = H + nn;
-    T1 = W + nn; T2 = T1 + nn; Hn = T2 + nn; At = Hn + nn;
-    RB = At + nn; RS = RB + n * m; T3 = RS + n * m; Rc = T3 + n * m;
+    T1 = W + nn; Hn = T1 + nn; At = Hn + nn; HU = At + nn;
+    T2 = HU + nn; U = T2 + dd; U2 = U + dd; Si = U2 + dd; S2 = Si + dd; Nf = S2 + dd;
+    RS = Nf + dd; Rc = RS + n * m;
     memcpy(A, A0, nn * sizeof(double));
     memcpy(H, Q0, nn * sizeof(double));
-    /* RB = R^-1 B' (m x n), RS = R^-1 S' */
-    for (i = 0; i < m; i++)
-        for (j = 0; j < n; j++) RB[i * n + j] = B[j * m + i];
-    memcpy(Rc, R, m * m * sizeof(double));
-    if (smw_solve(m, n, Rc, RB, piv)) goto done;
-    if (S) {
+    if (S) {                                                 /* A -= B R^-1 S', Q -= S R^-1 S' */
         for (i = 0; i < m; i++)
             for (j = 0; j < n; j++) RS[i * n + j] = S[j * m + i];
         memcpy(Rc, R, m * m * sizeof(double));
         if (smw_solve(m, n, Rc, RS, piv)) goto done;
-        smw_matmul(n, m, n, B, RS, T1);                      /* A -= B R^-1 S' */
+        smw_matmul(n, m, n, B, RS, T1);
         for (i = 0; i < nn; i++) A[i] -= T1[i];
-        smw_matmul(n, m, n, S, RS, T1);                      /* Q -= S R^-1 S' */
+        smw_matmul(n, m, n, S, RS, T1);
         for (i = 0; i < nn; i++) H[i] -= T1[i];
     }
-    smw_matmul(n, m, n, B, RB, G);
-    symmetrise(n, G);
     symmetrise(n, H);
-    for (it = 0; it < 60; it++) {
-        double diff = 0.0, big = 0.0, scale, r;
+    memcpy(U, B, n * m * sizeof(double));                    /* U_0 = B (n x r), Sinv_0 = R (r x r) */
+    memcpy(Si, R, m * m * sizeof(double));
+    symmetrise(m, Si);
+    for (; it < 60 && 2 * r <= n; it++) {                    /* the low-rank steps */
+        smw_matmul(n, n, r, H, U, HU);                       /* HU */
+        smw_matmul_tn(r, n, r, U, HU, Nf);                   /* N = Sinv + U'HU */
+        for (i = 0; i < r * r; i++) Nf[i] += Si[i];
+        symmetrise(r, Nf);
+        memcpy(S2, Nf, r * r * sizeof(double));              /* N kept for Sinv_k+1 */
+        smw_matmul_tn(r, n, n, HU, A, T2);                   /* T2 = N^-1 (HU)'A (r x n) */
+        if (smw_solve(r, n, S2, T2, piv)) goto done;
+        smw_matmul(n, r, n, U, T2, T1);                      /* T1 = W^-1 A = A - U T2 */
+        for (i = 0; i < nn; i++) T1[i] = A[i] - T1[i];
+        smw_matmul(n, n, n, H, T1, T2);                      /* Hn = H + A' (H W^-1 A), upper */
+        gemm(n, n, n, A, 1, n, T2, n, 1, At, 1);
+        memcpy(Hn, H, nn * sizeof(double));
+        add_upper(n, Hn, At);
+        c = dare_converged(nn, Hn, H, &r_prev);
+        memcpy(H, Hn, nn * sizeof(double));
+        if (c) goto converged;
+        smw_matmul(n, n, r, A, U, T2);                       /* U_k+1 = [U, AU] */
+        for (i = 0; i < n; i++) {
+            memcpy(U2 + i * 2 * r, U + i * r, r * sizeof(double));
+            memcpy(U2 + i * 2 * r + r, T2 + i * r, r * sizeof(double));
+        }
+        memcpy(U, U2, n * 2 * r * sizeof(double));
+        memset(S2, 0, 4 * r * r * sizeof(double));           /* Sinv_k+1 = diag(Sinv, N) */
+        for (i = 0; i < r; i++)
+            for (j = 0; j < r; j++) {
+                S2[i * 2 * r + j] = Si[i * r + j];
+                S2[(r + i) * 2 * r + r + j] = Nf[i * r + j];
+            }
+        r *= 2;
+        memcpy(Si, S2, r * r * sizeof(double));
+        smw_matmul(n, n, n, A, T1, Hn);                      /* A = A W^-1 A */
+        memcpy(A, Hn, nn * sizeof(double));
+    }
+    for (i = 0; i < r; i++)                                  /* G = U Sinv^-1 U' */
+        for (j = 0; j < n; j++) T2[i * n + j] = U[j * r + i];
+    if (smw_solve(r, n, Si, T2, piv)) goto done;
+    smw_matmul(n, r, n, U, T2, G);
+    symmetrise(n, G);
+    for (; it < 60; it++) {
         smw_matmul(n, n, n, G, H, W);                        /* W = I + G H, factorised */
         for (i = 0; i < n; i++) W[i * n + i] += 1.0;
         if (lu_factor(n, W, piv)) goto done;
@@ -495,23 +556,9 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
         gemm(n, n, n, A, 1, n, T2, n, 1, At, 1);             /* its upper triangle computed */
         memcpy(Hn, H, nn * sizeof(double));
         add_upper(n, Hn, At);
-        for (i = 0; i < nn; i++) {
-            if (!isfinite(Hn[i])) goto done;
-            if (fabs(Hn[i] - H[i]) > diff) diff = fabs(Hn[i] - H[i]);
-            if (fabs(Hn[i]) > big) big = fabs(Hn[i]);
-        }
+        c = dare_converged(nn, Hn, H, &r_prev);
         memcpy(H, Hn, nn * sizeof(double));
-        scale = big > 1e-300 ? big : 1e-300;
-        r = diff / scale;
-        /* converged: the step below round-off, or (the convergence quadratic, r_k+1 ~ r_k^2 c
-           with c = r_k / r_k-1^2 measured) the next step predicted a hundredth of it, which
-           would leave H unchanged to the last bit; then A and G are not needed */
-        if (diff <= 1e-15 * scale || (r <= 1e-9 && r_prev > 0.0 && r * r * r <= 1e-17 * r_prev * r_prev)) {
-            memcpy(X, H, nn * sizeof(double));
-            rc = 0;
-            goto done;
-        }
-        r_prev = r;
+        if (c) goto converged;
         memcpy(T2, G, nn * sizeof(double));                  /* T2 = W^-1 G */
         lu_solve(n, n, W, piv, T2, n);
         smw_matmul(n, n, n, A, T2, Hn);                      /* G += (A W^-1 G) A' (symmetric, upper) */
@@ -520,6 +567,11 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
         smw_matmul(n, n, n, A, T1, Hn);                      /* A = A W^-1 A */
         memcpy(A, Hn, nn * sizeof(double));
     }
+    goto done;
+converged:
+    if (c < 0) goto done;
+    memcpy(X, H, nn * sizeof(double));
+    rc = 0;
 done:
     a->free_fn(blk);
     a->free_fn(piv);
