@@ -87,6 +87,7 @@ class SmartwingController(_common.TableSlave):
                    "jacobi": "voltages held from t_k+1, one step after the samples they were computed from (a "
                              "Jacobi master such as libcosim or fmpy's SSP runner, or OMSimulator's)"}
     FROZEN_S = 0.05                # a noisy sensor repeating its value this long is frozen [s],
+    FROZEN_OTHERS = 0.1            # or the others moved by more than this share of their noise std at a sample
     FROZEN_STEPS = 10              # and at least this many steps, while the filter's prediction of it moved
                                    # by more than its noise std at a sample
     UNMATCHED_S = 0.2              # V_held matching no output this long [s]: noted
@@ -631,27 +632,40 @@ class SmartwingController(_common.TableSlave):
                 self.wsum = self.wsum + wv * wv * S_diag
                 self._pair_step(wv, S_inv)
                 self._gross_error(wv, nis_k)
-        # a sensor with noise that repeats its value exactly while the filter's prediction of it
-        # (y - innovation) moved by more than its noise std at a sample: a live sensor would have
-        # moved.  A converged, noise-free loop repeats its values with the prediction still; where
-        # the wing is at rest a frozen sensor cannot be told from the signals.
+        # a sensor with noise that repeats its value exactly, either while the filter's prediction
+        # of it (y - innovation) moved by more than its noise std at a sample (a live sensor would
+        # have moved), or while at least half of the other live sensors (one at least) moved at
+        # this step by more than FROZEN_OTHERS of their noise std at a sample: the plant's noise is
+        # there, and a live sensor with noise does not repeat a value (the steady roll, where the
+        # prediction is still).  A converged, noise-free loop repeats every value with the
+        # prediction still, and its last changes are round-off, far below the noise: neither holds
+        # (the native runtime, the same test; docs/model.md "Health").
         m = self.values[self.m_ix]
         live = self.noisy & (innov is not None) & ~np.array([j < 32 and bool((self.drop >> j) & 1)
                                                                for j in range(m.size)])
+        d = self.data
+        sd = np.sqrt(d["sample_noise_density"] ** 2 / (2.0 * self.h_run) + d["sample_noise_std"] ** 2) \
+            if innov is not None else np.zeros(m.size)
+        n_moving = int(np.count_nonzero(live & (np.abs(m - self.last_m) > self.FROZEN_OTHERS * sd)))
+        others = int(np.count_nonzero(live)) - 1
         same = (m == self.last_m) & live
         nu = innov if innov is not None else np.zeros(m.size)
         self.repeats = np.where(same, self.repeats + 1, 0)
         self.moved = np.where(same, np.maximum(self.moved, np.abs(nu - self.innov0)), 0.0)
         self.innov0 = np.where(same, self.innov0, np.where(live, nu, 0.0))
         self.last_m = m.copy()
-        d = self.data
-        sd = np.sqrt(d["sample_noise_density"] ** 2 / (2.0 * self.h_run) + d["sample_noise_std"] ** 2) \
-            if innov is not None else np.zeros(m.size)
-        frozen = np.flatnonzero((self.repeats >= self.FROZEN_STEPS) & (self.repeats * self.h_run >= self.FROZEN_S) &
-                                (self.moved > sd))
-        for j in (int(k) for k in frozen):
-            why = (f"it has repeated the same value for {int(self.repeats[j])} steps while the filter's prediction "
-                   f"of it moved by {float(self.moved[j]):.3g}, its noise std at a sample {float(sd[j]):.3g}: frozen")
+        long_enough = (self.repeats >= self.FROZEN_STEPS) & (self.repeats * self.h_run >= self.FROZEN_S)
+        for j in (int(k) for k in np.flatnonzero(long_enough & live)):
+            if self.moved[j] > sd[j]:
+                why = (f"it has repeated the same value for {int(self.repeats[j])} steps while the filter's "
+                       f"prediction of it moved by {float(self.moved[j]):.3g}, its noise std at a sample "
+                       f"{float(sd[j]):.3g}: frozen")
+            elif n_moving >= 1 and 2 * n_moving >= others:      # j repeats: not among the moving
+                why = (f"it has repeated the same value for {int(self.repeats[j])} steps while {n_moving} of the "
+                       f"{others} other live sensors moved by more than {self.FROZEN_OTHERS:g} of their noise std "
+                       f"at this step (its own noise std at a sample {float(sd[j]):.3g}): frozen")
+            else:
+                continue
             if not self._isolate(j, why):
                 self._flag(1, "frozen", f"sensor {self.table_names[j]}: {why}")
         if innov is not None and S_inv is not None and S_diag is not None:

@@ -109,7 +109,9 @@ enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_
 
 #define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
 #define FROZEN_STEPS 10.0        /* and at least this many steps, while the filter's prediction of it
-                                    moved by more than its noise std at a sample */
+                                    moved by more than its noise std at a sample, or the others moved */
+#define FROZEN_OTHERS 0.1        /* ... by more than this share of their noise std at a sample (a
+                                    noisy sample's change is below it with probability 0.056) */
 #define UNMATCHED_S 0.2          /* V_held matching no output this long [s]: noted */
 #define SATURATED_SHARE 0.5      /* more of a window's steps clipped: suspect */
 #define ROUNDOFF_STEP 1e-6       /* a step below this fraction of the run's: round-off, no sample */
@@ -1361,27 +1363,50 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
         }
     }
     /* health: frozen sensors, then the window's innovations and saturation */
-    /* a sensor with noise that repeats its value exactly while the filter's prediction of it
-       (y - innovation) moved by more than its noise std at a sample: a live sensor would have moved.
-       A converged, noise-free loop repeats its values with the prediction still; where the wing
-       is at rest a frozen sensor cannot be told from the signals. */
-    for (j = 0; j < nm; j++) {
-        const double y = values[m->vr_m[j]];
-        const int live = m->kalman && nx > 0 && m->noise[j] > 0.0 && !is_dropped(m, j);
-        if (live && y == LAST_M(m)[j]) {
-            REPEATS(m)[j] += 1.0;
-            MOVED(m)[j] = fmax(MOVED(m)[j], fabs(m->innov[j] - INNOV0(m)[j]));
-        } else {
-            REPEATS(m)[j] = MOVED(m)[j] = 0.0;
-            INNOV0(m)[j] = live ? m->innov[j] : 0.0;
-        }
-        LAST_M(m)[j] = y;
-        if (live && REPEATS(m)[j] >= FROZEN_STEPS && REPEATS(m)[j] * h >= FROZEN_S) {
+    /* a sensor with noise that repeats its value exactly, either while the filter's prediction of
+       it (y - innovation) moved by more than its noise std at a sample (a live sensor would have
+       moved), or while at least half of the other live sensors (one at least) moved at this step
+       by more than FROZEN_OTHERS of their noise std at a sample: the plant's noise is there, and
+       a live sensor with noise does not repeat a value (the steady roll, where the prediction
+       is still).  A converged, noise-free loop repeats every value with the prediction still,
+       and its last changes are round-off, far below the noise: neither holds.  A noise-free
+       plant that moves while one sensor reads exactly the same value (a sensor that sees none
+       of the motion) would be flagged; docs/model.md "Health". */
+    {
+        size_t n_live = 0, n_moving = 0;
+        for (j = 0; j < nm; j++) {
+            const int live = m->kalman && nx > 0 && m->noise[j] > 0.0 && !is_dropped(m, j);
             const double sd = sqrt(m->snoise[j] * m->snoise[j] / (2.0 * h) + m->sstd[j] * m->sstd[j]);
-            if (MOVED(m)[j] > sd) {
-                snprintf(msg, sizeof msg, "it has repeated the same value for %g steps while the filter's prediction "
-                         "of it moved by %.3g, its noise std at a sample %.3g: frozen", REPEATS(m)[j], MOVED(m)[j], sd);
-                if (!isolate(m, values, j, t, h, err, len, msg, 0)) {
+            n_live += (size_t)live;
+            n_moving += (size_t)(live && fabs(values[m->vr_m[j]] - LAST_M(m)[j]) > FROZEN_OTHERS * sd);
+        }
+        for (j = 0; j < nm; j++) {
+            const double y = values[m->vr_m[j]];
+            const int live = m->kalman && nx > 0 && m->noise[j] > 0.0 && !is_dropped(m, j);
+            if (live && y == LAST_M(m)[j]) {
+                REPEATS(m)[j] += 1.0;
+                MOVED(m)[j] = fmax(MOVED(m)[j], fabs(m->innov[j] - INNOV0(m)[j]));
+            } else {
+                REPEATS(m)[j] = MOVED(m)[j] = 0.0;
+                INNOV0(m)[j] = live ? m->innov[j] : 0.0;
+            }
+            LAST_M(m)[j] = y;
+            if (live && REPEATS(m)[j] >= FROZEN_STEPS && REPEATS(m)[j] * h >= FROZEN_S) {
+                const double sd = sqrt(m->snoise[j] * m->snoise[j] / (2.0 * h) + m->sstd[j] * m->sstd[j]);
+                const size_t others = n_live - 1, moving = n_moving;   /* j repeats: not among the moving */
+                int frozen = 0;
+                if (MOVED(m)[j] > sd) {
+                    snprintf(msg, sizeof msg, "it has repeated the same value for %g steps while the filter's "
+                             "prediction of it moved by %.3g, its noise std at a sample %.3g: frozen", REPEATS(m)[j],
+                             MOVED(m)[j], sd);
+                    frozen = 1;
+                } else if (moving >= 1 && 2 * moving >= others) {
+                    snprintf(msg, sizeof msg, "it has repeated the same value for %g steps while %zu of the %zu other "
+                             "live sensors moved by more than %g of their noise std at this step (its own noise std "
+                             "at a sample %.3g): frozen", REPEATS(m)[j], moving, others, FROZEN_OTHERS, sd);
+                    frozen = 1;
+                }
+                if (frozen && !isolate(m, values, j, t, h, err, len, msg, 0)) {
                     char line[2 * SMW_MSG_LEN];
                     snprintf(line, sizeof line, "sensor %s: %s", m->sensor_name[j], msg);
                     note(m, values, 1, 4u, err, len, line);

@@ -72,11 +72,12 @@ def test_two_km_below_the_design_point_is_failed_before_the_wing_departs(master)
 
 def test_the_kicked_frozen_accelerometer_names_a_frozen_sensor():
     """The frozen-sensor check names the sensor by its table name and isolates it (issue 33 item 4:
-    dropped from the estimator, health 1)."""
+    dropped from the estimator, health 1): since 2026-12-22 before the kick (at 0.1 s), by the
+    other sensors' noise, once the repeat reaches 50 steps (was 0.103 s, 3 ms after the kick)."""
     row = measure(FMUS, _case("acc_frozen_kicked"))
     first = row["messages"][0]
     assert "repeated the same value" in first and "frozen" in first and "acc_le_tip_r isolated" in first, first
-    assert row["health_1_s"] > 0.1, row["health_1_s"]       # not before the kick (at 0.1 s): nothing to see there
+    assert 0.05 <= row["health_1_s"] < 0.1, row["health_1_s"]   # 50 steps of 1 ms repeated, before the kick
 
 
 @pytest.mark.parametrize("key, master", [("gyro_bias", "gauss-seidel"), ("gyro_bias", "jacobi"),
@@ -100,14 +101,18 @@ def test_a_frozen_or_dead_accelerometer_in_the_steady_roll_is_tolerated(key, mas
     _assert_flies_on(measure(FMUS, _case(key, master)))
 
 
-@pytest.mark.xfail(strict=True, reason="measured (seed 33): a frozen or dead accelerometer in the steady roll at 3 s "
-                   "is never flagged, health 0 to 4.5 s (silent): the roll is steady and the modes have decayed, so "
-                   "the stuck value is what the live sensor reads less its noise, and the filter's prediction of it "
-                   "does not move (unobservable while the wing is quiet; the dead one is flagged at 0.050 s in seeds "
-                   "1, 2, 4, 5 and the kicked rows at 0.103-0.104 s)")
 @pytest.mark.parametrize("key", ["acc_frozen", "acc_dead"])
 def test_a_stuck_accelerometer_in_the_steady_roll_is_flagged(key):
-    _assert_health_flagged(measure(FMUS, _case(key)))
+    """In the steady roll the modes have decayed and the filter's prediction of the stuck
+    sensor does not move (until 2026-12-22 it was never flagged, health 0 to 4.5 s); the
+    frozen-sensor check's second condition, the other sensors moving by more than 0.1 of
+    their noise std while this one repeats its value exactly, names and isolates it when the
+    repeat reaches 50 steps: measured 0.051 s (seed 33; docs/faults.md)."""
+    row = measure(FMUS, _case(key))
+    _assert_health_flagged(row)
+    first = row["messages"][0]
+    assert "repeated the same value" in first and "acc_le_tip_r isolated" in first, first
+    assert "other live sensors moved" in first, first
 
 
 @pytest.mark.parametrize("key, master", [("altitude_1km", "gauss-seidel"), ("altitude_1km", "jacobi"),
