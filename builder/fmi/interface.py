@@ -470,6 +470,15 @@ def write_model_data(kind: str, guid: str, variables: list[Variable], arrays: di
         ("var_variability", [_VARIABILITY[v.variability] for v in variables]),
         ("var_start", starts), ("var_span", var_span(variables))]
     entries += [(name, arrays[name]) for name in layout]
+    try:
+        return pack_model_data(entries)
+    except ValueError as exc:
+        raise ValueError(f"{kind} data: {exc}") from None
+
+
+def pack_model_data(entries: list[tuple[str, object]]) -> bytes:
+    """(name, text or array) entries in the format of write_model_data, in their order (also
+    for tests that need a file of the format with other entries: the reader's fuzz)."""
     out = [b"SMWDATA1", struct.pack("<II", len(entries), 0)]
     for name, value in entries:
         if len(name) > 31:
@@ -481,7 +490,7 @@ def write_model_data(kind: str, guid: str, variables: list[Variable], arrays: di
             continue
         a = np.asarray(value, dtype=float)
         if a.ndim > 2 or not np.isfinite(a).all():
-            raise ValueError(f"{kind} data: {name} must be a finite 1-D or 2-D array")
+            raise ValueError(f"{name} must be a finite 1-D or 2-D array")
         a = a.reshape(a.shape[0] if a.ndim else 1, -1) if a.ndim < 2 else a
         rows, cols = (a.shape[0], 1) if a.ndim == 1 else a.shape
         out += [head, struct.pack("<IIII", 1, rows, cols, 0), np.ascontiguousarray(a, dtype="<f8").tobytes()]

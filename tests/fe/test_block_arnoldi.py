@@ -37,24 +37,40 @@ def _backward_error(A, M, lam, X):
     return np.linalg.norm(A @ X - (M @ X) * lam, axis=0) / ((nA + np.abs(lam) * nM) * np.linalg.norm(X, axis=0))
 
 
-@pytest.mark.parametrize("transpose", [False, True])
-def test_block_arnoldi_agrees_with_arpack(small_wing, transpose):
-    m, k = small_wing, 100
+K_MODES = 100
+
+
+@pytest.fixture(scope="module")
+def arpack_reference(small_wing):
+    """ARPACK's K_MODES eigenvalues of (K + K_A, M) nearest 0 and its own round-off spread
+    (the relative distance of each to the nearest from two other start vectors, v0 = 1 +
+    1e-3 r, the larger: one sample of a round-off spread is a rough estimate), computed once
+    for both tests below: the eigenvalues of (A', M) are those of (A, M) (M symmetric), each
+    with the same condition number |x| |y| / |y' M x| (x and y swap), so one reference and
+    one spread serve the transposed solve too (the three ARPACK runs were 2 x 3 before)."""
+    m, k = small_wing, K_MODES
     KA = (m.stiffness + m.stiffness_aero).tocsc()
-    A = KA.T.tocsc() if transpose else KA
     lu = factorize(KA, label="K + K_A")
-    lam, X = shift_invert_eigs(lambda B: lu.solve(B, transpose=transpose), m.mass, m.n_free, k)
+
     def arpack(v0):
-        r = spla.eigs(A, k=k + 4, M=m.mass, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator(transpose=transpose))[0]
+        r = spla.eigs(KA, k=k + 4, M=m.mass, sigma=0.0, which="LM", v0=v0, OPinv=lu.operator())[0]
         return r[np.argsort(np.abs(r))]
     ref = arpack(np.ones(m.n_free))
-    # ARPACK's own spread from other start vectors sets the tolerance (3 x, as the ladder test;
-    # two of them, the larger: one sample of a round-off spread is a rough estimate)
     spread = max(np.min(np.abs(arpack(1.0 + 1e-3 * np.random.default_rng(seed).standard_normal(m.n_free)) - l))
                  / abs(l) for seed in (1, 2) for l in ref[:k])
+    return ref[:k], spread, lu
+
+
+@pytest.mark.parametrize("transpose", [False, True])
+def test_block_arnoldi_agrees_with_arpack(small_wing, arpack_reference, transpose):
+    m, k = small_wing, K_MODES
+    ref, spread, lu = arpack_reference
+    KA = (m.stiffness + m.stiffness_aero).tocsc()
+    A = KA.T.tocsc() if transpose else KA
+    lam, X = shift_invert_eigs(lambda B: lu.solve(B, transpose=transpose), m.mass, m.n_free, k)
+    # ARPACK's own spread from other start vectors sets the tolerance (3 x, as the ladder test)
     tol = max(3.0 * spread, 1e-9)
     assert tol <= 3e-8                                           # a sane floor: K + K_A's condition
-    ref = ref[:k]
     for l in lam[np.argsort(np.abs(lam), kind="stable")][:k]:     # each is one of ARPACK's
         assert np.min(np.abs(ref - l)) <= tol * abs(l)
     np.testing.assert_allclose(np.sort(np.abs(lam))[:k], np.sort(np.abs(ref)), rtol=tol)

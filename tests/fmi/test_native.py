@@ -477,19 +477,26 @@ def test_instantiate_refuses_an_unreadable_resource(tmp_path, capfd, damage, wor
 def test_the_data_reader_survives_damaged_files(tmp_path, cc):
     """20,000 deterministic mutations of a model data file (flipped bits, huge or zero
     size fields, truncation, junk) read by the sanitized reader: every one is accepted or
-    refused, none reads out of bounds (ASan/UBSan abort otherwise).  The file is the
-    controller's (394 KB): both FMUs' files go through the one reader (smartwing_data.c)
-    in the one format, and each round copies, writes and reads the whole file, so the
-    plant's (1.3 MB, the file this used) cost 3.3 times as much for the same mutations,
-    with a smaller share of them in the headers and size fields the reader checks.
-    Measured: 8,188 refused, 11,812 accepted (damage inside the payload that the
-    format cannot see; the variable table's and the model's checks come after the reader)."""
+    refused, none reads out of bounds (ASan/UBSan abort otherwise).  The file: the
+    controller's 68 entries (names, kinds, texts, the variable table) in their order with
+    each matrix cut to its leading 3 x 3 block (5.8 KB; builder.fmi.interface.pack_model_data,
+    the format's one writer): the reader checks the format, not the model's shapes (those
+    checks come after it), so it takes the same paths as on the whole file (394 KB), while
+    each round, which copies, writes and reads the file, costs a fraction and a larger share
+    of the mutations lands in the headers and size fields it checks (on the whole file 8,210
+    were refused; most damage fell inside the payload, which the format cannot see).
+    Measured (2026-12-22, a loaded machine): 10,593 refused, 9,407 accepted; the harness
+    4.3 s against 36.3 s on the whole file, and 15.8 s before it wrote a new scratch file
+    each round (tests/fmi/c/fuzz_data.c: ext4 flushed the rewritten one at every close)."""
+    from builder.fmi.interface import pack_model_data, read_model_data
     src = ROOT / "fmu_src" / "native"
     exe = tmp_path / "fuzz"
     run(cc + ["-std=c99", *SANITIZE, f"-I{src}", "-o", str(exe), str(ROOT / "tests/fmi/c/fuzz_data.c"),
                str(src / "smartwing_data.c"), "-lm"])
     with zipfile.ZipFile(FMUS / CONTROLLER_FILE) as z:
-        (tmp_path / "data.bin").write_bytes(z.read("resources/smartwing_data.bin"))
+        entries = read_model_data(z.read("resources/smartwing_data.bin"))
+    (tmp_path / "data.bin").write_bytes(pack_model_data(
+        [(name, value if isinstance(value, str) else value[:3, :3]) for name, value in entries.items()]))
     env = {**os.environ, "ASAN_OPTIONS": "detect_leaks=1:halt_on_error=1", "UBSAN_OPTIONS": "halt_on_error=1"}
     proc = subprocess.run([str(exe), str(tmp_path / "data.bin"), str(tmp_path / "scratch.bin"), "20000"],
                           capture_output=True, text=True, timeout=600, env=env)

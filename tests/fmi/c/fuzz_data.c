@@ -73,6 +73,11 @@ int main(int argc, char **argv)
                 buf[at] = (unsigned char)rnd();                              /* overwrite a byte */
             }
         }
+        /* a new file each round, not the old one truncated: ext4 (auto_da_alloc) flushes a file
+           truncated and rewritten at its close, so rewriting it waited for the disk 20,000 times
+           (15.8 s of a 16 s run, 3.6 s of it CPU); a new file is written back by the kernel, or
+           never, as it is removed before that */
+        remove(argv[2]);
         f = fopen(argv[2], "wb");
         if (!f) return 2;
         if (n > 0 && fwrite(buf, 1, (size_t)n, f) != (size_t)n) return 2;
