@@ -87,7 +87,8 @@ class SmartwingController(_common.TableSlave):
                    "jacobi": "voltages held from t_k+1, one step after the samples they were computed from (a "
                              "Jacobi master such as libcosim or fmpy's SSP runner, or OMSimulator's)"}
     FROZEN_S = 0.05                # a noisy sensor repeating its value this long is frozen [s],
-    FROZEN_OTHERS = 0.1            # or the others moved by more than this share of their noise std at a sample
+    FROZEN_OTHERS = 1e-3           # or the others moved by more than this share of their noise std at a sample
+                                   # (the native runtime's FROZEN_OTHERS says why)
     FROZEN_STEPS = 10              # and at least this many steps, while the filter's prediction of it moved
                                    # by more than its noise std at a sample
     UNMATCHED_S = 0.2              # V_held matching no output this long [s]: noted

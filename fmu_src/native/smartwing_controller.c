@@ -110,8 +110,11 @@ enum { R_FIRST, R_H, R_TIMING, R_FOUND, R_VOTE0, R_VOTE1, R_UNMATCHED, R_NIS, R_
 #define FROZEN_S 0.05            /* a noisy sensor repeating its value this long is frozen [s], */
 #define FROZEN_STEPS 10.0        /* and at least this many steps, while the filter's prediction of it
                                     moved by more than its noise std at a sample, or the others moved */
-#define FROZEN_OTHERS 0.1        /* ... by more than this share of their noise std at a sample (a
-                                    noisy sample's change is below it with probability 0.056) */
+#define FROZEN_OTHERS 1e-3       /* ... by more than this share of their noise std at a sample: the
+                                    anti-alias low-pass smooths the noise, so a live sensor's change
+                                    from step to step is a small share of that std (median 0.012-0.026
+                                    at 0.5 ms, below 1e-3 in 2-5 % of its steps, seed 33); a
+                                    converged noise-free loop's last changes are round-off, ~1e-14 of it */
 #define UNMATCHED_S 0.2          /* V_held matching no output this long [s]: noted */
 #define SATURATED_SHARE 0.5      /* more of a window's steps clipped: suspect */
 #define ROUNDOFF_STEP 1e-6       /* a step below this fraction of the run's: round-off, no sample */

@@ -105,7 +105,7 @@ def test_a_frozen_or_dead_accelerometer_in_the_steady_roll_is_tolerated(key, mas
 def test_a_stuck_accelerometer_in_the_steady_roll_is_flagged(key):
     """In the steady roll the modes have decayed and the filter's prediction of the stuck
     sensor does not move (until 2026-12-22 it was never flagged, health 0 to 4.5 s); the
-    frozen-sensor check's second condition, the other sensors moving by more than 0.1 of
+    frozen-sensor check's second condition, the other sensors moving by more than 1e-3 of
     their noise std while this one repeats its value exactly, names and isolates it when the
     repeat reaches 50 steps: measured 0.051 s (seed 33; docs/faults.md)."""
     row = measure(FMUS, _case(key))
