@@ -698,8 +698,8 @@ static int design(smw_model *m, double h, char *err, size_t len)
         goto done;
     }
     if (m->sampled && sampled_cost(m, nd, ne, m->dA, m->dB, m->dQ, m->dR, m->dQx, h, Phi, Gam, W)) {
-        snprintf(err, len, "no stabilising %s design for h = %.17g s (the Riccati equation did not converge)",
-                 TIMING[0], h);
+        snprintf(err, len, "no design for h = %.17g s: the cost over the hold (the Van Loan matrix exponential "
+                 "of the design model) is not finite, or out of memory", h);
         goto done;
     }
     for (t = 0; t < 2; t++) {
