@@ -1377,11 +1377,13 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
        of the motion) would be flagged; docs/model.md "Health". */
     {
         size_t n_live = 0, n_moving = 0;
-        for (j = 0; j < nm; j++) {
+        for (j = 0; j < nm; j++) {               /* snoise, sstd: a filter's only (read when live) */
             const int live = m->kalman && nx > 0 && m->noise[j] > 0.0 && !is_dropped(m, j);
-            const double sd = sqrt(m->snoise[j] * m->snoise[j] / (2.0 * h) + m->sstd[j] * m->sstd[j]);
-            n_live += (size_t)live;
-            n_moving += (size_t)(live && fabs(values[m->vr_m[j]] - LAST_M(m)[j]) > FROZEN_OTHERS * sd);
+            if (!live) continue;
+            n_live++;
+            if (fabs(values[m->vr_m[j]] - LAST_M(m)[j]) >
+                FROZEN_OTHERS * sqrt(m->snoise[j] * m->snoise[j] / (2.0 * h) + m->sstd[j] * m->sstd[j]))
+                n_moving++;
         }
         for (j = 0; j < nm; j++) {
             const double y = values[m->vr_m[j]];
