@@ -64,6 +64,12 @@ _PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353
            129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
            40840800.0, 960960.0, 16380.0, 182.0, 1.0)
 _THETA13 = 5.371920351148152
+# the degrees below 13 (Higham 2005, Table 2.3): m -> (b of [m/m], theta_m)
+_PADE_LOW = ((3, (120.0, 60.0, 12.0, 1.0), 1.495585217958292e-2),
+             (5, (30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0), 2.539398330063230e-1),
+             (7, (17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0), 9.504178996162932e-1),
+             (9, (17643225600.0, 8821612800.0, 2075673600.0, 302702400.0, 30270240.0, 2162160.0, 110880.0, 3960.0,
+                  90.0, 1.0), 2.097847961257068e0))
 
 
 def _balance(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -97,14 +103,25 @@ def _balance(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def expm(A: np.ndarray) -> np.ndarray:
-    """e^A by balancing (e^A = D e^(D^-1 A D) D^-1), scaling and squaring with the [13/13]
-    Pade approximant (Higham 2005)."""
+    """e^A by balancing (e^A = D e^(D^-1 A D) D^-1) and Higham's (2005) Alg. 2.3: the [m/m]
+    Pade approximant of the lowest m in (3, 5, 7, 9) with |A|_1 <= theta_m, unscaled, else
+    scaling and squaring with [13/13] (the native runtime's smw_expm, the same steps)."""
     A = np.asarray(A, dtype=float)
     n = A.shape[0]
     if not np.all(np.isfinite(A)):
         return np.full(A.shape, np.nan)
     A, d = _balance(A)
     norm = np.abs(A).sum(axis=0).max() if n else 0.0
+    for m, c, theta in _PADE_LOW:
+        if norm <= theta:
+            I = np.eye(n)
+            P = [I, A @ A]
+            while 2 * len(P) <= m:
+                P.append(P[-1] @ P[1])
+            U = A @ (sum(c[2 * k + 1] * P[k] for k in range(len(P) - 1, 0, -1)) + c[1] * I)
+            V = sum(c[2 * k] * P[k] for k in range(len(P) - 1, 0, -1)) + c[0] * I
+            E = np.linalg.solve(V - U, V + U)
+            return E * d[:, None] / d[None, :]
     s = max(0, int(math.ceil(math.log2(norm / _THETA13)))) if norm > _THETA13 else 0
     A = A / (2.0 ** s)
     b = _PADE13

@@ -2,13 +2,17 @@
  * Small dense linear algebra for the native runtime (row-major, no BLAS): matrix
  * product, LU solve with partial pivoting, and the matrix exponential.
  *
- * expm: scaling and squaring with the [13/13] Pade approximant (Higham 2005, "The
- * scaling and squaring method for the matrix exponential revisited", SIAM J. Matrix
- * Anal. Appl. 26, Alg. 2.3 at its top degree): with s = max(0, ceil(log2(|A|_1 / 5.37)))
- * and B = A / 2^s,
+ * expm: Higham 2005, "The scaling and squaring method for the matrix exponential
+ * revisited", SIAM J. Matrix Anal. Appl. 26, Alg. 2.3: the [m/m] Pade approximant of the
+ * lowest degree m in {3, 5, 7, 9} whose theta_m bounds |A|_1 (backward error below the unit
+ * round-off), without scaling,
+ *     U = A (b_m A^(m-1) + ... + b3 A2 + b1 I),   V = b_(m-1) A^(m-1) + ... + b2 A2 + b0 I;
+ * else m = 13 with s = max(0, ceil(log2(|A|_1 / 5.37))) and B = A / 2^s,
  *     U = B (B6 (b13 B6 + b11 B4 + b9 B2) + b7 B6 + b5 B4 + b3 B2 + b1 I)
  *     V =    B6 (b12 B6 + b10 B4 + b8 B2) + b6 B6 + b4 B4 + b2 B2 + b0 I
  *     e^A = ((V - U)^-1 (V + U))^(2^s).
+ * (The controller's 208-state Van Loan matrix at 1 ms has |A|_1 = 1.6: m = 9, five products
+ * instead of six; at 0.5 ms 0.8: m = 7, four.)
  * The same algorithm as the pythonfmu backend (fmu_src/smartwing_fmu_common.py), so both
  * backends step with the same Phi, Gamma to round-off.
  */
@@ -290,6 +294,14 @@ static const double PADE13[14] = {64764752532480000.0, 32382376266240000.0, 7771
                                   1187353796428800.0, 129060195264000.0, 10559470521600.0, 670442572800.0,
                                   33522128640.0, 1323241920.0, 40840800.0, 960960.0, 16380.0, 182.0, 1.0};
 static const double THETA13 = 5.371920351148152;
+/* the degrees below 13 (Higham 2005, Table 2.3): b of [m/m] for m = 3, 5, 7, 9, and theta_m */
+static const double PADE_LOW[4][10] = {
+    {120.0, 60.0, 12.0, 1.0},
+    {30240.0, 15120.0, 3360.0, 420.0, 30.0, 1.0},
+    {17297280.0, 8648640.0, 1995840.0, 277200.0, 25200.0, 1512.0, 56.0, 1.0},
+    {17643225600.0, 8821612800.0, 2075673600.0, 302702400.0, 30270240.0, 2162160.0, 110880.0, 3960.0, 90.0, 1.0}};
+static const double THETA_LOW[4] = {1.495585217958292e-2, 2.539398330063230e-1, 9.504178996162932e-1,
+                                    2.097847961257068e0};
 
 /* Parlett-Reinsch balancing in radix 2 (exact in floating point): B <- D^-1 B D, d the
    diagonal of D.  The plant's low-pass states couple to the modes with entries of 1e9 and
@@ -356,25 +368,51 @@ static int expm_cols(size_t n, const double *A, double *E, double *work, size_t 
         if (c > norm) norm = c;
     }
     if (!isfinite(norm)) return 1;
-    if (norm > THETA13) s = (int)ceil(log2(norm / THETA13));
-    if (s < 0) s = 0;
-    scale = ldexp(1.0, -s);
-    for (i = 0; i < nn; i++) B[i] *= scale;
-    smw_matmul(n, n, n, B, B, B2);
-    smw_matmul(n, n, n, B2, B2, B4);
-    smw_matmul(n, n, n, B4, B2, B6);
+    for (q = 0; q < 4 && norm > THETA_LOW[q]; q++) {}
+    if (q < 4) {                                        /* m = 2q + 3, no scaling */
+        const int mdeg = 2 * q + 3;
+        const double *c = PADE_LOW[q];
+        double *P[5];                                   /* B^0 (unused), B2, B4, B6, B8 (in T) */
+        int k;
+        P[0] = NULL, P[1] = B2, P[2] = B4, P[3] = B6, P[4] = T;
+        smw_matmul(n, n, n, B, B, B2);
+        for (k = 2; 2 * k <= mdeg - 1; k++) smw_matmul(n, n, n, P[k - 1], B2, P[k]);
+        /* U = B (b_m B^(m-1) + ... + b3 B2 + b1 I): the sum into E (scratch) */
+        for (i = 0; i < nn; i++) {
+            double acc = 0.0;
+            for (k = (mdeg - 1) / 2; k >= 1; k--) acc += c[2 * k + 1] * P[k][i];
+            E[i] = acc;
+        }
+        for (i = 0; i < n; i++) E[i * n + i] += c[1];
+        smw_matmul(n, n, n, B, E, U);
+        /* V = b_(m-1) B^(m-1) + ... + b2 B2 + b0 I   (into E) */
+        for (i = 0; i < nn; i++) {
+            double acc = 0.0;
+            for (k = (mdeg - 1) / 2; k >= 1; k--) acc += c[2 * k] * P[k][i];
+            E[i] = acc;
+        }
+        for (i = 0; i < n; i++) E[i * n + i] += c[0];
+    } else {
+        if (norm > THETA13) s = (int)ceil(log2(norm / THETA13));
+        if (s < 0) s = 0;
+        scale = ldexp(1.0, -s);
+        for (i = 0; i < nn; i++) B[i] *= scale;
+        smw_matmul(n, n, n, B, B, B2);
+        smw_matmul(n, n, n, B2, B2, B4);
+        smw_matmul(n, n, n, B4, B2, B6);
 
-    /* U = B (B6 (b13 B6 + b11 B4 + b9 B2) + b7 B6 + b5 B4 + b3 B2 + b1 I) */
-    for (i = 0; i < nn; i++) T[i] = b[13] * B6[i] + b[11] * B4[i] + b[9] * B2[i];
-    smw_matmul(n, n, n, B6, T, E);                      /* E used as scratch */
-    for (i = 0; i < nn; i++) E[i] += b[7] * B6[i] + b[5] * B4[i] + b[3] * B2[i];
-    for (i = 0; i < n; i++) E[i * n + i] += b[1];
-    smw_matmul(n, n, n, B, E, U);
-    /* V = B6 (b12 B6 + b10 B4 + b8 B2) + b6 B6 + b4 B4 + b2 B2 + b0 I   (into E) */
-    for (i = 0; i < nn; i++) T[i] = b[12] * B6[i] + b[10] * B4[i] + b[8] * B2[i];
-    smw_matmul(n, n, n, B6, T, E);
-    for (i = 0; i < nn; i++) E[i] += b[6] * B6[i] + b[4] * B4[i] + b[2] * B2[i];
-    for (i = 0; i < n; i++) E[i * n + i] += b[0];
+        /* U = B (B6 (b13 B6 + b11 B4 + b9 B2) + b7 B6 + b5 B4 + b3 B2 + b1 I) */
+        for (i = 0; i < nn; i++) T[i] = b[13] * B6[i] + b[11] * B4[i] + b[9] * B2[i];
+        smw_matmul(n, n, n, B6, T, E);                  /* E used as scratch */
+        for (i = 0; i < nn; i++) E[i] += b[7] * B6[i] + b[5] * B4[i] + b[3] * B2[i];
+        for (i = 0; i < n; i++) E[i * n + i] += b[1];
+        smw_matmul(n, n, n, B, E, U);
+        /* V = B6 (b12 B6 + b10 B4 + b8 B2) + b6 B6 + b4 B4 + b2 B2 + b0 I   (into E) */
+        for (i = 0; i < nn; i++) T[i] = b[12] * B6[i] + b[10] * B4[i] + b[8] * B2[i];
+        smw_matmul(n, n, n, B6, T, E);
+        for (i = 0; i < nn; i++) E[i] += b[6] * B6[i] + b[4] * B4[i] + b[2] * B2[i];
+        for (i = 0; i < n; i++) E[i * n + i] += b[0];
+    }
     /* (V - U) X = (V + U): T = V - U, E = V + U */
     for (i = 0; i < nn; i++) {
         T[i] = E[i] - U[i];
