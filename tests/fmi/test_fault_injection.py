@@ -54,8 +54,9 @@ def test_fault_raises_health_within_half_a_second(key, master):
     """Measured (seed 33; docs/faults.md): gyro bias and sign 0.002 s (isolated), electrode 1
     0.499 s (V_held matches no voltage the controller set), altitude -2 km 0.349 s (the growth
     test; 0.499 s before it, by the window's mean), the frozen / dead accelerometer kicked
-    0.103 / 0.104 s (3-4 ms after the kick: the frozen-sensor check), altitude -1 km kicked 0.1 s
-    after the fault 0.499 s (since the synthesised design of 2026-12-21; 0.599 s before)."""
+    0.050 s (before the kick, since 2026-12-22: the frozen-sensor check's second condition; 0.103 /
+    0.104 s before, 3-4 ms after the kick), altitude -1 km kicked 0.1 s after the fault 0.499 s
+    (since the synthesised design of 2026-12-21; 0.599 s before)."""
     _assert_health_flagged(measure(FMUS, _case(key, master)))
 
 

@@ -63,9 +63,9 @@ def test_a_single_sensor_fault_is_isolated_and_the_wing_flies_on(key, master, h)
     """Measured (seed 33; docs/fault_tolerance.md; 2026-12-21 with the window test's largest-w-test
     candidate): the gyro's abrupt faults isolated 1-2 steps after the fault by the per-step test,
     noisy sensors 0.0015-0.195 s, the accelerometer's bias 0.0005-0.295 s (the per-step or the
-    window test); a frozen or dead sensor mostly 3-5 ms after the kick (0.503-0.51 s; the
-    frozen-sensor check; earlier at 10 ms and for some dead-sensor rows: 0.05-0.505 s). Then the
-    roll within 0.19-0.59 % of the command and the modes at 1.5-3 % of their post-kick peak.
+    window test); a frozen or dead sensor 0.045-0.1 s after the fault, in the steady hold (the
+    frozen-sensor check's second condition, since 2026-12-22; 3-5 ms after the kick before). Then
+    the roll within 0.19-0.58 % of the command and the modes at 1.5-2.9 % of their post-kick peak.
     At 5 ms the accelerometer's bias trips the innovation window first (health 2 at 0.095 s, the
     window's largest w-test the accelerometer's), then the window test isolates and drops it
     (0.295 s) and health is 1 from that doStep on (the window's verdict revoked: the other
