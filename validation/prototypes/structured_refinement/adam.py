@@ -25,6 +25,7 @@ def main(argv=None):
     ap.add_argument("--lr", type=float, default=3e-4)
     ap.add_argument("--regrid", type=int, default=40)
     ap.add_argument("--kfull", action="store_true")
+    ap.add_argument("--refine", action="store_true", help="refine the grid around every curve's peaks at each regrid")
     ap.add_argument("--tag", required=True)
     ap.add_argument("--init", default=None)
     ap.add_argument("--budget", type=float, default=1e9)
@@ -41,10 +42,10 @@ def main(argv=None):
     mom, vel = np.zeros(par.n), np.zeros(par.n)
     b1, b2 = 0.9, 0.999
     front, hist = [], []
-    freqs = grid_for(lp, train[0], par.unpack(th)[0])
+    freqs = grid_for(lp, train[0], *par.unpack(th), refine=a.refine)
     for it in range(a.iters + 1):
         if it and it % a.regrid == 0:
-            freqs = grid_for(lp, train[0], par.unpack(th)[0])
+            freqs = grid_for(lp, train[0], *par.unpack(th), refine=a.refine)
         L, K, Ku = par.unpack(th)
         f, GL, GK, GKu = 0.0, np.zeros_like(L), np.zeros_like(K), np.zeros_like(lp.Ku0)
         radii = []

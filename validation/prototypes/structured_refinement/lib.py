@@ -204,6 +204,7 @@ class Loop:
                     GC[k] += np.real(np.conj(gT) @ rb.T)
         for name, cv in curves.items():
             alphas[name] = 1.0 / max(cv)
+        self.last_curves = {k: np.array(v) for k, v in curves.items()}
         if not grad:
             return f, alphas, None
         # back-propagate: Be/Ce dependence

@@ -62,10 +62,22 @@ class Param:
         return np.concatenate(g)
 
 
-def grid_for(lp, nominal, L):
+def grid_for(lp, nominal, L, K=None, Ku=None, refine=False):
+    """400 log points + the plant's and the controller's pole frequencies; refine: 40 more
+    points around the 6 highest peaks of every break's curve (margins.refine_grid, as
+    truth_margins does) - without it the optimiser pushed a sharp ~155 Hz peak between
+    grid points (surrogate 0.70-0.75, scored 0.55-0.61 at the both-electrode input break)."""
     Ae = (np.eye(lp.ne) - L @ lp.C) @ lp.Phi
     lamc = np.log(np.linalg.eigvals(Ae).astype(complex) + 1e-300) / H
-    return frequency_grid(H, (np.linalg.eigvals(nominal.A), lamc), 400)
+    f = frequency_grid(H, (np.linalg.eigvals(nominal.A), lamc), 400)
+    if refine:
+        from builder.control.margins import refine_grid
+        lp.margin_term(nominal, L, K, Ku, f, 1.0, grad=False)
+        f2 = f
+        for cv in lp.last_curves.values():
+            f2 = np.union1d(f2, refine_grid(f, cv, worst=6, points=25))
+        f = f2
+    return f
 
 
 def main(argv=None):
