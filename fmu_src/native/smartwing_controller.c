@@ -462,7 +462,7 @@ static int lqr_gain(smw_model *m, size_t na, size_t q, const double *A, const do
     size_t i, j;
     int rc = 1;
     if (!X || !XB || !M || !XA || !piv) goto done;
-    if (smw_dare(na, q, A, B, Qa, R, S, X, &m->a)) goto done;
+    if (smw_dare(na, q, A, B, Qa, R, S, X, &m->a, NULL)) goto done;
     smw_matmul(na, na, q, X, B, XB);
     smw_matmul_tn(q, na, q, B, XB, M);                       /* r + b'Xb */
     for (i = 0; i < q * q; i++) M[i] += R[i];
@@ -574,8 +574,10 @@ static int kalman_design(smw_model *m, double h, unsigned drop)
     size_t nzz = m->nz, na = 0, *act = (size_t *)m->a.calloc_fn(nm, sizeof(size_t));
     double *Msel = zeros(m, nm * nm), *Sa = zeros(m, nm * nm), *Sai = zeros(m, nm * nm);
     const double *Mz = m->eM;
-    double *Z = zeros(m, v * v), *E = zeros(m, v * v), *work = zeros(m, 6 * v * v + v), *Qd = zeros(m, nx * nx),
-           *R = zeros(m, nm * nm),
+    /* work: the Van Loan exponential's scratch, then the Riccati equation's (its pages touched
+       once); E: the Van Loan matrix, overwritten by its exponential (expm reads it first) */
+    const size_t nwork = 6 * v * v + v > smw_dare_workspace(nx, nz) ? 6 * v * v + v : smw_dare_workspace(nx, nz);
+    double *E = zeros(m, v * v), *work = zeros(m, nwork), *Qd = zeros(m, nx * nx), *R = zeros(m, nm * nm),
            *Cz = zeros(m, nz * nx), *Rz = zeros(m, nz * nz), *MR = zeros(m, nz * nm), *P = zeros(m, nx * nx),
            *PhiT = zeros(m, nx * nx), *CzT = zeros(m, nx * nz),
            *Sz = zeros(m, (nz > nm ? nz : nm) * (nz > nm ? nz : nm)), *Lz = zeros(m, nx * nz),
@@ -584,7 +586,7 @@ static int kalman_design(smw_model *m, double h, unsigned drop)
     size_t i, j;
     double vmax = 0.0;
     int rc = 1;
-    if (!Z || !E || !work || !Qd || !R || !Cz || !Rz || !MR || !P || !PhiT || !CzT || !Sz || !Lz || !CP || !piv ||
+    if (!E || !work || !Qd || !R || !Cz || !Rz || !MR || !P || !PhiT || !CzT || !Sz || !Lz || !CP || !piv ||
         !act || !Msel || !Sa || !Sai)
         goto done;
     for (j = 0; j < nm; j++)
@@ -598,13 +600,13 @@ static int kalman_design(smw_model *m, double h, unsigned drop)
        (its lower right block is expm([[A, B], [0, 0]] h)' = [[Phi, Gamma], [0, I]]'), Qd = Phi E12 */
     for (i = 0; i < nx; i++)
         for (j = 0; j < nx; j++) {
-            Z[i * v + j] = -m->eA[i * nx + j] * h;
-            Z[i * v + nx + j] = m->eQc[i * nx + j] * h;
-            Z[(nx + i) * v + nx + j] = m->eA[j * nx + i] * h;
+            E[i * v + j] = -m->eA[i * nx + j] * h;
+            E[i * v + nx + j] = m->eQc[i * nx + j] * h;
+            E[(nx + i) * v + nx + j] = m->eA[j * nx + i] * h;
         }
     for (i = 0; i < ne; i++)
-        for (j = 0; j < nx; j++) Z[(z + i) * v + nx + j] = m->eB[j * ne + i] * h;
-    if (smw_expm_right(v, nx, Z, E, work, piv)) goto done;
+        for (j = 0; j < nx; j++) E[(z + i) * v + nx + j] = m->eB[j * ne + i] * h;
+    if (smw_expm_right(v, nx, E, E, work, piv)) goto done;
     for (i = 0; i < nx; i++) {
         for (j = 0; j < nx; j++) {
             m->Phi[i * nx + j] = E[(nx + j) * v + nx + i];
@@ -635,7 +637,7 @@ static int kalman_design(smw_model *m, double h, unsigned drop)
         for (j = 0; j < nx; j++) PhiT[i * nx + j] = m->Phi[j * nx + i];
     for (i = 0; i < nx; i++)
         for (j = 0; j < nzz; j++) CzT[i * nzz + j] = Cz[j * nx + i];
-    if (smw_dare(nx, nzz, PhiT, CzT, Qd, Rz, NULL, P, &m->a)) goto done;
+    if (smw_dare(nx, nzz, PhiT, CzT, Qd, Rz, NULL, P, &m->a, work)) goto done;
     /* Lz = (Cz P Cz' + Rz)^-1 (Cz P) transposed; L = Lz M */
     smw_matmul(nzz, nx, nx, Cz, P, CP);
     smw_matmul_nt(nzz, nx, nzz, CP, Cz, Sz);
@@ -678,7 +680,7 @@ static int kalman_design(smw_model *m, double h, unsigned drop)
         for (j = 0; j < nm; j++) m->J1[i * nm + j] = CP[j * nx + i];
     rc = 0;
 done:
-    m->a.free_fn(Z), m->a.free_fn(E), m->a.free_fn(work), m->a.free_fn(Qd), m->a.free_fn(R), m->a.free_fn(Cz);
+    m->a.free_fn(E), m->a.free_fn(work), m->a.free_fn(Qd), m->a.free_fn(R), m->a.free_fn(Cz);
     m->a.free_fn(Rz), m->a.free_fn(MR), m->a.free_fn(P), m->a.free_fn(PhiT), m->a.free_fn(CzT);
     m->a.free_fn(Sz), m->a.free_fn(Lz), m->a.free_fn(CP), m->a.free_fn(piv);
     m->a.free_fn(act), m->a.free_fn(Msel), m->a.free_fn(Sa), m->a.free_fn(Sai);

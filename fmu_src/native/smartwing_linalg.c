@@ -515,16 +515,26 @@ static int dare_converged(size_t nn, const double *Hn, const double *H, double *
  * or nonzero if a solve is singular, a number is not finite or it does not converge in 60
  * doublings.
  */
-int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double *Q0, const double *R,
-             const double *S, double *X, const smw_alloc *a)
+size_t smw_dare_workspace(size_t n, size_t m)
 {
-    const size_t nn = n * n, d = n > m ? n : m, dd = d * d;  /* dd: U, Sinv and T2 also when m > n */
-    double *blk = (double *)a->calloc_fn(8 * nn + 7 * dd + 2 * n * m + m * m + 1, sizeof(double));
+    const size_t d = n > m ? n : m;                          /* U, Sinv and T2 also when m > n */
+    return 8 * n * n + 6 * d * d + 2 * n * m + m * m + 1;
+}
+
+int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double *Q0, const double *R,
+             const double *S, double *X, const smw_alloc *a, double *ws)
+{
+    const size_t nn = n * n, d = n > m ? n : m, dd = d * d, nws = smw_dare_workspace(n, m);
+    /* ws: the caller's workspace of smw_dare_workspace(n, m) doubles (the filter's, whose pages
+       its Van Loan exponential has touched already: a fresh block costs a page fault per 4 KiB),
+       or NULL: allocated here */
+    double *blk = ws ? ws : (double *)a->calloc_fn(nws, sizeof(double));
     size_t *piv = (size_t *)a->calloc_fn(2 * n + m + 1, sizeof(size_t));
     double *A, *G, *H, *W, *T1, *T2, *Hn, *At, *RS, *Rc, *U, *U2, *Si, *S2, *HU, *Nf, r_prev = 0.0;
     size_t i, j, it = 0, r = m;
     int rc = 1, c;
     if (!blk || !piv) goto done;
+    if (ws) memset(ws, 0, nws * sizeof(double));
     A = blk; G = A + nn; H = G + nn; W = H + nn;
     T1 = W + nn; Hn = T1 + nn; At = Hn + nn; HU = At + nn;
     T2 = HU + nn; U = T2 + dd; U2 = U + dd; Si = U2 + dd; S2 = Si + dd; Nf = S2 + dd;
@@ -611,7 +621,7 @@ converged:
     memcpy(X, H, nn * sizeof(double));
     rc = 0;
 done:
-    a->free_fn(blk);
+    if (!ws) a->free_fn(blk);
     a->free_fn(piv);
     return rc;
 }

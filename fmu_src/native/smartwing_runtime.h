@@ -98,9 +98,10 @@ void smw_matmul(size_t n, size_t k, size_t m, const double *restrict A, const do
 void smw_gemv(size_t n, size_t k, const double *restrict A, const double *restrict x, double *restrict y,
               int sign);
 int smw_solve(size_t n, size_t m, double *A, double *B, size_t *piv);
-/* E = e^A (n x n) by balancing (radix 2), scaling and squaring with the [13/13] Pade
- * approximant; work: 6 n^2 + n doubles, piv: n.  Nonzero if a solve is singular or the
- * result is not finite. */
+/* E = e^A (n x n) by balancing (radix 2) and the Pade approximant of Higham's Alg. 2.3
+ * (degree 3-9 unscaled, or 13 with scaling and squaring); work: 6 n^2 + n doubles, piv: n.
+ * E may be A itself (A is read once, into work, before E is written).  Nonzero if a solve is
+ * singular or the result is not finite. */
 int smw_expm(size_t n, const double *A, double *E, double *work, size_t *piv);
 /* The columns c0.. of e^A as smw_expm gives them (to the last bit); the others are zero when
  * the scaling needs no squaring, else e^A's (the Van Loan integrals use the right-hand blocks). */
@@ -111,8 +112,10 @@ void smw_matmul_tn(size_t n, size_t k, size_t m, const double *restrict A, const
 void smw_matmul_nt(size_t n, size_t k, size_t m, const double *restrict A, const double *restrict B,
                    double *restrict C);
 /* X (n x n) of the discrete Riccati equation with cross term S (n x m, or NULL) by the
- * doubling algorithm; scratch from a; nonzero if it fails. */
+ * doubling algorithm; scratch in ws (smw_dare_workspace(n, m) doubles, not aliasing the
+ * arguments) or, ws NULL, from a; nonzero if it fails. */
+size_t smw_dare_workspace(size_t n, size_t m);
 int smw_dare(size_t n, size_t m, const double *A, const double *B, const double *Q, const double *R,
-             const double *S, double *X, const smw_alloc *a);
+             const double *S, double *X, const smw_alloc *a, double *ws);
 
 #endif
