@@ -279,7 +279,8 @@ def markdown(rows: list[dict], t: dict, fmu_dir: Path) -> str:
         f"{len(ok)} of the {len(singles)} single-fault rows fly on. Sensors the build found not droppable (a design "
         f"mode unobservable without them, `build_summary.json` 'droppable'): "
         f"{', '.join(blind) if blind else 'none (any one of the 11 may be dropped)'}.", "",
-        f"Run-time cost (1 ms, Gauss-Seidel; the best of 3 runs on the build machine, which was loaded): the "
+        f"Run-time cost (1 ms, Gauss-Seidel; the best of 3 runs on the machine that ran this script, a shared "
+        f"2-core VM whose speed moves by tens of percent with its load): the "
         f"controller's doStep {t['step_us_before']:g} us in the steady roll with the isolation tests, "
         f"{t['step_us_dropped']:g} us with the gyro dropped (the plant's doStep {t['plant_step_us']:g} us); the doStep "
         f"that drops a sensor and re-designs the filter {t['redesign_ms']:g} ms, once (the first doStep, which designs "
