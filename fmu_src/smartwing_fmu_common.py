@@ -180,6 +180,16 @@ def _converged(H_new, H, r_prev):
     return diff <= 1e-15 * scale or (r <= 1e-9 and r_prev > 0.0 and r ** 3 <= 1e-17 * r_prev ** 2), r
 
 
+def _h_step(A, H, WA, r_prev):
+    """(H_k+1, converged, r) of the step both phases of _doubling take, H_k+1 = H + A' H W^-1 A
+    (WA = W^-1 A), symmetrised; None where it is not finite."""
+    H_new = H + A.T @ H @ WA
+    H_new = 0.5 * (H_new + H_new.T)
+    if not np.all(np.isfinite(H_new)):
+        return None
+    return (H_new, *_converged(H_new, H, r_prev))
+
+
 def _doubling(A, U, Sinv, H, max_iter):
     """The doubling from G_0 = U Sinv^-1 U' (U = B, Sinv = R).  While G_k has low rank it is
     kept as G_k = U_k Sinv_k^-1 U_k' (U_k: n x r, r = m 2^k) and W^-1 applied by Woodbury:
@@ -199,12 +209,11 @@ def _doubling(A, U, Sinv, H, max_iter):
             WA = A - U @ np.linalg.solve(N, HU.T @ A)
         except np.linalg.LinAlgError:
             return None
-        H_new = H + A.T @ H @ WA
-        H_new = 0.5 * (H_new + H_new.T)
-        if not np.all(np.isfinite(H_new)):
+        step = _h_step(A, H, WA, r_prev)
+        if step is None:
             return None
-        done, r = _converged(H_new, H, r_prev)
-        H, it = H_new, it + 1
+        H, done, r = step
+        it += 1
         if done:
             return H
         r_prev = r
@@ -224,12 +233,10 @@ def _doubling(A, U, Sinv, H, max_iter):
             WA = np.linalg.solve(W, A)
         except np.linalg.LinAlgError:                       # singular: no stabilising solution
             return None
-        H_new = H + A.T @ H @ WA
-        H_new = 0.5 * (H_new + H_new.T)
-        if not np.all(np.isfinite(H_new)):
+        step = _h_step(A, H, WA, r_prev)
+        if step is None:
             return None
-        done, r = _converged(H_new, H, r_prev)
-        H = H_new
+        H, done, r = step
         if done:
             return H
         r_prev = r

@@ -496,6 +496,21 @@ static int dare_converged(size_t nn, const double *Hn, const double *H, double *
     return 0;
 }
 
+/* H_k+1 = H + A' (H T1), T1 = W^-1 A (the upper triangle, mirrored; T2, At, Hn scratch),
+   dare_converged on the step, and H = H_k+1: the step both phases of smw_dare take */
+static int dare_h_step(size_t n, const double *A, double *H, const double *T1, double *T2, double *At,
+                       double *Hn, double *r_prev)
+{
+    int c;
+    smw_matmul(n, n, n, H, T1, T2);
+    gemm(n, n, n, A, 1, n, T2, n, 1, At, 1);
+    memcpy(Hn, H, n * n * sizeof(double));
+    add_upper(n, Hn, At);
+    c = dare_converged(n * n, Hn, H, r_prev);
+    memcpy(H, Hn, n * n * sizeof(double));
+    return c;
+}
+
 /*
  * The discrete Riccati equation X = A'XA - (A'XB + S)(R + B'XB)^-1 (B'XA + S') + Q by the
  * structure-preserving doubling algorithm (Chu, Fan and Lin 2005), on the equivalent
@@ -565,12 +580,7 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
         if (smw_solve(r, n, S2, T2, piv)) goto done;
         smw_matmul(n, r, n, U, T2, T1);                      /* T1 = W^-1 A = A - U T2 */
         for (i = 0; i < nn; i++) T1[i] = A[i] - T1[i];
-        smw_matmul(n, n, n, H, T1, T2);                      /* Hn = H + A' (H W^-1 A), upper */
-        gemm(n, n, n, A, 1, n, T2, n, 1, At, 1);
-        memcpy(Hn, H, nn * sizeof(double));
-        add_upper(n, Hn, At);
-        c = dare_converged(nn, Hn, H, &r_prev);
-        memcpy(H, Hn, nn * sizeof(double));
+        c = dare_h_step(n, A, H, T1, T2, At, Hn, &r_prev);
         if (c) goto converged;
         smw_matmul(n, n, r, A, U, T2);                       /* U_k+1 = [U, AU] */
         for (i = 0; i < n; i++) {
@@ -600,12 +610,7 @@ int smw_dare(size_t n, size_t m, const double *A0, const double *B, const double
         if (lu_factor(n, W, piv)) goto done;
         memcpy(T1, A, nn * sizeof(double));                  /* T1 = W^-1 A */
         lu_solve(n, n, W, piv, T1, n);
-        smw_matmul(n, n, n, H, T1, T2);                      /* Hn = H + A' (H W^-1 A): symmetric, */
-        gemm(n, n, n, A, 1, n, T2, n, 1, At, 1);             /* its upper triangle computed */
-        memcpy(Hn, H, nn * sizeof(double));
-        add_upper(n, Hn, At);
-        c = dare_converged(nn, Hn, H, &r_prev);
-        memcpy(H, Hn, nn * sizeof(double));
+        c = dare_h_step(n, A, H, T1, T2, At, Hn, &r_prev);
         if (c) goto converged;
         memcpy(T2, G, nn * sizeof(double));                  /* T2 = W^-1 G */
         lu_solve(n, n, W, piv, T2, n);
