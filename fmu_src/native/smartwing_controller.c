@@ -161,6 +161,8 @@ struct smw_model {
     double designed_drop;        /* the R_DROP the filter was designed for */
     int restarted;               /* a sensor dropped at this step: its window restarts after it */
     double *w, *Sdiag;           /* S^-1 nu (nm); 1 / (S^-1)_jj of each active sensor (0 dropped) */
+    double *sd_sample;           /* each sensor's noise std at a sample at the designed h, sqrt(N^2 / (2 h)
+                                    + s^2) (nm; the frozen-sensor check, set by kalman_design) */
     double V_limit, h_min, h_max;
     Timed timed[2];
     double *Phi, *Gamma, *L, *J, *J1, *S_inv;  /* J1: the first prior of a sample one step ahead */
@@ -207,6 +209,7 @@ void smw_model_free(smw_model *m, const smw_alloc *a)
     a->free_fn(m->vr_V);
     a->free_fn(m->w);
     a->free_fn(m->Sdiag);
+    a->free_fn(m->sd_sample);
     a->free_fn((void *)m->sensor_name);
     a->free_fn(m->names_buf);
     a->free_fn(m);
@@ -354,13 +357,13 @@ int smw_model_new(smw_model **out, const smw_data *d, size_t nv, const smw_alloc
     m->du = zeros(m, ne), m->sv = zeros(m, nm);
     m->state = zeros(m, R_HEAD + 3 * ne + 6 * nm + 2 * nx + PERSIST_STEPS * (nm + ne) + NPAIRS(nm) + 3 +
                         GROWTH_RUN + 1 + nm);             /* STATE_SIZE(m) */
-    m->w = zeros(m, nm), m->Sdiag = zeros(m, nm);
+    m->w = zeros(m, nm), m->Sdiag = zeros(m, nm), m->sd_sample = zeros(m, nm);
     m->sensor_name = (const char **)a->calloc_fn(nm, sizeof(char *));
     m->vr_m = (size_t *)a->calloc_fn(nm, sizeof(size_t));
     m->vr_held = (size_t *)a->calloc_fn(ne, sizeof(size_t));
     m->vr_V = (size_t *)a->calloc_fn(ne, sizeof(size_t));
     if (!m->Phi || !m->Gamma || !m->L || !m->J || !m->J1 || !m->S_inv || !m->V_new || !m->xp || !m->xi || !m->innov || !m->du ||
-        !m->sv || !m->state || !m->vr_m || !m->vr_held || !m->vr_V || !m->w || !m->Sdiag || !m->sensor_name)
+        !m->sv || !m->state || !m->vr_m || !m->vr_held || !m->vr_V || !m->w || !m->Sdiag || !m->sd_sample || !m->sensor_name)
         goto oom;
     if (nx > 0 && (smw_data_vrs(d, "vr_estimate", 1, nv, &m->vr_est, err, len) ||
                    smw_data_vrs(d, "vr_nis", 1, nv, &m->vr_nis, err, len)))
@@ -626,6 +629,7 @@ static int kalman_design(smw_model *m, double h, unsigned drop)
         const double v = m->snoise[i] * m->snoise[i] / (2.0 * h) + m->sstd[i] * m->sstd[i],
                      fl = 1e-12 * (vmax > 1e-30 ? vmax : 1e-30);
         R[i * nm + i] = v > fl ? v : fl;
+        m->sd_sample[i] = sqrt(v);
     }
     smw_matmul(nzz, nm, nx, Mz, m->C, Cz);
     smw_matmul(nzz, nm, nm, Mz, R, MR);
@@ -854,6 +858,13 @@ static int estimate(smw_model *m, const double *values, int compensate);
 static unsigned dropped_mask(const smw_model *m) { return (unsigned)m->state[R_DROP]; }
 
 static int is_dropped(const smw_model *m, size_t j) { return j < 32 && (dropped_mask(m) >> j) & 1u; }
+
+/* a sensor the frozen-sensor check watches: one with noise, of a Kalman filter (whose sample noise
+   the model data has), not dropped */
+static int frozen_check_live(const smw_model *m, size_t j)
+{
+    return m->kalman && m->nx > 0 && m->noise[j] > 0.0 && !is_dropped(m, j);
+}
 
 static size_t n_active(const smw_model *m)
 {
@@ -1379,17 +1390,14 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
        of the motion) would be flagged; docs/model.md "Health". */
     {
         size_t n_live = 0, n_moving = 0;
-        for (j = 0; j < nm; j++) {               /* snoise, sstd: a filter's only (read when live) */
-            const int live = m->kalman && nx > 0 && m->noise[j] > 0.0 && !is_dropped(m, j);
-            if (!live) continue;
+        for (j = 0; j < nm; j++) {
+            if (!frozen_check_live(m, j)) continue;
             n_live++;
-            if (fabs(values[m->vr_m[j]] - LAST_M(m)[j]) >
-                FROZEN_OTHERS * sqrt(m->snoise[j] * m->snoise[j] / (2.0 * h) + m->sstd[j] * m->sstd[j]))
-                n_moving++;
+            if (fabs(values[m->vr_m[j]] - LAST_M(m)[j]) > FROZEN_OTHERS * m->sd_sample[j]) n_moving++;
         }
         for (j = 0; j < nm; j++) {
             const double y = values[m->vr_m[j]];
-            const int live = m->kalman && nx > 0 && m->noise[j] > 0.0 && !is_dropped(m, j);
+            const int live = frozen_check_live(m, j);
             if (live && y == LAST_M(m)[j]) {
                 REPEATS(m)[j] += 1.0;
                 MOVED(m)[j] = fmax(MOVED(m)[j], fabs(m->innov[j] - INNOV0(m)[j]));
@@ -1399,7 +1407,7 @@ static int step(smw_model *m, double *values, double t, double h, char *err, siz
             }
             LAST_M(m)[j] = y;
             if (live && REPEATS(m)[j] >= FROZEN_STEPS && REPEATS(m)[j] * h >= FROZEN_S) {
-                const double sd = sqrt(m->snoise[j] * m->snoise[j] / (2.0 * h) + m->sstd[j] * m->sstd[j]);
+                const double sd = m->sd_sample[j];
                 const size_t others = n_live - 1, moving = n_moving;   /* j repeats: not among the moving */
                 int frozen = 0;
                 if (MOVED(m)[j] > sd) {
