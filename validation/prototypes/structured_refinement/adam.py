@@ -11,20 +11,15 @@ import argparse, json, sys, time
 from pathlib import Path
 import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from opt import setup, Param, grid_for, DATA
+from opt import setup, Param, grid_for, DATA, objective, objective_args
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser()
-    ap.add_argument("master")
-    ap.add_argument("--wm", type=float, default=1.0)
-    ap.add_argument("--we", type=float, default=1e6)
-    ap.add_argument("--r0", type=float, default=0.998)
-    ap.add_argument("--alpha", type=float, default=0.85)
+    objective_args(ap)
     ap.add_argument("--iters", type=int, default=300)
     ap.add_argument("--lr", type=float, default=3e-4)
     ap.add_argument("--regrid", type=int, default=40)
-    ap.add_argument("--kfull", action="store_true")
     ap.add_argument("--refine", action="store_true", help="refine the grid around every curve's peaks at each regrid")
     ap.add_argument("--tag", required=True)
     ap.add_argument("--init", default=None)
@@ -38,7 +33,6 @@ def main(argv=None):
         z = np.load(DATA / a.init)
         if z["theta"].size == par.n:
             th = z["theta"].copy()
-    ct = 1.0 / a.alpha
     mom, vel = np.zeros(par.n), np.zeros(par.n)
     b1, b2 = 0.9, 0.999
     front, hist = [], []
@@ -46,19 +40,7 @@ def main(argv=None):
     for it in range(a.iters + 1):
         if it and it % a.regrid == 0:
             freqs = grid_for(lp, train[0], *par.unpack(th), refine=a.refine)
-        L, K, Ku = par.unpack(th)
-        f, GL, GK, GKu = 0.0, np.zeros_like(L), np.zeros_like(K), np.zeros_like(lp.Ku0)
-        radii = []
-        for p in train:
-            rho, fe, gr = lp.eig_term(p, L, K, Ku, a.r0)
-            radii.append(rho)
-            f += a.we * fe
-            if gr is not None:
-                GL += a.we * gr[0]; GK += a.we * gr[1]; GKu += a.we * gr[2]
-        fm, al, gr = lp.margin_term(train[0], L, K, Ku, freqs, ct)
-        f += a.wm * fm
-        if gr is not None:
-            GL += a.wm * gr[0]; GK += a.wm * gr[1]; GKu += a.wm * gr[2]
+        f, g, radii, al = objective(lp, par, train, th, freqs, a, margin_always=True)
         rw, am = max(radii), min(al.values())
         hist.append({"it": it, "f": f, "train_worst": rw, "alpha_min": am, "minus1km": radii[[p.label for p in train].index("altitude -1 km")],
                      "alpha": {k: float(v) for k, v in al.items()}, "t": time.time() - t0})
@@ -71,7 +53,6 @@ def main(argv=None):
             save(a, par, th, hist, front)
         if it == a.iters or time.time() - t0 > a.budget:
             break
-        g = par.pack_grad(GL, GK, GKu)
         mom = b1 * mom + (1 - b1) * g
         vel = b2 * vel + (1 - b2) * g * g
         mh, vh = mom / (1 - b1 ** (it + 1)), vel / (1 - b2 ** (it + 1))
@@ -85,8 +66,6 @@ def save(a, par, th, hist, front):
     L, K, Ku = par.unpack(th)
     np.savez(DATA / f"{a.tag}.npz", theta=th, L=L, K=K, Ku=Ku, hist=json.dumps(hist), args=json.dumps(vars(a)))
     fr = sorted(front, key=lambda q: q["train_worst"])
-    for i, q in enumerate(fr):
-        L, K, Ku = par.unpack(q["theta"])
     np.savez(DATA / f"{a.tag}_front.npz", thetas=np.array([q["theta"] for q in fr]),
              meta=json.dumps([{k: v for k, v in q.items() if k != "theta"} for q in fr]))
 

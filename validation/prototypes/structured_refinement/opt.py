@@ -80,17 +80,44 @@ def grid_for(lp, nominal, L, K=None, Ku=None, refine=False):
     return f
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser()
+def objective_args(ap):
+    """The arguments of the objective both drivers (this L-BFGS-B one and adam.py) take."""
     ap.add_argument("master")
     ap.add_argument("--wm", type=float, default=1.0)
     ap.add_argument("--we", type=float, default=1e6)
     ap.add_argument("--r0", type=float, default=0.998)
     ap.add_argument("--alpha", type=float, default=0.85)
+    ap.add_argument("--kfull", action="store_true")
+
+
+def objective(lp, par, train, th, freqs, a, margin_always=False):
+    """(f, packed gradient, radii, alphas) of the module docstring's objective at th: the
+    eigenvalue hinge over the training plants (weight a.we) and the margin surrogate of the
+    nominal on freqs (weight a.wm; computed at a.wm = 0 only with margin_always, else alphas
+    None)."""
+    L, K, Ku = par.unpack(th)
+    f, GL, GK, GKu = 0.0, np.zeros_like(L), np.zeros_like(K), np.zeros_like(lp.Ku0)
+    radii, al = [], None
+    for p in train:
+        rho, fe, gr = lp.eig_term(p, L, K, Ku, a.r0)
+        radii.append(rho)
+        f += a.we * fe
+        if gr is not None:
+            GL += a.we * gr[0]; GK += a.we * gr[1]; GKu += a.we * gr[2]
+    if a.wm > 0 or margin_always:
+        fm, al, gr = lp.margin_term(train[0], L, K, Ku, freqs, 1.0 / a.alpha)
+        f += a.wm * fm
+        if gr is not None:
+            GL += a.wm * gr[0]; GK += a.wm * gr[1]; GKu += a.wm * gr[2]
+    return f, par.pack_grad(GL, GK, GKu), radii, al
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    objective_args(ap)
     ap.add_argument("--chunks", type=int, default=8)
     ap.add_argument("--iters", type=int, default=30)
     ap.add_argument("--tag", default=None)
-    ap.add_argument("--kfull", action="store_true")
     ap.add_argument("--init", default=None)
     ap.add_argument("--budget", type=float, default=1e9, help="wall seconds")
     a = ap.parse_args(argv)
@@ -106,19 +133,7 @@ def main(argv=None):
     hist = []
 
     def fg(th):
-        L, K, Ku = par.unpack(th)
-        f, GL, GK, GKu = 0.0, np.zeros_like(L), np.zeros_like(K), np.zeros_like(lp.Ku0)
-        for p in train:
-            rho, fe, gr = lp.eig_term(p, L, K, Ku, a.r0)
-            f += a.we * fe
-            if gr is not None:
-                GL += a.we * gr[0]; GK += a.we * gr[1]; GKu += a.we * gr[2]
-        if a.wm > 0:
-            fm, al, gr = lp.margin_term(train[0], L, K, Ku, fg.freqs, ct)
-            f += a.wm * fm
-            if gr is not None:
-                GL += a.wm * gr[0]; GK += a.wm * gr[1]; GKu += a.wm * gr[2]
-        return f, par.pack_grad(GL, GK, GKu)
+        return objective(lp, par, train, th, fg.freqs, a)[:2]
 
     def report(th, chunk):
         L, K, Ku = par.unpack(th)
